@@ -1,0 +1,1 @@
+"""Gesture perception: camera sources, the synthetic camera, calibration and classification."""

@@ -1,0 +1,1 @@
+"""The predictive state representation learner (numpy and scipy only, no I/O)."""

@@ -1,0 +1,1 @@
+"""The interaction loop, the protocol, simulated participants, storage, recordings and analysis."""
