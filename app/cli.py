@@ -23,6 +23,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "app.commands_psr",
     "app.commands_perception",
     "app.commands_robot",
+    "app.commands_loop",
     "app.commands_sessions",
     "app.commands_console",
 )

@@ -1,4 +1,4 @@
-"""``shadowpsr`` subcommands of the sessions capability."""
+"""``shadowpsr`` subcommands of the study: `session`, `sessions`, `replay`, `reanalyze`, `report`."""
 
 from __future__ import annotations
 
