@@ -1,0 +1,272 @@
+"""Simulated participants: human-human pairs (paper III-C) and intent-driven players (IV-B).
+
+Everything here is simulated and says so (``simulated = True``; survey answers carry the
+flag), so no output can be mistaken for data from people.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sessions.coding import INITIAL_BEHAVIOUR, check_behaviour, code_sequence
+from sessions.exceptions import SessionError
+from sessions.pair_model import PairFilter, PairParameters, bayes_error_rate, sample_coded
+from sessions.records import BEHAVIOURS
+
+INTENTS: tuple[str, ...] = ("imitate", "non-imitate")
+
+
+@dataclass(frozen=True)
+class BehaviourStream:
+    """Two players' behaviour per step (X: player 1 / robot, Y: player 2 / person) and its coding."""
+
+    xs: tuple[str, ...]
+    ys: tuple[str, ...]
+    actions: np.ndarray  # (T,) A_t of III-B
+    observations: np.ndarray  # (T,) O_t of III-B
+    states: np.ndarray | None = None  # (T,) Fig. 2 state at step t where the generator knows it
+    source: str = ""
+
+    def __len__(self) -> int:
+        return len(self.xs)
+
+
+def _other(rng: np.random.Generator, avoid: str) -> str:
+    others = [b for b in BEHAVIOURS if b != avoid]
+    return others[int(rng.integers(len(others)))]
+
+
+def render_behaviours(actions: np.ndarray, observations: np.ndarray, rng: np.random.Generator) -> tuple[list[str], list[str]]:
+    """Behaviour streams X, Y whose III-B coding is exactly (actions, observations).
+
+    A player who need not change keeps its behaviour (runs of constant behaviour, as people
+    do); a player who must differ from a behaviour picks one of the two others at random.
+    """
+    xs: list[str] = []
+    ys: list[str] = []
+    x_prev, y_prev = INITIAL_BEHAVIOUR, INITIAL_BEHAVIOUR
+    for a, o in zip(actions.tolist(), observations.tolist()):
+        if a == 0:
+            x = y_prev
+        else:
+            x = x_prev if x_prev != y_prev else _other(rng, y_prev)
+        if o == 0:
+            y = x
+        else:
+            y = y_prev if y_prev != x else _other(rng, x)
+        xs.append(x)
+        ys.append(y)
+        x_prev, y_prev = x, y
+    return xs, ys
+
+
+class HumanHumanPair:
+    """A simulated pair of people playing shadow puppets (III-C, the two-state pattern of Fig. 2).
+
+    ``parameters`` None draws them from ``seed`` (they vary from pair to pair). ``generate``
+    gives behaviour streams; ``bayes_predictor`` the Bayes-optimal filter of this pair's model
+    (the floor no learner can beat on average).
+    """
+
+    simulated = True
+
+    def __init__(self, seed: int, parameters: PairParameters | None = None) -> None:
+        self.seed = int(seed)
+        self.parameters = parameters if parameters is not None else PairParameters.draw(np.random.default_rng([self.seed, 1]))
+
+    def generate(self, n_steps: int = 1000) -> BehaviourStream:
+        """One interaction of ``n_steps`` steps (about 2 minutes at 8 Hz for 1000)."""
+        rng = np.random.default_rng([self.seed, 2])
+        actions, observations, states = sample_coded(self.parameters, n_steps, rng)
+        xs, ys = render_behaviours(actions, observations, rng)
+        coded_a, coded_o = code_sequence(xs, ys)
+        assert np.array_equal(coded_a, actions) and np.array_equal(coded_o, observations)
+        return BehaviourStream(tuple(xs), tuple(ys), actions, observations, states, source=f"simulated pair seed {self.seed}")
+
+    def bayes_predictor(self) -> PairFilter:
+        """A fresh Bayes filter of this pair's generating model."""
+        return PairFilter(self.parameters)
+
+    def expected_bayes_error(self) -> float:
+        """The long-run Bayes error of the model under its own policy."""
+        return bayes_error_rate(self.parameters)
+
+
+def load_behaviour_csv(path: str | Path) -> BehaviourStream:
+    """A recorded behaviour stream: CSV with header ``x,y`` and one step per row.
+
+    x is player 1's (the agent's) behaviour, y player 2's; each one of Nod, Talk, None.
+    Errors name the file and line.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SessionError(f"{path}: no such file")
+    xs: list[str] = []
+    ys: list[str] = []
+    with path.open(newline="", encoding="utf-8") as handle:
+        reader = csv.reader(handle)
+        header = next(reader, None)
+        if header is None:
+            raise SessionError(f"{path}:1: empty file, expected header 'x,y'")
+        if [cell.strip() for cell in header] != ["x", "y"]:
+            raise SessionError(f"{path}:1: header is {','.join(header)!r}, expected 'x,y'")
+        for line_number, row in enumerate(reader, start=2):
+            if not row or all(not cell.strip() for cell in row):
+                continue
+            if len(row) != 2:
+                raise SessionError(f"{path}:{line_number}: expected 2 fields x,y, got {len(row)}")
+            x, y = row[0].strip(), row[1].strip()
+            for name in (x, y):
+                if name not in BEHAVIOURS:
+                    raise SessionError(f"{path}:{line_number}: unknown behaviour {name!r}; known: {', '.join(BEHAVIOURS)}")
+            xs.append(x)
+            ys.append(y)
+    if not xs:
+        raise SessionError(f"{path}: no steps after the header")
+    actions, observations = code_sequence(xs, ys)
+    return BehaviourStream(tuple(xs), tuple(ys), actions, observations, None, source=str(path))
+
+
+@dataclass(frozen=True)
+class SurveyAnswers:
+    """The IV-B survey: Q1 "the robot could recognise my actions", Q2 "... understand my intent"
+    (1 = not true .. 6 = very true), Q3 the strategy in words. Always marked simulated here."""
+
+    q1: int
+    q2: int
+    q3: str
+    simulated: bool = True
+
+
+class IntentParticipant:
+    """A simulated person with an intent who leads and reacts to the robot (paper IV-B).
+
+    intent "imitate": wants the robot to do what she does; "non-imitate": wants it to differ.
+    Each step she compares the robot's behaviour as she saw it (the *measured* robot
+    behaviour) with her own. She holds a gesture at least ``min_hold_steps``; when the robot
+    has not given the wanted response for ``patience_steps`` steps she changes: to a new
+    gesture the robot is not doing. When satisfied she still leads now and then (a new
+    gesture after a geometric wait of mean ``lead_mean_steps``) in the imitate intent, to see
+    whether the robot follows. ``tendency_to_mimic`` is the per-step probability of copying
+    the robot whatever her intent (the paper's subject 7 habituated to mimicking).
+    """
+
+    simulated = True
+
+    def __init__(
+        self,
+        intent: str = "imitate",
+        tendency_to_mimic: float = 0.0,
+        seed: int = 0,
+        min_hold_steps: int = 6,
+        patience_steps: int = 4,
+        lead_mean_steps: float = 24.0,
+    ) -> None:
+        if intent not in INTENTS:
+            raise SessionError(f"intent must be one of {', '.join(INTENTS)}, got {intent!r}")
+        if not 0.0 <= tendency_to_mimic <= 1.0:
+            raise SessionError(f"tendency_to_mimic must be in [0, 1], got {tendency_to_mimic!r}")
+        if min_hold_steps < 1 or patience_steps < 1 or lead_mean_steps < 1:
+            raise SessionError("min_hold_steps, patience_steps and lead_mean_steps must be at least 1")
+        self.intent = intent
+        self.tendency_to_mimic = float(tendency_to_mimic)
+        self.seed = int(seed)
+        self.min_hold_steps = int(min_hold_steps)
+        self.patience_steps = int(patience_steps)
+        self.lead_mean_steps = float(lead_mean_steps)
+        self._rng = np.random.default_rng([self.seed, 3])
+        self.behaviour: str = _other(self._rng, INITIAL_BEHAVIOUR)  # she starts with a gesture
+        self._reset_counters()
+
+    def _reset_counters(self) -> None:
+        self._held_steps = 0
+        self._unmet_steps = 0
+        self.steps_seen_ = 0
+        self.steps_met_ = 0
+        self.changes_ = 0
+        self.changes_answered_ = 0
+        self._waiting_answer: int | None = None  # steps since her last change, until the robot moves
+
+    def set_intent(self, intent: str) -> None:
+        """A new phase with a new goal; the survey counts restart."""
+        if intent not in INTENTS:
+            raise SessionError(f"intent must be one of {', '.join(INTENTS)}, got {intent!r}")
+        self.intent = intent
+        self._reset_counters()
+
+    def set_phase(self, name: str) -> None:
+        """Phases named after an intent set it; other phases (e.g. "pilot") keep the current one."""
+        if name in INTENTS:
+            self.set_intent(name)
+
+    def intent_met(self, robot_behaviour: str) -> bool:
+        """Whether what she sees the robot do is the response she wants."""
+        same = robot_behaviour == self.behaviour
+        return same if self.intent == "imitate" else not same
+
+    def step(self, measured_robot_behaviour: str | None) -> str:
+        """End of a step: watch the robot, maybe change; returns her behaviour for the next step."""
+        robot = measured_robot_behaviour
+        self._held_steps += 1
+        if robot is not None:
+            check_behaviour(robot, "measured robot behaviour")
+            met = self.intent_met(robot)
+            self.steps_seen_ += 1
+            self.steps_met_ += int(met)
+            self._unmet_steps = 0 if met else self._unmet_steps + 1
+            if self._waiting_answer is not None:
+                self._waiting_answer += 1
+                if robot == self.behaviour if self.intent == "imitate" else robot != self.behaviour:
+                    self.changes_answered_ += 1
+                    self._waiting_answer = None
+                elif self._waiting_answer > 8:  # 1 s at 8 Hz without the wanted answer
+                    self._waiting_answer = None
+        if self._held_steps < self.min_hold_steps:
+            return self.behaviour
+        if robot is not None and robot != self.behaviour and self._rng.random() < self.tendency_to_mimic:
+            self._change_to(robot)
+        elif robot is not None and self._unmet_steps >= self.patience_steps:
+            self._change_to(_new_gesture(self._rng, self.behaviour, robot))
+        elif self.intent == "imitate" and self._rng.random() < 1.0 / self.lead_mean_steps:
+            self._change_to(_new_gesture(self._rng, self.behaviour, robot))
+        return self.behaviour
+
+    def _change_to(self, behaviour: str) -> None:
+        self.behaviour = behaviour
+        self._held_steps = 0
+        self._unmet_steps = 0
+        self.changes_ += 1
+        self._waiting_answer = 0
+
+    def satisfaction(self) -> float:
+        """Fraction of watched steps on which the robot gave the wanted response."""
+        return self.steps_met_ / self.steps_seen_ if self.steps_seen_ else 0.0
+
+    def survey(self) -> SurveyAnswers:
+        """Answer the IV-B survey from how well the intent was met (Q2) and how often the robot
+        answered her changes (Q1), each with a little seeded noise, rounded into 1..6."""
+        responsiveness = self.changes_answered_ / self.changes_ if self.changes_ else self.satisfaction()
+        noise = self._rng.normal(0.0, 0.4, size=2)
+        q1 = int(np.clip(round(1 + 5 * responsiveness + noise[0]), 1, 6))
+        q2 = int(np.clip(round(1 + 5 * self.satisfaction() + noise[1]), 1, 6))
+        goal = "follow me" if self.intent == "imitate" else "do something different from me"
+        q3 = (
+            f"[simulated participant, seed {self.seed}] I wanted the robot to {goal}; I changed gesture "
+            f"when it did not ({self.changes_} changes), and it gave the response I wanted "
+            f"{100 * self.satisfaction():.0f}% of the time."
+        )
+        if self.tendency_to_mimic > 0.05:
+            q3 += " I often found myself copying the robot."
+        return SurveyAnswers(q1=q1, q2=q2, q3=q3, simulated=True)
+
+
+def _new_gesture(rng: np.random.Generator, current: str, robot: str | None) -> str:
+    """A gesture different from her current one and from the robot's (a fresh lead)."""
+    candidates = [b for b in BEHAVIOURS if b != current and b != robot]
+    if not candidates:
+        candidates = [b for b in BEHAVIOURS if b != current]
+    return candidates[int(rng.integers(len(candidates)))]
