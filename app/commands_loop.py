@@ -3,7 +3,54 @@
 from __future__ import annotations
 
 import argparse
+import os
+import sys
+from pathlib import Path
+
+from app.errors import CommandError
+
+
+def default_reproduce_dir() -> Path:
+    """``$SHADOWPSR_DATA/reproduce`` (default data dir ``~/.local/share/shadowpsr``)."""
+    base = os.environ.get("SHADOWPSR_DATA") or str(Path.home() / ".local" / "share" / "shadowpsr")
+    return Path(base) / "reproduce"
+
+
+def _lengths(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(part) for part in text.split(",") if part.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--lengths: expected integers like 2,3,4, got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError("--lengths: give at least one length")
+    return values
+
+
+def _run_reproduce(args: argparse.Namespace) -> int:
+    from sessions.reproduce import ReproduceConfig, run_reproduce
+    from sessions.reproduce_report import write_report
+
+    out_dir = Path(args.out) if args.out else default_reproduce_dir()
+    if out_dir.exists() and not out_dir.is_dir():
+        raise CommandError(f"--out {out_dir}: exists and is not a folder")
+    config = ReproduceConfig(seed=args.seed, n_pairs=args.pairs, n_steps=args.steps, max_lengths=args.lengths)
+    result = run_reproduce(config, progress=lambda line: print(line, file=sys.stderr, flush=True))
+    report = write_report(result, out_dir)
+    print(report)
+    return 0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add this capability's subcommands to the ``shadowpsr`` parser."""
+    parser = subparsers.add_parser(
+        "reproduce",
+        help="paper section III on simulated human-human pairs: Markdown report + Fig. 3 PNGs",
+        description="Learn the paper's PSR online on simulated human-human pairs (III-C), with discovery "
+        "half-way, against the naive predictor and the Bayes-optimal floor; writes report.md and figures.",
+    )
+    parser.add_argument("--out", help="output folder (default: $SHADOWPSR_DATA/reproduce)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated pairs (default 0)")
+    parser.add_argument("--pairs", type=int, default=6, help="number of pairs (default 6, as in the paper)")
+    parser.add_argument("--steps", type=int, default=1000, help="steps per pair (default 1000, ~2 min at 8 Hz)")
+    parser.add_argument("--lengths", type=_lengths, default=(2, 3, 4), help="maximum test lengths (default 2,3,4)")
+    parser.set_defaults(func=_run_reproduce)
