@@ -57,6 +57,22 @@ class PairParameters:
         """Player 1's behaviour policy Pr(a | s).  # (n_states, n_actions)"""
         return np.array([[1 - self.leave_match, self.leave_match], [self.copy_partner, 1 - self.copy_partner]])
 
+    def to_pomdp(self, name: str = "fig2-pair"):
+        """The same model as a psr.pomdp.POMDP (state after the step = S_o), so psr.exact's
+        belief filter and exact PSR apply: T[a, s, s'] = Pr(o = s' | s, a), O[a, s', o] = [o = s']."""
+        from psr.pomdp import POMDP
+
+        z = self.observation_model()
+        return POMDP(
+            states=("match", "differ"),
+            actions=("0", "1"),
+            observations=("0", "1"),
+            start=np.array([1.0, 0.0]),
+            T=np.transpose(z, (1, 0, 2)).copy(),
+            O=np.stack([np.eye(N_STATES), np.eye(N_STATES)]),
+            name=name,
+        )
+
     def observation_model(self) -> np.ndarray:
         """Pr(o | s, a) of player 2's answer.  # (n_states, n_actions, n_observations)"""
         z = np.empty((N_STATES, N_ACTIONS, N_OBSERVATIONS))

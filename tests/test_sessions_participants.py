@@ -125,3 +125,15 @@ def test_tendency_to_mimic_makes_her_copy_the_robot() -> None:
     assert copies > plain_copies + 50
     with pytest.raises(SessionError, match="intent"):
         IntentParticipant("dance")
+
+
+def test_pair_filter_equals_the_psr_belief_filter_of_the_same_pomdp() -> None:
+    from psr.exact import BeliefFilter
+
+    pair = HumanHumanPair(seed=5)
+    stream = pair.generate(300)
+    ours, exact = pair.bayes_predictor(), BeliefFilter(pair.parameters.to_pomdp())
+    for a, o in zip(stream.actions.tolist(), stream.observations.tolist()):
+        np.testing.assert_allclose(ours.predict(a), exact.predict(a), atol=1e-12)
+        ours.update(a, o)
+        exact.update(a, o)

@@ -1,0 +1,101 @@
+"""How the loop drives the robot: the simulated (or real) arm, or a behaviour-level stand-in.
+
+A rig takes the robot's behaviour for the coming step, is advanced one camera frame at a
+time, and tells what behaviour the arm was *measured* doing (what the person sees).
+
+- :class:`ArmRig`: robot.GesturePlayer -> robot driver (SimulatedDriver or hardware), and
+  robot.recognise_behaviour on the measured joints of the last ``window_s`` seconds.
+- :class:`BehaviourRig`: no kinematics, for large sweeps; the measured behaviour is the
+  commanded one ``latency_frames`` frames late (the driver latency plus the time a gesture
+  needs to become visible).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any, Protocol
+
+import numpy as np
+
+from sessions.coding import check_behaviour
+from sessions.exceptions import SessionError
+
+_NO_JOINTS = np.zeros(0)
+
+
+class RobotRig(Protocol):
+    """The loop's view of the robot."""
+
+    def set_behaviour(self, name: str) -> None: ...
+
+    def advance(self, dt_s: float, time_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """One frame: (commanded q (n_joints,), measured q (n_joints,)) [rad]."""
+        ...
+
+    def measured_behaviour(self) -> str | None: ...
+
+    def emergency_stop(self) -> None: ...
+
+
+class BehaviourRig:
+    """Behaviour-level robot: measured behaviour = commanded behaviour ``latency_frames`` ago."""
+
+    def __init__(self, latency_frames: int = 4) -> None:
+        if latency_frames < 0:
+            raise SessionError(f"latency_frames must be >= 0, got {latency_frames}")
+        self._commanded = "None"
+        self._history: deque[str] = deque(["None"] * (latency_frames + 1), maxlen=latency_frames + 1)
+        self.stopped = False
+
+    def set_behaviour(self, name: str) -> None:
+        self._commanded = check_behaviour(name, "robot behaviour")
+
+    def advance(self, dt_s: float, time_s: float) -> tuple[np.ndarray, np.ndarray]:
+        self._history.append("None" if self.stopped else self._commanded)
+        return _NO_JOINTS, _NO_JOINTS
+
+    def measured_behaviour(self) -> str | None:
+        return self._history[0]
+
+    def emergency_stop(self) -> None:
+        self.stopped = True
+
+
+class ArmRig:
+    """A kinematic arm: gesture player -> driver; the measured joints are recognised back.
+
+    ``player``: robot.GesturePlayer; ``driver``: robot.RobotDriver; ``recognise``: a callable
+    taking (times (k,) [s], measured q (k, n_joints) [rad]) and returning a behaviour name or
+    None (robot.recognise_behaviour bound to the model).
+    """
+
+    def __init__(self, player: Any, driver: Any, recognise: Any, window_s: float = 0.6) -> None:
+        self.player = player
+        self.driver = driver
+        self.recognise = recognise
+        self.window_s = float(window_s)
+        self._times: deque[float] = deque()
+        self._measured: deque[np.ndarray] = deque()
+
+    def set_behaviour(self, name: str) -> None:
+        self.player.set_behaviour(check_behaviour(name, "robot behaviour"))
+
+    def advance(self, dt_s: float, time_s: float) -> tuple[np.ndarray, np.ndarray]:
+        q_commanded = np.asarray(self.player.step(dt_s), dtype=float)
+        self.driver.command(q_commanded, time_s)
+        q_measured = np.asarray(self.driver.measured_positions(), dtype=float)
+        self._times.append(time_s)
+        self._measured.append(q_measured)
+        while self._times and self._times[0] < time_s - self.window_s:
+            self._times.popleft()
+            self._measured.popleft()
+        return q_commanded, q_measured
+
+    def measured_behaviour(self) -> str | None:
+        if len(self._times) < 3:
+            return None
+        return self.recognise(np.asarray(self._times), np.stack(list(self._measured)))
+
+    def emergency_stop(self) -> None:
+        self.player.emergency_stop()
+        self.driver.emergency_stop()

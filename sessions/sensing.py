@@ -1,0 +1,97 @@
+"""How the loop sees the person: real pixels through perception, or a behaviour-level model.
+
+A sensor turns what the person is doing this frame (the truth, where a simulated
+participant knows it) into what the loop gets from one camera frame: the image, the
+perception result and the frame label.
+
+- :class:`PixelSensor` renders the person with perception's camera (the synthetic camera is
+  driven live with ``set_gesture``) and runs the real :class:`perception.GesturePipeline`.
+  This is the embedded default.
+- :class:`ConfusionSensor` skips the pixels for large sweeps. Its perception model
+  (documented here, used by ``benchmarks/loop_intent_study.py``): the frame label is the
+  gesture shown ``lag_frames`` frames ago (the recogniser's dispersion window of n = 7
+  frames, III-A, centres about 3 frames back), replaced with probability
+  ``1 - accuracy`` by one of the two other gestures at random, and missing (no hand found,
+  label None) with probability ``no_hand_probability``.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from sessions.exceptions import SessionError
+from sessions.records import BEHAVIOURS
+
+
+@dataclass(frozen=True)
+class SensedFrame:
+    """What one camera frame told the loop about the person."""
+
+    image: np.ndarray | None  # (H, W, 3) uint8 BGR, None for behaviour-level sensing
+    perception: Any  # perception.PerceptionResult, None for behaviour-level sensing
+    label: str | None  # the frame's gesture label, None when no hand was found
+    truth: str | None  # the gesture the person really showed, where known
+
+
+class PersonSensor(Protocol):
+    """One frame of the person; ``truth`` is what a simulated person shows (None for a real one)."""
+
+    def sense(self, truth: str | None) -> SensedFrame: ...
+
+
+class ConfusionSensor:
+    """Behaviour-level perception model (no pixels); see the module docstring."""
+
+    def __init__(self, accuracy: float = 0.95, lag_frames: int = 3, no_hand_probability: float = 0.01, seed: int = 0) -> None:
+        if not 0.0 <= accuracy <= 1.0 or not 0.0 <= no_hand_probability < 1.0:
+            raise SessionError(f"accuracy and no_hand_probability must be probabilities, got {accuracy}, {no_hand_probability}")
+        if lag_frames < 0:
+            raise SessionError(f"lag_frames must be >= 0, got {lag_frames}")
+        self.accuracy = float(accuracy)
+        self.lag_frames = int(lag_frames)
+        self.no_hand_probability = float(no_hand_probability)
+        self._rng = np.random.default_rng([int(seed), 11])
+        self._shown: deque[str] = deque(["None"] * (self.lag_frames + 1), maxlen=self.lag_frames + 1)
+
+    def sense(self, truth: str | None) -> SensedFrame:
+        if truth is None:
+            raise SessionError("ConfusionSensor needs the simulated person's gesture (truth) every frame")
+        self._shown.append(truth)
+        seen = self._shown[0]
+        u = self._rng.random(2)
+        if u[0] < self.no_hand_probability:
+            label = None
+        elif u[1] < self.accuracy:
+            label = seen
+        else:
+            others = [b for b in BEHAVIOURS if b != seen]
+            label = others[int(self._rng.integers(len(others)))]
+        return SensedFrame(image=None, perception=None, label=label, truth=truth)
+
+
+class PixelSensor:
+    """Real pixels: a frame source (live-driven synthetic camera or a real camera) and the pipeline.
+
+    ``camera`` needs ``read(timeout_s) -> FramePacket``; if it has ``set_gesture`` (the
+    synthetic camera) the simulated person's gesture is passed to it before every frame.
+    """
+
+    def __init__(self, camera: Any, pipeline: Any, read_timeout_s: float = 2.0) -> None:
+        self.camera = camera
+        self.pipeline = pipeline
+        self.read_timeout_s = float(read_timeout_s)
+        self._drives_camera = hasattr(camera, "set_gesture")
+
+    def sense(self, truth: str | None) -> SensedFrame:
+        if truth is not None and self._drives_camera:
+            self.camera.set_gesture(truth)
+        packet = self.camera.read(self.read_timeout_s)
+        if packet is None:
+            raise SessionError(f"camera {getattr(self.camera, 'name', 'source')!r} ended")
+        result = self.pipeline.process(packet.image)
+        label = getattr(result, "label", None)
+        return SensedFrame(image=packet.image, perception=result, label=label, truth=packet.truth if packet.truth is not None else truth)
