@@ -1,0 +1,65 @@
+"""Entity paths of a session's Rerun recording, in one place for the writer, readers and tests.
+
+Rows per entity (what `shadowpsr replay --check` and the tests expect):
+per recorded video frame (full-video consent, at most ``video_fps``): CAMERA_IMAGE;
+per camera frame: GESTURE_PROBABILITIES, GESTURE_LABEL, ROBOT_Q_COMMANDED, ROBOT_Q_MEASURED,
+and OVERLAY_POINTS where consent allows landmarks and the hand was found;
+per step: every path in STEP_ENTITIES, and one row of core_test_path(test) per test predicted;
+per survey: SURVEY and SURVEY_RATINGS; per protocol transition: PROTOCOL; once (static): ROBOT_MODEL.
+"""
+
+from __future__ import annotations
+
+import re
+
+CAMERA = "camera"
+CAMERA_IMAGE = "camera/image"  # rr.EncodedImage, JPEG
+OVERLAY_POINTS = "camera/overlay"  # rr.Points2D: wrist, hand centre, fingertip 1, fingertip 2 [px]
+
+PERCEPTION = "perception"
+GESTURE_PROBABILITIES = "perception/probabilities"  # rr.Scalars (3,): p(Nod), p(Talk), p(None)
+GESTURE_LABEL = "perception/label"  # rr.TextLog
+
+LOOP = "loop"
+LOOP_ACTION = "loop/action"  # rr.Scalars: A_t (III-B)
+LOOP_OBSERVATION = "loop/observation"  # rr.Scalars: O_t
+LOOP_BEHAVIOURS = "loop/behaviours"  # rr.Scalars (2,): index of X_t, index of Y_t in BEHAVIOURS
+LOOP_STEP_LOG = "loop/steps"  # rr.TextLog: "X=Nod Y=Talk A=1 O=1 exploration"
+
+CONTROLLER = "controller"
+CONTROLLER_STAGE = "controller/stage"  # rr.TextLog: exploration / discovery / exploitation
+CONTROLLER_EXPLORATION = "controller/exploration_probability"  # rr.Scalars: alpha of Algorithm 1
+
+PSR = "psr"
+PREDICTED_OBSERVATION = "psr/predicted_observation"  # rr.Scalars (2,): Pr(o | h, A_t)
+PREDICTION_ERROR = "psr/prediction_error"  # rr.Scalars: 1 if Pr(O_t) <= 0.5 (III-C)
+CORE_TESTS = "psr/core_tests"  # one rr.Scalars entity per core test, see core_test_path
+
+ROBOT = "robot"
+ROBOT_MODEL = "robot/model"  # rr.TextDocument, static: joint names and the URDF
+ROBOT_Q_COMMANDED = "robot/q_commanded"  # rr.Scalars (n_joints,) [rad]
+ROBOT_Q_MEASURED = "robot/q_measured"  # rr.Scalars (n_joints,) [rad]
+
+SURVEY = "survey/answers"  # rr.TextLog, one per survey
+SURVEY_RATINGS = "survey/ratings"  # rr.Scalars (2,): q1, q2
+PROTOCOL = "protocol/transitions"  # rr.TextLog, one per transition
+
+FRAME_ENTITIES: tuple[str, ...] = (GESTURE_PROBABILITIES, GESTURE_LABEL, ROBOT_Q_COMMANDED, ROBOT_Q_MEASURED)
+STEP_ENTITIES: tuple[str, ...] = (
+    LOOP_ACTION, LOOP_OBSERVATION, LOOP_BEHAVIOURS, LOOP_STEP_LOG,
+    CONTROLLER_STAGE, CONTROLLER_EXPLORATION, PREDICTED_OBSERVATION, PREDICTION_ERROR,
+)
+
+TIMELINE_STEP = "step"  # sequence: session-wide step counter (0, 1, ... over all phases)
+TIMELINE_TIME = "time"  # duration: the session clock [s]
+TIMELINE_FRAME = "frame"  # sequence: camera frame index
+
+
+def core_test_path(test: str) -> str:
+    """Entity path of a core test: ``"[0 0][1 0]"`` -> ``"psr/core_tests/a0o0_a1o0"``."""
+    pairs = re.findall(r"\[\s*(\w+)\s+(\w+)\s*\]", test)
+    if not pairs:
+        name = re.sub(r"[^A-Za-z0-9]+", "_", test).strip("_") or "empty"
+    else:
+        name = "_".join(f"a{a}o{o}" for a, o in pairs)
+    return f"{CORE_TESTS}/{name}"

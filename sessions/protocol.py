@@ -1,0 +1,297 @@
+"""The study protocol of paper IV-B as a state machine: calibration, two phases, a survey each.
+
+One participant (pseudonymous ID, consent tier) goes through
+
+    created -> calibration -> ready -> running <-> paused -> survey -> ready -> ... -> completed
+
+with ``abort`` allowed from every state that is not terminal. Every transition is kept
+with its session time and wall-clock time, so storage and the recording can replay it.
+
+Counterbalancing rule (documented, deterministic): participants with an odd ordinal
+(1, 3, 5, ...) get the phases in the configured order (the paper's: imitate, then
+non-imitate); participants with an even ordinal get them reversed. Turn it off with
+``ProtocolConfig(counterbalance=False)``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from sessions.exceptions import SessionError
+
+
+class ProtocolError(SessionError):
+    """An invalid protocol transition or a bad participant / survey / configuration value."""
+
+
+# ---- participants ---------------------------------------------------------------------
+
+CONSENT_TIERS: tuple[str, ...] = ("full-video", "landmarks", "no-video")
+"""full-video: camera frames kept; landmarks: only hand points; no-video: neither."""
+
+PARTICIPANT_ID_MAX = 32
+_PARTICIPANT_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+SIMULATED_PREFIX = "sim-"
+
+
+def validate_participant_id(participant_id: str) -> str:
+    """A pseudonymous ID: 1-32 of [A-Za-z0-9_.-], starting alphanumeric; no path characters,
+    whitespace or control characters, so it is safe in file names and never needs a real name."""
+    if not isinstance(participant_id, str):
+        raise ProtocolError(f"participant ID must be text, got {type(participant_id).__name__}")
+    shown = participant_id.encode("unicode_escape").decode("ascii")[:40]
+    if not 1 <= len(participant_id) <= PARTICIPANT_ID_MAX:
+        raise ProtocolError(f"participant ID {shown!r} must be 1 to {PARTICIPANT_ID_MAX} characters long")
+    if participant_id in (".", "..") or not _PARTICIPANT_ID.fullmatch(participant_id):
+        raise ProtocolError(
+            f"participant ID {shown!r} may only use letters, digits, '_', '.', '-' and must start "
+            "with a letter or digit (no spaces, slashes or control characters)"
+        )
+    return participant_id
+
+
+@dataclass(frozen=True)
+class Participant:
+    """Who takes part: a pseudonymous ID, their consent tier, their ordinal in the study."""
+
+    participant_id: str
+    consent: str = "full-video"
+    ordinal: int = 1  # 1-based position in the study; drives counterbalancing
+    simulated: bool = False  # marked in every output when the person is simulated
+
+    def __post_init__(self) -> None:
+        validate_participant_id(self.participant_id)
+        if self.consent not in CONSENT_TIERS:
+            raise ProtocolError(f"consent tier {self.consent!r} unknown; use one of {', '.join(CONSENT_TIERS)}")
+        if isinstance(self.ordinal, bool) or not isinstance(self.ordinal, int) or self.ordinal < 1:
+            raise ProtocolError(f"participant ordinal must be a positive integer, got {self.ordinal!r}")
+
+
+# ---- survey ---------------------------------------------------------------------------
+
+SURVEY_QUESTIONS: dict[str, str] = {
+    "q1": "The robot could recognize my actions",
+    "q2": "The robot could understand my intent",
+    "q3": "Briefly describe your strategy for this phase",
+}
+"""Paper IV-B; q1 and q2 are rated 1 (not true) to 6 (very true), q3 is free text."""
+SCALE_MIN, SCALE_MAX = 1, 6
+STRATEGY_MAX_CHARS = 4000
+
+
+def _rating(name: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | float | str):
+        raise ProtocolError(f"survey {name}: expected an integer {SCALE_MIN}-{SCALE_MAX}, got {value!r}")
+    try:
+        number = float(value)
+    except ValueError:
+        raise ProtocolError(f"survey {name}: expected an integer {SCALE_MIN}-{SCALE_MAX}, got {value!r}") from None
+    if not math.isfinite(number) or number != int(number) or not SCALE_MIN <= number <= SCALE_MAX:
+        raise ProtocolError(f"survey {name}: {value!r} is not an integer {SCALE_MIN}-{SCALE_MAX}")
+    return int(number)
+
+
+@dataclass(frozen=True)
+class SurveyAnswers:
+    """The answers after one phase (validated on construction)."""
+
+    q1: int  # "The robot could recognize my actions", 1-6
+    q2: int  # "The robot could understand my intent", 1-6
+    q3: str = ""  # strategy, free text
+    simulated: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "q1", _rating("q1", self.q1))
+        object.__setattr__(self, "q2", _rating("q2", self.q2))
+        if not isinstance(self.q3, str):
+            raise ProtocolError(f"survey q3: expected text, got {type(self.q3).__name__}")
+        if len(self.q3) > STRATEGY_MAX_CHARS:
+            raise ProtocolError(f"survey q3: {len(self.q3)} characters, at most {STRATEGY_MAX_CHARS}")
+
+
+# ---- configuration --------------------------------------------------------------------
+
+PHASE_INTENTS: tuple[str, ...] = ("imitate", "non-imitate")
+
+
+@dataclass(frozen=True)
+class PhaseSpec:
+    """One phase: its name, the goal given to the participant, and its length."""
+
+    name: str
+    intent: str
+    seconds: float = 300.0  # [s] the paper's five minutes
+
+    def __post_init__(self) -> None:
+        if not re.fullmatch(r"[a-z][a-z0-9-]{0,31}", self.name):
+            raise ProtocolError(f"phase name {self.name!r}: use 1-32 lower-case letters, digits or '-'")
+        if self.intent not in PHASE_INTENTS:
+            raise ProtocolError(f"phase {self.name}: intent {self.intent!r} unknown; use {', '.join(PHASE_INTENTS)}")
+        if not (isinstance(self.seconds, int | float) and math.isfinite(self.seconds) and self.seconds > 0):
+            raise ProtocolError(f"phase {self.name}: length must be a positive number of seconds, got {self.seconds!r}")
+
+
+def paper_phases(seconds: float = 300.0) -> tuple[PhaseSpec, ...]:
+    """The paper's two phases in its order: make the robot imitate you, then not."""
+    return (PhaseSpec("imitate", "imitate", seconds), PhaseSpec("non-imitate", "non-imitate", seconds))
+
+
+@dataclass(frozen=True)
+class ProtocolConfig:
+    """Phases in their base order, and whether to counterbalance the order by ordinal parity."""
+
+    phases: tuple[PhaseSpec, ...] = field(default_factory=paper_phases)
+    counterbalance: bool = True
+
+    def __post_init__(self) -> None:
+        if len(self.phases) == 0:
+            raise ProtocolError("protocol needs at least one phase")
+        names = [p.name for p in self.phases]
+        if len(set(names)) != len(names):
+            raise ProtocolError(f"protocol phase names repeat: {names}")
+
+    def order_for(self, participant: Participant) -> tuple[PhaseSpec, ...]:
+        """The documented rule: odd ordinal -> configured order, even ordinal -> reversed."""
+        if self.counterbalance and participant.ordinal % 2 == 0:
+            return tuple(reversed(self.phases))
+        return self.phases
+
+
+# ---- the state machine ----------------------------------------------------------------
+
+CREATED, CALIBRATION, READY, RUNNING, PAUSED, SURVEY = "created", "calibration", "ready", "running", "paused", "survey"
+COMPLETED, ABORTED = "completed", "aborted"
+TERMINAL_STATES = (COMPLETED, ABORTED)
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One protocol transition, in order."""
+
+    seq: int  # 0, 1, 2, ...
+    event: str  # e.g. "start_phase", "pause", "abort"
+    from_state: str
+    to_state: str
+    phase: str | None  # the phase it concerns, if any
+    time_s: float  # [s] session clock
+    wall_time: float  # [s] UNIX time
+    detail: str = ""
+
+
+class Protocol:
+    """The IV-B protocol for one participant; invalid transitions raise :class:`ProtocolError`."""
+
+    def __init__(
+        self,
+        participant: Participant,
+        config: ProtocolConfig | None = None,
+        clock: Callable[[], float] | None = None,
+    ) -> None:
+        if not isinstance(participant, Participant):
+            raise ProtocolError("Protocol needs a Participant")
+        self.participant = participant
+        self.config = config or ProtocolConfig()
+        self.phase_order: tuple[PhaseSpec, ...] = self.config.order_for(participant)
+        start = time.monotonic()
+        self._clock = clock or (lambda: time.monotonic() - start)
+        self.state = CREATED
+        self.phase_index = 0  # index into phase_order of the current / next phase
+        self.transitions: list[Transition] = []
+        self.answers: dict[str, SurveyAnswers] = {}
+        self._listeners: list[Callable[[Transition], None]] = []
+
+    # -- queries
+    @property
+    def current_phase(self) -> PhaseSpec | None:
+        """The phase being run, paused, surveyed, or about to start; None before/after."""
+        if self.state in (CREATED, CALIBRATION) or self.state in TERMINAL_STATES:
+            return None
+        return self.phase_order[self.phase_index]
+
+    @property
+    def is_terminal(self) -> bool:
+        return self.state in TERMINAL_STATES
+
+    def allowed_events(self) -> tuple[str, ...]:
+        """The events valid in the current state (for buttons in the console)."""
+        table = {
+            CREATED: ("begin_calibration",),
+            CALIBRATION: ("finish_calibration",),
+            READY: ("start_phase",),
+            RUNNING: ("pause", "stop_phase"),
+            PAUSED: ("resume", "stop_phase"),
+            SURVEY: ("submit_survey",),
+        }
+        events = table.get(self.state, ())
+        return events + (("abort",) if not self.is_terminal else ())
+
+    def add_listener(self, listener: Callable[[Transition], None]) -> None:
+        """Call ``listener(transition)`` after every transition."""
+        self._listeners.append(listener)
+
+    # -- events
+    def begin_calibration(self, time_s: float | None = None) -> Transition:
+        return self._go("begin_calibration", CALIBRATION, time_s)
+
+    def finish_calibration(self, time_s: float | None = None) -> Transition:
+        return self._go("finish_calibration", READY, time_s)
+
+    def start_phase(self, time_s: float | None = None) -> Transition:
+        return self._go("start_phase", RUNNING, time_s)
+
+    def pause(self, time_s: float | None = None) -> Transition:
+        return self._go("pause", PAUSED, time_s)
+
+    def resume(self, time_s: float | None = None) -> Transition:
+        return self._go("resume", RUNNING, time_s)
+
+    def stop_phase(self, time_s: float | None = None, reason: str = "stopped") -> Transition:
+        """End the current phase (``reason`` "elapsed" when its time is up) and open its survey."""
+        return self._go("stop_phase", SURVEY, time_s, detail=reason)
+
+    def submit_survey(self, answers: SurveyAnswers, time_s: float | None = None) -> Transition:
+        """Keep the answers of the current phase; go to the next phase or complete."""
+        if not isinstance(answers, SurveyAnswers):
+            raise ProtocolError("submit_survey needs SurveyAnswers")
+        self._check("submit_survey")
+        phase = self.phase_order[self.phase_index]
+        last = self.phase_index == len(self.phase_order) - 1
+        self.answers[phase.name] = answers
+        transition = self._go("submit_survey", COMPLETED if last else READY, time_s, phase=phase.name)
+        if not last:
+            self.phase_index += 1
+        return transition
+
+    def abort(self, time_s: float | None = None, reason: str = "aborted by the experimenter") -> Transition:
+        return self._go("abort", ABORTED, time_s, detail=reason)
+
+    # -- internals
+    def _check(self, event: str) -> None:
+        if event not in self.allowed_events():
+            allowed = ", ".join(self.allowed_events()) or "nothing (the protocol has ended)"
+            raise ProtocolError(f"cannot {event.replace('_', ' ')} while the protocol is {self.state}; allowed: {allowed}")
+
+    def _go(self, event: str, to_state: str, time_s: float | None, detail: str = "", phase: str | None = None) -> Transition:
+        self._check(event)
+        if phase is None:
+            current = self.current_phase  # the phase of the state being left
+            phase = current.name if current is not None else None
+        transition = Transition(
+            seq=len(self.transitions),
+            event=event,
+            from_state=self.state,
+            to_state=to_state,
+            phase=phase,
+            time_s=float(self._clock() if time_s is None else time_s),
+            wall_time=time.time(),
+            detail=detail,
+        )
+        self.state = to_state
+        self.transitions.append(transition)
+        for listener in list(self._listeners):
+            listener(transition)
+        return transition

@@ -1,0 +1,203 @@
+"""One Rerun recording (.rrd) per session, written through an explicit ``rr.RecordingStream``.
+
+What is kept of the camera follows the consent tier (``sessions.protocol.CONSENT_TIERS``):
+full-video keeps JPEG frames (at most ``video_fps``) and the overlay points, landmarks keeps
+only the overlay points, no-video keeps neither (labels and probabilities are always kept).
+Entity paths are in :mod:`sessions.entities`. The stream is flushed to disk at least every
+``flush_interval_s`` so a killed process loses at most that much (see sessions.recovery).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from sessions import entities as E
+from sessions.exceptions import SessionError
+from sessions.protocol import CONSENT_TIERS, SurveyAnswers, Transition
+from sessions.records import BEHAVIOURS, FrameRecord, StepRecord
+
+APP_ID = "shadowpsr"
+
+
+class RecordingError(SessionError):
+    """A recording cannot be written or read as asked."""
+
+
+def review_blueprint() -> rrb.Blueprint:
+    """The layout for reviewing a session: camera and logs left, time series right."""
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial2DView(origin=E.CAMERA, name="camera"),
+                rrb.TextLogView(origin=E.LOOP_STEP_LOG, name="steps"),
+                rrb.TextLogView(origin="survey", contents=["/survey/**", f"/{E.PROTOCOL}"], name="protocol and survey"),
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin=E.PERCEPTION, name="gesture probabilities"),
+                rrb.TimeSeriesView(origin=E.LOOP, name="a/o stream"),
+                rrb.TimeSeriesView(origin=E.CONTROLLER, name="controller"),
+                rrb.TimeSeriesView(origin=E.PSR, name="predictions"),
+                rrb.TimeSeriesView(origin=E.ROBOT, name="robot joints [rad]"),
+            ),
+            column_shares=[2, 3],
+        ),
+        collapse_panels=True,
+    )
+
+
+def _point(value: Any) -> list[float] | None:
+    if value is None:
+        return None
+    array = np.asarray(value, dtype=float).reshape(-1)
+    return [float(array[0]), float(array[1])] if array.size >= 2 and np.all(np.isfinite(array[:2])) else None
+
+
+class SessionRecording:
+    """Writes a session's frames, steps, transitions and surveys to ``path`` (.rrd)."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        session_id: str,
+        consent: str,
+        video_fps: float = 15.0,
+        jpeg_quality: int = 75,
+        flush_interval_s: float = 0.25,
+    ) -> None:
+        if consent not in CONSENT_TIERS:
+            raise RecordingError(f"consent tier {consent!r} unknown; use one of {', '.join(CONSENT_TIERS)}")
+        if not 0 < video_fps <= 240:
+            raise RecordingError(f"video_fps must be in (0, 240], got {video_fps}")
+        if not 1 <= jpeg_quality <= 100:
+            raise RecordingError(f"jpeg_quality must be 1-100, got {jpeg_quality}")
+        self.path = Path(path)
+        self.consent = consent
+        self.video_fps = float(video_fps)
+        self.jpeg_quality = int(jpeg_quality)
+        self.flush_interval_s = float(flush_interval_s)
+        self.counts: Counter[str] = Counter()  # temporal rows logged per entity path
+        self.static_counts: Counter[str] = Counter()  # static rows (the model) per entity path
+        self.global_step = 0  # session-wide step counter (the `step` timeline)
+        self._last_video_time = -np.inf
+        self._last_flush = time.monotonic()
+        self._last_stage: str | None = None
+        batcher = rr.ChunkBatcherConfig(flush_tick=min(self.flush_interval_s, 0.2))
+        self.stream = rr.RecordingStream(APP_ID, recording_id=session_id, batcher_config=batcher)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.stream.save(self.path, default_blueprint=review_blueprint())
+        except Exception as error:  # the SDK raises its own types for sink failures
+            raise RecordingError(f"{self.path}: cannot write the recording ({error})") from None
+        self.stream.log(E.GESTURE_PROBABILITIES, rr.SeriesLines(names=list(BEHAVIOURS)), static=True)
+        self.stream.log(E.LOOP_BEHAVIOURS, rr.SeriesLines(names=["robot X_t", "person Y_t"]), static=True)
+        self.stream.log(E.PREDICTED_OBSERVATION, rr.SeriesLines(names=["Pr(O=0)", "Pr(O=1)"]), static=True)
+        self.stream.log(E.SURVEY_RATINGS, rr.SeriesLines(names=["q1", "q2"]), static=True)
+
+    # -- what is logged
+    def log_model(self, joint_names: list[str], urdf_xml: str | None = None, name: str = "") -> None:
+        """The robot model, once, as static data: its joint names and (if given) its URDF."""
+        text = f"# robot {name}\n\njoints (order of the q series): {', '.join(joint_names)}\n"
+        if urdf_xml:
+            text += "\n```xml\n" + urdf_xml + "\n```\n"
+        self.stream.log(E.ROBOT_MODEL, rr.TextDocument(text, media_type="text/markdown"), static=True)
+        self.stream.log(E.ROBOT_Q_COMMANDED, rr.SeriesLines(names=list(joint_names)), static=True)
+        self.stream.log(E.ROBOT_Q_MEASURED, rr.SeriesLines(names=list(joint_names)), static=True)
+        self.static_counts[E.ROBOT_MODEL] += 1
+
+    def _time(self, time_s: float, frame_index: int | None = None) -> None:
+        self.stream.set_time(E.TIMELINE_STEP, sequence=self.global_step)
+        self.stream.set_time(E.TIMELINE_TIME, duration=float(time_s))
+        if frame_index is not None:
+            self.stream.set_time(E.TIMELINE_FRAME, sequence=int(frame_index))
+
+    def _log(self, path: str, value: Any) -> None:
+        self.stream.log(path, value)
+        self.counts[path] += 1
+
+    def log_frame(self, frame: FrameRecord) -> None:
+        """One camera frame: perception output, robot joints, and what consent allows of the image."""
+        self._time(frame.time_s, frame.frame_index)
+        result = frame.perception
+        if self.consent == "full-video" and frame.image is not None:
+            if frame.time_s - self._last_video_time >= 1.0 / self.video_fps - 1e-6:
+                self._last_video_time = frame.time_s
+                ok, jpeg = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+                if ok:
+                    self._log(E.CAMERA_IMAGE, rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
+        if result is not None and self.consent in ("full-video", "landmarks"):
+            names = ("wrist", "hand_centre", "fingertip1", "fingertip2")
+            points = [(n, _point(getattr(result, n, None))) for n in names]
+            found = [(n, p) for n, p in points if p is not None]
+            if found:
+                self._log(E.OVERLAY_POINTS, rr.Points2D([p for _, p in found], labels=[n for n, _ in found], radii=4.0))
+        probabilities = getattr(result, "probabilities", None)
+        if probabilities is not None:
+            self._log(E.GESTURE_PROBABILITIES, rr.Scalars(np.asarray(probabilities, dtype=float).reshape(-1)))
+        label = getattr(result, "label", None)
+        self._log(E.GESTURE_LABEL, rr.TextLog(str(label), level="INFO"))
+        self._log(E.ROBOT_Q_COMMANDED, rr.Scalars(np.asarray(frame.robot_q_commanded, dtype=float).reshape(-1)))
+        self._log(E.ROBOT_Q_MEASURED, rr.Scalars(np.asarray(frame.robot_q_measured, dtype=float).reshape(-1)))
+        self.maybe_flush()
+
+    def log_step(self, step: StepRecord) -> None:
+        """One coded step: a/o pair, behaviours, controller stage and alpha, every prediction."""
+        self._time(step.time_s)
+        index = {b: i for i, b in enumerate(BEHAVIOURS)}
+        self._log(E.LOOP_ACTION, rr.Scalars(float(step.action)))
+        self._log(E.LOOP_OBSERVATION, rr.Scalars(float(step.observation)))
+        self._log(E.LOOP_BEHAVIOURS, rr.Scalars([float(index.get(step.robot_behaviour, -1)),
+                                                 float(index.get(step.person_behaviour, -1))]))
+        self._log(E.LOOP_STEP_LOG, rr.TextLog(
+            f"{step.phase} step {step.step}: X={step.robot_behaviour} Y={step.person_behaviour} "
+            f"A={step.action} O={step.observation} {step.origin}", level="INFO"))
+        self._log(E.CONTROLLER_STAGE, rr.TextLog(step.stage, level="WARN" if step.stage != self._last_stage else "DEBUG"))
+        self._last_stage = step.stage
+        self._log(E.CONTROLLER_EXPLORATION, rr.Scalars(float(step.exploration_probability)))
+        self._log(E.PREDICTED_OBSERVATION, rr.Scalars([float(p) for p in step.predicted_observation]))
+        self._log(E.PREDICTION_ERROR, rr.Scalars(float(step.prediction_error)))
+        for test, value in step.core_test_predictions.items():
+            self._log(E.core_test_path(test), rr.Scalars(float(value)))
+        self.global_step += 1
+        self.maybe_flush()
+
+    def log_transition(self, transition: Transition, time_s: float | None = None) -> None:
+        self._time(transition.time_s if time_s is None else time_s)
+        text = f"{transition.event}: {transition.from_state} -> {transition.to_state}"
+        if transition.phase:
+            text += f" [{transition.phase}]"
+        if transition.detail:
+            text += f" ({transition.detail})"
+        self._log(E.PROTOCOL, rr.TextLog(text, level="INFO"))
+        self.maybe_flush()
+
+    def log_survey(self, phase: str, answers: SurveyAnswers, time_s: float) -> None:
+        self._time(time_s)
+        marker = " (simulated participant)" if answers.simulated else ""
+        self._log(E.SURVEY, rr.TextLog(f"{phase}{marker}: q1={answers.q1} q2={answers.q2} q3={answers.q3!r}", level="INFO"))
+        self._log(E.SURVEY_RATINGS, rr.Scalars([float(answers.q1), float(answers.q2)]))
+        self.flush()
+
+    # -- durability
+    def maybe_flush(self) -> bool:
+        """Flush when the last flush is older than ``flush_interval_s``; True if it did."""
+        if time.monotonic() - self._last_flush >= self.flush_interval_s:
+            self.flush()
+            return True
+        return False
+
+    def flush(self) -> None:
+        self.stream.flush(timeout_sec=5.0)
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        """Flush and finish the file (writes its footer)."""
+        self.flush()
+        self.stream.disconnect()

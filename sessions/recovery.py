@@ -1,0 +1,180 @@
+"""Nothing lost: find sessions whose process died mid-run, repair their recording, mark them.
+
+A running session has status ``running`` in the database with its PID, host and a heartbeat.
+At the next start, a ``running`` session on this host whose PID is gone (or whose heartbeat
+is older than ``STALE_HEARTBEAT_S``) was killed: its .rrd has no footer, so it is rewritten
+with the SDK's ``rerun rrd optimize`` (which reads everything up to the last flush), checked
+with ``rerun rrd verify``, and the session is marked ``interrupted``. The database already
+holds everything committed up to the kill (commits at least every 0.5 s, WAL mode).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+import warnings
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+from sessions.exceptions import SessionError
+from sessions.storage import SessionRow, Store
+
+STALE_HEARTBEAT_S = 120.0
+
+
+class RecoveryError(SessionError):
+    """A recording cannot be read, verified or repaired."""
+
+
+def rerun_command() -> list[str]:
+    """The rerun CLI shipped in the rerun-sdk wheel (on PATH, else ``python -m rerun``)."""
+    found = shutil.which("rerun")
+    return [found] if found else [sys.executable, "-m", "rerun"]
+
+
+def _run_rerun(args: list[str], timeout_s: float = 120.0) -> subprocess.CompletedProcess[bytes]:
+    env = dict(os.environ, RERUN_ANALYTICS="false")  # no first-run banner or telemetry from the CLI
+    return subprocess.run(rerun_command() + args, capture_output=True, timeout=timeout_s, env=env, check=False)
+
+
+def verify_recording(path: str | Path) -> tuple[bool, str]:
+    """``rerun rrd verify``: (passed, the CLI's last line of output)."""
+    path = Path(path)
+    if not path.is_file():
+        raise RecoveryError(f"{path}: recording not found")
+    result = _run_rerun(["rrd", "verify", str(path)])
+    lines = (result.stdout + result.stderr).decode(errors="replace").strip().splitlines()
+    message = lines[-1] if lines else ""
+    return result.returncode == 0, message
+
+
+def entity_row_counts(path: str | Path, static: bool = False) -> Counter[str]:
+    """Rows per entity path (without the leading '/') read back with ``rerun.chunk.RrdReader``:
+    the temporal rows, or with ``static=True`` the static ones (model, series names)."""
+    from rerun.chunk import RrdReader
+
+    path = Path(path)
+    if not path.is_file():
+        raise RecoveryError(f"{path}: recording not found")
+    counts: Counter[str] = Counter()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "no footer" on a killed, not yet repaired file
+            chunks = RrdReader(str(path)).stream().to_chunks()
+        for chunk in chunks:
+            if bool(chunk.is_static) == static:
+                counts[str(chunk.entity_path).lstrip("/")] += int(chunk.num_rows)
+    except Exception as error:  # the reader raises its own types on corrupt input
+        raise RecoveryError(f"{path}: not a readable Rerun recording ({str(error).splitlines()[0][:200]})") from None
+    return counts
+
+
+def max_time_s(path: str | Path, timeline: str = "time") -> float | None:
+    """The largest value of a duration timeline in the recording [s] (what survived a kill)."""
+    from rerun.chunk import RrdReader
+
+    latest: float | None = None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        chunks = RrdReader(str(path)).stream().to_chunks()
+    for chunk in chunks:
+        batch = chunk.to_record_batch()
+        if timeline not in batch.schema.names:
+            continue
+        column = batch.column(timeline).cast("int64")  # duration [ns]
+        values = [v for v in column.to_pylist() if v is not None]
+        if values:
+            latest = max(latest or 0.0, max(values) / 1e9)
+    return latest
+
+
+def repair_recording(path: str | Path) -> Path:
+    """Rewrite a footerless recording with ``rerun rrd optimize`` (temp file, then replace).
+
+    The original is kept next to it as ``<name>.killed.rrd`` until the repaired file verifies.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RecoveryError(f"{path}: recording not found")
+    repaired = path.with_name(path.stem + ".repairing.rrd")
+    result = _run_rerun(["rrd", "optimize", str(path), "-o", str(repaired)])
+    if result.returncode != 0 or not repaired.is_file():
+        repaired.unlink(missing_ok=True)
+        tail = result.stderr.decode(errors="replace").strip().splitlines()
+        raise RecoveryError(f"{path}: rerun rrd optimize failed ({tail[-1] if tail else result.returncode})")
+    ok, message = verify_recording(repaired)
+    if not ok:
+        repaired.unlink(missing_ok=True)
+        raise RecoveryError(f"{path}: the repaired recording does not verify ({message})")
+    backup = path.with_name(path.stem + ".killed.rrd")
+    os.replace(path, backup)
+    os.replace(repaired, path)
+    backup.unlink()
+    return path
+
+
+def _pid_alive(pid: int | None) -> bool:
+    if not pid:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    # a zombie (killed, not yet reaped) is dead for our purposes
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().split(") ")[-1][:1] != "Z"
+    except OSError:
+        return True
+
+
+def is_dead(row: SessionRow, now: float | None = None) -> bool:
+    """A 'running' session whose process is gone (this host) or whose heartbeat is stale."""
+    now = time.time() if now is None else now
+    if row.status != "running":
+        return False
+    if row.pid == os.getpid() and row.hostname == os.uname().nodename:
+        return False
+    if row.hostname == os.uname().nodename and not _pid_alive(row.pid):
+        return True
+    heartbeat = row.heartbeat_wall or row.started_wall
+    return now - heartbeat > STALE_HEARTBEAT_S
+
+
+@dataclass(frozen=True)
+class Recovered:
+    """One interrupted session found and repaired at start-up."""
+
+    session_id: str
+    steps_kept: int
+    last_step_time_s: float | None  # [s] session clock of the last stored step
+    recording_repaired: bool
+    recording_verified: bool
+    message: str
+
+
+def recover_interrupted(store: Store) -> list[Recovered]:
+    """Find, repair and mark every killed session in ``store``; returns what was done."""
+    recovered: list[Recovered] = []
+    for row in store.sessions(status="running"):
+        if not is_dead(row):
+            continue
+        repaired = verified = False
+        message = "no recording"
+        if row.recording_path and Path(row.recording_path).is_file():
+            try:
+                repair_recording(row.recording_path)
+                repaired = verified = True
+                message = "recording repaired and verified"
+            except RecoveryError as error:
+                message = str(error)
+        store.set_status(row.session_id, "interrupted")
+        recovered.append(Recovered(row.session_id, store.step_count(row.session_id),
+                                   store.last_step_time(row.session_id), repaired, verified, message))
+    return recovered

@@ -1,0 +1,390 @@
+"""SQLite storage of the study (standard library, WAL mode): participants, sessions, phases,
+protocol transitions, survey answers and every step of the loop (paper III-B coding, IV-A).
+
+The schema is versioned with ``PRAGMA user_version`` and brought up to date by the
+ordered ``MIGRATIONS``; a database written by a newer shadowpsr is refused untouched
+(it is inspected read-only before anything is written). Step rows are buffered and
+committed at least every ``commit_interval_s`` (0.5 s) so a killed process loses little.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sqlite3
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sessions.exceptions import SessionError
+from sessions.protocol import Participant, SurveyAnswers, Transition
+from sessions.records import StepRecord
+
+DB_NAME = "shadowpsr.sqlite"
+
+
+class StorageError(SessionError):
+    """The data directory or the database cannot be used as asked."""
+
+
+class UnknownSessionError(StorageError):
+    """No session with the given ID."""
+
+
+MIGRATIONS: tuple[str, ...] = (
+    # 1: the study's tables
+    """
+    CREATE TABLE participants (
+        participant_id TEXT PRIMARY KEY,
+        ordinal INTEGER NOT NULL,
+        consent TEXT NOT NULL,
+        simulated INTEGER NOT NULL,
+        created_wall REAL NOT NULL
+    );
+    CREATE TABLE sessions (
+        session_id TEXT PRIMARY KEY,
+        participant_id TEXT NOT NULL REFERENCES participants(participant_id),
+        status TEXT NOT NULL,
+        started_wall REAL NOT NULL,
+        ended_wall REAL,
+        pid INTEGER,
+        hostname TEXT,
+        config_json TEXT NOT NULL,
+        recording_path TEXT
+    );
+    CREATE TABLE phases (
+        session_id TEXT NOT NULL REFERENCES sessions(session_id),
+        name TEXT NOT NULL,
+        ordinal INTEGER NOT NULL,
+        intent TEXT NOT NULL,
+        planned_seconds REAL NOT NULL,
+        started_s REAL,
+        ended_s REAL,
+        end_reason TEXT,
+        PRIMARY KEY (session_id, name)
+    );
+    CREATE TABLE transitions (
+        session_id TEXT NOT NULL REFERENCES sessions(session_id),
+        seq INTEGER NOT NULL,
+        event TEXT NOT NULL,
+        from_state TEXT NOT NULL,
+        to_state TEXT NOT NULL,
+        phase TEXT,
+        time_s REAL NOT NULL,
+        wall_time REAL NOT NULL,
+        detail TEXT NOT NULL DEFAULT '',
+        PRIMARY KEY (session_id, seq)
+    );
+    CREATE TABLE survey_answers (
+        session_id TEXT NOT NULL REFERENCES sessions(session_id),
+        phase TEXT NOT NULL,
+        q1 INTEGER NOT NULL CHECK (q1 BETWEEN 1 AND 6),
+        q2 INTEGER NOT NULL CHECK (q2 BETWEEN 1 AND 6),
+        q3 TEXT NOT NULL,
+        simulated INTEGER NOT NULL,
+        PRIMARY KEY (session_id, phase)
+    );
+    CREATE TABLE steps (
+        session_id TEXT NOT NULL REFERENCES sessions(session_id),
+        phase TEXT NOT NULL,
+        step INTEGER NOT NULL,
+        time_s REAL NOT NULL,
+        robot_behaviour TEXT NOT NULL,
+        person_behaviour TEXT NOT NULL,
+        measured_robot_behaviour TEXT,
+        action INTEGER NOT NULL,
+        observation INTEGER NOT NULL,
+        origin TEXT NOT NULL,
+        stage TEXT NOT NULL,
+        exploration_probability REAL NOT NULL,
+        predicted_observation_json TEXT NOT NULL,
+        naive_observation INTEGER,
+        core_test_predictions_json TEXT NOT NULL,
+        simulated INTEGER NOT NULL,
+        PRIMARY KEY (session_id, phase, step)
+    );
+    """,
+    # 2: keep the frame labels a step was taken from; a liveness heartbeat for recovery
+    """
+    ALTER TABLE steps ADD COLUMN frame_labels_json TEXT NOT NULL DEFAULT '[]';
+    ALTER TABLE sessions ADD COLUMN heartbeat_wall REAL;
+    CREATE INDEX steps_by_session ON steps(session_id, phase, step);
+    """,
+)
+SCHEMA_VERSION = len(MIGRATIONS)
+
+SESSION_STATUSES = ("running", "completed", "aborted", "interrupted")
+
+
+@dataclass(frozen=True)
+class SessionRow:
+    """One row of ``sessions`` joined with its participant."""
+
+    session_id: str
+    participant_id: str
+    status: str
+    started_wall: float
+    ended_wall: float | None
+    pid: int | None
+    hostname: str | None
+    config: dict[str, Any]
+    recording_path: str | None
+    heartbeat_wall: float | None
+    consent: str
+    ordinal: int
+    simulated: bool
+
+
+def _schema_version(db_path: Path) -> int:
+    """user_version of an existing database, read without writing anything."""
+    try:
+        with sqlite3.connect(f"file:{db_path}?mode=ro", uri=True) as probe:
+            return int(probe.execute("PRAGMA user_version").fetchone()[0])
+    except sqlite3.DatabaseError as error:
+        raise StorageError(f"{db_path}: not a shadowpsr database ({error})") from None
+
+
+class Store:
+    """The study database in ``data_dir`` (created, and migrated, on first use)."""
+
+    def __init__(self, data_dir: str | Path, commit_interval_s: float = 0.5) -> None:
+        self.data_dir = Path(data_dir).expanduser()
+        self.db_path = self.data_dir / DB_NAME
+        self.commit_interval_s = float(commit_interval_s)
+        if self.db_path.exists():
+            version = _schema_version(self.db_path)
+            if version > SCHEMA_VERSION:
+                raise StorageError(
+                    f"{self.db_path}: schema version {version} is newer than this shadowpsr's "
+                    f"({SCHEMA_VERSION}); upgrade shadowpsr (the database was not changed)"
+                )
+        ensure_writable_dir(self.data_dir)
+        try:
+            self._db = sqlite3.connect(self.db_path, check_same_thread=False, isolation_level=None)
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=NORMAL")
+            self._db.execute("PRAGMA foreign_keys=ON")
+            self._migrate()
+        except sqlite3.OperationalError as error:
+            raise StorageError(f"{self.db_path}: cannot open the database ({error})") from None
+        self._in_transaction = False
+        self._last_commit = time.monotonic()
+
+    # -- schema
+    def _migrate(self) -> None:
+        version = int(self._db.execute("PRAGMA user_version").fetchone()[0])
+        for target in range(version + 1, SCHEMA_VERSION + 1):
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                for statement in MIGRATIONS[target - 1].split(";"):
+                    if statement.strip():
+                        self._db.execute(statement)
+                self._db.execute(f"PRAGMA user_version = {target}")
+                self._db.execute("COMMIT")
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
+
+    @property
+    def schema_version(self) -> int:
+        return int(self._db.execute("PRAGMA user_version").fetchone()[0])
+
+    # -- transactions: writes are batched and committed at least every commit_interval_s
+    def _write(self, sql: str, params: tuple | list = ()) -> None:
+        if not self._in_transaction:
+            self._db.execute("BEGIN")
+            self._in_transaction = True
+        self._db.execute(sql, params)
+
+    def maybe_commit(self) -> bool:
+        """Commit when the last commit is older than ``commit_interval_s``; True if it did."""
+        if self._in_transaction and time.monotonic() - self._last_commit >= self.commit_interval_s:
+            self.commit()
+            return True
+        return False
+
+    def commit(self) -> None:
+        if self._in_transaction:
+            self._db.execute("COMMIT")
+            self._in_transaction = False
+        self._last_commit = time.monotonic()
+
+    def close(self) -> None:
+        self.commit()
+        self._db.close()
+
+    @contextmanager
+    def _committed(self) -> Iterator[None]:
+        yield
+        self.commit()
+
+    # -- participants and sessions
+    def next_ordinal(self) -> int:
+        """1 + the number of participants stored (the counterbalancing ordinal of a new one)."""
+        return int(self._db.execute("SELECT COUNT(*) FROM participants").fetchone()[0]) + 1
+
+    def participant_ordinal(self, participant_id: str) -> int | None:
+        row = self._db.execute("SELECT ordinal FROM participants WHERE participant_id=?", (participant_id,)).fetchone()
+        return None if row is None else int(row[0])
+
+    def add_participant(self, participant: Participant) -> None:
+        """Insert or update a participant (consent may change between sessions)."""
+        with self._committed():
+            self._write(
+                "INSERT INTO participants VALUES (?,?,?,?,?) ON CONFLICT(participant_id) DO UPDATE SET "
+                "consent=excluded.consent, simulated=excluded.simulated",
+                (participant.participant_id, participant.ordinal, participant.consent, int(participant.simulated), time.time()),
+            )
+
+    def create_session(self, session_id: str, participant: Participant, config: dict[str, Any], recording_path: str | None) -> None:
+        self.add_participant(participant)
+        with self._committed():
+            self._write(
+                "INSERT INTO sessions (session_id, participant_id, status, started_wall, pid, hostname, config_json,"
+                " recording_path, heartbeat_wall) VALUES (?,?,?,?,?,?,?,?,?)",
+                (session_id, participant.participant_id, "running", time.time(), os.getpid(), os.uname().nodename,
+                 json.dumps(config, sort_keys=True), recording_path, time.time()),
+            )
+
+    def heartbeat(self, session_id: str) -> None:
+        self._write("UPDATE sessions SET heartbeat_wall=? WHERE session_id=?", (time.time(), session_id))
+
+    def set_status(self, session_id: str, status: str) -> None:
+        if status not in SESSION_STATUSES:
+            raise StorageError(f"session status {status!r} unknown")
+        with self._committed():
+            ended = None if status == "running" else time.time()
+            self._write("UPDATE sessions SET status=?, ended_wall=? WHERE session_id=?", (status, ended, session_id))
+
+    def session(self, session_id: str) -> SessionRow:
+        """The session's row; :class:`UnknownSessionError` names the ID when there is none."""
+        rows = self._sessions("WHERE s.session_id=?", (session_id,))
+        if not rows:
+            raise UnknownSessionError(f"unknown session ID {session_id!r} in {self.db_path} (see `shadowpsr sessions list`)")
+        return rows[0]
+
+    def sessions(self, status: str | None = None) -> list[SessionRow]:
+        if status is None:
+            return self._sessions("", ())
+        return self._sessions("WHERE s.status=?", (status,))
+
+    def _sessions(self, where: str, params: tuple) -> list[SessionRow]:
+        rows = self._db.execute(
+            "SELECT s.session_id, s.participant_id, s.status, s.started_wall, s.ended_wall, s.pid, s.hostname,"
+            " s.config_json, s.recording_path, s.heartbeat_wall, p.consent, p.ordinal, p.simulated"
+            f" FROM sessions s JOIN participants p USING (participant_id) {where} ORDER BY s.started_wall",
+            params,
+        ).fetchall()
+        return [
+            SessionRow(r[0], r[1], r[2], r[3], r[4], r[5], r[6], json.loads(r[7]), r[8], r[9], r[10], r[11], bool(r[12]))
+            for r in rows
+        ]
+
+    # -- phases, transitions, surveys
+    def add_phase(self, session_id: str, name: str, ordinal: int, intent: str, planned_seconds: float) -> None:
+        with self._committed():
+            self._write(
+                "INSERT OR IGNORE INTO phases (session_id, name, ordinal, intent, planned_seconds) VALUES (?,?,?,?,?)",
+                (session_id, name, ordinal, intent, planned_seconds),
+            )
+
+    def mark_phase(self, session_id: str, name: str, started_s: float | None = None, ended_s: float | None = None,
+                   end_reason: str | None = None) -> None:
+        if started_s is not None:
+            self._write("UPDATE phases SET started_s=? WHERE session_id=? AND name=?", (started_s, session_id, name))
+        if ended_s is not None:
+            self._write("UPDATE phases SET ended_s=?, end_reason=? WHERE session_id=? AND name=?",
+                        (ended_s, end_reason, session_id, name))
+        self.commit()
+
+    def phases(self, session_id: str) -> list[dict[str, Any]]:
+        return self._dicts("SELECT * FROM phases WHERE session_id=? ORDER BY ordinal", (session_id,))
+
+    def add_transition(self, session_id: str, transition: Transition) -> None:
+        self._write(
+            "INSERT INTO transitions VALUES (?,?,?,?,?,?,?,?,?)",
+            (session_id, transition.seq, transition.event, transition.from_state, transition.to_state,
+             transition.phase, transition.time_s, transition.wall_time, transition.detail),
+        )
+        self.commit()
+
+    def transitions(self, session_id: str) -> list[dict[str, Any]]:
+        return self._dicts("SELECT * FROM transitions WHERE session_id=? ORDER BY seq", (session_id,))
+
+    def add_survey(self, session_id: str, phase: str, answers: SurveyAnswers) -> None:
+        with self._committed():
+            self._write("INSERT OR REPLACE INTO survey_answers VALUES (?,?,?,?,?,?)",
+                        (session_id, phase, answers.q1, answers.q2, answers.q3, int(answers.simulated)))
+
+    def surveys(self, session_id: str | None = None) -> list[dict[str, Any]]:
+        """Survey answers with the participant's ID and whether they were simulated."""
+        sql = ("SELECT a.*, s.participant_id FROM survey_answers a JOIN sessions s USING (session_id)"
+               + (" WHERE a.session_id=?" if session_id else "") + " ORDER BY s.started_wall, a.phase")
+        return self._dicts(sql, (session_id,) if session_id else ())
+
+    # -- steps
+    def add_step(self, session_id: str, record: StepRecord) -> None:
+        """Buffer one step; committed with the next commit (at most ``commit_interval_s`` later)."""
+        self._write(
+            "INSERT OR REPLACE INTO steps (session_id, phase, step, time_s, robot_behaviour, person_behaviour,"
+            " measured_robot_behaviour, action, observation, origin, stage, exploration_probability,"
+            " predicted_observation_json, naive_observation, core_test_predictions_json, simulated, frame_labels_json)"
+            " VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+            (session_id, record.phase, record.step, record.time_s, record.robot_behaviour, record.person_behaviour,
+             record.measured_robot_behaviour, record.action, record.observation, record.origin, record.stage,
+             record.exploration_probability, json.dumps([float(p) for p in record.predicted_observation]),
+             record.naive_observation, json.dumps({k: float(v) for k, v in record.core_test_predictions.items()}),
+             int(record.simulated_participant), json.dumps(list(record.frame_labels))),
+        )
+        self.maybe_commit()
+
+    def steps(self, session_id: str, phase: str | None = None) -> list[StepRecord]:
+        """The stored steps as :class:`StepRecord` (in phase then step order)."""
+        sql = ("SELECT s.step, s.time_s, s.phase, s.robot_behaviour, s.person_behaviour, s.measured_robot_behaviour,"
+               " s.action, s.observation, s.origin, s.stage, s.exploration_probability, s.predicted_observation_json,"
+               " s.naive_observation, s.core_test_predictions_json, s.frame_labels_json, s.simulated"
+               " FROM steps s LEFT JOIN phases p ON p.session_id=s.session_id AND p.name=s.phase"
+               " WHERE s.session_id=?" + (" AND s.phase=?" if phase else "") + " ORDER BY p.ordinal, s.step")
+        rows = self._db.execute(sql, (session_id, phase) if phase else (session_id,)).fetchall()
+        return [
+            StepRecord(step=r[0], time_s=r[1], phase=r[2], robot_behaviour=r[3], person_behaviour=r[4],
+                       measured_robot_behaviour=r[5], action=r[6], observation=r[7], origin=r[8], stage=r[9],
+                       exploration_probability=r[10], predicted_observation=tuple(json.loads(r[11])),
+                       naive_observation=r[12], core_test_predictions=json.loads(r[13]),
+                       frame_labels=tuple(json.loads(r[14])), simulated_participant=bool(r[15]))
+            for r in rows
+        ]
+
+    def step_count(self, session_id: str) -> int:
+        return int(self._db.execute("SELECT COUNT(*) FROM steps WHERE session_id=?", (session_id,)).fetchone()[0])
+
+    def last_step_time(self, session_id: str) -> float | None:
+        row = self._db.execute("SELECT MAX(time_s) FROM steps WHERE session_id=?", (session_id,)).fetchone()
+        return None if row[0] is None else float(row[0])
+
+    def _dicts(self, sql: str, params: tuple) -> list[dict[str, Any]]:
+        cursor = self._db.execute(sql, params)
+        names = [d[0] for d in cursor.description]
+        return [dict(zip(names, row, strict=True)) for row in cursor.fetchall()]
+
+
+def ensure_writable_dir(path: Path) -> Path:
+    """Create ``path`` if needed and check that files can be written in it (one clear error if not)."""
+    if path.exists() and not path.is_dir():
+        raise StorageError(f"data directory {path} is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise StorageError(f"data directory {path} cannot be created ({error.strerror})") from None
+    if not path.is_dir():
+        raise StorageError(f"data directory {path} is not a directory")
+    probe = path / f".write-probe-{os.getpid()}"
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError:
+        raise StorageError(f"data directory {path} is not writable") from None
+    return path

@@ -1,0 +1,101 @@
+"""A real .rrd written through SessionRecording and read back with rerun.chunk.RrdReader."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sessions import entities as E
+from sessions.protocol import Participant, Protocol, SurveyAnswers
+from sessions.records import FrameRecord, StepRecord
+from sessions.recording import RecordingError, SessionRecording
+from sessions.recovery import RecoveryError, entity_row_counts, max_time_s, verify_recording
+
+FRAMES_PER_STEP = 4  # 30 fps camera, 7.5 Hz steps
+
+
+@dataclass(frozen=True)
+class _Hand:
+    """The fields of perception.PerceptionResult that the recording reads."""
+
+    wrist: tuple[float, float] | None
+    hand_centre: tuple[float, float] | None
+    fingertip1: tuple[float, float] | None
+    fingertip2: tuple[float, float] | None
+    probabilities: np.ndarray
+    label: str
+
+
+def _records(n_frames: int, hand_every: int = 3) -> list[tuple[FrameRecord, StepRecord | None]]:
+    rng = np.random.default_rng(0)
+    image = np.zeros((120, 160, 3), np.uint8)
+    image[40:80, 60:100] = (40, 80, 200)
+    out = []
+    for i in range(n_frames):
+        found = i % hand_every != 0
+        hand = _Hand((10.0 + i, 20.0), (30.0, 40.0), (50.0, 60.0) if found else None, None,
+                     np.array([0.2, 0.3, 0.5]), "None") if found else _Hand(None, None, None, None, np.ones(3) / 3, "None")
+        frame = FrameRecord(i, i / 30.0, i // FRAMES_PER_STEP, image, hand, "None", rng.normal(size=4), rng.normal(size=4))
+        step = None
+        if i % FRAMES_PER_STEP == FRAMES_PER_STEP - 1:
+            k = i // FRAMES_PER_STEP
+            tests = {"[0 0]": 0.5, "[1 1]": 0.4} if k < 5 else {"[0 0]": 0.6}  # fewer core tests after discovery
+            step = StepRecord(k, i / 30.0, "imitate", "Nod", "Talk", "Nod", 1, 1, "exploration",
+                              "exploration" if k < 5 else "exploitation", 0.9 ** k, (0.3, 0.7), 1, tests)
+        out.append((frame, step))
+    return out
+
+
+@pytest.mark.parametrize("consent", ["full-video", "landmarks", "no-video"])
+def test_every_stream_is_read_back_with_its_count(tmp_path: Path, consent: str) -> None:
+    path = tmp_path / "session.rrd"
+    recording = SessionRecording(path, "S-test", consent, video_fps=15.0)
+    recording.log_model(["j1", "j2", "j3", "j4"], "<robot name='wam4'/>", "wam4")
+    protocol = Protocol(Participant("P1", consent))
+    protocol.add_listener(recording.log_transition)
+    protocol.begin_calibration(0.0)
+    protocol.finish_calibration(0.0)
+    protocol.start_phase(0.0)
+    n_frames = 60
+    for frame, step in _records(n_frames):
+        recording.log_frame(frame)
+        if step is not None:
+            recording.log_step(step)
+    protocol.stop_phase(2.0)
+    recording.log_survey("imitate", SurveyAnswers(5, 4, "led"), 2.0)
+    recording.close()
+
+    counts = entity_row_counts(path)
+    n_steps = n_frames // FRAMES_PER_STEP
+    n_hands = sum(1 for i in range(n_frames) if i % 3 != 0)
+    for entity in E.FRAME_ENTITIES:
+        assert counts[entity] == n_frames, entity
+    for entity in E.STEP_ENTITIES:
+        assert counts[entity] == n_steps, entity
+    assert counts[E.core_test_path("[0 0]")] == n_steps
+    assert counts[E.core_test_path("[1 1]")] == 5
+    assert counts[E.CAMERA_IMAGE] == (n_frames // 2 if consent == "full-video" else 0)
+    assert counts[E.OVERLAY_POINTS] == (0 if consent == "no-video" else n_hands)
+    assert counts[E.PROTOCOL] == 4 and counts[E.SURVEY] == 1 and counts[E.SURVEY_RATINGS] == 1
+    assert entity_row_counts(path, static=True)[E.ROBOT_MODEL] == 1
+    assert {k: v for k, v in counts.items() if not k.startswith("__")} == dict(recording.counts)
+    assert max_time_s(path) == pytest.approx(2.0)
+    assert verify_recording(path)[0]
+
+
+def test_a_bad_consent_tier_or_unreadable_file_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(RecordingError, match="consent tier"):
+        SessionRecording(tmp_path / "x.rrd", "S", "all")
+    junk = tmp_path / "junk.rrd"
+    junk.write_bytes(b"\x00not a recording" * 64)
+    with pytest.raises(RecoveryError, match="not a readable Rerun recording"):
+        entity_row_counts(junk)
+    assert verify_recording(junk)[0] is False
+
+
+def test_core_test_paths_are_safe_entity_names() -> None:
+    assert E.core_test_path("[0 0][1 0]") == "psr/core_tests/a0o0_a1o0"
+    assert E.core_test_path("[1 1]") != E.core_test_path("[1 0]")
