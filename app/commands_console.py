@@ -1,9 +1,80 @@
-"""``shadowpsr`` subcommands of the console capability."""
+"""``shadowpsr console``: the experiment console in the browser (viser)."""
 
 from __future__ import annotations
 
 import argparse
+import logging
+import os
+import threading
+from pathlib import Path
+
+from app.errors import CommandError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add this capability's subcommands to the ``shadowpsr`` parser."""
+    parser = subparsers.add_parser(
+        "console",
+        help="run the experiment console in the browser (default http://127.0.0.1:8080)",
+        description="Serve the experiment console. With no camera and no robot it runs on the embedded "
+        "default: a simulated participant seen through the synthetic camera, and the simulated WAM. "
+        "Binding any address other than loopback requires an access token (printed, or --token).",
+    )
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=8080, help="port (default 8080)")
+    parser.add_argument("--token", default=None, help="access token browsers must give (default: generated "
+                        "when --host is not loopback)")
+    parser.add_argument("--data-dir", type=Path, default=None, help="session data (default $SHADOWPSR_DATA "
+                        "or ~/.local/share/shadowpsr)")
+    parser.add_argument("--camera", default="synthetic", help="synthetic, a webcam INDEX or a video FILE")
+    parser.add_argument("--robot", default="wam4", help="wam4 (default), wam7, panda, ur5 or a URDF path")
+    parser.add_argument("--phase-seconds", type=float, default=300.0, help="length of each phase [s] (300)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated participant")
+    parser.set_defaults(func=run_console)
+
+
+def data_dir_from(arg: Path | None) -> Path:
+    """--data-dir, else $SHADOWPSR_DATA, else ~/.local/share/shadowpsr."""
+    if arg is not None:
+        return arg
+    env = os.environ.get("SHADOWPSR_DATA")
+    return Path(env) if env else Path.home() / ".local" / "share" / "shadowpsr"
+
+
+def run_console(args: argparse.Namespace, ready: threading.Event | None = None,
+                stop: threading.Event | None = None) -> int:
+    """Serve until Ctrl-C (or ``stop`` is set); returns 0 after a clean shutdown."""
+    from app.console.access import resolve_token
+    from app.console.server import ConsoleConfig, ConsoleServer
+    from app.console.session_backend import make_backend
+
+    if not 0 < args.port < 65536:
+        raise CommandError(f"--port: {args.port} is not a port number (1-65535)")
+    if not args.phase_seconds > 0:
+        raise CommandError("--phase-seconds: must be positive")
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    token = resolve_token(args.host, args.token)
+    config = ConsoleConfig(host=args.host, port=args.port, token=token, camera=args.camera, robot=args.robot,
+                           phase_length_s=args.phase_seconds)
+    backend = make_backend(data_dir_from(args.data_dir), camera=args.camera, robot=args.robot, seed=args.seed)
+    try:
+        console = ConsoleServer(config, backend)
+    except OSError as error:
+        backend.close()
+        raise CommandError(f"--port {args.port}: cannot listen on {args.host} ({error})") from error
+    console.start()
+    print(f"shadowpsr console: open {console.url}", flush=True)
+    if token is not None:
+        print(f"shadowpsr console: access token {token}  (browsers must enter it)", flush=True)
+    print("shadowpsr console: Ctrl-C stops", flush=True)
+    if ready is not None:
+        ready.set()
+    stop = stop or threading.Event()
+    try:
+        while not stop.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        print("shadowpsr console: stopping", flush=True)
+    finally:
+        console.stop()
+    return 0

@@ -1,0 +1,73 @@
+"""What the console needs from a session: the ``ConsoleBackend`` interface.
+
+The controller forwards every accepted change to a backend, and the loop thread calls
+``tick()`` once per camera frame while a phase runs. ``app.console.session_backend``
+implements it over ``sessions.session.Session`` (the embedded default or real hardware).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from sessions.records import FrameRecord, StepRecord
+
+CONSENT_TIERS: tuple[str, ...] = ("full-video", "landmarks-only", "no-video")
+"""Consent tiers of a participant (what the recording may keep of the camera)."""
+
+
+@dataclass(frozen=True)
+class SessionSetup:
+    """A participant as the experimenter entered it."""
+
+    participant_id: str
+    consent: str
+    phase_order: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class PsrSnapshot:
+    """The PSR as the PSR panel shows it (paper IV-A controller, IV-C Table II)."""
+
+    stage: str  # "exploration", "discovery" or "exploitation"
+    exploration_probability: float
+    core_test_predictions: dict[str, float] = field(default_factory=dict)  # test -> Pr(test | h)
+    table2: tuple[tuple[str, str, float], ...] = ()  # (prefix, most likely test, pseudo-probability)
+
+
+@dataclass(frozen=True)
+class RobotScene:
+    """The robot's Pinocchio models for the 3D view (pinocchio.visualize.ViserVisualizer)."""
+
+    model: Any  # pinocchio.Model
+    collision_model: Any  # pinocchio.GeometryModel or None
+    visual_model: Any  # pinocchio.GeometryModel
+
+
+class ConsoleBackend(Protocol):
+    """A session the console can drive; every method is called with the controller's lock held."""
+
+    frame_rate_hz: float
+
+    def choose_sources(self, camera: str, robot: str) -> None: ...
+    def new_participant(self, setup: SessionSetup) -> None: ...
+    def set_marker_colour(self, rgb: tuple[int, int, int]) -> str: ...
+    def record_gesture(self, gesture: str) -> str: ...
+    def finish_calibration(self) -> None: ...
+    def start_phase(self, phase: str) -> None: ...
+    def tick(self) -> tuple[FrameRecord | None, StepRecord | None]: ...
+    def pause(self) -> None: ...
+    def resume(self) -> None: ...
+    def stop_phase(self) -> None: ...
+    def submit_survey(self, phase: str, q1: int, q2: int, q3: str) -> None: ...
+    def finish(self) -> None: ...
+    def abort(self) -> None: ...
+    def emergency_stop(self) -> None: ...
+    def release_emergency_stop(self) -> None: ...
+    def psr_snapshot(self) -> PsrSnapshot | None: ...
+    def robot_scene(self) -> RobotScene | None: ...
+    def overlay(self, frame: FrameRecord) -> np.ndarray: ...
+    def shadow(self, q: np.ndarray) -> np.ndarray | None: ...
+    def close(self) -> None: ...

@@ -1,0 +1,176 @@
+"""The experimenter's controls, built only in the experimenter's browser.
+
+Each callback is thin: it reads the form values and hands them, with the acting client's
+id, to the ``SessionController``; ``guarded`` turns whatever goes wrong into a message next
+to the field or a notification, so a bad value or a bug never kills the server.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from collections.abc import Callable
+
+import viser
+
+from app.console.backend import CONSENT_TIERS
+from app.console.controller import ControlError, InvalidField, SessionController
+from sessions.records import BEHAVIOURS
+
+log = logging.getLogger(__name__)
+
+PHASE_ORDERS = {"imitate, then non-imitate": ("imitate", "non-imitate"),
+                "non-imitate, then imitate": ("non-imitate", "imitate")}
+CAMERA_KINDS = ("synthetic", "webcam index", "video file")
+ROBOTS = ("wam4", "wam7", "panda", "ur5")
+
+
+def guarded(controller: SessionController, client: viser.ClientHandle,
+            field_errors: dict[str, viser.GuiMarkdownHandle] | None = None) -> Callable:
+    """Decorator for a GUI callback: show what went wrong, log bugs, never raise into viser."""
+
+    def decorate(fn: Callable[..., None]) -> Callable[..., None]:
+        @functools.wraps(fn)
+        def wrapper(*args, **kwargs) -> None:
+            for handle in (field_errors or {}).values():
+                handle.content = ""
+            try:
+                fn(*args, **kwargs)
+            except InvalidField as error:
+                target = (field_errors or {}).get(error.field_name)
+                if target is not None:
+                    target.content = f"<span style='color:#c00'>⚠ {error}</span>"
+                client.add_notification("Check the form", str(error), color="yellow", auto_close_seconds=6)
+            except ControlError as error:
+                client.add_notification("Not now", str(error), color="yellow", auto_close_seconds=6)
+            except Exception as error:  # a bug: show and log it, keep the server running
+                log.exception("console callback %s failed", fn.__name__)
+                message = f"{type(error).__name__}: {error}"
+                controller.note_error(message)
+                client.add_notification("Internal error (logged)", message, color="red", auto_close_seconds=10)
+
+        return wrapper
+
+    return decorate
+
+
+class ExperimenterForms:
+    """Safety, session setup, participant, calibration, phase and survey controls for one client."""
+
+    def __init__(self, client: viser.ClientHandle, controller: SessionController, default_camera: str,
+                 default_robot: str) -> None:
+        self.client = client
+        self.controller = controller
+        gui = client.gui
+        cid = client.client_id
+        guard = functools.partial(guarded, controller, client)
+
+        self.estop = gui.add_button("EMERGENCY STOP", color="red", icon=viser.Icon.HAND_STOP, order=2)
+        self.release = gui.add_button("Release emergency stop", order=3, visible=False)
+        self.estop.on_click(guard()(lambda _: controller.emergency_stop(cid)))
+        self.release.on_click(guard()(lambda _: controller.release_emergency_stop(cid)))
+
+        with gui.add_folder("Phase", order=4):
+            self.start = gui.add_button("Start phase", color="green", icon=viser.Icon.PLAYER_PLAY)
+            self.pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
+            self.resume = gui.add_button("Resume", icon=viser.Icon.PLAYER_PLAY)
+            self.stop = gui.add_button("Stop phase (go to survey)", icon=viser.Icon.PLAYER_STOP)
+            self.abort = gui.add_button("Abort session", color="gray")
+        self.start.on_click(guard()(lambda _: controller.start_phase(cid)))
+        self.pause.on_click(guard()(lambda _: controller.pause(cid)))
+        self.resume.on_click(guard()(lambda _: controller.resume(cid)))
+        self.stop.on_click(guard()(lambda _: controller.stop_phase(cid)))
+        self.abort.on_click(guard()(lambda _: controller.abort(cid)))
+
+        with gui.add_folder("Survey after the phase", order=5) as self.survey_folder:
+            self.q1 = gui.add_slider("Q1 recognised my actions", 1, 6, 1, 4)
+            self.q2 = gui.add_slider("Q2 understood my intent", 1, 6, 1, 4)
+            self.q3 = gui.add_text("Q3 my strategy", "", multiline=True)
+            self.survey_errors = {"Q1": gui.add_markdown(""), "Q2": gui.add_markdown(""),
+                                  "Q3": gui.add_markdown("")}
+            self.submit = gui.add_button("Submit survey")
+        self.submit.on_click(guard(self.survey_errors)(
+            lambda _: controller.submit_survey(cid, self.q1.value, self.q2.value, self.q3.value)))
+
+        with gui.add_folder("New participant", order=6) as self.participant_folder:
+            self.pid = gui.add_text("Participant ID", "", hint="a pseudonym, e.g. P07")
+            self.consent = gui.add_dropdown("Consent tier", CONSENT_TIERS, initial_value=CONSENT_TIERS[0])
+            self.order = gui.add_dropdown("Phase order", tuple(PHASE_ORDERS))
+            self.participant_errors = {"Participant ID": gui.add_markdown(""), "Consent tier": gui.add_markdown(""),
+                                       "Phase order": gui.add_markdown("")}
+            self.register = gui.add_button("Register participant")
+        self.register.on_click(guard(self.participant_errors)(lambda _: controller.new_participant(
+            cid, self.pid.value, self.consent.value, PHASE_ORDERS[self.order.value])))
+
+        with gui.add_folder("Calibration", order=7) as self.calibration_folder:
+            self.marker = gui.add_rgb("1. Wrist marker colour", (230, 60, 60))
+            self.set_marker = gui.add_button("Use this marker colour")
+            self.record = {b: gui.add_button(f"2. Record {b}") for b in BEHAVIOURS}
+            self.calibration_feedback = gui.add_markdown("*record each gesture; feedback per class appears here*")
+            self.finish = gui.add_button("3. Finish calibration")
+        self.set_marker.on_click(guard()(self._on_marker))
+        for behaviour, button in self.record.items():
+            button.on_click(guard()(functools.partial(self._on_record, behaviour)))
+        self.finish.on_click(guard()(lambda _: controller.finish_calibration(cid)))
+
+        with gui.add_folder("Camera and robot", order=8, expand_by_default=False):
+            self.camera_kind = gui.add_dropdown("Camera source", CAMERA_KINDS, initial_value=_camera_kind(default_camera))
+            self.camera_arg = gui.add_text("Index or file", "" if default_camera == "synthetic" else default_camera)
+            self.robot = gui.add_dropdown("Robot", ROBOTS if default_robot in ROBOTS else (*ROBOTS, default_robot),
+                                          initial_value=default_robot)
+            self.source_errors = {"Camera source": gui.add_markdown("")}
+            self.apply_sources = gui.add_button("Use for the next participant")
+        self.apply_sources.on_click(guard(self.source_errors)(self._on_sources))
+        self._feedback: dict[str, str] = {}
+
+    # ----- callbacks -----------------------------------------------------------------
+    def _on_marker(self, _: viser.GuiEvent) -> None:
+        feedback = self.controller.set_marker_colour(self.client.client_id, tuple(int(c) for c in self.marker.value))
+        self._feedback["marker"] = feedback
+        self._show_feedback()
+
+    def _on_record(self, gesture: str, _: viser.GuiEvent) -> None:
+        self._feedback[gesture] = self.controller.record_gesture(self.client.client_id, gesture)
+        self._show_feedback()
+
+    def _on_sources(self, _: viser.GuiEvent) -> None:
+        kind, arg = self.camera_kind.value, self.camera_arg.value.strip()
+        if kind == "synthetic":
+            camera = "synthetic"
+        elif kind == "webcam index":
+            if not arg.isdigit():
+                raise InvalidField("Camera source", "a webcam index is a whole number such as 0")
+            camera = arg
+        else:
+            if not arg:
+                raise InvalidField("Camera source", "give the path of the video file")
+            camera = arg
+        self.controller.choose_sources(self.client.client_id, camera, self.robot.value)
+
+    def _show_feedback(self) -> None:
+        self.calibration_feedback.content = "\n\n".join(f"- {text}" for text in self._feedback.values())
+
+    # ----- reflecting the controller ----------------------------------------------------
+    def refresh(self, allowed: frozenset[str], emergency_stopped: bool) -> None:
+        """Enable exactly the controls the current state allows."""
+        self.register.disabled = "new_participant" not in allowed
+        for handle in (self.set_marker, self.finish, *self.record.values()):
+            handle.disabled = "record_gesture" not in allowed
+        if "record_gesture" not in allowed:
+            self._feedback.clear()
+        for handle, action in ((self.start, "start_phase"), (self.pause, "pause"), (self.resume, "resume"),
+                               (self.stop, "stop_phase")):
+            handle.disabled = action not in allowed
+        self.abort.disabled = "abort" not in allowed
+        self.submit.disabled = "submit_survey" not in allowed
+        self.apply_sources.disabled = "choose_sources" not in allowed
+        self.release.visible = emergency_stopped
+        self.survey_folder.visible = "submit_survey" in allowed
+        self.calibration_folder.visible = "record_gesture" in allowed
+        self.participant_folder.visible = "new_participant" in allowed
+
+
+def _camera_kind(camera: str) -> str:
+    if camera == "synthetic":
+        return "synthetic"
+    return "webcam index" if camera.isdigit() else "video file"

@@ -1,0 +1,89 @@
+"""The read-only panels of one verified browser: camera, behaviour strip, PSR, status, 3D robot.
+
+Everything here is per client (``client.gui`` / ``client.scene``): a browser that has not
+given the access token never receives any of it. The publisher renders each piece once and
+calls the ``show_*`` methods of every client's ``SessionPanels`` with the same bytes.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import viser
+
+from app.console.backend import RobotScene
+from app.console.render import camera_placeholder, encode_jpeg
+
+log = logging.getLogger(__name__)
+
+SHADOW_WALL_POSITION = (1.4, 0.0, 0.6)  # [m] the wall the shadow falls on, behind the arm
+SHADOW_WALL_SIZE = (1.2, 0.9)  # [m] width, height
+
+
+class _ClientViewer:
+    """What pinocchio's ViserVisualizer uses of its viewer (``.scene``), scoped to one client."""
+
+    def __init__(self, client: viser.ClientHandle) -> None:
+        self.scene = client.scene
+
+
+def set_jpeg(handle: viser.GuiImageHandle | viser.ImageHandle, data: bytes) -> None:
+    """Show already-encoded JPEG bytes (encoded once for all clients, not once per client)."""
+    handle._format = "jpeg"
+    handle._data = data
+
+
+class SessionPanels:
+    """The session panels of one client; created only after the client is verified."""
+
+    def __init__(self, server: viser.ViserServer, client: viser.ClientHandle, robot: RobotScene | None) -> None:
+        self.client = client
+        gui = client.gui
+        placeholder = encode_jpeg(camera_placeholder("waiting for frames"))
+        self.banner = gui.add_markdown("", order=0)
+        self.status = gui.add_markdown("", order=1)
+
+        self.view_panel = gui.add_panel()
+        with self.view_panel.add_tab("Camera and behaviour", viser.Icon.CAMERA):
+            self.label = gui.add_markdown("### gesture: –")
+            self.camera = gui.add_image(np.zeros((2, 2, 3), np.uint8), format="jpeg", label=None)
+            set_jpeg(self.camera, placeholder)
+            self.strip = gui.add_image(np.zeros((2, 2, 3), np.uint8), format="jpeg", label=None)
+        self.view_panel.dock_right()
+        self.view_panel.set_width(420)
+
+        self.psr_panel = gui.add_panel()
+        with self.psr_panel.add_tab("PSR", viser.Icon.CHART_DOTS):
+            self.psr = gui.add_markdown("*the PSR appears when the first phase starts*")
+        self.psr_panel.dock_below(self.view_panel)
+
+        self.visualizer = self._add_robot(server, client, robot)
+        self.wall: viser.ImageHandle | None = None
+        client.scene.add_grid("/floor", width=3.0, height=3.0, cell_size=0.25)
+
+    def _add_robot(self, server: viser.ViserServer, client: viser.ClientHandle, robot: RobotScene | None):
+        if robot is None:
+            return None
+        from pinocchio.visualize import ViserVisualizer
+
+        visualizer = ViserVisualizer(robot.model, robot.collision_model, robot.visual_model)
+        visualizer.initViewer(viewer=server, loadModel=False)  # the visualizer checks for a server...
+        visualizer.viewer = _ClientViewer(client)  # ...but draws into this client's scene only
+        visualizer.loadViewerModel(rootNodeName="/robot")
+        return visualizer
+
+    def show_robot(self, q: np.ndarray) -> None:
+        if self.visualizer is not None:
+            self.visualizer.display(q)
+
+    def show_shadow(self, jpeg: bytes, aspect: float) -> None:
+        """The arm's shadow on the wall (paper Fig. 4), as a textured plane in the 3D scene."""
+        if self.wall is None:
+            width, _ = SHADOW_WALL_SIZE
+            # A plane facing -x (towards the arm and the camera), upright.
+            self.wall = self.client.scene.add_image(
+                "/shadow_wall", np.zeros((2, 2, 3), np.uint8), render_width=width, render_height=width / aspect,
+                format="jpeg", position=SHADOW_WALL_POSITION, wxyz=(0.5, 0.5, -0.5, -0.5),
+            )
+        set_jpeg(self.wall, jpeg)

@@ -1,0 +1,159 @@
+"""Pure rendering of the panels' content: images and Markdown built once, sent to every browser.
+
+No viser here: the publisher renders each piece once per update and hands the same bytes
+or text to every verified client's handle.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from app.console.backend import PsrSnapshot
+from app.console.controller import ConsoleState, ControllerStatus
+from app.console.live import ErrorTally
+from sessions.records import BEHAVIOURS, StepRecord
+
+# BGR colours of the behaviours in the strip.
+BEHAVIOUR_COLOURS: dict[str, tuple[int, int, int]] = {
+    "Nod": (90, 170, 60),  # green
+    "Talk": (40, 140, 235),  # orange
+    "None": (120, 120, 120),  # grey
+}
+
+
+def encode_jpeg(image_bgr: np.ndarray, quality: int = 75) -> bytes:
+    """JPEG bytes of a BGR image (what viser's image element displays)."""
+    ok, data = cv2.imencode(".jpg", image_bgr, [int(cv2.IMWRITE_JPEG_QUALITY), quality])
+    if not ok:
+        raise RuntimeError("JPEG encoding failed")
+    return data.tobytes()
+
+
+def camera_placeholder(text: str, width: int = 320, height: int = 240) -> np.ndarray:
+    """A dark image with a centred message, shown before frames arrive or when the camera is lost."""
+    image = np.full((height, width, 3), 30, np.uint8)
+    size = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.6, 1)[0]
+    cv2.putText(image, text, ((width - size[0]) // 2, height // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.6,
+                (220, 220, 220), 1, cv2.LINE_AA)
+    return image
+
+
+def behaviour_strip(steps: tuple[StepRecord, ...], n_columns: int, width: int = 640) -> np.ndarray:
+    """The person's (Y) and the robot's (X) behaviour over the last steps, with the coded a/o pairs.
+
+    One column per step, newest on the right; rows: person, robot, then the pair "a o"
+    (paper III-B: a = 0 when the robot did what the person did last, o = 0 when the person
+    did what the robot did).
+    """
+    label_w, row_h, pair_h, legend_h = 58, 22, 30, 20
+    height = 2 * row_h + pair_h + legend_h + 6
+    image = np.full((height, width, 3), 250, np.uint8)
+    col_w = (width - label_w) / n_columns
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    cv2.putText(image, "person", (4, row_h - 6), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(image, "robot", (4, 2 * row_h - 6), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(image, "a / o", (4, 2 * row_h + 20), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    recent = steps[-n_columns:]
+    offset = n_columns - len(recent)
+    for i, step in enumerate(recent):
+        x0 = int(label_w + (offset + i) * col_w)
+        x1 = max(x0 + 1, int(label_w + (offset + i + 1) * col_w) - 1)
+        for row, behaviour in enumerate((step.person_behaviour, step.robot_behaviour)):
+            colour = BEHAVIOUR_COLOURS.get(behaviour, (0, 0, 0))
+            cv2.rectangle(image, (x0, row * row_h + 2), (x1, (row + 1) * row_h - 2), colour, -1)
+        pair_colour = (40, 40, 40) if step.action == step.observation else (30, 30, 200)
+        cx = (x0 + x1) // 2
+        cv2.putText(image, str(step.action), (cx - 4, 2 * row_h + 13), font, 0.38, pair_colour, 1, cv2.LINE_AA)
+        cv2.putText(image, str(step.observation), (cx - 4, 2 * row_h + 26), font, 0.38, pair_colour, 1,
+                    cv2.LINE_AA)
+    x = label_w
+    y = height - 6
+    for behaviour in BEHAVIOURS:
+        cv2.rectangle(image, (x, y - 11), (x + 14, y), BEHAVIOUR_COLOURS[behaviour], -1)
+        cv2.putText(image, behaviour, (x + 18, y), font, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
+        x += 80
+    cv2.putText(image, "newest ->", (width - 80, y), font, 0.4, (90, 90, 90), 1, cv2.LINE_AA)
+    return image
+
+
+def _rate(value: float | None) -> str:
+    return "–" if value is None else f"{value:.3f}"
+
+
+def psr_markdown(psr: PsrSnapshot, tally: ErrorTally, matches: int, max_tests: int = 20) -> str:
+    """The PSR panel: stage, exploration probability, core tests, Table II, one-step error."""
+    lines = [
+        f"**Stage** `{psr.stage}` &nbsp; **exploration p** `{psr.exploration_probability:.3f}`",
+        "",
+        f"**One-step error** PSR `{_rate(tally.psr_rate)}` vs naive `{_rate(tally.naive_rate)}` "
+        f"over {tally.steps} steps; robot matched person {matches}/{tally.steps}",
+        "",
+        "| Table II prefix | most likely test | Pr |",
+        "|---|---|---|",
+    ]
+    if psr.table2:
+        lines += [f"| `{prefix}` | `{test}` | {p:.2f} |" for prefix, test, p in psr.table2]
+    else:
+        lines.append("| – | (no steps yet) | |")
+    tests = sorted(psr.core_test_predictions.items(), key=lambda item: -item[1])[:max_tests]
+    lines += ["", f"**Core tests** ({len(psr.core_test_predictions)}), Pr(q | h) now:", "",
+              "| test | Pr | test | Pr |", "|---|---|---|---|"]
+    for i in range(0, len(tests), 2):
+        pair = tests[i:i + 2]
+        cells = [f"`{name}` | {value:.2f}" for name, value in pair]
+        if len(cells) == 1:
+            cells.append(" | ")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _clock(seconds: float) -> str:
+    seconds = max(0.0, seconds)
+    return f"{int(seconds // 60):d}:{int(seconds % 60):02d}"
+
+
+def status_markdown(status: ControllerStatus, steps: int, session_clock_s: float, role: str) -> str:
+    """Session status, clocks and the recent events, plus this browser's role."""
+    phase = status.current_phase or "–"
+    order = " → ".join(
+        f"**{p}**" if i == status.phase_index and status.state is not ConsoleState.FINISHED else p
+        for i, p in enumerate(status.phase_order)
+    ) or "–"
+    remaining = status.phase_length_s - status.phase_elapsed_s
+    lines = [
+        f"**{status.state.value.upper()}**"
+        + (f" (paused by {status.paused_by})" if status.state is ConsoleState.PAUSED else "")
+        + f" &nbsp; participant `{status.participant_id or '–'}` &nbsp; you: *{role}*",
+        "",
+        f"phase `{phase}` ({order}) &nbsp; phase clock {_clock(status.phase_elapsed_s)} / "
+        f"{_clock(status.phase_length_s)} (left {_clock(remaining)}) &nbsp; step {steps} &nbsp; "
+        f"session clock {_clock(session_clock_s)}",
+    ]
+    if status.last_error:
+        lines += ["", f"⚠ last error: {status.last_error}"]
+    if status.events:
+        lines += ["", "<small>" + "<br>".join(f"{_clock(t)} {m}" for t, m in status.events[-4:]) + "</small>"]
+    return "\n".join(lines)
+
+
+def banner_markdown(status: ControllerStatus) -> str:
+    """A prominent banner for the emergency stop and a lost camera ("" when all is well)."""
+    parts = []
+    if status.emergency_stopped:
+        parts.append("## ⛔ EMERGENCY STOP: the robot is stopped")
+    if status.camera_lost:
+        parts.append("## ⚠ Camera lost: phase paused, resumes when frames return")
+    return "\n\n".join(parts)
+
+
+def label_markdown(label: str | None, probabilities: np.ndarray | None, truth: str | None) -> str:
+    """The recognised gesture and its confidence, large."""
+    if label is None:
+        return "### gesture: –"
+    text = f"### gesture: **{label}**"
+    if probabilities is not None and len(probabilities) == len(BEHAVIOURS):
+        text += " &nbsp; " + " ".join(f"{b} {p:.2f}" for b, p in zip(BEHAVIOURS, probabilities))
+    if truth is not None:
+        text += f" &nbsp; <small>(simulated: {truth})</small>"
+    return text
