@@ -1,0 +1,359 @@
+"""Online gradient learning of a linear PSR (paper III-C, after Singh et al. [14] and
+McCracken & Bowling [5]).
+
+The state is the vector of predictions p(Q | h) of the core tests Q (initially every test up
+to ``max_length``: the paper's 20 for two actions, two observations and length 2). The
+parameters are one projection vector per *extension test* x in X = {ao} U {a o q : q in Q}
+(rows of ``extension_parameters_``), so that Pr(x | h) = p(Q | h)^T m_x.
+
+Each step t (strictly sequential, nothing of the future is used):
+
+1. every extension test x whose action sequence was just completed, i.e. x of length
+   l + 1 with actions a_{t-l} .. a_t, started at history h_{t-l-1}; its outcome
+   chi = [o_{t-l} .. o_t match x's observations] is now known, and
+
+       m_x <- m_x + alpha_t * w * (chi - p(Q | h_{t-l-1})^T m_x) * p(Q | h_{t-l-1})
+
+   (the gradient of the squared prediction error; off-policy: every executed test learns,
+   whatever policy chose the actions). ``w`` is the importance weight of the test's action
+   sequence, prod_j 1 / (n_actions * pi(a_j)) with pi the behaviour probability where it
+   is given (1 per step otherwise), so w = 1 under the uniform random policy.
+2. the state advances by the linear PSR update p(Q | h a o) = p^T M_ao / p^T m_ao with the
+   new parameters, restricted to [1e-4, 1].
+
+alpha_t = 10 / (100 + t) (III-C). Initialisation is uniform: p(q | empty) = |O|^-|q| and every
+m_x is constant over Q ("each test contributes equally to the prediction of any other test")
+with p0^T m_x = |O|^-|x|.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from psr.discovery import DiscoveryResult, discover_core_tests
+from psr.exceptions import PSRError
+from psr.learner import OnlineLearner
+from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN, LinearPSR
+from psr.tests import Test, enumerate_tests
+
+_P_MIN = PROBABILITY_MIN
+_P_MAX = PROBABILITY_MAX
+_vecdot = getattr(np, "vecdot", None) or (lambda x, y: np.einsum("ij,ij->i", x, y))
+
+
+class GradientPSR(OnlineLearner):
+    """The paper's online PSR learner (III-C) with discovery (II-B) at a time of your choosing.
+
+    ``tests`` (default: all tests up to ``max_length``) is the initial core set Q.
+    ``learning_rate_scale / (learning_rate_offset + t)`` is the step size (paper: 10 / (100 + t)).
+    ``history_limit`` is how many recent states p(Q | h_t) are kept as rows of the
+    system-dynamics matrix the learner's discovery uses (the paper builds D from its own
+    predictions over time).
+    """
+
+    def __init__(
+        self,
+        n_actions: int = 2,
+        n_observations: int = 2,
+        max_length: int = 2,
+        tests: Sequence[Test] | None = None,
+        learning_rate_scale: float = 10.0,
+        learning_rate_offset: float = 100.0,
+        history_limit: int = 10_000,
+        seed: int | None = None,
+    ) -> None:
+        if n_actions < 1 or n_observations < 1:
+            raise PSRError(f"gradient PSR: need at least one action and one observation, got {n_actions}, {n_observations}")
+        if not learning_rate_scale > 0 or not learning_rate_offset > 0:
+            raise PSRError(f"gradient PSR: learning rate {learning_rate_scale} / ({learning_rate_offset} + t) must be positive")
+        if history_limit < 1:
+            raise PSRError(f"gradient PSR: history_limit must be at least 1, got {history_limit}")
+        self.n_actions = int(n_actions)
+        self.n_observations = int(n_observations)
+        self.max_length = int(max_length)
+        self.learning_rate_scale = float(learning_rate_scale)
+        self.learning_rate_offset = float(learning_rate_offset)
+        self.history_limit = int(history_limit)
+        self.seed = seed  # the learner is deterministic; kept for a uniform learner interface
+        if tests is None:
+            initial = enumerate_tests(self.n_actions, self.n_observations, self.max_length)
+        else:
+            initial = [tuple(tuple(int(x) for x in pair) for pair in q) for q in tests]
+            if not initial or any(len(q) == 0 for q in initial) or len(set(initial)) != len(initial):
+                raise PSRError("gradient PSR: tests must be non-empty, distinct and not the empty test")
+            for q in initial:
+                if any(not (0 <= a < self.n_actions and 0 <= o < self.n_observations) for a, o in q):
+                    raise PSRError(f"gradient PSR: test {q} uses a symbol outside the alphabet")
+        self.tests_: list[Test] = list(initial)
+        self.n_steps_ = 0
+        self.discovery_: DiscoveryResult | None = None
+        n_o = self.n_observations
+        state = np.array([float(n_o) ** -len(q) for q in self.tests_])
+        self._install(self.tests_, self._uniform_parameters(self.tests_, state), state)
+
+    # ----------------------------------------------------------------------------- layout
+    def _extension_tests(self, core: Sequence[Test]) -> list[Test]:
+        """X = {ao} then {a o q_i}, ordered (a, o, [ao, q_1 .. q_k]): row a*n_o*(k+1) + o*(k+1) + j."""
+        rows: list[Test] = []
+        for a in range(self.n_actions):
+            for o in range(self.n_observations):
+                rows.append(((a, o),))
+                rows.extend(((a, o),) + q for q in core)
+        return rows
+
+    def _uniform_parameters(self, core: Sequence[Test], state: np.ndarray) -> np.ndarray:
+        n_o = float(self.n_observations)
+        lengths = np.array([len(x) for x in self._extension_tests(core)], dtype=float)
+        return np.outer(n_o ** -lengths / state.sum(), np.ones(len(core)))
+
+    def _install(self, core: Sequence[Test], parameters: np.ndarray, state: np.ndarray) -> None:
+        """Set Q, the parameters and the precomputed index tables; clear the lag window."""
+        self.core_tests_: list[Test] = list(core)
+        k = len(core)
+        self.extension_tests_: list[Test] = self._extension_tests(core)
+        self.extension_parameters_ = np.ascontiguousarray(parameters, dtype=float)  # (n_ext, k)
+        self._block = self.extension_parameters_.reshape(self.n_actions, self.n_observations, k + 1, k)
+        self.initial_state_ = np.array(state, dtype=float)
+        self._lags = max(len(x) for x in self.extension_tests_)  # L: longest extension test
+        self._ring = np.empty((self._lags, k))
+        self._completion_cache: dict = {}
+        self._by_actions: dict[tuple[int, ...], tuple[np.ndarray, list[tuple[int, ...]]]] = {}
+        for row, x in enumerate(self.extension_tests_):
+            key = tuple(a for a, _ in x)
+            rows, obs = self._by_actions.setdefault(key, ([], []))  # type: ignore[arg-type]
+            rows.append(row)
+            obs.append(tuple(o for _, o in x))
+        self._history = np.empty((self.history_limit, k))
+        self._history_rows = 0
+        self._history_pos = 0
+        self._executions = np.zeros(k)
+        self._core_index = {q: i for i, q in enumerate(core)}
+        self.state_ = np.array(state, dtype=float)
+        self.reset_history(keep_state=True)
+
+    def reset_history(self, keep_state: bool = False) -> None:
+        """Back to the empty history (initial state); no test spans the reset."""
+        if not keep_state:
+            self.state_ = self.initial_state_.copy()
+        self._pos = 1 % self._lags
+        self._ring[0] = self.state_
+        self._window: tuple[tuple[int, int], ...] = ()
+        self._weights: tuple[float, ...] = ()
+
+    # ------------------------------------------------------------------------- prediction
+    def learning_rate(self, t: int) -> float:
+        """alpha_t = scale / (offset + t) (paper III-C: 10 / (100 + t))."""
+        return self.learning_rate_scale / (self.learning_rate_offset + t)
+
+    def predict(self, action: int) -> np.ndarray:
+        """Pr(o | h, a) = clip(p^T m_ao), normalised over o.  # (n_observations,)"""
+        self._check_action(action)
+        values = np.clip(self._block[action, :, 0, :] @ self.state_, _P_MIN, _P_MAX)
+        return values / values.sum()
+
+    def predict_test(self, test: Test) -> float:
+        """Pr(test | h) through the learned linear PSR, restricted to [1e-4, 1]."""
+        for a, o in test:
+            self._check_action(a)
+            self._check_observation(o)
+        if len(test) == 0:
+            return 1.0
+        block, vector = self._block, self.state_
+        for a, o in test[:-1]:  # unnormalised forward chain p^T M_a1o1 ... m_anon
+            vector = block[a, o, 1:, :] @ vector
+        a, o = test[-1]
+        return float(min(max(float(block[a, o, 0, :] @ vector), _P_MIN), _P_MAX))
+
+    @property
+    def linear_psr_(self) -> LinearPSR:
+        """The current parameters as a :class:`LinearPSR` (m_ao, M_ao over Q)."""
+        block = self._block
+        return LinearPSR(
+            self.core_tests_,
+            block[:, :, 0, :].copy(),
+            np.swapaxes(block[:, :, 1:, :], 2, 3).copy(),
+            self.initial_state_,
+        )
+
+    @property
+    def prediction_history(self) -> np.ndarray:
+        """Recent states p(Q | h_t), oldest first: the learner's system-dynamics matrix.  # (rows, k)"""
+        if self._history_rows < self.history_limit:
+            return self._history[: self._history_rows].copy()
+        return np.roll(self._history, -self._history_pos, axis=0)
+
+    # --------------------------------------------------------------------------- learning
+    def _completions(self, window: tuple[tuple[int, int], ...], pos: int):
+        """Rows of every extension test completed by ``window`` (newest last), their ring slots,
+        lags and outcomes; cached per (window, ring position)."""
+        key = (window, pos)
+        entry = self._completion_cache.get(key)
+        if entry is None:
+            rows, slots, lags, chi = [], [], [], []
+            for lag in range(len(window)):
+                part = window[len(window) - 1 - lag :]
+                found = self._by_actions.get(tuple(a for a, _ in part))
+                if found is None:
+                    continue
+                observed = tuple(o for _, o in part)
+                for row, obs in zip(*found):
+                    rows.append(row)
+                    slots.append((pos - 1 - lag) % self._lags)
+                    lags.append(lag)
+                    chi.append(1.0 if obs == observed else 0.0)
+            a, o = window[-1]
+            k = len(self.core_tests_)
+            first = (a * self.n_observations + o) * (k + 1)
+            core_hits = [self._core_index[x] for x in (self.extension_tests_[r] for r in rows) if x in self._core_index]
+            entry = (
+                np.array(rows, dtype=np.intp),
+                np.array(slots, dtype=np.intp),
+                np.array(lags, dtype=np.intp),
+                np.array(chi),
+                first,
+                np.array(sorted(set(core_hits)), dtype=np.intp),
+            )
+            self._completion_cache[key] = entry
+        return entry
+
+    def update(self, action: int, observation: int, behaviour_probability: float | None = None) -> None:
+        """Learn from (a, o) (every extension test it completes), then advance the state."""
+        self._check_action(action)
+        self._check_observation(observation)
+        weight = 1.0
+        if behaviour_probability is not None:
+            if not 0.0 < behaviour_probability <= 1.0:
+                raise PSRError(f"behaviour probability must be in (0, 1], got {behaviour_probability}")
+            weight = 1.0 / (self.n_actions * behaviour_probability)
+        self._step(int(action), int(observation), weight)
+
+    def fit(
+        self,
+        actions: Sequence[int] | np.ndarray,
+        observations: Sequence[int] | np.ndarray,
+        behaviour_probabilities: Sequence[float] | np.ndarray | None = None,
+    ) -> GradientPSR:
+        """Run :meth:`update` over a whole sequence (same result, less call overhead)."""
+        actions = np.asarray(actions, dtype=np.intp)
+        observations = np.asarray(observations, dtype=np.intp)
+        if actions.shape != observations.shape or actions.ndim != 1:
+            raise PSRError(f"gradient PSR: actions {actions.shape} and observations {observations.shape} must be equal-length 1-D")
+        if actions.size and (actions.min() < 0 or actions.max() >= self.n_actions):
+            raise PSRError(f"gradient PSR: action index out of range 0..{self.n_actions - 1}")
+        if observations.size and (observations.min() < 0 or observations.max() >= self.n_observations):
+            raise PSRError(f"gradient PSR: observation index out of range 0..{self.n_observations - 1}")
+        if behaviour_probabilities is None:
+            weights = [1.0] * actions.size
+        else:
+            probabilities = np.asarray(behaviour_probabilities, dtype=float)
+            if probabilities.shape != actions.shape or np.any(probabilities <= 0) or np.any(probabilities > 1):
+                raise PSRError("gradient PSR: behaviour probabilities must be in (0, 1], one per step")
+            weights = (1.0 / (self.n_actions * probabilities)).tolist()
+        step = self._step
+        for a, o, w in zip(actions.tolist(), observations.tolist(), weights):
+            step(a, o, w)
+        return self
+
+    def _step(self, a: int, o: int, weight: float) -> None:
+        lags = self._lags
+        window = self._window + ((a, o),)
+        weights = self._weights + (weight,)
+        if len(window) > lags:
+            window = window[1:]
+            weights = weights[1:]
+        self._window = window
+        self._weights = weights
+        pos = self._pos
+        rows, slots, row_lags, chi, first, core_hits = self._completions(window, pos)
+        ring = self._ring
+        params = self.extension_parameters_
+        alpha = self.learning_rate_scale / (self.learning_rate_offset + self.n_steps_)
+        features = ring[slots]  # (n_rows, k): the state each completed test started from
+        current = params[rows]  # (n_rows, k)
+        error = chi - _vecdot(current, features)
+        if weights.count(1.0) == len(weights):
+            error *= alpha
+        else:
+            # importance-weighted step, capped so one step never overshoots the target:
+            # rate * ||p||^2 <= 1 (a rate below the per-step error prevents over-correction, III-C)
+            cumulative = np.cumprod(weights[::-1])  # weight of lags 0, 1, ..
+            rate = alpha * cumulative[row_lags]
+            np.minimum(rate, 1.0 / _vecdot(features, features), out=rate)
+            error *= rate
+        current += error[:, None] * features
+        params[rows] = current
+        # state update with the new parameters: p(Q | hao) = p^T M_ao / p^T m_ao
+        values = params[first : first + len(self.state_) + 1] @ self.state_
+        denominator = values[0] if values[0] > _P_MIN else _P_MIN
+        state = values[1:]
+        state /= denominator
+        np.minimum(state, _P_MAX, out=state)
+        np.maximum(state, _P_MIN, out=state)
+        self.state_ = state
+        ring[pos] = state
+        self._pos = (pos + 1) % lags
+        self._executions[core_hits] += 1.0
+        history_pos = self._history_pos
+        self._history[history_pos] = state
+        self._history_pos = (history_pos + 1) % self.history_limit
+        if self._history_rows < self.history_limit:
+            self._history_rows += 1
+        self.n_steps_ += 1
+
+    # -------------------------------------------------------------------------- discovery
+    def dynamics_matrix(self) -> tuple[np.ndarray, np.ndarray]:
+        """The learner's system-dynamics matrix D (rows: the later half of the recorded
+        states, so early transients of learning do not count as structure; columns: Q) and
+        the per-entry standard error used to set discovery's threshold.
+
+        Rule: entry D_tj is treated as an estimate of Pr(q_j | h_t) worth as much as the
+        empirical frequency of q_j over the n_j times its action sequence was executed, so its
+        binomial standard error is sqrt(D_tj (1 - D_tj) / n_j) (n_j >= 1).
+        """
+        matrix = self.prediction_history
+        matrix = matrix[matrix.shape[0] // 2 :]  # the later half: the learner's settled predictions
+        if matrix.shape[0] < 2:
+            raise PSRError("gradient PSR: discovery needs at least two steps of experience")
+        executions = np.maximum(self._executions, 1.0)
+        error = np.sqrt(np.clip(matrix * (1.0 - matrix), 0.0, None) / executions[None, :])
+        return matrix, error
+
+    def discover(self, method: str = "qr", threshold: float | None = None) -> DiscoveryResult:
+        """Find the core tests among Q from the learner's own predictions (II-B) and restrict
+        the model to them.
+
+        The old state is expressed in the new core tests by least squares over D
+        (p(Q | h) ~ p(Q' | h)^T W), and every kept extension parameter becomes W m_x, so
+        predictions barely change at discovery (the paper saw no significant change).
+        """
+        matrix, error = self.dynamics_matrix()
+        result = discover_core_tests(matrix, self.core_tests_, method=method, standard_error=error, threshold=threshold)
+        keep = np.asarray(result.indices, dtype=np.intp)
+        if keep.size == 0:
+            raise PSRError("gradient PSR: discovery kept no core test (is the history constant?)")
+        old_core = self.core_tests_
+        transfer = np.linalg.lstsq(matrix[:, keep], matrix, rcond=None)[0]  # (k', k) W
+        old_rows = {x: i for i, x in enumerate(self.extension_tests_)}
+        new_core = [old_core[i] for i in keep]
+        new_parameters = np.array([transfer @ self.extension_parameters_[old_rows[x]] for x in self._extension_tests(new_core)])
+        state = self.state_[keep].copy()
+        ring = self._ring[:, keep].copy()
+        history = self.prediction_history[:, keep]
+        executions = self._executions[keep].copy()
+        window, weights, pos = self._window, self._weights, self._pos
+        self._install(new_core, new_parameters, self.initial_state_[keep])
+        self.state_ = state
+        if ring.shape[0] == self._lags:  # tests in progress carry over
+            self._ring[:] = ring
+            self._window, self._weights, self._pos = window, weights, pos
+        else:  # longest extension test changed length: restart the lag window here
+            self._ring[0] = state
+        rows = min(history.shape[0], self.history_limit)
+        self._history[:rows] = history[-rows:]
+        self._history_rows = rows
+        self._history_pos = rows % self.history_limit
+        self._executions = executions
+        self.discovery_ = result
+        return result

@@ -1,0 +1,153 @@
+"""The online gradient PSR learner of paper III-C and the naive predictor."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from psr.exceptions import PSRError
+from psr.gradient import GradientPSR
+from psr.naive import NaivePredictor
+from psr.tests import enumerate_tests
+
+
+def coin(rng: np.random.Generator, steps: int, p: float) -> tuple[np.ndarray, np.ndarray]:
+    return rng.integers(0, 2, steps), (rng.random(steps) < p).astype(int)
+
+
+def test_paper_defaults() -> None:
+    learner = GradientPSR()
+    assert len(learner.tests_) == 20 and learner.core_tests_ == enumerate_tests(2, 2, 2)
+    assert learner.learning_rate(0) == pytest.approx(0.1) and learner.learning_rate(900) == pytest.approx(0.01)
+    # uniform initialisation: every test of length l is predicted |O|^-l
+    assert np.allclose(learner.state_, [0.5] * 4 + [0.25] * 16)
+    assert np.allclose(learner.predict(1), [0.5, 0.5])
+    assert learner.predict_test(((0, 1), (1, 0), (1, 1))) == pytest.approx(0.125)
+
+
+def test_coin_converges_to_its_probability() -> None:
+    rng = np.random.default_rng(1)
+    learner = GradientPSR().fit(*coin(rng, 20_000, 0.3))
+    for action in (0, 1):
+        assert learner.predict(action)[1] == pytest.approx(0.3, abs=0.04)
+    assert learner.predict_test(((0, 1), (1, 1))) == pytest.approx(0.09, abs=0.03)
+    assert learner.predict_test(((1, 0), (0, 0))) == pytest.approx(0.49, abs=0.05)
+
+
+def test_alternating_system_is_learned_and_has_rank_two() -> None:
+    """o_t = t mod 2 whatever the action: two core tests suffice (linear dimension 2)."""
+    rng = np.random.default_rng(2)
+    steps = 4_000
+    actions, observations = rng.integers(0, 2, steps), np.arange(steps) % 2
+    learner = GradientPSR().fit(actions, observations)
+    errors = []
+    for t in range(steps, steps + 200):
+        errors.append(learner.predict(int(actions[t % steps]))[t % 2] <= 0.5)
+        learner.update(int(actions[t % steps]), t % 2)
+    assert not any(errors)
+    for method in ("qr", "svd", "condition"):
+        copy = GradientPSR().fit(actions, observations)
+        assert copy.discover(method).rank == 2
+        assert len(copy.core_tests_) == 2
+        assert copy.predict(0)[steps % 2] > 0.9  # still right after the restriction
+
+
+def test_off_policy_learning_with_behaviour_probabilities() -> None:
+    """Action 1 is rare (10 %); o = a with probability 0.9: the rare action is still learned."""
+    rng = np.random.default_rng(3)
+    steps = 30_000
+    actions = (rng.random(steps) < 0.1).astype(int)
+    observations = np.where(rng.random(steps) < 0.9, actions, 1 - actions)
+    behaviour = np.where(actions == 1, 0.1, 0.9)
+    learner = GradientPSR().fit(actions, observations, behaviour)
+    assert learner.predict(1)[1] == pytest.approx(0.9, abs=0.06)
+    assert learner.predict(0)[0] == pytest.approx(0.9, abs=0.06)
+    assert learner.predict_test(((1, 1), (1, 1))) == pytest.approx(0.81, abs=0.1)
+
+
+def test_fit_equals_update_loop_and_reset_restores_the_initial_state() -> None:
+    rng = np.random.default_rng(4)
+    actions, observations = coin(rng, 500, 0.4)
+    fitted = GradientPSR().fit(actions, observations)
+    stepped = GradientPSR()
+    for a, o in zip(actions, observations):
+        stepped.update(int(a), int(o))
+    assert np.array_equal(fitted.extension_parameters_, stepped.extension_parameters_)
+    assert np.array_equal(fitted.state_, stepped.state_)
+    assert fitted.n_steps_ == 500 and fitted.prediction_history.shape == (500, 20)
+    fitted.reset_history()
+    assert np.array_equal(fitted.state_, fitted.initial_state_)
+
+
+def test_discovery_keeps_predictions_close() -> None:
+    """'No significant change in prediction error after discovery' (III-C)."""
+    rng = np.random.default_rng(5)
+    actions = rng.integers(0, 2, 3_000)
+    observations = np.where(rng.random(3_000) < 0.9, actions, 1 - actions)
+    learner = GradientPSR().fit(actions, observations)
+    before = [learner.predict(a) for a in (0, 1)]
+    result = learner.discover("qr")
+    assert 1 <= result.rank < 20 and len(learner.core_tests_) == result.rank
+    assert result.orthogonality_error < 1e-8
+    for a in (0, 1):
+        assert np.allclose(learner.predict(a), before[a], atol=0.05)
+    learner.fit(actions[:500], observations[:500])
+    assert learner.predict(1)[1] > 0.8
+
+
+def test_history_limit_keeps_recent_rows() -> None:
+    learner = GradientPSR(history_limit=50).fit(*coin(np.random.default_rng(6), 120, 0.5))
+    history = learner.prediction_history
+    assert history.shape == (50, 20)
+    assert np.array_equal(history[-1], learner.state_)
+
+
+@pytest.mark.parametrize(
+    "arguments",
+    [{"n_actions": 0}, {"learning_rate_scale": 0.0}, {"history_limit": 0}, {"tests": [()]}, {"tests": [((3, 0),)]}],
+)
+def test_constructor_validates(arguments: dict) -> None:
+    with pytest.raises(PSRError):
+        GradientPSR(**arguments)
+
+
+def test_bad_steps_raise() -> None:
+    learner = GradientPSR()
+    with pytest.raises(PSRError):
+        learner.update(2, 0)
+    with pytest.raises(PSRError):
+        learner.update(0, 0, behaviour_probability=0.0)
+    with pytest.raises(PSRError):
+        learner.fit([0, 1], [0])
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    pairs=st.lists(st.tuples(st.integers(0, 2), st.integers(0, 1), st.floats(0.05, 1.0)), max_size=60),
+    action=st.integers(0, 2),
+)
+def test_predictions_are_distributions(pairs: list[tuple[int, int, float]], action: int) -> None:
+    learner = GradientPSR(n_actions=3, n_observations=2)
+    for a, o, p in pairs:
+        learner.update(a, o, behaviour_probability=p)
+    probabilities = learner.predict(action)
+    assert probabilities.shape == (2,) and probabilities.sum() == pytest.approx(1.0)
+    assert np.all((probabilities >= 0) & (probabilities <= 1))
+    assert np.all((learner.state_ >= 1e-4) & (learner.state_ <= 1))
+    assert 1e-4 <= learner.predict_test(((action, 1), (0, 0))) <= 1
+
+
+def test_naive_predictor_repeats_the_last_observation() -> None:
+    naive = NaivePredictor(n_actions=2, n_observations=3)
+    assert np.allclose(naive.predict(0), 1 / 3)
+    naive.update(1, 2)
+    assert naive.predict(0).argmax() == 2 and naive.predict(1)[2] == pytest.approx(1 - 2e-4)
+    assert naive.predict(0).sum() == pytest.approx(1.0)
+    assert naive.predict_test(((0, 2), (1, 2))) == pytest.approx((1 - 2e-4) ** 2)
+    assert naive.predict_test(((0, 1),)) == pytest.approx(1e-4)
+    naive.reset_history()
+    assert np.allclose(naive.predict(1), 1 / 3)
+    with pytest.raises(PSRError):
+        naive.update(0, 3)
