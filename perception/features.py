@@ -1,0 +1,96 @@
+"""Dispersion features of the hand model over the last n = 7 frames (III-A).
+
+The paper identifies a behaviour from "the statistical dispersion of these parameters over
+the most recent history of length n = 7". The parameters here are angles about the wrist
+(scale-free) and lengths divided by the hand's size (sqrt of its blob area), so one person's
+features look like another's; each dispersion is taken as log10(value + floor) so that the
+per-class Gaussians of the calibration fit them well.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from perception.hand import STATE_OK, HandObservation
+from perception.labels import WINDOW_FRAMES
+
+FEATURE_NAMES: tuple[str, ...] = (
+    "std_angle_hand",  # std of the direction w -> h [rad]: a Nod pitches the hand
+    "std_angle_tip1",  # std of the direction w -> f1 [rad]
+    "std_angle_tip2",  # std of the direction w -> f2 [rad]
+    "std_mouth",  # std of |f1 - f2| / size: Talk opens and closes the mouth
+    "std_mouth_angle",  # std of the angle f1 - w - f2 [rad]
+    "std_wrist",  # std of w / size: the whole arm moving
+    "speed_angle_tip1",  # mean |frame-to-frame change| of the direction w -> f1 [rad/frame]
+    "speed_mouth",  # mean |frame-to-frame change| of |f1 - f2| / size [1/frame]
+)
+N_FEATURES = len(FEATURE_NAMES)
+LOG_FLOOR = 2e-3  # below the jitter of a still hand; keeps log10 finite
+MIN_FRAMES = 3  # fewest frames a dispersion is taken over (while the window fills)
+
+
+class DispersionWindow:
+    """The last ``n`` hand observations and their dispersion feature vector."""
+
+    def __init__(self, n: int = WINDOW_FRAMES) -> None:
+        if not 2 <= n <= 120:
+            raise ValueError(f"DispersionWindow: n = {n} outside 2..120")
+        self.n = n
+        self._frames: deque[tuple[float, float, float, float, float, float, float, float, float]] = deque(maxlen=n)
+
+    def __len__(self) -> int:
+        return len(self._frames)
+
+    def clear(self) -> None:
+        """Forget the history (the hand was lost: its points would jump)."""
+        self._frames.clear()
+
+    def push(self, observation: HandObservation) -> None:
+        """Add one frame; an observation without a hand clears the window."""
+        if observation.state != STATE_OK:
+            self.clear()
+            return
+        w, h = observation.wrist, observation.hand_centre
+        f1, f2 = observation.fingertip1, observation.fingertip2
+        assert w is not None and h is not None and f1 is not None and f2 is not None
+        self._frames.append((w[0], w[1], h[0], h[1], f1[0], f1[1], f2[0], f2[1], max(observation.hand_size_px, 1.0)))
+
+    def features(self) -> np.ndarray | None:
+        """(N_FEATURES,) log10 dispersions, or None while fewer than MIN_FRAMES frames are held."""
+        if len(self._frames) < MIN_FRAMES:
+            return None
+        return dispersion_features(np.array(self._frames, dtype=np.float64))
+
+
+def dispersion_features(frames: np.ndarray) -> np.ndarray:
+    """Features of a (T, 9) array of rows (wx, wy, hx, hy, f1x, f1y, f2x, f2y, size), T >= 2."""
+    wrist, centre, tip1, tip2 = frames[:, 0:2], frames[:, 2:4], frames[:, 4:6], frames[:, 6:8]
+    size = float(np.median(frames[:, 8]))
+    angle_hand = _angles(centre - wrist)
+    angle_tip1 = _angles(tip1 - wrist)
+    angle_tip2 = _angles(tip2 - wrist)
+    mouth = np.hypot(*(tip1 - tip2).T) / size
+    mouth_angle = np.unwrap(angle_tip2 - angle_tip1)
+    wrist_spread = math.sqrt(float(np.var(wrist[:, 0]) + np.var(wrist[:, 1]))) / size
+    raw = np.array(
+        [
+            np.std(angle_hand),
+            np.std(angle_tip1),
+            np.std(angle_tip2),
+            np.std(mouth),
+            np.std(mouth_angle),
+            wrist_spread,
+            np.mean(np.abs(np.diff(angle_tip1))),
+            np.mean(np.abs(np.diff(mouth))),
+        ]
+    )
+    features = np.log10(np.nan_to_num(raw, nan=0.0, posinf=1e3) + LOG_FLOOR)
+    return features
+
+
+def _angles(vectors: np.ndarray) -> np.ndarray:
+    """Unwrapped directions [rad] of (T, 2) vectors."""
+    return np.unwrap(np.arctan2(vectors[:, 1], vectors[:, 0]))

@@ -1,0 +1,207 @@
+"""The hand model of III-A: wrist w(t) from the marker, the skin blob nearest it, h(t), f1(t), f2(t).
+
+Segmentation runs on the image downscaled by ``SegmentationParams.downscale`` (speed); every
+point returned is in full-image pixels.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+STATE_OK = "ok"
+STATE_NO_MARKER = "no marker"
+STATE_NO_HAND = "no hand"
+STATES: tuple[str, str, str] = (STATE_OK, STATE_NO_MARKER, STATE_NO_HAND)
+
+Point = tuple[float, float]
+_OPEN_KERNEL = np.ones((3, 3), np.uint8)
+
+
+@dataclass(frozen=True)
+class MarkerColour:
+    """The wrist marker's colour as an HSV box (OpenCV units: hue 0..180, s and v 0..255)."""
+
+    hue: float  # centre
+    hue_tolerance: float = 9.0
+    saturation_min: float = 100.0
+    value_min: float = 50.0
+
+    def __post_init__(self) -> None:
+        values = (self.hue, self.hue_tolerance, self.saturation_min, self.value_min)
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError("MarkerColour: every field must be finite")
+        if not (0 <= self.hue <= 180 and 1 <= self.hue_tolerance <= 45):
+            raise ValueError(f"MarkerColour: hue {self.hue} (0..180) or tolerance {self.hue_tolerance} (1..45) out of range")
+        if not (0 <= self.saturation_min <= 255 and 0 <= self.value_min <= 255):
+            raise ValueError("MarkerColour: saturation_min and value_min must be in 0..255")
+
+    def ranges(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """One or two (low, high) HSV boxes for cv2.inRange (two where the hue wraps at 180)."""
+        low, high = self.hue - self.hue_tolerance, self.hue + self.hue_tolerance
+        s_min, v_min = self.saturation_min, self.value_min
+        boxes = []
+        for lo, hi in ((low, high),) if 0 <= low and high <= 179 else _wrapped(low, high):
+            boxes.append((np.array([lo, s_min, v_min], np.float64), np.array([hi, 255, 255], np.float64)))
+        return boxes
+
+
+def _wrapped(low: float, high: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    if low < 0:
+        return ((0.0, high), (180.0 + low, 179.0))
+    return ((low, 179.0), (0.0, high - 180.0))
+
+
+@dataclass(frozen=True)
+class SkinColour:
+    """Skin as a YCrCb box (OpenCV units 0..255)."""
+
+    low: tuple[float, float, float] = (30.0, 133.0, 77.0)
+    high: tuple[float, float, float] = (255.0, 180.0, 130.0)
+
+    def __post_init__(self) -> None:
+        if len(self.low) != 3 or len(self.high) != 3:
+            raise ValueError("SkinColour: low and high need 3 values (Y, Cr, Cb)")
+        if not all(math.isfinite(v) and 0 <= v <= 255 for v in (*self.low, *self.high)):
+            raise ValueError("SkinColour: values must be finite and in 0..255")
+        if any(lo > hi for lo, hi in zip(self.low, self.high)):
+            raise ValueError("SkinColour: low must not exceed high")
+
+
+@dataclass(frozen=True)
+class SegmentationParams:
+    """What segmentation needs to know about one participant and camera."""
+
+    marker: MarkerColour
+    skin: SkinColour = SkinColour()
+    downscale: int = 2  # segment at 1/downscale resolution
+    min_marker_area_px: float = 20.0  # at full resolution
+    min_hand_area_px: float = 150.0  # at full resolution
+    max_hand_distance: float = 3.0  # nearest skin blob must be within this many marker lengths
+
+    def __post_init__(self) -> None:
+        if self.downscale not in (1, 2, 3, 4):
+            raise ValueError(f"SegmentationParams.downscale: {self.downscale} is not 1, 2, 3 or 4")
+        if not (self.min_marker_area_px > 0 and self.min_hand_area_px > 0 and self.max_hand_distance > 0):
+            raise ValueError("SegmentationParams: areas and distance must be > 0")
+
+
+@dataclass(frozen=True)
+class HandObservation:
+    """The kinematic points of one frame (full-image pixels), or the reason there are none."""
+
+    state: str  # "ok", "no marker", "no hand"
+    wrist: Point | None = None
+    hand_centre: Point | None = None
+    fingertip1: Point | None = None  # tip of the longer jaw (the fingers)
+    fingertip2: Point | None = None  # tip of the other jaw (the thumb)
+    contour: np.ndarray | None = None  # (N, 2) int32
+    hand_size_px: float = 0.0  # sqrt of the hand blob's area
+
+
+def marker_mask(hsv: np.ndarray, marker: MarkerColour) -> np.ndarray:
+    """Binary (H, W) uint8 mask of marker-coloured pixels of an HSV image."""
+    boxes = marker.ranges()
+    mask = cv2.inRange(hsv, boxes[0][0], boxes[0][1])
+    for low, high in boxes[1:]:
+        mask |= cv2.inRange(hsv, low, high)
+    return mask
+
+
+def skin_mask(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
+    """Binary (H, W) uint8 mask of skin-coloured pixels of a YCrCb image."""
+    return cv2.inRange(ycrcb, np.array(skin.low, np.float64), np.array(skin.high, np.float64))
+
+
+def downscaled(image: np.ndarray, factor: int) -> np.ndarray:
+    """The image at 1/factor resolution (area averaging also halves the sensor noise)."""
+    if factor == 1:
+        return image
+    height, width = image.shape[:2]
+    return cv2.resize(image, (width // factor, height // factor), interpolation=cv2.INTER_AREA)
+
+
+def locate_hand(image: np.ndarray, params: SegmentationParams) -> HandObservation:
+    """Find w, h, f1, f2 and the hand contour in a BGR image (III-A); never raises on content."""
+    factor = params.downscale
+    small = downscaled(image, factor)
+    hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
+    area_scale = factor * factor
+    markers = marker_mask(hsv, params.marker)
+    count, _, stats, centroids = cv2.connectedComponentsWithStats(markers, connectivity=8)
+    if count <= 1:
+        return HandObservation(STATE_NO_MARKER)
+    best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    marker_area = float(stats[best, cv2.CC_STAT_AREA])
+    if marker_area * area_scale < params.min_marker_area_px:
+        return HandObservation(STATE_NO_MARKER)
+    wrist_small = centroids[best]
+    marker_length = math.hypot(stats[best, cv2.CC_STAT_WIDTH], stats[best, cv2.CC_STAT_HEIGHT])
+    wrist = ((wrist_small[0] + 0.5) * factor - 0.5, (wrist_small[1] + 0.5) * factor - 0.5)
+
+    ycrcb = cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb)
+    skin = cv2.morphologyEx(skin_mask(ycrcb, params.skin), cv2.MORPH_OPEN, _OPEN_KERNEL)
+    count, labels, stats, centroids = cv2.connectedComponentsWithStats(skin, connectivity=8)
+    if count <= 1:
+        return HandObservation(STATE_NO_HAND, wrist=wrist)
+    areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64)
+    left = stats[1:, cv2.CC_STAT_LEFT].astype(np.float64)
+    top = stats[1:, cv2.CC_STAT_TOP].astype(np.float64)
+    right = left + stats[1:, cv2.CC_STAT_WIDTH] - 1
+    bottom = top + stats[1:, cv2.CC_STAT_HEIGHT] - 1
+    dx = np.maximum(0.0, np.maximum(left - wrist_small[0], wrist_small[0] - right))
+    dy = np.maximum(0.0, np.maximum(top - wrist_small[1], wrist_small[1] - bottom))
+    distance = np.hypot(dx, dy)  # from the wrist to each blob's bounding box
+    eligible = (areas * area_scale >= params.min_hand_area_px) & (distance <= params.max_hand_distance * marker_length)
+    if not eligible.any():
+        return HandObservation(STATE_NO_HAND, wrist=wrist)
+    score = np.where(eligible, distance - 1e-6 * areas, np.inf)
+    hand = 1 + int(np.argmin(score))
+    x, y, w, h = (int(v) for v in stats[hand, :4])
+    blob = (labels[y : y + h, x : x + w] == hand).astype(np.uint8)
+    contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return HandObservation(STATE_NO_HAND, wrist=wrist)
+    outline = max(contours, key=len).reshape(-1, 2)
+    contour = ((outline + (x, y)) * factor + (factor - 1) // 2).astype(np.int32)  # (N, 2) full-res
+    centre_small = centroids[hand]
+    hand_centre = ((centre_small[0] + 0.5) * factor - 0.5, (centre_small[1] + 0.5) * factor - 0.5)
+    tip1, tip2 = fingertips(contour.astype(np.float64), np.array(wrist), np.array(hand_centre))
+    return HandObservation(
+        STATE_OK,
+        wrist=wrist,
+        hand_centre=hand_centre,
+        fingertip1=tip1,
+        fingertip2=tip2,
+        contour=contour,
+        hand_size_px=math.sqrt(float(areas[hand - 1]) * area_scale),
+    )
+
+
+def fingertips(contour: np.ndarray, wrist: np.ndarray, centre: np.ndarray) -> tuple[Point, Point]:
+    """f1, f2: the farthest contour point from the wrist, and the farthest on the other side of w-h.
+
+    The hand axis w -> h splits the puppet's "mouth": the fingers lie on one side, the thumb on
+    the other, so the two tips are the extreme points of each side (III-A, Fig. 1a).
+    """
+    relative = contour - wrist  # (N, 2)
+    axis = centre - wrist
+    norm = math.hypot(axis[0], axis[1])
+    distance_sq = np.einsum("ij,ij->i", relative, relative)
+    first = int(np.argmax(distance_sq))
+    if norm < 1e-9:
+        point = (float(contour[first, 0]), float(contour[first, 1]))
+        return point, point
+    axis = axis / norm
+    across = relative[:, 0] * -axis[1] + relative[:, 1] * axis[0]
+    along = relative @ axis
+    side = across[first] >= 0
+    other = ((across >= 0) != side) & (along > 0)
+    if other.any():
+        second = int(np.argmax(np.where(other, distance_sq, -1.0)))
+    else:
+        second = first
+    return (float(contour[first, 0]), float(contour[first, 1])), (float(contour[second, 0]), float(contour[second, 1]))

@@ -1,0 +1,99 @@
+"""The per-frame gesture pipeline: image -> hand model -> dispersion features -> p(Nod, Talk, None).
+
+Labels: ``label`` is "Nod", "Talk" or "None" (the strings) when the hand is seen and the
+dispersion window holds at least ``features.MIN_FRAMES`` frames; it is the Python ``None``
+when there is nothing to classify: state "no marker" / "no hand", or the window is still
+filling after the hand was (re)found. Then ``probabilities`` is uniform (1/3 each) and
+``features`` is None. Nothing returned ever holds a NaN.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from perception.calibration import Calibration
+from perception.exceptions import PerceptionError
+from perception.features import DispersionWindow
+from perception.hand import STATE_OK, HandObservation, Point, locate_hand
+from perception.labels import GESTURES
+
+UNIFORM = np.full(3, 1.0 / 3.0)
+UNIFORM.setflags(write=False)
+
+
+@dataclass(frozen=True)
+class PerceptionResult:
+    """What the pipeline saw in one frame. Points are (x, y) full-image pixels or None."""
+
+    state: str  # "ok", "no marker", "no hand"
+    wrist: Point | None  # w(t)
+    hand_centre: Point | None  # h(t)
+    fingertip1: Point | None  # f1(t), fingers
+    fingertip2: Point | None  # f2(t), thumb
+    contour: np.ndarray | None  # (N, 2) int32 hand outline
+    features: np.ndarray | None  # (d,) dispersion features, see perception.features.FEATURE_NAMES
+    probabilities: np.ndarray  # (3,) over ("Nod", "Talk", "None"), sums to 1
+    label: str | None  # "Nod" | "Talk" | "None", or None when nothing can be classified
+    window_frames: int = 0  # frames in the dispersion window behind ``features``
+
+
+class GesturePipeline:
+    """Stateful per-participant classifier; call ``process`` once per camera frame, in order."""
+
+    def __init__(self, calibration: Calibration) -> None:
+        if not isinstance(calibration, Calibration):
+            raise PerceptionError(f"GesturePipeline: expected a Calibration, got {type(calibration).__name__}")
+        self.calibration = calibration
+        self._window = DispersionWindow(calibration.window_frames)
+
+    def reset(self) -> None:
+        """Forget the dispersion history (e.g. when the camera changed)."""
+        self._window.clear()
+
+    def process(self, image: np.ndarray) -> PerceptionResult:
+        """Classify one BGR frame (H, W, 3) uint8; grey and BGRA frames are converted."""
+        image = _as_bgr(image)
+        observation = locate_hand(image, self.calibration.segmentation)
+        self._window.push(observation)
+        features = self._window.features() if observation.state == STATE_OK else None
+        if features is None or not np.all(np.isfinite(features)):
+            return _result(observation, None, UNIFORM.copy(), None, len(self._window))
+        probabilities = self.calibration.probabilities(features)
+        label = GESTURES[int(np.argmax(probabilities))]
+        return _result(observation, features, probabilities, label, len(self._window))
+
+
+def _result(
+    observation: HandObservation,
+    features: np.ndarray | None,
+    probabilities: np.ndarray,
+    label: str | None,
+    window_frames: int,
+) -> PerceptionResult:
+    return PerceptionResult(
+        state=observation.state,
+        wrist=observation.wrist,
+        hand_centre=observation.hand_centre,
+        fingertip1=observation.fingertip1,
+        fingertip2=observation.fingertip2,
+        contour=observation.contour,
+        features=features,
+        probabilities=probabilities,
+        label=label,
+        window_frames=window_frames,
+    )
+
+
+def _as_bgr(image: np.ndarray) -> np.ndarray:
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
+        raise PerceptionError("GesturePipeline.process: expected a uint8 numpy image")
+    if image.ndim == 2:
+        return cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    if image.ndim == 3 and image.shape[2] == 4:
+        return cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
+    if image.ndim != 3 or image.shape[2] != 3 or image.shape[0] < 16 or image.shape[1] < 16:
+        raise PerceptionError(f"GesturePipeline.process: expected an (H, W, 3) image, got shape {image.shape}")
+    return image
