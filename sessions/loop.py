@@ -23,6 +23,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from psr.tests import format_test
 from sessions.coding import code_step, person_behaviour, robot_behaviour_for
 from sessions.exceptions import SessionError
 from sessions.records import FrameRecord, StepRecord
@@ -224,6 +225,7 @@ class InteractionLoop:
             core_test_predictions=dict(self.controller.core_test_predictions()),
             frame_labels=labels,
             simulated_participant=self.simulated_participant,
+            test=format_test(tuple(getattr(decision, "test", ()) or ())),
         )
         if self.participant is not None:
             self.participant.step(measured)

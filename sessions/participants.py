@@ -147,12 +147,16 @@ class IntentParticipant:
 
     intent "imitate": wants the robot to do what she does; "non-imitate": wants it to differ.
     Each step she compares the robot's behaviour as she saw it (the *measured* robot
-    behaviour) with her own. She holds a gesture at least ``min_hold_steps``; when the robot
-    has not given the wanted response for ``patience_steps`` steps she changes: to a new
-    gesture the robot is not doing. When satisfied she still leads now and then (a new
-    gesture after a geometric wait of mean ``lead_mean_steps``) in the imitate intent, to see
-    whether the robot follows. ``tendency_to_mimic`` is the per-step probability of copying
-    the robot whatever her intent (the paper's subject 7 habituated to mimicking).
+    behaviour) with her own. Times are in seconds, turned into steps with ``step_rate_hz``.
+    She holds a gesture at least ``min_hold_s``; when the robot has not given the wanted
+    response for ``patience_s`` she changes so as to break the robot's pattern: with intent
+    "non-imitate" (the robot keeps copying her) to a gesture other than her own; with intent
+    "imitate" (the robot keeps doing something else) she copies the robot with probability
+    ``copy_when_ignored`` (seeking matching behaviour, to lead from there) and otherwise tries
+    another gesture. When satisfied she still leads now and then in the imitate intent (a new
+    gesture after a geometric wait of mean ``lead_mean_s``), to see whether the robot follows.
+    ``tendency_to_mimic`` is the per-step probability of copying the robot whatever her
+    intent (the paper's subject 7 habituated to mimicking).
     """
 
     simulated = True
@@ -162,22 +166,31 @@ class IntentParticipant:
         intent: str = "imitate",
         tendency_to_mimic: float = 0.0,
         seed: int = 0,
-        min_hold_steps: int = 6,
-        patience_steps: int = 4,
-        lead_mean_steps: float = 24.0,
+        step_rate_hz: float = 8.0,
+        min_hold_s: float = 0.75,
+        patience_s: float = 0.5,
+        lead_mean_s: float = 3.0,
+        copy_when_ignored: float = 0.7,
     ) -> None:
         if intent not in INTENTS:
             raise SessionError(f"intent must be one of {', '.join(INTENTS)}, got {intent!r}")
         if not 0.0 <= tendency_to_mimic <= 1.0:
             raise SessionError(f"tendency_to_mimic must be in [0, 1], got {tendency_to_mimic!r}")
-        if min_hold_steps < 1 or patience_steps < 1 or lead_mean_steps < 1:
-            raise SessionError("min_hold_steps, patience_steps and lead_mean_steps must be at least 1")
+        if not 0.0 <= copy_when_ignored <= 1.0:
+            raise SessionError(f"copy_when_ignored must be in [0, 1], got {copy_when_ignored!r}")
+        if not step_rate_hz > 0 or min(min_hold_s, patience_s, lead_mean_s) <= 0:
+            raise SessionError("step_rate_hz, min_hold_s, patience_s and lead_mean_s must be positive")
+        min_hold_steps = max(1, round(min_hold_s * step_rate_hz))
+        patience_steps = max(1, round(patience_s * step_rate_hz))
+        lead_mean_steps = max(1.0, lead_mean_s * step_rate_hz)
         self.intent = intent
         self.tendency_to_mimic = float(tendency_to_mimic)
         self.seed = int(seed)
+        self.step_rate_hz = float(step_rate_hz)
         self.min_hold_steps = int(min_hold_steps)
         self.patience_steps = int(patience_steps)
         self.lead_mean_steps = float(lead_mean_steps)
+        self.copy_when_ignored = float(copy_when_ignored)
         self._rng = np.random.default_rng([self.seed, 3])
         self.behaviour: str = _other(self._rng, INITIAL_BEHAVIOUR)  # she starts with a gesture
         self._reset_counters()
@@ -223,14 +236,17 @@ class IntentParticipant:
                 if robot == self.behaviour if self.intent == "imitate" else robot != self.behaviour:
                     self.changes_answered_ += 1
                     self._waiting_answer = None
-                elif self._waiting_answer > 8:  # 1 s at 8 Hz without the wanted answer
+                elif self._waiting_answer > self.step_rate_hz:  # 1 s without the wanted answer
                     self._waiting_answer = None
         if self._held_steps < self.min_hold_steps:
             return self.behaviour
         if robot is not None and robot != self.behaviour and self._rng.random() < self.tendency_to_mimic:
             self._change_to(robot)
         elif robot is not None and self._unmet_steps >= self.patience_steps:
-            self._change_to(_new_gesture(self._rng, self.behaviour, robot))
+            if self.intent == "imitate" and self._rng.random() < self.copy_when_ignored:
+                self._change_to(robot)
+            else:
+                self._change_to(_new_gesture(self._rng, self.behaviour, None))
         elif self.intent == "imitate" and self._rng.random() < 1.0 / self.lead_mean_steps:
             self._change_to(_new_gesture(self._rng, self.behaviour, robot))
         return self.behaviour

@@ -50,6 +50,7 @@ class StepRecord:
     core_test_predictions: dict[str, float] = field(default_factory=dict)  # test -> Pr(test | h) after the step
     frame_labels: tuple[str | None, ...] = ()  # the per-frame labels Y_t was taken from
     simulated_participant: bool = False  # marked in every output when the person is simulated
+    test: str = ""  # the test (paper notation) whose actions the controller is executing
 
     @property
     def prediction_error(self) -> int:
