@@ -138,13 +138,15 @@ class SessionRecording:
             found = [(n, p) for n, p in points if p is not None]
             if found:
                 self._log(E.OVERLAY_POINTS, rr.Points2D([p for _, p in found], labels=[n for n, _ in found], radii=4.0))
-        probabilities = getattr(result, "probabilities", None)
-        if probabilities is not None:
-            self._log(E.GESTURE_PROBABILITIES, rr.Scalars(np.asarray(probabilities, dtype=float).reshape(-1)))
-        label = getattr(result, "label", None)
-        self._log(E.GESTURE_LABEL, rr.TextLog(str(label), level="INFO"))
-        self._log(E.ROBOT_Q_COMMANDED, rr.Scalars(np.asarray(frame.robot_q_commanded, dtype=float).reshape(-1)))
-        self._log(E.ROBOT_Q_MEASURED, rr.Scalars(np.asarray(frame.robot_q_measured, dtype=float).reshape(-1)))
+        if result is not None:  # behaviour-level sensing has no perception result
+            probabilities = getattr(result, "probabilities", None)
+            if probabilities is not None:
+                self._log(E.GESTURE_PROBABILITIES, rr.Scalars(np.asarray(probabilities, dtype=float).reshape(-1)))
+            self._log(E.GESTURE_LABEL, rr.TextLog(str(getattr(result, "label", None)), level="INFO"))
+        for path, q in ((E.ROBOT_Q_COMMANDED, frame.robot_q_commanded), (E.ROBOT_Q_MEASURED, frame.robot_q_measured)):
+            joints = np.asarray(q, dtype=float).reshape(-1)  # (n_joints,) [rad]; empty for a behaviour-level rig
+            if joints.size:
+                self._log(path, rr.Scalars(joints))
         self.maybe_flush()
 
     def log_step(self, step: StepRecord) -> None:
@@ -157,7 +159,7 @@ class SessionRecording:
                                                  float(index.get(step.person_behaviour, -1))]))
         self._log(E.LOOP_STEP_LOG, rr.TextLog(
             f"{step.phase} step {step.step}: X={step.robot_behaviour} Y={step.person_behaviour} "
-            f"A={step.action} O={step.observation} {step.origin}", level="INFO"))
+            f"A={step.action} O={step.observation} {step.origin} {getattr(step, 'test', '')}".rstrip(), level="INFO"))
         self._log(E.CONTROLLER_STAGE, rr.TextLog(step.stage, level="WARN" if step.stage != self._last_stage else "DEBUG"))
         self._last_stage = step.stage
         self._log(E.CONTROLLER_EXPLORATION, rr.Scalars(float(step.exploration_probability)))

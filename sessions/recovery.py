@@ -36,7 +36,7 @@ def rerun_command() -> list[str]:
     return [found] if found else [sys.executable, "-m", "rerun"]
 
 
-def _run_rerun(args: list[str], timeout_s: float = 120.0) -> subprocess.CompletedProcess[bytes]:
+def run_rerun(args: list[str], timeout_s: float = 120.0) -> subprocess.CompletedProcess[bytes]:
     env = dict(os.environ, RERUN_ANALYTICS="false")  # no first-run banner or telemetry from the CLI
     return subprocess.run(rerun_command() + args, capture_output=True, timeout=timeout_s, env=env, check=False)
 
@@ -46,7 +46,7 @@ def verify_recording(path: str | Path) -> tuple[bool, str]:
     path = Path(path)
     if not path.is_file():
         raise RecoveryError(f"{path}: recording not found")
-    result = _run_rerun(["rrd", "verify", str(path)])
+    result = run_rerun(["rrd", "verify", str(path)])
     lines = (result.stdout + result.stderr).decode(errors="replace").strip().splitlines()
     message = lines[-1] if lines else ""
     return result.returncode == 0, message
@@ -101,7 +101,7 @@ def repair_recording(path: str | Path) -> Path:
     if not path.is_file():
         raise RecoveryError(f"{path}: recording not found")
     repaired = path.with_name(path.stem + ".repairing.rrd")
-    result = _run_rerun(["rrd", "optimize", str(path), "-o", str(repaired)])
+    result = run_rerun(["rrd", "optimize", str(path), "-o", str(repaired)])
     if result.returncode != 0 or not repaired.is_file():
         repaired.unlink(missing_ok=True)
         tail = result.stderr.decode(errors="replace").strip().splitlines()
@@ -178,3 +178,30 @@ def recover_interrupted(store: Store) -> list[Recovered]:
         recovered.append(Recovered(row.session_id, store.step_count(row.session_id),
                                    store.last_step_time(row.session_id), repaired, verified, message))
     return recovered
+
+
+def check_session_recording(store: Store, session_id: str) -> list[str]:
+    """``replay --check``: the recording verifies and holds one row per stored step, transition
+    and survey on every stream (RecoveryError names the first mismatch). Returns report lines."""
+    from sessions import entities as E
+
+    row = store.session(session_id)
+    path = Path(row.recording_path or "")
+    ok, message = verify_recording(path)
+    if not ok:
+        raise RecoveryError(f"{path}: rerun rrd verify failed ({message})")
+    counts = entity_row_counts(path)
+    expected = {entity: store.step_count(session_id) for entity in E.STEP_ENTITIES}
+    expected[E.PROTOCOL] = len(store.transitions(session_id))
+    expected[E.SURVEY] = len(store.surveys(session_id))
+    lines = [f"{path}: {message}"]
+    for entity, n in expected.items():
+        got = counts.get(entity, 0)
+        if got != n and row.status != "interrupted":
+            raise RecoveryError(f"{path}: {entity} has {got} rows, the database {n}")
+        same = "= database" if got == n else f"database {n}: killed mid-run, each kept what it had flushed"
+        lines.append(f"  {entity:40} {got:7d} rows ({same})")
+    for entity in sorted(set(counts) - set(expected)):
+        if not entity.startswith("__"):
+            lines.append(f"  {entity:40} {counts[entity]:7d} rows")
+    return lines

@@ -49,6 +49,17 @@ def robot_description(robot_model: Any) -> tuple[list[str], str | None, str]:
     return list(names), getattr(robot_model, "urdf_xml", None), str(getattr(robot_model, "name", ""))
 
 
+def find_robot_model(loop: Any) -> Any:
+    """The robot.RobotModel behind a loop, where its rig exposes one (None for a behaviour rig)."""
+    for path in ("robot_model", "rig.model", "rig.player.model", "rig.driver.model"):
+        value: Any = loop
+        for part in path.split("."):
+            value = getattr(value, part, None)
+        if value is not None and hasattr(value, "urdf_xml"):
+            return value
+    return None
+
+
 def answers_from(value: Any, simulated: bool = False) -> SurveyAnswers:
     """Validated answers from SurveyAnswers, a participant's own answers object, or a dict."""
     if isinstance(value, SurveyAnswers):
@@ -86,6 +97,8 @@ class Session:
         self._last_frame_time: float | None = None
         self._last_dt = 0.0
         self._last_heartbeat = 0.0
+        rate = getattr(getattr(loop, "config", None), "frame_rate_hz", None)
+        self._frame_period_s: float | None = 1.0 / float(rate) if rate else None  # [s]
         config = {
             "participant": self.participant.participant_id, "consent": self.participant.consent,
             "ordinal": self.participant.ordinal, "simulated": self.participant.simulated,
@@ -98,7 +111,7 @@ class Session:
         store.create_session(self.session_id, self.participant, config, str(self.recording_path))
         for ordinal, phase in enumerate(protocol.phase_order):
             store.add_phase(self.session_id, phase.name, ordinal, phase.intent, phase.seconds)
-        names, urdf, name = robot_description(robot_model if robot_model is not None else getattr(loop, "robot_model", None))
+        names, urdf, name = robot_description(robot_model if robot_model is not None else find_robot_model(loop))
         if names or urdf:
             self.recording.log_model(names, urdf, name)
         protocol._clock = lambda: self.now_s
@@ -221,8 +234,11 @@ class Session:
             return result
 
     def _record(self, frame: FrameRecord, step: StepRecord | None) -> None:
-        if self._last_frame_time is None:
-            dt = self._last_dt if self._phase_elapsed_s > 0 else frame.time_s - self.now_s
+        # each frame counts one camera period of phase time; paused time never reaches here
+        if self._frame_period_s is not None:
+            dt = self._frame_period_s
+        elif self._last_frame_time is None:
+            dt = self._last_dt
         else:
             dt = frame.time_s - self._last_frame_time
         self._last_dt = max(dt, 0.0)
@@ -315,3 +331,23 @@ def data_dir_from(value: str | Path | None) -> Path:
 
 
 __all__ = ["Session", "open_participant", "data_dir_from", "new_session_id", "ABORTED", "COMPLETED", "ProtocolConfig"]
+
+
+def behaviour_level_loop(seed: int = 0, tendency_to_mimic: float = 0.0, step_rate_hz: float = 8.0) -> Any:
+    """A loop without pixels (sessions.sensing.ConfusionSensor, sessions.rig.BehaviourRig) and an
+    intent participant, for sweeps and tests; the controller is fresh in every phase (IV-B)."""
+    from psr.controller import Algorithm1Controller
+    from psr.gradient import GradientPSR
+    from sessions.loop import InteractionLoop, LoopConfig
+    from sessions.participants import IntentParticipant
+    from sessions.rig import BehaviourRig
+    from sessions.sensing import ConfusionSensor
+
+    def controller() -> Any:
+        return Algorithm1Controller(GradientPSR(max_length=2), seed=seed)
+
+    return InteractionLoop(
+        LoopConfig(step_rate_hz=step_rate_hz, seed=seed),
+        IntentParticipant(seed=seed, tendency_to_mimic=tendency_to_mimic),
+        controller, ConfusionSensor(seed=seed), BehaviourRig(),
+    )

@@ -113,6 +113,10 @@ MIGRATIONS: tuple[str, ...] = (
     ALTER TABLE sessions ADD COLUMN heartbeat_wall REAL;
     CREATE INDEX steps_by_session ON steps(session_id, phase, step);
     """,
+    # 3: the test (paper notation) the controller was executing at each step
+    """
+    ALTER TABLE steps ADD COLUMN test TEXT NOT NULL DEFAULT '';
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
@@ -331,13 +335,13 @@ class Store:
         self._write(
             "INSERT OR REPLACE INTO steps (session_id, phase, step, time_s, robot_behaviour, person_behaviour,"
             " measured_robot_behaviour, action, observation, origin, stage, exploration_probability,"
-            " predicted_observation_json, naive_observation, core_test_predictions_json, simulated, frame_labels_json)"
-            " VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+            " predicted_observation_json, naive_observation, core_test_predictions_json, simulated, frame_labels_json, test)"
+            " VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
             (session_id, record.phase, record.step, record.time_s, record.robot_behaviour, record.person_behaviour,
              record.measured_robot_behaviour, record.action, record.observation, record.origin, record.stage,
              record.exploration_probability, json.dumps([float(p) for p in record.predicted_observation]),
              record.naive_observation, json.dumps({k: float(v) for k, v in record.core_test_predictions.items()}),
-             int(record.simulated_participant), json.dumps(list(record.frame_labels))),
+             int(record.simulated_participant), json.dumps(list(record.frame_labels)), getattr(record, "test", "")),
         )
         self.maybe_commit()
 
@@ -345,7 +349,7 @@ class Store:
         """The stored steps as :class:`StepRecord` (in phase then step order)."""
         sql = ("SELECT s.step, s.time_s, s.phase, s.robot_behaviour, s.person_behaviour, s.measured_robot_behaviour,"
                " s.action, s.observation, s.origin, s.stage, s.exploration_probability, s.predicted_observation_json,"
-               " s.naive_observation, s.core_test_predictions_json, s.frame_labels_json, s.simulated"
+               " s.naive_observation, s.core_test_predictions_json, s.frame_labels_json, s.simulated, s.test"
                " FROM steps s LEFT JOIN phases p ON p.session_id=s.session_id AND p.name=s.phase"
                " WHERE s.session_id=?" + (" AND s.phase=?" if phase else "") + " ORDER BY p.ordinal, s.step")
         rows = self._db.execute(sql, (session_id, phase) if phase else (session_id,)).fetchall()
@@ -354,7 +358,7 @@ class Store:
                        measured_robot_behaviour=r[5], action=r[6], observation=r[7], origin=r[8], stage=r[9],
                        exploration_probability=r[10], predicted_observation=tuple(json.loads(r[11])),
                        naive_observation=r[12], core_test_predictions=json.loads(r[13]),
-                       frame_labels=tuple(json.loads(r[14])), simulated_participant=bool(r[15]))
+                       frame_labels=tuple(json.loads(r[14])), simulated_participant=bool(r[15]), test=r[16])
             for r in rows
         ]
 

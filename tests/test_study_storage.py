@@ -20,7 +20,7 @@ def _step(i: int, phase: str = "imitate") -> StepRecord:
         origin=("exploration", "exploitation")[i % 2], stage="exploration", exploration_probability=1.0 / (i + 1),
         predicted_observation=(0.25, 0.75), naive_observation=None if i == 0 else 1,
         core_test_predictions={"[0 0]": 0.5, "[0 0][1 1]": 0.125 * i}, frame_labels=("Nod", None, "Talk"),
-        simulated_participant=True,
+        simulated_participant=True, test="[0 0][1 1]",
     )
 
 

@@ -1,0 +1,205 @@
+"""Pure computations over stored study data: Table I (IV-B), Table II (IV-C), match rates
+(hypothesis 1 of IV-B), Fig. 3-style online errors, and counterfactual re-runs of a learner
+over a recorded a/o stream. No I/O here; sessions.report writes the results.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from sessions.exceptions import SessionError
+from sessions.records import StepRecord
+
+GROUPS = ("real", "simulated")
+LEARNERS = ("gradient", "spectral", "naive")
+
+
+# ---- Table I ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RatingStats:
+    """Mean, variance (sample, ddof = 1; 0 for one answer) and standard deviation of one rating."""
+
+    n: int
+    mean: float
+    variance: float
+    std: float
+
+
+def rating_stats(values: Sequence[int]) -> RatingStats:
+    array = np.asarray(values, dtype=float)
+    if array.size == 0:
+        return RatingStats(0, float("nan"), float("nan"), float("nan"))
+    variance = float(array.var(ddof=1)) if array.size > 1 else 0.0
+    return RatingStats(int(array.size), float(array.mean()), variance, float(np.sqrt(variance)))
+
+
+def table1(surveys: Sequence[dict[str, Any]]) -> dict[str, dict[str, dict[str, RatingStats]]]:
+    """Paper Table I: group ("real" / "simulated") -> phase -> "q1" / "q2" -> statistics.
+
+    ``surveys`` are rows with keys phase, q1, q2, simulated (sessions.storage.Store.surveys).
+    Phases are grouped by name (imitate / non-imitate), so counterbalanced orders pool correctly.
+    """
+    table: dict[str, dict[str, dict[str, RatingStats]]] = {}
+    for group in GROUPS:
+        rows = [r for r in surveys if bool(r["simulated"]) == (group == "simulated")]
+        phases = sorted({r["phase"] for r in rows}, key=_phase_order)
+        table[group] = {
+            phase: {q: rating_stats([r[q] for r in rows if r["phase"] == phase]) for q in ("q1", "q2")} for phase in phases
+        }
+    return table
+
+
+def _phase_order(name: str) -> tuple[int, str]:
+    return ({"imitate": 0, "non-imitate": 1}.get(name, 2), name)
+
+
+# ---- hypothesis 1: does the robot act by the person's intent? -------------------------------
+
+def match_rate(steps: Sequence[StepRecord]) -> float:
+    """Fraction of steps on which the robot did what the person did (X_t = Y_t, i.e. O_t = 0)."""
+    return float(np.mean([s.observation == 0 for s in steps])) if steps else float("nan")
+
+
+def copy_rate(steps: Sequence[StepRecord]) -> float:
+    """Fraction of steps on which the robot copied the person's previous behaviour (A_t = 0)."""
+    return float(np.mean([s.action == 0 for s in steps])) if steps else float("nan")
+
+
+# ---- Fig. 3 style errors --------------------------------------------------------------------
+
+def recorded_errors(steps: Sequence[StepRecord]) -> np.ndarray:
+    """The online PSR's 0/1 prediction error per step as it ran (III-C).  # (n_steps,)"""
+    return np.array([s.prediction_error for s in steps], dtype=float)
+
+
+def naive_errors(steps: Sequence[StepRecord]) -> np.ndarray:
+    """The naive predictor's error per step: it predicts O_t = O_{t-1} (counted wrong at t = 0)."""
+    return np.array([float(s.naive_observation is None or s.naive_observation != s.observation) for s in steps])
+
+
+def running_average(errors: np.ndarray) -> np.ndarray:
+    """Cumulative mean error per time-step, as plotted in Fig. 3.  # (n_steps,)"""
+    return np.cumsum(errors) / np.arange(1, errors.size + 1) if errors.size else errors
+
+
+def second_half(errors: np.ndarray) -> float:
+    return float(errors[errors.size // 2:].mean()) if errors.size else float("nan")
+
+
+# ---- counterfactual re-runs -----------------------------------------------------------------
+
+def make_learner(name: str, max_length: int = 2) -> Any:
+    """A fresh online learner by name (psr's OnlineLearner interface)."""
+    if name == "gradient":
+        from psr.gradient import GradientPSR
+
+        return GradientPSR(n_actions=2, n_observations=2, max_length=max_length)
+    if name == "naive":
+        from psr.naive import NaivePredictor
+
+        return NaivePredictor(n_actions=2, n_observations=2)
+    if name == "spectral":
+        try:
+            from psr.spectral import SpectralPSR
+        except ImportError:
+            raise SessionError("learner 'spectral' is not available in this installation (psr.spectral)") from None
+        return SpectralPSR(n_actions=2, n_observations=2)
+    raise SessionError(f"unknown learner {name!r}; use one of {', '.join(LEARNERS)}")
+
+
+def online_errors(learner: Any, pairs: Sequence[tuple[int, int]], discover_step: int | None = None) -> np.ndarray:
+    """0/1 errors of ``learner`` run online over (a, o) pairs; discovery before ``discover_step``."""
+    errors = np.zeros(len(pairs))
+    for t, (a, o) in enumerate(pairs):
+        if discover_step is not None and t == discover_step and hasattr(learner, "discover"):
+            learner.discover("qr")
+        errors[t] = float(learner.predict(a)[o] <= 0.5)
+        learner.update(a, o)
+    return errors
+
+
+@dataclass(frozen=True)
+class Reanalysis:
+    """One phase re-run with another learner; errors are second-half means (after discovery)."""
+
+    phase: str
+    n_steps: int
+    recorded_error: float
+    rerun_error: float
+    naive_error: float
+    recorded: np.ndarray  # (n_steps,) 0/1
+    rerun: np.ndarray  # (n_steps,) 0/1
+    naive: np.ndarray  # (n_steps,) 0/1
+
+
+def phases_of(steps: Sequence[StepRecord]) -> dict[str, list[StepRecord]]:
+    """Steps grouped by phase, phases in the order they were run."""
+    grouped: dict[str, list[StepRecord]] = {}
+    for step in steps:
+        grouped.setdefault(step.phase, []).append(step)
+    return grouped
+
+
+def reanalyze(steps: Sequence[StepRecord], learner: str = "gradient", max_length: int = 2,
+              discovery_at: float = 0.5) -> list[Reanalysis]:
+    """Run ``learner`` over each phase's recorded (A_t, O_t), as if it had been the robot's model."""
+    results = []
+    for phase, phase_steps in phases_of(steps).items():
+        pairs = [(s.action, s.observation) for s in phase_steps]
+        discover = int(discovery_at * len(pairs)) if discovery_at > 0 and len(pairs) > 20 else None
+        rerun = online_errors(make_learner(learner, max_length), pairs, discover)
+        recorded, naive = recorded_errors(phase_steps), naive_errors(phase_steps)
+        results.append(Reanalysis(phase, len(pairs), second_half(recorded), second_half(rerun), second_half(naive),
+                                  recorded, rerun, naive))
+    return results
+
+
+# ---- Table II -------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Table2Row:
+    """The most likely test after one extension prefix (paper Table II)."""
+
+    prefix: str  # e.g. "[0 1]"
+    best_test: str  # e.g. "[1 1]" or "[0 0][0 0]"
+    pseudo_probability: float
+
+
+def table2_for(pairs: Sequence[tuple[int, int]], max_length: int = 2, discovery_at: float = 0.5) -> list[Table2Row]:
+    """Re-run the paper's learner over a phase's (A_t, O_t), then Table II of what it learned
+    (psr.table2.extension_table: Pr(q | ao) with h = empty history, IV-C)."""
+    learner = make_learner("gradient", max_length)
+    discover = int(discovery_at * len(pairs)) if discovery_at > 0 and len(pairs) > 20 else None
+    online_errors(learner, pairs, discover)
+    try:
+        from psr.table2 import extension_table
+    except ImportError:
+        return _extension_table_from_predictions(learner, max_length)
+    return [Table2Row(_fmt(row.prefix), _fmt(row.best_test), float(row.pseudo_probability))
+            for row in extension_table(learner)]
+
+
+def _fmt(test: Any) -> str:
+    from psr.tests import format_test
+
+    return test if isinstance(test, str) else format_test(tuple(test))
+
+
+def _extension_table_from_predictions(learner: Any, max_length: int) -> list[Table2Row]:
+    """Pr(q | ao) = Pr(ao q) / Pr(ao) at the empty history, from the learner's test predictions."""
+    from psr.tests import enumerate_tests, format_test
+
+    learner.reset_history()
+    candidates = enumerate_tests(2, 2, max_length)
+    rows = []
+    for prefix in [((a, o),) for a in (0, 1) for o in (0, 1)]:
+        denominator = max(float(learner.predict_test(prefix)), 1e-12)
+        scores = [float(learner.predict_test(prefix + q)) / denominator for q in candidates]
+        best = int(np.argmax(scores))
+        rows.append(Table2Row(format_test(prefix), format_test(candidates[best]), scores[best]))
+    return rows
