@@ -93,6 +93,7 @@ class InteractionLoop:
             self.controller = controller
         self.sensor = sensor
         self.rig = rig
+        self.components: dict[str, Any] = {}  # parts a builder wants reachable (camera, calibration, ...)
         self._rng = np.random.default_rng([int(config.seed), 5])
         self._listeners: list[Listener] = []
         self.frame_index = 0

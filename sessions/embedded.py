@@ -1,0 +1,140 @@
+"""Ready-made loops: the embedded default (pixels + simulated WAM) and the behaviour-level sweep loop.
+
+``build_embedded_loop`` is what the console and ``shadowpsr session run`` drive: a simulated
+participant with an intent is rendered live by perception's synthetic camera, recognised by
+the real GesturePipeline (calibrated automatically from a short synthetic calibration clip
+of the same person, as each participant is calibrated in IV-B), the robot's gestures play on
+the simulated WAM, and the participant reacts to the robot behaviour recognised from the
+arm's *measured* joints.
+
+``build_behaviour_loop`` is the same loop without pixels or kinematics (sessions.sensing.
+ConfusionSensor, sessions.rig.BehaviourRig), for sweeps over many participants.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from psr.controller import Algorithm1Controller
+from psr.gradient import GradientPSR
+from sessions.exceptions import SessionError
+from sessions.loop import InteractionLoop, LoopConfig
+from sessions.participants import IntentParticipant
+from sessions.rig import ArmRig, BehaviourRig
+from sessions.sensing import ConfusionSensor, PixelSensor
+
+CALIBRATION_SECONDS = 24.0
+"""Length of the synthetic calibration clip: each gesture performed several times (III-A)."""
+
+
+def default_controller_factory(seed: int, max_length: int = 2, **controller_options: Any) -> Callable[[], Algorithm1Controller]:
+    """A fresh Algorithm 1 controller over the paper's PSR (all tests of length <= 2) per phase."""
+
+    def make() -> Algorithm1Controller:
+        return Algorithm1Controller(GradientPSR(n_actions=2, n_observations=2, max_length=max_length), seed=seed, **controller_options)
+
+    return make
+
+
+def _participant(seed: int, intent: str, tendency_to_mimic: float, config: LoopConfig, participant: Any) -> Any:
+    if participant is not None:
+        return participant
+    return IntentParticipant(intent=intent, tendency_to_mimic=tendency_to_mimic, seed=seed, step_rate_hz=config.step_rate_hz)
+
+
+def calibrate_synthetic_person(person: Any, seed: int, frame_rate_hz: float, size: tuple[int, int], seconds: float = CALIBRATION_SECONDS) -> Any:
+    """perception.Calibration fitted on a synthetic clip of ``person`` doing each gesture in turn."""
+    from perception.calibration import fit_calibration
+    from perception.synthetic import SyntheticCamera
+    from perception.timeline import Timeline
+
+    n_frames = int(round(seconds * frame_rate_hz))
+    timeline = Timeline.random(np.random.default_rng([seed, 22]), n_frames, min_frames=int(frame_rate_hz), max_frames=int(3 * frame_rate_hz))
+    clip = SyntheticCamera(person, seed=seed * 7919 + 1, width=size[0], height=size[1], fps=frame_rate_hz, timeline=timeline, n_frames=n_frames)
+    packets = list(clip)
+    return fit_calibration([p.image for p in packets], [p.truth for p in packets])
+
+
+def build_arm_rig(robot: str, frame_rate_hz: float, latency_s: float = 0.03) -> tuple[ArmRig, Any]:
+    """robot.GesturePlayer -> robot.SimulatedDriver for ``robot``, recognised by robot.recognise_behaviour."""
+    from robot.gestures import GesturePlayer, recognise_behaviour
+    from robot.drivers import SimulatedDriver
+    from robot.model import RobotModel
+
+    model = RobotModel.load(robot)
+    player = GesturePlayer(model)
+    driver = SimulatedDriver(model, control_rate_hz=frame_rate_hz, latency_s=latency_s)
+
+    def recognise(times: np.ndarray, measured: np.ndarray) -> str | None:
+        return recognise_behaviour(model, times, measured)
+
+    return ArmRig(player, driver, recognise), model
+
+
+def build_embedded_loop(
+    seed: int = 0,
+    intent: str = "imitate",
+    robot: str = "wam4",
+    *,
+    config: LoopConfig | None = None,
+    tendency_to_mimic: float = 0.0,
+    participant: Any = None,
+    controller: Any = None,
+    camera_size: tuple[int, int] = (640, 480),
+    calibration_seconds: float = CALIBRATION_SECONDS,
+) -> InteractionLoop:
+    """The embedded default loop (see the module docstring); ``loop.components`` holds its parts.
+
+    ``config`` defaults to LoopConfig(seed=seed, phase=intent); ``controller`` to a fresh
+    Algorithm 1 controller over GradientPSR(max_length=2) each phase; ``participant`` to an
+    IntentParticipant(intent, tendency_to_mimic, seed).
+    """
+    from perception.person import PersonAppearance
+    from perception.pipeline import GesturePipeline
+    from perception.synthetic import SyntheticCamera
+
+    config = config or LoopConfig(seed=seed, phase=intent)
+    if config.seed != seed:
+        config = replace(config, seed=seed)
+    person = PersonAppearance.random(np.random.default_rng([seed, 21]))
+    calibration = calibrate_synthetic_person(person, seed, config.frame_rate_hz, camera_size, calibration_seconds)
+    camera = SyntheticCamera(person, seed=seed * 7919 + 2, width=camera_size[0], height=camera_size[1], fps=config.frame_rate_hz)
+    pipeline = GesturePipeline(calibration)
+    rig, model = build_arm_rig(robot, config.frame_rate_hz)
+    loop = InteractionLoop(
+        config,
+        _participant(seed, intent, tendency_to_mimic, config, participant),
+        controller if controller is not None else default_controller_factory(seed),
+        PixelSensor(camera, pipeline),
+        rig,
+    )
+    loop.components.update(person=person, calibration=calibration, camera=camera, pipeline=pipeline, robot_model=model, rig=rig)
+    return loop
+
+
+def build_behaviour_loop(
+    seed: int = 0,
+    intent: str = "imitate",
+    *,
+    config: LoopConfig | None = None,
+    tendency_to_mimic: float = 0.0,
+    participant: Any = None,
+    controller: Any = None,
+    perception_accuracy: float = 0.95,
+    robot_latency_frames: int = 4,
+) -> InteractionLoop:
+    """The same loop at the behaviour level (no pixels, no kinematics) for large sweeps."""
+    config = config or LoopConfig(seed=seed, phase=intent, keep_images=False)
+    if not 0.0 <= perception_accuracy <= 1.0:
+        raise SessionError(f"perception_accuracy must be in [0, 1], got {perception_accuracy}")
+    return InteractionLoop(
+        config,
+        _participant(seed, intent, tendency_to_mimic, config, participant),
+        controller if controller is not None else default_controller_factory(seed),
+        ConfusionSensor(accuracy=perception_accuracy, seed=seed),
+        BehaviourRig(latency_frames=robot_latency_frames),
+    )

@@ -1,0 +1,103 @@
+"""The closed interaction loop: cadence, coding, phases, listeners, determinism, real pixels."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from sessions.coding import code_step, person_behaviour
+from sessions.embedded import build_behaviour_loop, default_controller_factory
+from sessions.exceptions import SessionError
+from sessions.loop import InteractionLoop, LoopConfig, LoopStopped
+from sessions.participants import IntentParticipant
+from sessions.records import FrameRecord, StepRecord
+from sessions.rig import BehaviourRig
+from sessions.sensing import PixelSensor
+
+
+def test_step_cadence_and_coding_of_every_step() -> None:
+    loop = build_behaviour_loop(seed=3, intent="imitate")
+    frames: list[FrameRecord] = []
+    steps: list[StepRecord] = []
+    loop.add_listener(lambda r: (frames if isinstance(r, FrameRecord) else steps).append(r))
+    for _ in range(300):
+        loop.tick()
+    # 30 fps and 8 Hz: exactly 8 steps per 30 frames, every frame in exactly one step
+    assert len(frames) == 300 and len(steps) == 80
+    assert sum(len(s.frame_labels) for s in steps) == 300
+    assert Counter(len(s.frame_labels) for s in steps[:8]) == Counter({4: 6, 3: 2})
+    previous = None
+    for s in steps:
+        assert s.person_behaviour == person_behaviour(s.frame_labels, previous=previous)
+        assert (s.action, s.observation) == code_step(s.robot_behaviour, previous, s.person_behaviour)
+        assert len(s.predicted_observation) == 2 and abs(sum(s.predicted_observation) - 1) < 1e-6
+        assert s.simulated_participant and s.phase == "imitate"
+        previous = s.person_behaviour
+    assert [s.step for s in steps] == list(range(80))
+    assert steps[0].naive_observation is None and steps[1].naive_observation == steps[0].observation
+
+
+def test_phases_restart_with_a_fresh_controller_and_emergency_stop() -> None:
+    loop = build_behaviour_loop(seed=1, intent="imitate")
+    loop.run_steps(50)
+    first = loop.controller
+    assert first.n_steps_ == 50
+    loop.set_phase("non-imitate")
+    assert loop.controller is not first and loop.controller.n_steps_ == 0
+    assert loop.participant.intent == "non-imitate"
+    steps = loop.run_steps(5)
+    assert [s.step for s in steps] == [0, 1, 2, 3, 4] and steps[0].phase == "non-imitate"
+    loop.emergency_stop()
+    with pytest.raises(LoopStopped):
+        loop.tick()
+    with pytest.raises(SessionError):
+        LoopConfig(step_rate_hz=60.0, frame_rate_hz=30.0)
+    with pytest.raises(SessionError):
+        loop.run_steps(1, speed="warp")
+
+
+def test_headless_run_replicates_a_realtime_run() -> None:
+    config = LoopConfig(step_rate_hz=8.0, frame_rate_hz=30.0, seed=4, phase="imitate")
+    fast = build_behaviour_loop(seed=4, intent="imitate", config=config).run_steps(6, speed="max")
+    slow_loop = build_behaviour_loop(seed=4, intent="imitate", config=config)
+    slow = slow_loop.run_steps(6, speed="realtime")
+    assert fast == slow
+    assert slow_loop.time_s == pytest.approx(23 / 30)
+
+
+def test_intent_changes_what_the_robot_learns_to_do() -> None:
+    """Hypothesis 1 in miniature: behaviour-level loop, one participant, 3 minutes per phase."""
+    rates = {}
+    loop = build_behaviour_loop(seed=3, intent="imitate")
+    for phase in ("imitate", "non-imitate"):
+        if phase != loop.phase:
+            loop.set_phase(phase)
+        steps = loop.run_steps(1440)
+        rates[phase] = np.mean([s.action == 0 for s in steps[720:]])
+    assert rates["imitate"] > rates["non-imitate"]
+
+
+def test_short_closed_loop_with_real_pixels() -> None:
+    from perception.person import PersonAppearance
+    from perception.pipeline import GesturePipeline
+    from perception.synthetic import SyntheticCamera
+
+    from sessions.embedded import calibrate_synthetic_person
+
+    person = PersonAppearance.random(np.random.default_rng(8))
+    calibration = calibrate_synthetic_person(person, seed=8, frame_rate_hz=30.0, size=(320, 240), seconds=16.0)
+    camera = SyntheticCamera(person, seed=9, width=320, height=240)
+    participant = IntentParticipant("imitate", seed=8)
+    loop = InteractionLoop(
+        LoopConfig(seed=8, phase="imitate"), participant, default_controller_factory(8), PixelSensor(camera, GesturePipeline(calibration)), BehaviourRig()
+    )
+    frames: list[FrameRecord] = []
+    loop.add_listener(lambda r: frames.append(r) if isinstance(r, FrameRecord) else None)
+    steps = loop.run_steps(80)  # 300 frames, 10 s
+    assert len(frames) == 300 and frames[0].image.shape == (240, 320, 3)
+    labelled = [f for f in frames[10:] if f.perception.label is not None]
+    accuracy = np.mean([f.perception.label == f.truth_label for f in labelled])
+    assert len(labelled) > 200 and accuracy > 0.6
+    assert len({s.person_behaviour for s in steps}) >= 2  # the participant's gestures came through
