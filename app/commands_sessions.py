@@ -216,7 +216,7 @@ def _sessions_export(args: argparse.Namespace) -> int:
 # ---- replay ---------------------------------------------------------------------------------
 
 def _replay(args: argparse.Namespace) -> int:
-    from sessions.recovery import check_session_recording, rerun_command
+    from sessions.recovery import check_session_recording, rerun_command, verify_recording
 
     store = _open_store(args)
     row = store.session(args.session_id)
@@ -226,6 +226,9 @@ def _replay(args: argparse.Namespace) -> int:
         for line in check_session_recording(store, row.session_id):
             print(line)
         return 0
+    ok, message = verify_recording(row.recording_path)
+    if not ok:
+        raise CommandError(f"{row.recording_path}: not a valid recording ({message}); nothing was opened")
     command = rerun_command() + [row.recording_path]
     if shutil.which(command[0]) is None and command[0] != sys.executable:
         raise CommandError("the rerun viewer is not installed (pip install rerun-sdk)")
