@@ -64,6 +64,8 @@ class PairRun:
     no_discovery_errors: np.ndarray  # (T,) 0/1, the same learner never reduced
     naive_errors: np.ndarray  # (T,) 0/1
     bayes_errors: np.ndarray  # (T,) 0/1, the generating model's Bayes filter
+    psr_log_loss: np.ndarray  # (T,) -ln Pr(o_t) under the PSR (with discovery)
+    bayes_log_loss: np.ndarray  # (T,) -ln Pr(o_t) under the Bayes filter
     n_initial_tests: int
     kept_tests: list[str]
     learn_seconds: float
@@ -102,16 +104,19 @@ class ReproduceResult:
         return sorted((n for n, c in counts.items() if c >= len(runs) - allow_missing), key=lambda n: (len(n), order[n]))
 
 
-def _errors_of(learner, actions: np.ndarray, observations: np.ndarray, discover_step: int | None, method: str) -> tuple[np.ndarray, object]:
-    """Online 0/1 errors of ``learner`` over the sequence; discovery before step ``discover_step``."""
+def _errors_of(learner, actions: np.ndarray, observations: np.ndarray, discover_step: int | None, method: str) -> tuple[np.ndarray, np.ndarray]:
+    """Online 0/1 errors (T,) and log-losses -ln Pr(o_t) (T,) of ``learner``; discovery before
+    step ``discover_step``."""
     errors = np.zeros(actions.size, dtype=np.int8)
-    discovery = None
+    losses = np.zeros(actions.size)
     for t, (a, o) in enumerate(zip(actions.tolist(), observations.tolist())):
         if discover_step is not None and t == discover_step:
-            discovery = learner.discover(method)
-        errors[t] = learner.predict(a)[o] <= 0.5
+            learner.discover(method)
+        probability = float(learner.predict(a)[o])
+        errors[t] = probability <= 0.5
+        losses[t] = -np.log(max(probability, 1e-12))
         learner.update(a, o)
-    return errors, discovery
+    return errors, losses
 
 
 def run_pair(
@@ -128,13 +133,13 @@ def run_pair(
     started = time.perf_counter()
     learner = GradientPSR(n_actions=2, n_observations=2, max_length=max_length)
     n_initial = len(learner.core_tests_)
-    psr_errors, _ = _errors_of(learner, actions, observations, discovery_step, method)
+    psr_errors, psr_losses = _errors_of(learner, actions, observations, discovery_step, method)
     kept = [format_test(q) for q in learner.core_tests_]
     learn_seconds = time.perf_counter() - started
     control = GradientPSR(n_actions=2, n_observations=2, max_length=max_length)
     no_discovery_errors, _ = _errors_of(control, actions, observations, None, method)
     naive_errors, _ = _errors_of(NaivePredictor(n_actions=2, n_observations=2), actions, observations, None, method)
-    bayes_errors, _ = _errors_of(pair.bayes_predictor(), actions, observations, None, method)
+    bayes_errors, bayes_losses = _errors_of(pair.bayes_predictor(), actions, observations, None, method)
     return PairRun(
         pair_index=pair_index,
         pair_seed=pair.seed,
@@ -145,6 +150,8 @@ def run_pair(
         no_discovery_errors=no_discovery_errors,
         naive_errors=naive_errors,
         bayes_errors=bayes_errors,
+        psr_log_loss=psr_losses,
+        bayes_log_loss=bayes_losses,
         n_initial_tests=n_initial,
         kept_tests=kept,
         learn_seconds=learn_seconds,
@@ -190,6 +197,8 @@ def summary_rows(result: ReproduceResult, max_length: int) -> list[dict[str, obj
                 "naive": run.second_half(run.naive_errors),
                 "floor": run.second_half(run.bayes_errors),
                 "psr_first_half": float(run.psr_errors[: run.discovery_step].mean()),
+                "psr_log_loss": run.second_half(run.psr_log_loss),
+                "floor_log_loss": run.second_half(run.bayes_log_loss),
                 "kept": len(run.kept_tests),
                 "initial": run.n_initial_tests,
                 "discovery_p": run.discovery_p_value,

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from psr.exact import linear_dimension
+from sessions.pair_model import bayes_error_rate
 from sessions.reproduce import ReproduceResult, running_average, summary_rows
 
 PAPER_KEPT = (8, 11, 13, 14, 13, 10)
@@ -82,15 +84,22 @@ def report_markdown(result: ReproduceResult, figure_names: dict[int, str]) -> st
         f"{int(round(cfg.discover_at * cfg.n_steps))}. Errors are 0/1 (1 when Pr(o_t) <= 0.5), online, "
         f"means over the second half. Floor: the Bayes filter of the generating model. Run time {result.seconds:.1f} s.",
         "",
+        "Note: with every Fig. 2 parameter << 1 the Bayes decision is O_t = A_t in both states, so the 0/1 floor "
+        "is reached by any learner that has learnt Pr(o | a); the log-loss column shows how close the PSR's "
+        "probabilities are to the generating model's. The Fig. 2 system has linear dimension 2 (column below), so "
+        "discovery may keep fewer core tests than the paper found on real pairs.",
+        "",
         "Pair parameters (Fig. 2; leave/copy are player 1's policy):",
         "",
-        "| pair | leave_match | copy_partner | alpha | beta | delta | epsilon |",
-        "|---|---|---|---|---|---|---|",
+        "| pair | leave_match | copy_partner | alpha | beta | delta | epsilon | linear dimension (psr.exact) | expected Bayes error |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for index, stream_run in enumerate(result.runs[cfg.max_lengths[0]]):
         p = stream_run.parameters
+        rank = linear_dimension(p.to_pomdp()).rank
         lines.append(
-            f"| {index + 1} | {p.leave_match:.3f} | {p.copy_partner:.3f} | {p.alpha:.3f} | {p.beta:.3f} | {p.delta:.3f} | {p.epsilon:.3f} |"
+            f"| {index + 1} | {p.leave_match:.3f} | {p.copy_partner:.3f} | {p.alpha:.3f} | {p.beta:.3f} | {p.delta:.3f} | "
+            f"{p.epsilon:.3f} | {rank} | {bayes_error_rate(p):.3f} |"
         )
     for max_length in cfg.max_lengths:
         rows = summary_rows(result, max_length)
@@ -100,14 +109,15 @@ def report_markdown(result: ReproduceResult, figure_names: dict[int, str]) -> st
             "",
             f"![Fig. 3, length <= {max_length}]({figure_names[max_length]})",
             "",
-            "| pair | PSR (2nd half) | naive | Bayes floor | PSR - floor | PSR without discovery | McNemar p | PSR (1st half) | core tests kept |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "| pair | PSR (2nd half) | naive | Bayes floor | PSR - floor | PSR without discovery | McNemar p | PSR (1st half) "
+            "| log-loss PSR / floor [nats] | core tests kept |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for row in rows:
             lines.append(
                 f"| {row['pair']} | {row['psr']:.3f} | {row['naive']:.3f} | {row['floor']:.3f} | "
                 f"{row['psr'] - row['floor']:+.3f} | {row['psr_without_discovery']:.3f} | {row['discovery_p']:.2f} | "
-                f"{row['psr_first_half']:.3f} | {row['kept']} / {row['initial']} |"
+                f"{row['psr_first_half']:.3f} | {row['psr_log_loss']:.3f} / {row['floor_log_loss']:.3f} | {row['kept']} / {row['initial']} |"
             )
         below = sum(row["psr"] < row["naive"] for row in rows)
         within = sum(row["psr"] - row["floor"] <= 0.02 for row in rows)
