@@ -54,9 +54,9 @@ def run_console(args: argparse.Namespace, ready: threading.Event | None = None,
         raise CommandError("--phase-seconds: must be positive")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     token = resolve_token(args.host, args.token)
-    config = ConsoleConfig(host=args.host, port=args.port, token=token, camera=args.camera, robot=args.robot,
-                           phase_length_s=args.phase_seconds)
-    backend = make_backend(data_dir_from(args.data_dir), camera=args.camera, robot=args.robot, seed=args.seed)
+    config = ConsoleConfig(host=args.host, port=args.port, token=token, camera=args.camera, robot=args.robot)
+    backend = make_backend(data_dir_from(args.data_dir), camera=args.camera, robot=args.robot, seed=args.seed,
+                           phase_seconds=args.phase_seconds)
     try:
         console = ConsoleServer(config, backend)
     except OSError as error:

@@ -13,8 +13,8 @@ from collections.abc import Callable
 
 import viser
 
-from app.console.backend import CONSENT_TIERS
-from app.console.controller import ControlError, InvalidField, SessionController
+from app.console.controller import ControllerStatus, ControlError, InvalidField, SessionController
+from sessions.protocol import CONSENT_TIERS
 from sessions.records import BEHAVIOURS
 
 log = logging.getLogger(__name__)
@@ -44,10 +44,13 @@ def guarded(controller: SessionController, client: viser.ClientHandle,
             except ControlError as error:
                 client.add_notification("Not now", str(error), color="yellow", auto_close_seconds=6)
             except Exception as error:  # a bug: show and log it, keep the server running
-                log.exception("console callback %s failed", fn.__name__)
+                log.exception("console callback %s failed", getattr(fn, "__name__", fn))
                 message = f"{type(error).__name__}: {error}"
-                controller.note_error(message)
-                client.add_notification("Internal error (logged)", message, color="red", auto_close_seconds=10)
+                try:
+                    controller.note_error(message)
+                    client.add_notification("Internal error (logged)", message, color="red", auto_close_seconds=10)
+                except Exception:  # the client may have gone; the log has it
+                    log.exception("could not show the error")
 
         return wrapper
 
@@ -82,7 +85,8 @@ class ExperimenterForms:
         self.stop.on_click(guard()(lambda _: controller.stop_phase(cid)))
         self.abort.on_click(guard()(lambda _: controller.abort(cid)))
 
-        with gui.add_folder("Survey after the phase", order=5) as self.survey_folder:
+        with gui.add_folder("Survey", order=5) as self.survey_folder:
+            self.survey_title = gui.add_markdown("")
             self.q1 = gui.add_slider("Q1 recognised my actions", 1, 6, 1, 4)
             self.q2 = gui.add_slider("Q2 understood my intent", 1, 6, 1, 4)
             self.q3 = gui.add_text("Q3 my strategy", "", multiline=True)
@@ -111,9 +115,9 @@ class ExperimenterForms:
         self.set_marker.on_click(guard()(self._on_marker))
         for behaviour, button in self.record.items():
             button.on_click(guard()(functools.partial(self._on_record, behaviour)))
-        self.finish.on_click(guard()(lambda _: controller.finish_calibration(cid)))
+        self.finish.on_click(guard()(self._on_finish))
 
-        with gui.add_folder("Camera and robot", order=8, expand_by_default=False):
+        with gui.add_folder("Camera and robot", order=8, expand_by_default=False) as self.sources_folder:
             self.camera_kind = gui.add_dropdown("Camera source", CAMERA_KINDS, initial_value=_camera_kind(default_camera))
             self.camera_arg = gui.add_text("Index or file", "" if default_camera == "synthetic" else default_camera)
             self.robot = gui.add_dropdown("Robot", ROBOTS if default_robot in ROBOTS else (*ROBOTS, default_robot),
@@ -122,6 +126,7 @@ class ExperimenterForms:
             self.apply_sources = gui.add_button("Use for the next participant")
         self.apply_sources.on_click(guard(self.source_errors)(self._on_sources))
         self._feedback: dict[str, str] = {}
+        self._allowed: set[str] = set()
 
     # ----- callbacks -----------------------------------------------------------------
     def _on_marker(self, _: viser.GuiEvent) -> None:
@@ -132,6 +137,10 @@ class ExperimenterForms:
     def _on_record(self, gesture: str, _: viser.GuiEvent) -> None:
         self._feedback[gesture] = self.controller.record_gesture(self.client.client_id, gesture)
         self._show_feedback()
+
+    def _on_finish(self, _: viser.GuiEvent) -> None:
+        feedback = self.controller.finish_calibration(self.client.client_id)
+        self.client.add_notification("Calibration", feedback, auto_close_seconds=6)
 
     def _on_sources(self, _: viser.GuiEvent) -> None:
         kind, arg = self.camera_kind.value, self.camera_arg.value.strip()
@@ -151,23 +160,38 @@ class ExperimenterForms:
         self.calibration_feedback.content = "\n\n".join(f"- {text}" for text in self._feedback.values())
 
     # ----- reflecting the controller ----------------------------------------------------
-    def refresh(self, allowed: frozenset[str], emergency_stopped: bool) -> None:
-        """Enable exactly the controls the current state allows."""
-        self.register.disabled = "new_participant" not in allowed
+    def refresh(self, status: ControllerStatus) -> None:
+        """Enable exactly the controls the current state allows; prefill what the session suggests."""
+        allowed = status.allowed
+        opening = {name for name in ("new_participant", "submit_survey") if name in allowed} - self._allowed
+        self._allowed = set(allowed)
+        self.register.disabled = "new_participant" not in allowed or status.emergency_stopped
         for handle in (self.set_marker, self.finish, *self.record.values()):
             handle.disabled = "record_gesture" not in allowed
         if "record_gesture" not in allowed:
             self._feedback.clear()
+            self.calibration_feedback.content = ""
         for handle, action in ((self.start, "start_phase"), (self.pause, "pause"), (self.resume, "resume"),
-                               (self.stop, "stop_phase")):
+                               (self.stop, "stop_phase"), (self.abort, "abort"), (self.submit, "submit_survey"),
+                               (self.apply_sources, "choose_sources")):
             handle.disabled = action not in allowed
-        self.abort.disabled = "abort" not in allowed
-        self.submit.disabled = "submit_survey" not in allowed
-        self.apply_sources.disabled = "choose_sources" not in allowed
-        self.release.visible = emergency_stopped
+        self.release.visible = status.emergency_stopped
         self.survey_folder.visible = "submit_survey" in allowed
         self.calibration_folder.visible = "record_gesture" in allowed
         self.participant_folder.visible = "new_participant" in allowed
+        self.sources_folder.visible = "choose_sources" in allowed
+        if "submit_survey" in opening:
+            self.survey_title.content = f"**Survey after phase `{status.current_phase}`** (paper IV-B)"
+            if status.suggested_survey is not None:  # the simulated participant's own answers
+                q1, q2, q3 = status.suggested_survey
+                self.q1.value, self.q2.value, self.q3.value = q1, q2, q3
+            else:
+                self.q1.value, self.q2.value, self.q3.value = 4, 4, ""
+        if "new_participant" in opening:
+            order = self.controller.backend.next_phase_order()
+            for label, phases in PHASE_ORDERS.items():
+                if phases == order:
+                    self.order.value = label  # the counterbalancing rule's order for the next ordinal
 
 
 def _camera_kind(camera: str) -> str:

@@ -67,14 +67,18 @@ class SessionPanels:
             return None
         from pinocchio.visualize import ViserVisualizer
 
-        visualizer = ViserVisualizer(robot.model, robot.collision_model, robot.visual_model)
-        visualizer.initViewer(viewer=server, loadModel=False)  # the visualizer checks for a server...
-        visualizer.viewer = _ClientViewer(client)  # ...but draws into this client's scene only
-        visualizer.loadViewerModel(rootNodeName="/robot")
+        try:
+            visualizer = ViserVisualizer(robot.model, robot.collision_model, robot.visual_model)
+            visualizer.initViewer(viewer=server, loadModel=False)  # the visualizer checks for a server...
+            visualizer.viewer = _ClientViewer(client)  # ...but draws into this client's scene only
+            visualizer.loadViewerModel(rootNodeName="/robot")
+        except Exception:  # the 3D view is not worth losing the console over
+            log.exception("the robot's 3D view could not be built")
+            return None
         return visualizer
 
     def show_robot(self, q: np.ndarray) -> None:
-        if self.visualizer is not None:
+        if self.visualizer is not None and q.shape == (self.visualizer.model.nq,):
             self.visualizer.display(q)
 
     def show_shadow(self, jpeg: bytes, aspect: float) -> None:

@@ -132,11 +132,11 @@ class Publisher:
                     panels.status.content = status_md[role]
                     if panels.banner.content != banner:
                         panels.banner.content = banner
-                applied = (status.allowed, status.emergency_stopped, role_free)
+                applied = (status.allowed, status.emergency_stopped, role_free, status.current_phase)
                 if self._applied.get(session.client.client_id) != applied:
                     self._applied[session.client.client_id] = applied
                     if session.forms is not None:
-                        session.forms.refresh(status.allowed, status.emergency_stopped)
+                        session.forms.refresh(status)
                     if session.take_role is not None:
                         session.take_role.visible = role_free and session.forms is None
             self.pushes += 1

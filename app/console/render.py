@@ -9,8 +9,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from app.console.backend import PsrSnapshot
-from app.console.controller import ConsoleState, ControllerStatus
+from app.console.backend import ConsoleState, PsrSnapshot
+from app.console.controller import ControllerStatus
 from app.console.live import ErrorTally
 from sessions.records import BEHAVIOURS, StepRecord
 
@@ -116,10 +116,7 @@ def _clock(seconds: float) -> str:
 def status_markdown(status: ControllerStatus, steps: int, session_clock_s: float, role: str) -> str:
     """Session status, clocks and the recent events, plus this browser's role."""
     phase = status.current_phase or "–"
-    order = " → ".join(
-        f"**{p}**" if i == status.phase_index and status.state is not ConsoleState.FINISHED else p
-        for i, p in enumerate(status.phase_order)
-    ) or "–"
+    order = " → ".join(f"**{p}**" if p == status.current_phase else p for p in status.phase_order) or "–"
     remaining = status.phase_length_s - status.phase_elapsed_s
     lines = [
         f"**{status.state.value.upper()}**"

@@ -25,7 +25,8 @@ from viser import _messages
 
 from app.console.access import MAX_TOKEN_ATTEMPTS, token_matches
 from app.console.backend import ConsoleBackend
-from app.console.controller import ConsoleState, SessionController
+from app.console.backend import ConsoleState
+from app.console.controller import SessionController
 from app.console.forms import ExperimenterForms, guarded
 from app.console.live import LiveView
 from app.console.panels import SessionPanels
@@ -43,7 +44,6 @@ class ConsoleConfig:
     token: str | None = None  # required of every browser when set
     camera: str = "synthetic"
     robot: str = "wam4"
-    phase_length_s: float = 300.0  # [s] paper IV-B: five-minute phases
     camera_fps: float = 15.0  # [Hz] camera pushes to browsers
     table_hz: float = 4.0  # [Hz] PSR tables, status, behaviour strip
     robot_hz: float = 15.0  # [Hz] 3D arm pose
@@ -52,7 +52,7 @@ class ConsoleConfig:
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
             raise ValueError(f"port must be 0-65535, got {self.port}")
-        for name in ("phase_length_s", "camera_fps", "table_hz", "robot_hz", "shadow_hz"):
+        for name in ("camera_fps", "table_hz", "robot_hz", "shadow_hz"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
 
@@ -78,7 +78,7 @@ class ConsoleServer:
         self.config = config
         self.backend = backend
         self.live = LiveView()
-        self.controller = SessionController(backend, phase_length_s=config.phase_length_s)
+        self.controller = SessionController(backend)
         self.tick_durations_s: deque[float] = deque(maxlen=100_000)  # wall time of each loop tick [s]
         self._clients: dict[int, ClientSession] = {}
         self._clients_lock = threading.Lock()
@@ -142,11 +142,10 @@ class ConsoleServer:
                 started = time.perf_counter()
                 result = self.controller.tick()
                 if result is not None:
-                    self.tick_durations_s.append(time.perf_counter() - started)
                     frame, step = result
-                    self.controller.camera_status(frame is not None)
+                    if frame is not None:
+                        self.tick_durations_s.append(time.perf_counter() - started)
                     self.live.record(frame, step)
-                    self.controller.check_phase_clock()
             except Exception as error:  # keep serving: show it, pause the phase
                 log.exception("session loop failed")
                 self.controller.loop_failed(f"loop: {type(error).__name__}: {error}")
@@ -209,19 +208,25 @@ class ConsoleServer:
         client = session.client
         with session.lock:
             session.verified = True
-            session.panels = SessionPanels(self.server, client, self.backend.robot_scene())
+            session.panels = SessionPanels(self.server, client, self._robot_scene())
             take = client.gui.add_button("Take the experimenter role", order=1.5, visible=False)
             session.take_role = take
         take.on_click(guarded(self.controller, client)(lambda _: self._claim(session)))
         self._claim(session)
         self.publisher.wake()
 
+    def _robot_scene(self):
+        try:
+            return self.backend.robot_scene()
+        except Exception:
+            log.exception("no robot model for the 3D view")
+            return None
+
     def _claim(self, session: ClientSession) -> None:
         if self.controller.claim_experimenter(session.client.client_id) and session.forms is None:
             session.forms = ExperimenterForms(session.client, self.controller, self.config.camera,
                                               self.config.robot)
-            status = self.controller.status()
-            session.forms.refresh(status.allowed, status.emergency_stopped)
+            session.forms.refresh(self.controller.status())
         self.publisher.wake()
 
     def role_of(self, session: ClientSession) -> str:

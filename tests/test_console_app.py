@@ -1,0 +1,319 @@
+"""The console's app logic against a real in-process ViserServer and real websocket clients.
+
+The session behind it is the real one (sessions.session.Session with its SQLite store and
+Rerun recording) around the behaviour-level loop, so these tests stay fast; the pixel loop
+is exercised by the browser test.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from console_wire import WireClient  # noqa: E402
+
+from app.console.access import resolve_token, token_matches  # noqa: E402
+from app.console.backend import ConsoleState  # noqa: E402
+from app.console.controller import (  # noqa: E402
+    ControlError, InvalidField, NotExperimenter, SessionController, allowed_actions,
+)
+from app.console.server import ConsoleConfig, ConsoleServer  # noqa: E402
+from app.console.session_backend import SessionBackend  # noqa: E402
+from app.errors import CommandError  # noqa: E402
+from sessions.embedded import build_behaviour_loop  # noqa: E402
+from sessions.exceptions import SessionError  # noqa: E402
+
+ORDER = ("imitate", "non-imitate")
+
+
+def behaviour_loop(seed: int, intent: str, robot: str, camera: str):
+    return build_behaviour_loop(seed=seed, intent=intent)
+
+
+class PluggableSensor:
+    """The loop's sensor with a cable that can be pulled: sensing fails while unplugged."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+        self.plugged = True
+        self.camera = self
+
+    def sense(self, truth):
+        if not self.plugged:
+            raise SessionError("camera 'test' delivered no frame")
+        return self.inner.sense(truth)
+
+    def read(self, timeout_s: float):
+        return object() if self.plugged else None
+
+
+def pluggable_loop(seed: int, intent: str, robot: str, camera: str):
+    loop = build_behaviour_loop(seed=seed, intent=intent)
+    loop.sensor = PluggableSensor(loop.sensor)
+    return loop
+
+
+@pytest.fixture
+def backend(tmp_path: Path):
+    made = SessionBackend(tmp_path / "data", loop_factory=behaviour_loop, phase_seconds=60.0)
+    yield made
+    made.close()
+
+
+@pytest.fixture
+def make_console(tmp_path: Path):
+    consoles: list[ConsoleServer] = []
+
+    def make(token: str | None = None, loop_factory=behaviour_loop, phase_seconds: float = 60.0) -> ConsoleServer:
+        data = tmp_path / f"data{len(consoles)}"
+        console = ConsoleServer(ConsoleConfig(port=0, token=token),
+                                SessionBackend(data, loop_factory=loop_factory, phase_seconds=phase_seconds))
+        console.start()
+        consoles.append(console)
+        return console
+
+    yield make
+    for console in consoles:
+        console.stop()
+
+
+def wait_until(predicate, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError("condition not met in time")
+        time.sleep(0.05)
+
+
+SESSION_MESSAGES = {"GuiImageMessage", "GuiPanelMessage", "GridMessage", "MeshMessage", "ImageMessage"}
+
+
+def test_a_client_without_the_token_gets_nothing_of_the_session(make_console) -> None:
+    console = make_console(token="correct-horse-battery")
+    experimenter = WireClient(console.port)
+    experimenter.wait_for(lambda m: (m.get("props") or {}).get("label") == "Access token")
+    experimenter.set_value("Access token", "correct-horse-battery")
+    experimenter.click("Enter")
+    experimenter.wait_for(lambda m: (m.get("props") or {}).get("label") == "Register participant")
+    experimenter.set_value("Participant ID", "P-secret-01")
+    experimenter.click("Register participant")
+    wait_until(lambda: console.controller.state is ConsoleState.CALIBRATION)
+
+    stranger = WireClient(console.port)
+    stranger.receive_for(1.5)
+    types = {m["type"] for m in stranger.messages}
+    assert not types & SESSION_MESSAGES, types & SESSION_MESSAGES
+    assert "P-secret-01" not in stranger.texts()
+    assert "Register participant" not in stranger.texts()
+    stranger.set_value("Access token", "wrong-token-guess")
+    stranger.click("Enter")
+    stranger.wait_for(lambda m: "wrong token" in str(m.get("updates", "")))
+    assert not {m["type"] for m in stranger.messages} & SESSION_MESSAGES
+
+    stranger.set_value("Access token", "correct-horse-battery")
+    stranger.click("Enter")
+    stranger.wait_for(lambda m: "P-secret-01" in str(m.get("updates", "")) + str(m.get("props", "")))
+    assert "GuiImageMessage" in {m["type"] for m in stranger.messages}
+    assert "Register participant" not in stranger.texts()  # the second browser observes
+    for client in (experimenter, stranger):
+        client.close()
+
+
+def test_token_rule_loopback_and_network_addresses() -> None:
+    assert resolve_token("127.0.0.1", None) is None
+    assert resolve_token("::1", None) is None
+    generated = resolve_token("0.0.0.0", None)
+    assert generated is not None and len(generated) >= 12
+    assert resolve_token("0.0.0.0", None) != generated
+    assert resolve_token("192.168.1.20", "given-token-1") == "given-token-1"
+    with pytest.raises(CommandError):
+        resolve_token("0.0.0.0", "short")
+    assert token_matches("given-token-1", " given-token-1 ")
+    assert not token_matches("given-token-1", "given-token-2")
+
+
+def test_only_the_experimenter_changes_the_session(make_console) -> None:
+    console = make_console()
+    experimenter = WireClient(console.port)
+    experimenter.wait_for(lambda m: (m.get("props") or {}).get("label") == "Register participant")
+    observer = WireClient(console.port)
+    observer.wait_for(lambda m: m["type"] == "GuiImageMessage")
+    observer.receive_for(0.5)
+    assert "Register participant" not in observer.texts()
+    # The observer replays the experimenter's button: it is not in the observer's scope.
+    uuid = experimenter.uuid_of("Register participant")
+    experimenter.set_value("Participant ID", "P02")
+    from viser import _messages
+
+    observer.send(_messages.GuiUpdateMessage(uuid, {"value": True}))
+    observer.receive_for(0.5)
+    assert console.controller.state is ConsoleState.SETUP
+    observer_id = next(c for c in console.verified_clients() if not console.controller.is_experimenter(c.client.client_id))
+    with pytest.raises(NotExperimenter):
+        console.controller.new_participant(observer_id.client.client_id, "P02", "full-video", ORDER)
+
+    # The experimenter leaves: the role is free and the observer can take it.
+    experimenter.close()
+    observer.wait_for(lambda m: m.get("updates", {}).get("visible") is True and m.get("uuid") == observer.uuid_of(
+        "Take the experimenter role"))
+    observer.click("Take the experimenter role")
+    observer.wait_for(lambda m: (m.get("props") or {}).get("label") == "Register participant")
+    observer.set_value("Participant ID", "P02")
+    observer.click("Register participant")
+    wait_until(lambda: console.controller.state is ConsoleState.CALIBRATION)
+    observer.close()
+
+
+def _try_all(controller: SessionController, client: int) -> None:
+    """Every action the current state does not allow is refused with a reason."""
+    probes = {
+        "pause": lambda: controller.pause(client),
+        "resume": lambda: controller.resume(client),
+        "stop_phase": lambda: controller.stop_phase(client),
+        "start_phase": lambda: controller.start_phase(client),
+        "abort": lambda: controller.abort(client),
+        "finish_calibration": lambda: controller.finish_calibration(client),
+        "record_gesture": lambda: controller.record_gesture(client, "Nod"),
+        "submit_survey": lambda: controller.submit_survey(client, 4, 4, "a strategy"),
+        "new_participant": lambda: controller.new_participant(client, "P99", "full-video", ORDER),
+    }
+    allowed = allowed_actions(controller.state)
+    for name, probe in probes.items():
+        if name not in allowed:
+            with pytest.raises(ControlError, match="cannot"):
+                probe()
+
+
+def test_every_transition_of_the_session_controls(backend: SessionBackend) -> None:
+    controller = SessionController(backend)
+    assert controller.claim_experimenter(1) and not controller.claim_experimenter(2)
+    assert controller.state is ConsoleState.SETUP
+    _try_all(controller, 1)
+    with pytest.raises(InvalidField, match="Participant ID"):
+        controller.new_participant(1, "../etc", "full-video", ORDER)
+    with pytest.raises(InvalidField, match="Phase order"):
+        controller.new_participant(1, "P01", "full-video", ("imitate", "imitate"))
+    with pytest.raises(NotExperimenter):
+        controller.new_participant(2, "P01", "full-video", ORDER)
+    controller.new_participant(1, "P01", "full-video", ORDER)
+    assert controller.state is ConsoleState.CALIBRATION
+    _try_all(controller, 1)
+    assert "no camera" in controller.record_gesture(1, "Nod")  # behaviour-level sensing
+    controller.finish_calibration(1)
+    assert controller.state is ConsoleState.READY
+    _try_all(controller, 1)
+    controller.start_phase(1)
+    assert controller.state is ConsoleState.RUNNING and backend.current_phase() == "imitate"
+    _try_all(controller, 1)
+    for _ in range(40):
+        controller.tick()
+    controller.pause(1)
+    assert controller.state is ConsoleState.PAUSED and controller.status().paused_by == "experimenter"
+    assert controller.tick() is None  # a paused phase does not advance
+    _try_all(controller, 1)
+    controller.resume(1)
+    controller.stop_phase(1)
+    assert controller.state is ConsoleState.SURVEY
+    _try_all(controller, 1)
+    with pytest.raises(InvalidField, match="Q1"):
+        controller.submit_survey(1, 7, 3, "copied it")
+    with pytest.raises(InvalidField, match="Q3"):
+        controller.submit_survey(1, 5, 3, "  ")
+    assert controller.status().suggested_survey is not None  # the simulated participant's own answers
+    controller.submit_survey(1, 5, 4, "I led and it followed")
+    assert controller.state is ConsoleState.READY and backend.current_phase() == "non-imitate"
+    # The second phase ends by itself when its time is up.
+    controller.start_phase(1)
+    while controller.state is ConsoleState.RUNNING:
+        controller.tick()
+    assert controller.state is ConsoleState.SURVEY
+    assert backend.phase_elapsed_s() >= 60.0 - 1e-6
+    controller.submit_survey(1, 3, 2, "did the opposite")
+    assert controller.state is ConsoleState.FINISHED
+    session_id = backend.session.session_id
+    events = [t["event"] for t in backend.store.transitions(session_id)]
+    assert events == ["begin_calibration", "finish_calibration", "start_phase", "pause", "resume", "stop_phase",
+                      "submit_survey", "start_phase", "stop_phase", "submit_survey"]
+    assert backend.store.session(session_id).status == "completed"
+    assert [s["q1"] for s in backend.store.surveys(session_id)] == [5, 3]
+    # A next participant, then an abort.
+    controller.new_participant(1, "P02", "no-video", ORDER[::-1])
+    assert backend.current_phase() is None and backend.phase_order() == ORDER[::-1]
+    controller.abort(1)
+    assert controller.state is ConsoleState.FINISHED
+    assert backend.store.session(backend.session.session_id).status == "aborted"
+
+
+def test_emergency_stop_stops_the_robot_and_ends_the_session(backend: SessionBackend) -> None:
+    controller = SessionController(backend)
+    controller.claim_experimenter(1)
+    controller.new_participant(1, "P03", "full-video", ORDER)
+    controller.finish_calibration(1)
+    controller.start_phase(1)
+    for _ in range(10):
+        controller.tick()
+    with pytest.raises(NotExperimenter):
+        controller.emergency_stop(2)
+    controller.emergency_stop(1)
+    assert backend.session.loop.rig.stopped
+    assert controller.state is ConsoleState.FINISHED and controller.status().emergency_stopped
+    assert backend.store.session(backend.session.session_id).status == "aborted"
+    with pytest.raises(ControlError, match="emergency stop"):
+        controller.new_participant(1, "P04", "full-video", ORDER)
+    controller.release_emergency_stop(1)
+    controller.new_participant(1, "P04", "full-video", ORDER)
+    assert controller.state is ConsoleState.CALIBRATION
+
+
+def test_camera_lost_pauses_the_phase_and_frames_resume_it(make_console) -> None:
+    console = make_console(loop_factory=pluggable_loop)
+    client = WireClient(console.port)
+    client.wait_for(lambda m: (m.get("props") or {}).get("label") == "Register participant")
+    controller, cid = console.controller, console.controller.experimenter_id
+    controller.new_participant(cid, "P05", "full-video", ORDER)
+    controller.finish_calibration(cid)
+    controller.start_phase(cid)
+    wait_until(lambda: console.live.snapshot()[4].steps >= 3)
+    sensor = console.backend.session.loop.sensor.inner
+    sensor.plugged = False
+    wait_until(lambda: controller.status().paused_by == "camera")
+    assert controller.status().camera_lost
+    client.wait_for(lambda m: "Camera lost" in str(m.get("updates", "")))
+    steps_when_lost = console.live.snapshot()[4].steps
+    time.sleep(0.3)
+    assert console.live.snapshot()[4].steps == steps_when_lost  # nothing advances while lost
+    sensor.plugged = True
+    wait_until(lambda: controller.state is ConsoleState.RUNNING)
+    wait_until(lambda: console.live.snapshot()[4].steps > steps_when_lost)
+    assert not controller.status().camera_lost
+    client.close()
+
+
+def test_invalid_input_and_callback_errors_are_shown_not_fatal(make_console, monkeypatch) -> None:
+    console = make_console()
+    client = WireClient(console.port)
+    client.wait_for(lambda m: (m.get("props") or {}).get("label") == "Register participant")
+    client.set_value("Participant ID", "Jane Doe/1")
+    client.click("Register participant")
+    client.wait_for(lambda m: "no spaces or slashes" in str(m.get("updates", "")))
+    assert console.controller.state is ConsoleState.SETUP
+
+    client.set_value("Participant ID", "P06")
+    client.click("Register participant")
+    wait_until(lambda: console.controller.state is ConsoleState.CALIBRATION)
+
+    def broken(gesture: str) -> str:
+        raise RuntimeError("recorder exploded")
+
+    monkeypatch.setattr(console.backend, "record_gesture", broken)
+    client.click("2. Record Nod")
+    client.wait_for(lambda m: m["type"] == "NotificationShowMessage" and "recorder exploded" in str(m.get("props")))
+    assert "recorder exploded" in (console.controller.status().last_error or "")
+    client.click("3. Finish calibration")  # the server still serves
+    wait_until(lambda: console.controller.state is ConsoleState.READY)
+    client.close()
