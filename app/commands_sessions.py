@@ -96,7 +96,7 @@ def _open_store(args: argparse.Namespace) -> Any:
 
 
 def _build_loop(sensing: str, seed: int, mimic: float) -> tuple[Any, str]:
-    from sessions.session import behaviour_level_loop
+    from sessions.embedded import build_behaviour_loop
 
     if sensing in ("auto", "pixels"):
         try:
@@ -107,7 +107,7 @@ def _build_loop(sensing: str, seed: int, mimic: float) -> tuple[Any, str]:
             if sensing == "pixels":
                 raise CommandError(f"--sensing pixels: the embedded loop is not available ({error})") from None
             print(f"embedded loop not available ({error}); using behaviour-level sensing", file=sys.stderr)
-    return behaviour_level_loop(seed=seed, tendency_to_mimic=mimic), "behaviour"
+    return build_behaviour_loop(seed=seed, tendency_to_mimic=mimic), "behaviour"
 
 
 def _ask_survey(phase: str) -> dict[str, Any]:

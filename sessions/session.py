@@ -51,6 +51,9 @@ def robot_description(robot_model: Any) -> tuple[list[str], str | None, str]:
 
 def find_robot_model(loop: Any) -> Any:
     """The robot.RobotModel behind a loop, where its rig exposes one (None for a behaviour rig)."""
+    components = getattr(loop, "components", None)
+    if isinstance(components, dict) and hasattr(components.get("robot_model"), "urdf_xml"):
+        return components["robot_model"]
     for path in ("robot_model", "rig.model", "rig.player.model", "rig.driver.model"):
         value: Any = loop
         for part in path.split("."):
@@ -332,22 +335,3 @@ def data_dir_from(value: str | Path | None) -> Path:
 
 __all__ = ["Session", "open_participant", "data_dir_from", "new_session_id", "ABORTED", "COMPLETED", "ProtocolConfig"]
 
-
-def behaviour_level_loop(seed: int = 0, tendency_to_mimic: float = 0.0, step_rate_hz: float = 8.0) -> Any:
-    """A loop without pixels (sessions.sensing.ConfusionSensor, sessions.rig.BehaviourRig) and an
-    intent participant, for sweeps and tests; the controller is fresh in every phase (IV-B)."""
-    from psr.controller import Algorithm1Controller
-    from psr.gradient import GradientPSR
-    from sessions.loop import InteractionLoop, LoopConfig
-    from sessions.participants import IntentParticipant
-    from sessions.rig import BehaviourRig
-    from sessions.sensing import ConfusionSensor
-
-    def controller() -> Any:
-        return Algorithm1Controller(GradientPSR(max_length=2), seed=seed)
-
-    return InteractionLoop(
-        LoopConfig(step_rate_hz=step_rate_hz, seed=seed),
-        IntentParticipant(seed=seed, tendency_to_mimic=tendency_to_mimic),
-        controller, ConfusionSensor(seed=seed), BehaviourRig(),
-    )

@@ -4,7 +4,8 @@ protocol transitions, survey answers and every step of the loop (paper III-B cod
 The schema is versioned with ``PRAGMA user_version`` and brought up to date by the
 ordered ``MIGRATIONS``; a database written by a newer shadowpsr is refused untouched
 (it is inspected read-only before anything is written). Step rows are buffered and
-committed at least every ``commit_interval_s`` (0.5 s) so a killed process loses little.
+committed at least every ``commit_interval_s`` (0.25 s; the goal is 0.5 s) so a killed process
+loses little.
 """
 
 from __future__ import annotations
@@ -154,7 +155,7 @@ def _schema_version(db_path: Path) -> int:
 class Store:
     """The study database in ``data_dir`` (created, and migrated, on first use)."""
 
-    def __init__(self, data_dir: str | Path, commit_interval_s: float = 0.5) -> None:
+    def __init__(self, data_dir: str | Path, commit_interval_s: float = 0.25) -> None:
         self.data_dir = Path(data_dir).expanduser()
         self.db_path = self.data_dir / DB_NAME
         self.commit_interval_s = float(commit_interval_s)

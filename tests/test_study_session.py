@@ -16,7 +16,8 @@ import pytest
 from sessions import entities as E
 from sessions.protocol import PAUSED, Protocol, ProtocolConfig, ProtocolError, paper_phases
 from sessions.recovery import entity_row_counts, max_time_s, recover_interrupted, verify_recording
-from sessions.session import Session, behaviour_level_loop, open_participant
+from sessions.embedded import build_behaviour_loop
+from sessions.session import Session, open_participant
 from sessions.storage import DB_NAME, Store
 
 STEP_RATE = 8.0
@@ -26,7 +27,7 @@ def _session(data_dir: Path, seconds: float, participant: str = "simulated") -> 
     store = Store(data_dir)
     person = open_participant(store, participant, "landmarks")
     protocol = Protocol(person, ProtocolConfig(phases=paper_phases(seconds)))
-    return Session(store, protocol, behaviour_level_loop(seed=person.ordinal))
+    return Session(store, protocol, build_behaviour_loop(seed=person.ordinal))
 
 
 def test_full_protocol_headless_stores_and_records_every_step(tmp_path: Path) -> None:
