@@ -21,6 +21,7 @@ cycle and stored as a short Fourier series so that derivatives are exact.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -145,13 +146,30 @@ def transferred_gesture(target: RobotModel, reference: RobotModel, gesture: Gest
     return fit_fourier(gesture.name, np.array(offsets))
 
 
+_REFERENCE: list[RobotModel] = []
+_CACHE: "weakref.WeakKeyDictionary[RobotModel, dict[str, Gesture]]" = weakref.WeakKeyDictionary()
+
+
 def wam4_reference() -> RobotModel:
-    """The 4-DOF WAM whose end-point motions define the gestures for every arm."""
-    return RobotModel.load("wam4")
+    """The 4-DOF WAM whose end-point motions define the gestures for every arm (loaded once)."""
+    if not _REFERENCE:
+        _REFERENCE.append(RobotModel.load("wam4"))
+    return _REFERENCE[0]
 
 
 def gestures_for(model: RobotModel) -> dict[str, Gesture]:
-    """Nod, Talk and None for ``model`` (designed for the 4-DOF WAM, transferred by IK otherwise)."""
+    """Nod, Talk and None for ``model`` (designed for the 4-DOF WAM, transferred by IK otherwise).
+
+    Computed once per model object (the IK transfer takes a fraction of a second).
+    """
+    cached = _CACHE.get(model)
+    if cached is None:
+        cached = _design_gestures(model)
+        _CACHE[model] = cached
+    return dict(cached)
+
+
+def _design_gestures(model: RobotModel) -> dict[str, Gesture]:
     if model.name == "wam4" and model.nq == 4:
         directions = wam4_directions(model)
         return {NOD: sine_gesture(NOD, directions[NOD]), TALK: sine_gesture(TALK, directions[TALK]), NONE: still_gesture(4)}

@@ -4,7 +4,7 @@ q(t) = rest + sum_g e_g(t) Delta q_g(phi(t)), with one phase phi advancing at 2 
 cycle rate) and one envelope e_g in [0, 1] per moving gesture (None is the rest pose). A
 behaviour that persists keeps its envelope at 1, so the gesture repeats; a new behaviour
 turns its envelope towards 1 and the others towards 0. Envelopes move with bounded rate
-and bounded acceleration (a velocity that follows sqrt(2 A |error|) so it lands without
+and bounded acceleration (a discrete braking curve, so they land on the target without
 overshoot), so position and velocity are continuous (C1) across any switch.
 
 Safety by construction: with |e'| <= V_e, |e''| <= A_e and peaks P_n = max |d^n Delta q / d
@@ -27,7 +27,7 @@ from robot.safety import DEFAULT_LIMITS, SafetyLimits, SafetyMonitor
 DEFAULT_CYCLE_RATE_HZ = 0.2  # [Hz] one gesture cycle every 5 s (slow enough for the limits)
 BLEND_RATE = 0.25  # [1/s] envelope speed limit V_e
 BLEND_ACCELERATION = 0.25  # [1/s^2] envelope acceleration limit A_e
-SUBSTEP_S = 0.002  # [s] internal integration step of the envelopes
+SUBSTEP_S = 0.005  # [s] internal integration step of the envelopes
 
 
 @dataclass(frozen=True)
@@ -161,11 +161,11 @@ class GesturePlayer:
         if not np.isfinite(dt) or dt < 0:
             raise RobotConfigError(f"dt must be a non-negative number of seconds, got {dt}")
         remaining = float(dt)
-        while remaining > 0:
+        while remaining > 0 and not self._settled():
             h = min(SUBSTEP_S, remaining)
             self._advance_envelopes(h)
-            self._phase = (self._phase + 2 * np.pi * self._cycle_rate_hz * h) % (2 * np.pi)
             remaining -= h
+        self._phase = (self._phase + 2 * np.pi * self._cycle_rate_hz * dt) % (2 * np.pi)
         self.time_s += dt
         q = self.position_at(self._phase)
         self.monitor.check_position(q)
@@ -180,19 +180,28 @@ class GesturePlayer:
                 q += self._envelope[name] * self.gestures[name].offset(phase)
         return q
 
+    def _settled(self) -> bool:
+        return all(
+            self._envelope[n] == (1.0 if n == self._behaviour else 0.0) and self._envelope_velocity[n] == 0.0
+            for n in MOVING_BEHAVIOURS
+        )
+
     def _advance_envelopes(self, h: float) -> None:
+        """One substep of the envelopes: speed <= V_e, acceleration <= A_e, landing on the target.
+
+        The braking speed is the discrete one: from speed n A h, decelerating by A h per
+        substep covers A h^2 n (n + 1) / 2, so at distance e the speed may be A h n with
+        n = (sqrt(1 + 8 e / (A h^2)) - 1) / 2. Within one substep of the target it lands.
+        """
+        step_change = BLEND_ACCELERATION * h
         for name in MOVING_BEHAVIOURS:
             target = 1.0 if name == self._behaviour else 0.0
             value, velocity = self._envelope[name], self._envelope_velocity[name]
             error = target - value
-            if abs(error) < 1e-12 and abs(velocity) <= BLEND_ACCELERATION * h:
+            if abs(error) <= step_change * h and abs(velocity) <= step_change:
                 self._envelope[name], self._envelope_velocity[name] = target, 0.0
                 continue
-            braking = np.sqrt(2 * BLEND_ACCELERATION * max(abs(error) - 0.5 * BLEND_ACCELERATION * h * h, 0.0))
-            desired = np.sign(error) * min(BLEND_RATE, braking)
-            change = np.clip(desired - velocity, -BLEND_ACCELERATION * h, BLEND_ACCELERATION * h)
-            velocity += change
-            value += velocity * h
-            if (target - value) * error < 0:  # landed: never pass the target
-                value, velocity = target, 0.0
-            self._envelope[name], self._envelope_velocity[name] = value, velocity
+            steps = (np.sqrt(1.0 + 8.0 * abs(error) / (step_change * h)) - 1.0) / 2.0
+            desired = np.sign(error) * min(BLEND_RATE, step_change * np.floor(steps))
+            velocity += float(np.clip(desired - velocity, -step_change, step_change))
+            self._envelope[name], self._envelope_velocity[name] = value + velocity * h, velocity

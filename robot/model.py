@@ -47,6 +47,10 @@ BUILTIN_ROBOTS: dict[str, BuiltinRobot] = {
 }
 
 
+_SHARED: dict[str, "RobotModel"] = {}
+_SHARED_LOCK = threading.Lock()
+
+
 def example_robots_folder() -> Path:
     """The ``robots`` folder of the installed example-robot-data wheel (its URDFs and meshes)."""
     try:
@@ -132,8 +136,18 @@ class RobotModel:
 
     # ---- construction -------------------------------------------------------------------
     @classmethod
-    def load(cls, spec: str) -> "RobotModel":
-        """Load ``"wam4"``, ``"wam7"``, ``"panda"``, ``"ur5"`` or a path to a ``.urdf`` file."""
+    def load(cls, spec: str, shared: bool = True) -> "RobotModel":
+        """Load ``"wam4"``, ``"wam7"``, ``"panda"``, ``"ur5"`` or a path to a ``.urdf`` file.
+
+        Named robots are loaded once and shared (``shared=False`` builds a fresh object):
+        a model is read-only apart from its lock-guarded Pinocchio data, and the meshes of
+        the example-robot-data arms take a second to load.
+        """
+        if spec in BUILTIN_ROBOTS and shared:
+            with _SHARED_LOCK:
+                if spec not in _SHARED:
+                    _SHARED[spec] = cls.load(spec, shared=False)
+                return _SHARED[spec]
         if spec in BUILTIN_ROBOTS:
             builtin = BUILTIN_ROBOTS[spec]
             folder = DESCRIPTIONS if builtin.ours else example_robots_folder()

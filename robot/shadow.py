@@ -32,10 +32,10 @@ class Wall:
     right is (-normal) x up. ``centre`` is the middle of the image on the wall.
     """
 
-    centre: tuple[float, float, float] = (-0.7, 0.45, 0.75)  # [m]
+    centre: tuple[float, float, float] = (-0.7, 0.45, 0.62)  # [m]
     normal: tuple[float, float, float] = (1.0, 0.0, 0.0)
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    width_m: float = 2.6  # [m] width of the wall shown across the image
+    width_m: float = 1.7  # [m] width of the wall shown across the image
 
     def axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Unit (normal, right, up) vectors of the wall."""

@@ -113,14 +113,14 @@ def head_shapes(tool_z: float) -> list[Shape]:
     skull with an ear, a long upper jaw and a lower jaw with an open mouth between them.
     """
     t = np.array([0.0, 0.0, tool_z])
-    upper_tilt, lower_tilt = -0.22, 0.3  # [rad] jaw directions away from the forearm axis (towards +x)
+    upper_tilt, lower_tilt = -0.25, 0.2  # [rad] jaw directions away from the forearm axis (towards +x)
     upper_axis = rot_y(upper_tilt) @ np.array([0.0, 0.0, 1.0])
     lower_axis = rot_y(lower_tilt) @ np.array([0.0, 0.0, 1.0])
     return [
-        Shape("sphere", (0.085,), tuple(t + [0.0, 0.0, 0.04]), ALONG_Z, "puppet"),
-        Shape("box", (0.12, 0.03, 0.05), tuple(t + [-0.11, 0.0, 0.0]), rot_y(-0.5), "puppet"),
-        Shape("box", (0.05, 0.08, 0.24), tuple(t + [-0.035, 0, 0.06] + 0.12 * upper_axis), rot_y(upper_tilt), "puppet"),
-        Shape("box", (0.035, 0.07, 0.17), tuple(t + [0.04, 0, 0.05] + 0.085 * lower_axis), rot_y(lower_tilt), "puppet"),
+        Shape("sphere", (0.095,), tuple(t + [-0.01, 0.0, 0.05]), ALONG_Z, "puppet"),
+        Shape("box", (0.15, 0.03, 0.065), tuple(t + [-0.12, 0.0, -0.04]), rot_y(-0.95), "puppet"),
+        Shape("box", (0.075, 0.09, 0.23), tuple(t + [-0.045, 0, 0.07] + 0.12 * upper_axis), rot_y(upper_tilt), "puppet"),
+        Shape("box", (0.045, 0.08, 0.16), tuple(t + [0.05, 0, 0.06] + 0.08 * lower_axis), rot_y(lower_tilt), "puppet"),
     ]
 
 

@@ -239,40 +239,40 @@
       <inertia ixx="0.0002" ixy="0" ixz="0" iyy="0.0002" iyz="0" izz="0.0001"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.040000000000000036" rpy="0 0 0"/>
-      <geometry><sphere radius="0.085"/></geometry>
+      <origin xyz="-0.01 0 0.050000000000000044" rpy="0 0 0"/>
+      <geometry><sphere radius="0.095"/></geometry>
       <material name="puppet"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.040000000000000036" rpy="0 0 0"/>
-      <geometry><sphere radius="0.085"/></geometry>
+      <origin xyz="-0.01 0 0.050000000000000044" rpy="0 0 0"/>
+      <geometry><sphere radius="0.095"/></geometry>
     </collision>
     <visual>
-      <origin xyz="-0.11 0 0" rpy="0 -0.5 0"/>
-      <geometry><box size="0.12 0.03 0.05"/></geometry>
+      <origin xyz="-0.12 0 -0.040000000000000036" rpy="0 -0.94999999999999996 0"/>
+      <geometry><box size="0.15 0.03 0.065"/></geometry>
       <material name="puppet"/>
     </visual>
     <collision>
-      <origin xyz="-0.11 0 0" rpy="0 -0.5 0"/>
-      <geometry><box size="0.12 0.03 0.05"/></geometry>
+      <origin xyz="-0.12 0 -0.040000000000000036" rpy="0 -0.94999999999999996 0"/>
+      <geometry><box size="0.15 0.03 0.065"/></geometry>
     </collision>
     <visual>
-      <origin xyz="-0.061187554769704319 0 0.17710769391967274" rpy="0 -0.22 0"/>
-      <geometry><box size="0.05 0.08 0.24"/></geometry>
+      <origin xyz="-0.074688475110542746 0 0.18626949060527731" rpy="0 -0.25 0"/>
+      <geometry><box size="0.075 0.09 0.23"/></geometry>
       <material name="puppet"/>
     </visual>
     <collision>
-      <origin xyz="-0.061187554769704319 0 0.17710769391967274" rpy="0 -0.22 0"/>
-      <geometry><box size="0.05 0.08 0.24"/></geometry>
+      <origin xyz="-0.074688475110542746 0 0.18626949060527731" rpy="0 -0.25 0"/>
+      <geometry><box size="0.075 0.09 0.23"/></geometry>
     </collision>
     <visual>
-      <origin xyz="0.065119217566213861 0 0.13120360157567657" rpy="0 0.29999999999999999 0"/>
-      <geometry><box size="0.035 0.07 0.17"/></geometry>
+      <origin xyz="0.065893546463604902 0 0.13840532622729929" rpy="0 0.20000000000000001 0"/>
+      <geometry><box size="0.045 0.08 0.16"/></geometry>
       <material name="puppet"/>
     </visual>
     <collision>
-      <origin xyz="0.065119217566213861 0 0.13120360157567657" rpy="0 0.29999999999999999 0"/>
-      <geometry><box size="0.035 0.07 0.17"/></geometry>
+      <origin xyz="0.065893546463604902 0 0.13840532622729929" rpy="0 0.20000000000000001 0"/>
+      <geometry><box size="0.045 0.08 0.16"/></geometry>
     </collision>
   </link>
 </robot>
