@@ -132,7 +132,7 @@ class Calibration:
                 low=tuple(_array(skin_data, "low", (3,), source, "skin.low")),  # type: ignore[arg-type]
                 high=tuple(_array(skin_data, "high", (3,), source, "skin.high")),  # type: ignore[arg-type]
             )
-            segmentation = SegmentationParams(marker=marker, skin=skin, downscale=int(data.get("downscale", 2)))
+            segmentation = SegmentationParams(marker=marker, skin=skin, downscale=int(data.get("downscale", 4)))
         except (TypeError, ValueError) as error:
             raise CalibrationError(f"{source}: field 'marker'/'skin'/'downscale': {error}") from None
         window = data.get("window_frames")
@@ -233,7 +233,7 @@ def fit_calibration(
     skin: SkinColour | None = None,
     window_frames: int = WINDOW_FRAMES,
     regularisation: float = 0.01,
-    downscale: int = 2,
+    downscale: int = 4,
     min_examples: int = 10,
 ) -> Calibration:
     """Fit a participant's calibration from a clip of them performing each gesture (III-A).

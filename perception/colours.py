@@ -68,7 +68,7 @@ def find_marker_colour(frames: Sequence[np.ndarray]) -> MarkerColour:
 
 def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour) -> SkinColour:
     """A YCrCb skin box fitted to the blob nearest the marker in each frame (loose box first)."""
-    params = SegmentationParams(marker=marker, skin=LOOSE_SKIN, downscale=2)
+    params = SegmentationParams(marker=marker, skin=LOOSE_SKIN)
     samples = []
     for image in frames:
         observation = locate_hand(image, params)
@@ -82,10 +82,10 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour) -> SkinCol
     if not samples or sum(len(s) for s in samples) < 100:
         raise CalibrationError("no hand found next to the marker in the calibration frames")
     pixels = np.concatenate(samples).astype(np.float64)  # (k, 3)
-    low = np.percentile(pixels, 1.0, axis=0)
-    high = np.percentile(pixels, 99.0, axis=0)
+    low = np.percentile(pixels, 3.0, axis=0)
+    high = np.percentile(pixels, 97.0, axis=0)
     spread = high - low
-    margin = np.maximum(5.0, 0.15 * spread)
+    margin = np.maximum(8.0, 0.3 * spread)  # room for the light changing after calibration
     y_low = max(15.0, 0.55 * low[0])
     return SkinColour(
         low=(y_low, float(max(0, low[1] - margin[1])), float(max(0, low[2] - margin[2]))),

@@ -77,10 +77,11 @@ class SegmentationParams:
 
     marker: MarkerColour
     skin: SkinColour = SkinColour()
-    downscale: int = 2  # segment at 1/downscale resolution
+    downscale: int = 4  # find the blobs at 1/downscale resolution, then refine at full resolution
     min_marker_area_px: float = 20.0  # at full resolution
-    min_hand_area_px: float = 150.0  # at full resolution
+    min_hand_area_px: float = 300.0  # at full resolution
     max_hand_distance: float = 3.0  # nearest skin blob must be within this many marker lengths
+    max_hand_to_marker_area: float = 40.0  # a skin blob larger than this many markers is not a hand
 
     def __post_init__(self) -> None:
         if self.downscale not in (1, 2, 3, 4):
@@ -117,34 +118,38 @@ def skin_mask(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
 
 
 def downscaled(image: np.ndarray, factor: int) -> np.ndarray:
-    """The image at 1/factor resolution (area averaging also halves the sensor noise)."""
+    """The image at 1/factor resolution."""
     if factor == 1:
         return image
     height, width = image.shape[:2]
-    return cv2.resize(image, (width // factor, height // factor), interpolation=cv2.INTER_AREA)
+    return cv2.resize(image, (width // factor, height // factor), interpolation=cv2.INTER_LINEAR)
 
 
 def locate_hand(image: np.ndarray, params: SegmentationParams) -> HandObservation:
-    """Find w, h, f1, f2 and the hand contour in a BGR image (III-A); never raises on content."""
+    """Find w, h, f1, f2 and the hand contour in a BGR image (III-A); never raises on content.
+
+    Coarse: marker and skin blobs on the image at 1/downscale resolution; the marker is the
+    largest marker-coloured blob, the hand the skin blob nearest to it. Fine: the points and
+    the contour come from the full-resolution pixels around those two blobs.
+    """
     factor = params.downscale
     small = downscaled(image, factor)
-    hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
     area_scale = factor * factor
-    markers = marker_mask(hsv, params.marker)
+    markers = marker_mask(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), params.marker)
     count, _, stats, centroids = cv2.connectedComponentsWithStats(markers, connectivity=8)
     if count <= 1:
         return HandObservation(STATE_NO_MARKER)
     best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    marker_area = float(stats[best, cv2.CC_STAT_AREA])
-    if marker_area * area_scale < params.min_marker_area_px:
+    if stats[best, cv2.CC_STAT_AREA] * area_scale < params.min_marker_area_px:
         return HandObservation(STATE_NO_MARKER)
+    marker_box = stats[best, :4].copy()
+    stats_marker_area = stats[best, cv2.CC_STAT_AREA]
     wrist_small = centroids[best]
-    marker_length = math.hypot(stats[best, cv2.CC_STAT_WIDTH], stats[best, cv2.CC_STAT_HEIGHT])
-    wrist = ((wrist_small[0] + 0.5) * factor - 0.5, (wrist_small[1] + 0.5) * factor - 0.5)
+    marker_length = math.hypot(marker_box[2], marker_box[3])
+    wrist = _refine_marker(image, marker_box, factor, params.marker, wrist_small)
 
-    ycrcb = cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb)
-    skin = cv2.morphologyEx(skin_mask(ycrcb, params.skin), cv2.MORPH_OPEN, _OPEN_KERNEL)
-    count, labels, stats, centroids = cv2.connectedComponentsWithStats(skin, connectivity=8)
+    skin = skin_mask(cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb), params.skin)
+    count, _, stats, _ = cv2.connectedComponentsWithStats(skin, connectivity=8)
     if count <= 1:
         return HandObservation(STATE_NO_HAND, wrist=wrist)
     areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64)
@@ -154,31 +159,72 @@ def locate_hand(image: np.ndarray, params: SegmentationParams) -> HandObservatio
     bottom = top + stats[1:, cv2.CC_STAT_HEIGHT] - 1
     dx = np.maximum(0.0, np.maximum(left - wrist_small[0], wrist_small[0] - right))
     dy = np.maximum(0.0, np.maximum(top - wrist_small[1], wrist_small[1] - bottom))
-    distance = np.hypot(dx, dy)  # from the wrist to each blob's bounding box
-    eligible = (areas * area_scale >= params.min_hand_area_px) & (distance <= params.max_hand_distance * marker_length)
+    distance = np.hypot(dx, dy)  # from the wrist to each blob's bounding box [coarse px]
+    marker_area = float(stats_marker_area)
+    eligible = (
+        (areas * area_scale >= params.min_hand_area_px * 0.5)
+        & (areas <= params.max_hand_to_marker_area * marker_area)  # not the wall or a table
+        & (distance <= params.max_hand_distance * marker_length)
+    )
     if not eligible.any():
         return HandObservation(STATE_NO_HAND, wrist=wrist)
-    score = np.where(eligible, distance - 1e-6 * areas, np.inf)
-    hand = 1 + int(np.argmin(score))
-    x, y, w, h = (int(v) for v in stats[hand, :4])
-    blob = (labels[y : y + h, x : x + w] == hand).astype(np.uint8)
-    contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    if not contours:
+    hand = 1 + int(np.argmin(np.where(eligible, distance - 1e-6 * areas, np.inf)))
+    outline = _fine_hand_outline(image, stats[hand, :4], factor, params.skin)
+    if outline is None:
         return HandObservation(STATE_NO_HAND, wrist=wrist)
-    outline = max(contours, key=len).reshape(-1, 2)
-    contour = ((outline + (x, y)) * factor + (factor - 1) // 2).astype(np.int32)  # (N, 2) full-res
-    centre_small = centroids[hand]
-    hand_centre = ((centre_small[0] + 0.5) * factor - 0.5, (centre_small[1] + 0.5) * factor - 0.5)
-    tip1, tip2 = fingertips(contour.astype(np.float64), np.array(wrist), np.array(hand_centre))
+    contour, area, centroid = outline
+    if area < params.min_hand_area_px:
+        return HandObservation(STATE_NO_HAND, wrist=wrist)
+    tip1, tip2 = fingertips(contour.astype(np.float64), np.array(wrist), np.array(centroid))
     return HandObservation(
         STATE_OK,
         wrist=wrist,
-        hand_centre=hand_centre,
+        hand_centre=centroid,
         fingertip1=tip1,
         fingertip2=tip2,
         contour=contour,
-        hand_size_px=math.sqrt(float(areas[hand - 1]) * area_scale),
+        hand_size_px=math.sqrt(area),
     )
+
+
+def _roi(box: np.ndarray, factor: int, shape: tuple[int, ...], margin: int) -> tuple[int, int, int, int]:
+    """Full-resolution (x0, y0, x1, y1) of a coarse (x, y, w, h) box grown by ``margin`` px."""
+    x, y, w, h = (int(v) for v in box)
+    x0, y0 = max(0, x * factor - margin), max(0, y * factor - margin)
+    x1, y1 = min(shape[1], (x + w) * factor + margin), min(shape[0], (y + h) * factor + margin)
+    return x0, y0, x1, y1
+
+
+def _refine_marker(image: np.ndarray, box: np.ndarray, factor: int, marker: MarkerColour,
+                   coarse: np.ndarray) -> Point:
+    """Centroid [px] of the marker pixels at full resolution inside the coarse blob's box."""
+    x0, y0, x1, y1 = _roi(box, factor, image.shape, factor)
+    mask = marker_mask(cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2HSV), marker)
+    moments = cv2.moments(mask, binaryImage=True)
+    if moments["m00"] < 1:
+        return ((coarse[0] + 0.5) * factor - 0.5, (coarse[1] + 0.5) * factor - 0.5)
+    return (x0 + moments["m10"] / moments["m00"], y0 + moments["m01"] / moments["m00"])
+
+
+def _fine_hand_outline(image: np.ndarray, box: np.ndarray, factor: int,
+                       skin: SkinColour) -> tuple[np.ndarray, float, Point] | None:
+    """(contour (N, 2) int32, area [px^2], centroid) of the largest full-res skin blob in the box."""
+    x0, y0, x1, y1 = _roi(box, factor, image.shape, 2 * factor)
+    mask = skin_mask(cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2YCrCb), skin)
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _OPEN_KERNEL)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    best, best_moments = None, None
+    for contour in contours:
+        moments = cv2.moments(contour)
+        if best_moments is None or moments["m00"] > best_moments["m00"]:
+            best, best_moments = contour, moments
+    assert best is not None and best_moments is not None
+    if best_moments["m00"] <= 0:
+        return None
+    centroid = (x0 + best_moments["m10"] / best_moments["m00"], y0 + best_moments["m01"] / best_moments["m00"])
+    return (best.reshape(-1, 2) + (x0, y0)).astype(np.int32), float(best_moments["m00"]), centroid
 
 
 def fingertips(contour: np.ndarray, wrist: np.ndarray, centre: np.ndarray) -> tuple[Point, Point]:

@@ -20,7 +20,7 @@ class Nuisances:
     noise_sigma: float = 4.0  # sensor noise, grey levels (std)
     lighting_amplitude: float = 0.18  # slow global gain change, +- fraction
     lighting_period_s: float = 11.0
-    tint_amplitude: float = 0.06  # slow per-channel colour-temperature drift, +- fraction
+    tint_amplitude: float = 0.04  # slow per-channel colour-temperature drift, +- fraction
     motion_blur: bool = True  # blur the hand along its motion when it moves fast
     clutter: bool = True  # background objects (a few skin-like ones among them)
     occlusions_per_min: float = 2.0  # an object passes in front of the hand
@@ -56,10 +56,16 @@ class Nuisances:
         )
 
 
-def render_background(width: int, height: int, rng: np.random.Generator, clutter: bool) -> np.ndarray:
-    """A wall with a vertical light gradient and, with ``clutter``, objects on it. (H, W, 3) uint8."""
+def render_background(
+    width: int, height: int, rng: np.random.Generator, clutter: bool, keep_clear: tuple[int, int, int, int] | None = None
+) -> np.ndarray:
+    """A wall with a vertical light gradient and, with ``clutter``, objects on it. (H, W, 3) uint8.
+
+    ``keep_clear`` (x0, y0, x1, y1) is where the hand plays: objects are kept out of it (the
+    paper's set-up has the hand in front of the wall, III-A), though they come close.
+    """
     # a neutral wall: any hue but the skin hues (III-A relies on skin standing out from the wall)
-    base = np.array(hsv_to_bgr(rng.uniform(35, 170), rng.uniform(0.05, 0.25), rng.uniform(0.35, 0.7)), float)
+    base = np.array(hsv_to_bgr(rng.uniform(35, 130), rng.uniform(0.05, 0.25), rng.uniform(0.35, 0.7)), float)
     ramp = np.linspace(1.15, 0.8, height)[:, None, None]  # brighter at the top
     image = np.clip(base[None, None, :] * ramp * np.ones((1, width, 1)), 0, 255).astype(np.uint8)
     if not clutter:
@@ -68,7 +74,13 @@ def render_background(width: int, height: int, rng: np.random.Generator, clutter
         colour = hsv_to_bgr(rng.uniform(0, 180), rng.uniform(0.0, 0.45), rng.uniform(0.1, 0.9))
         x0, y0 = int(rng.integers(0, width)), int(rng.integers(0, height))
         w, h = int(rng.integers(20, width // 3)), int(rng.integers(10, height // 3))
-        if rng.random() < 0.5:
+        round_object = rng.random() >= 0.5
+        if keep_clear is not None:
+            left, top = (x0 - w // 2, y0 - h // 2) if round_object else (x0, y0)
+            cx0, cy0, cx1, cy1 = keep_clear
+            if left < cx1 and left + w > cx0 and top < cy1 and top + h > cy0:
+                continue
+        if not round_object:
             cv2.rectangle(image, (x0, y0), (x0 + w, y0 + h), colour, -1)
         else:
             cv2.ellipse(image, (x0, y0), (w // 2, h // 2), float(rng.uniform(0, 180)), 0, 360, colour, -1)

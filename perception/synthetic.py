@@ -80,8 +80,13 @@ class SyntheticCamera(FrameSource):
 
     # ----------------------------------------------------------------- state
     def _open(self) -> None:
+        place_rng = np.random.default_rng([self.seed, 3])
+        self._rest = ((0.32 + 0.1 * place_rng.uniform(-1, 1)) * self.width, (0.55 + 0.08 * place_rng.uniform(-1, 1)) * self.height)
+        reach = 3.6 * self.person.hand_size_px
+        keep_clear = (int(self._rest[0] - reach * 0.6), int(self._rest[1] - reach), int(self._rest[0] + reach * 1.2),
+                      int(self._rest[1] + reach * 0.8))
         scene_rng = np.random.default_rng([self.seed, 1])
-        self._background = render_background(self.width, self.height, scene_rng, self.nuisances.clutter)
+        self._background = render_background(self.width, self.height, scene_rng, self.nuisances.clutter, keep_clear)
         self._noise = noise_bank(self.width, self.height, self.nuisances.noise_sigma, scene_rng)
         self._rng = np.random.default_rng([self.seed, 2])
         self._frame = 0
@@ -97,9 +102,6 @@ class SyntheticCamera(FrameSource):
         self._previous_tip: tuple[float, float] | None = None
         self._closed = False
         self.last_pose: HandPose | None = None
-        x_rest = 0.32 + 0.1 * self._rng.uniform(-1, 1)
-        y_rest = 0.55 + 0.08 * self._rng.uniform(-1, 1)
-        self._rest = (x_rest * self.width, y_rest * self.height)
 
     def set_gesture(self, label: str) -> None:
         """Perform ``label`` ("Nod", "Talk" or "None") from the next frame on (live driving)."""
