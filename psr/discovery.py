@@ -7,14 +7,24 @@ compares against one threshold tau derived from the per-entry standard errors S:
 
     tau = sqrt(max_i sum_j S_ij^2) + sqrt(max_j sum_i S_ij^2)
 
-the largest row norm plus the largest column norm of S, which is the standard estimate of
+computed after D and S are scaled by rows and columns so that the noise is about equally
+large everywhere (:func:`whitening_scales`; a nonsingular diagonal scaling changes neither
+the rank nor which column sets are independent). tau is the largest row norm plus the largest
+column norm of the scaled S (about sqrt(n_rows) + sqrt(n_tests)), the standard estimate of
 the expected spectral norm of a noise matrix with independent zero-mean entries of those
 standard deviations (Latala / Bandeira-van Handel). By Weyl's inequality a singular value
 that is zero in the true D stays below ||noise||_2 ~ tau in the estimate, and the residual
 of a dependent column after projection on the others is at most its noise column norm
 <= tau. So: SVD keeps singular values > tau, QR keeps pivots with |R_ii| > tau, and the
 condition-number method accepts a test while sigma_min stays > tau (condition number
-<= sigma_max(D) / tau). An explicit ``threshold`` overrides the rule.
+<= sigma_max(D) / tau). Entries of D are not independent, though: tests with the same
+action sequence after the same history share their samples (complementary observations
+are exactly anti-correlated, nested tests positively correlated). On trajectories of
+systems of known rank (i.i.d. coins, the paper's Fig. 2 pattern, 4e3 to 4e5 steps, tests
+up to length 3) the largest noise singular value measured 0.95 to 1.25 tau, and so did a
+split-half estimate ||(D_first - D_second) / 2||_2. The threshold is therefore
+``noise_factor`` * tau with noise_factor = 2 by default. An explicit ``threshold``
+overrides the rule.
 
 Methods:
 - ``"qr"``: rank-revealing QR with column pivoting (LAPACK geqp3); the pivoted columns with
@@ -71,6 +81,18 @@ def noise_threshold(standard_error: np.ndarray) -> float:
     return float(np.sqrt(s2.sum(axis=1).max()) + np.sqrt(s2.sum(axis=0).max()))
 
 
+def whitening_scales(standard_error: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column scales r, c making the noise r_i S_ij c_j about 1 on average in every
+    row and column (one pass of each; zero errors are floored at the smallest positive one)."""
+    s = np.asarray(standard_error, dtype=float)
+    positive = s[s > 0]
+    floor = positive.min() if positive.size else 1.0
+    s = np.maximum(s, floor)
+    rows = 1.0 / np.sqrt(np.mean(s**2, axis=1))
+    columns = 1.0 / np.sqrt(np.mean((s * rows[:, None]) ** 2, axis=0))
+    return rows, columns
+
+
 def reduce_rows(matrix: np.ndarray) -> np.ndarray:
     """R0 of an unpivoted QR of a tall D (same column geometry, at most n_tests rows)."""
     n_rows, n_cols = matrix.shape
@@ -85,12 +107,15 @@ def discover_core_tests(
     method: str = "qr",
     standard_error: np.ndarray | None = None,
     threshold: float | None = None,
+    noise_factor: float = 2.0,
 ) -> DiscoveryResult:
     """Core tests of D (rows: histories or times, columns: ``tests``) by ``method``.
 
-    Give either ``standard_error`` (same shape as D; the threshold follows the module rule)
-    or an explicit ``threshold``.
+    Give either ``standard_error`` (same shape as D; the threshold is ``noise_factor`` times
+    the module rule's tau) or an explicit ``threshold`` (used as is, on the unscaled D).
     """
+    if not noise_factor > 0:
+        raise PSRError(f"discovery: noise_factor must be positive, got {noise_factor}")
     matrix = np.asarray(matrix, dtype=float)
     if matrix.ndim != 2 or matrix.shape[0] == 0 or matrix.shape[1] == 0:
         raise PSRError(f"discovery: the system-dynamics matrix must be a non-empty 2-D array, got shape {matrix.shape}")
@@ -109,7 +134,11 @@ def discover_core_tests(
         standard_error = np.asarray(standard_error, dtype=float)
         if standard_error.shape != matrix.shape:
             raise PSRError(f"discovery: standard_error shape {standard_error.shape} differs from D {matrix.shape}")
-        threshold = noise_threshold(standard_error)
+        if not np.all(np.isfinite(standard_error)) or np.any(standard_error < 0):
+            raise PSRError("discovery: standard_error must be finite and non-negative")
+        row_scale, column_scale = whitening_scales(standard_error)
+        matrix = matrix * row_scale[:, None] * column_scale[None, :]
+        threshold = noise_factor * noise_threshold(standard_error * row_scale[:, None] * column_scale[None, :])
     threshold = float(threshold)
     if not threshold >= 0:
         raise PSRError(f"discovery: threshold must be non-negative, got {threshold}")
@@ -143,37 +172,162 @@ def _by_svd(reduced: np.ndarray, threshold: float) -> tuple[list[int], np.ndarra
 
 
 def _by_condition(reduced: np.ndarray, threshold: float) -> tuple[list[int], np.ndarray, list[float]]:
-    """Add columns in order while cond(D_{Q+t}) <= sigma_max(D) / tau (McCracken & Bowling)."""
+    """Add columns in order while cond(D_{Q+t}) <= ||D||_F / tau and sigma_min > tau
+    (McCracken & Bowling's incremental criterion; ||D||_F bounds sigma_max(D) from above).
+
+    Residuals of all later columns against the accepted basis are kept up to date, so a
+    column whose residual is already <= tau (sigma_min of the extended set is at most its
+    residual) is skipped without any decomposition."""
     n_rows, n_cols = reduced.shape
-    sigma_max = float(scipy.linalg.norm(reduced, 2)) if reduced.size else 0.0
-    limit = np.inf if threshold == 0 else sigma_max / threshold
+    limit = np.inf if threshold == 0 else float(np.linalg.norm(reduced)) / threshold
+    residual = np.array(reduced, dtype=float)
     basis = np.zeros((n_rows, 0))
     triangle = np.zeros((0, 0))
     accepted: list[int] = []
     minima: list[float] = []
     conditions: list[float] = []
-    for j in range(n_cols):
+    j = 0
+    while j < n_cols:
+        norms = np.sqrt(np.einsum("ij,ij->j", residual[:, j:], residual[:, j:]))
+        above = np.flatnonzero(norms > threshold)
+        if above.size == 0:
+            break
+        j += int(above[0])
         column = reduced[:, j]
         coefficients = basis.T @ column
-        residual = column - basis @ coefficients
-        coefficients2 = basis.T @ residual  # one re-orthogonalisation pass (Gram-Schmidt twice)
-        residual -= basis @ coefficients2
-        coefficients += coefficients2
-        rho = float(np.linalg.norm(residual))
-        if rho <= threshold:
-            continue  # sigma_min of the extended matrix is at most rho
+        rest = column - basis @ coefficients
+        correction = basis.T @ rest  # re-orthogonalise once (Gram-Schmidt twice is enough)
+        rest -= basis @ correction
+        coefficients += correction
+        rho = float(np.linalg.norm(rest))
         k = len(accepted)
         extended = np.zeros((k + 1, k + 1))
         extended[:k, :k] = triangle
         extended[:k, k] = coefficients
         extended[k, k] = rho
         singular = scipy.linalg.svdvals(extended, check_finite=False)
-        condition = float(singular[0] / singular[-1])
-        if singular[-1] <= threshold or condition > limit:
-            continue
-        accepted.append(j)
-        minima.append(float(singular[-1]))
-        conditions.append(condition)
-        triangle = extended
-        basis = np.column_stack([basis, residual / rho])
+        condition = float(singular[0] / singular[-1]) if singular[-1] > 0 else np.inf
+        if rho > threshold and singular[-1] > threshold and condition <= limit:
+            direction = rest / rho
+            accepted.append(j)
+            minima.append(float(singular[-1]))
+            conditions.append(condition)
+            triangle = extended
+            basis = np.column_stack([basis, direction])
+            residual[:, j + 1 :] -= np.outer(direction, direction @ residual[:, j + 1 :])
+        j += 1
     return accepted, np.array(minima), conditions
+
+
+# ------------------------------------------------------------------ D estimated from counts
+@dataclass(frozen=True)
+class DynamicsMatrix:
+    """D estimated from one trajectory: ``estimate[i, j]`` ~ Pr(tests[j] | histories[i]),
+    ``standard_error`` its binomial standard error, ``counts`` the number of times the
+    history was followed by the test's action sequence."""
+
+    histories: list[Test]
+    tests: list[Test]
+    estimate: np.ndarray  # (n_histories, n_tests)
+    standard_error: np.ndarray  # (n_histories, n_tests)
+    counts: np.ndarray  # (n_histories, n_tests)
+
+
+def _window_codes(symbols: np.ndarray, base: int, length: int) -> np.ndarray:
+    """code[t] = symbols[t .. t+length) read as a base-``base`` number (first symbol most significant)."""
+    n = symbols.size - length + 1
+    codes = np.zeros(max(n, 0), dtype=np.int64)
+    for i in range(length):
+        codes = codes * base + symbols[i : i + n]
+    return codes
+
+
+def _code(values: Sequence[int], base: int) -> int:
+    code = 0
+    for v in values:
+        code = code * base + int(v)
+    return code
+
+
+def _count_pairs(keys: np.ndarray, wanted: np.ndarray, space: int) -> np.ndarray:
+    """How often each of ``wanted`` occurs in ``keys`` (bincount when the key space is small)."""
+    if space <= 4_000_000:
+        return np.bincount(keys, minlength=space)[wanted]
+    ordered = np.sort(keys)
+    return np.searchsorted(ordered, wanted, side="right") - np.searchsorted(ordered, wanted, side="left")
+
+
+def dynamics_matrix_from_counts(
+    actions: Sequence[int] | np.ndarray,
+    observations: Sequence[int] | np.ndarray,
+    tests: Sequence[Test],
+    n_actions: int,
+    n_observations: int,
+    histories: Sequence[Test] | None = None,
+    max_history_length: int = 2,
+    min_count: int = 5,
+) -> DynamicsMatrix:
+    """Estimate D over suffix histories of ONE long trajectory (no reset).
+
+    Row h collects every time t whose last |h| pairs equal h (the empty history: every t);
+    entry (h, q) = #(h then q's actions with q's observations) / #(h then q's actions).
+    This ratio is exact in expectation when actions are chosen without looking at the
+    observations inside the test (e.g. the uniform random policy). The standard error is
+    binomial, sqrt(p~ (1 - p~) / n) with p~ = (successes + 1/2) / (n + 1) so that empirical
+    0s and 1s still carry noise. Histories (default: all up to ``max_history_length``) whose
+    rarest entry has fewer than ``min_count`` samples are dropped.
+    """
+    actions = np.asarray(actions, dtype=np.int64)
+    observations = np.asarray(observations, dtype=np.int64)
+    if actions.shape != observations.shape or actions.ndim != 1:
+        raise PSRError("dynamics matrix: actions and observations must be equal-length 1-D sequences")
+    if actions.size and (actions.min() < 0 or actions.max() >= n_actions or observations.min() < 0 or observations.max() >= n_observations):
+        raise PSRError(f"dynamics matrix: symbols outside {n_actions} actions, {n_observations} observations")
+    if min_count < 1:
+        raise PSRError(f"dynamics matrix: min_count must be at least 1, got {min_count}")
+    tests = [tuple(q) for q in tests]
+    if not tests or any(len(q) == 0 for q in tests):
+        raise PSRError("dynamics matrix: tests must be non-empty")
+    pair_base = n_actions * n_observations
+    pairs = actions * n_observations + observations
+    if histories is None:
+        from psr.tests import enumerate_tests
+
+        histories = [()] + (enumerate_tests(n_actions, n_observations, max_history_length) if max_history_length > 0 else [])
+    histories = [tuple(h) for h in histories]
+    T = pairs.size
+    successes = np.zeros((len(histories), len(tests)))
+    trials = np.zeros((len(histories), len(tests)))
+    history_lengths = sorted({len(h) for h in histories})
+    test_lengths = sorted({len(q) for q in tests})
+    for k in test_lengths:
+        columns = [j for j, q in enumerate(tests) if len(q) == k]
+        test_codes = np.array([_code([a * n_observations + o for a, o in tests[j]], pair_base) for j in columns])
+        action_codes = np.array([_code([a for a, _ in tests[j]], n_actions) for j in columns])
+        pair_windows = _window_codes(pairs, pair_base, k)  # test occupying [t, t+k)
+        action_windows = _window_codes(actions, n_actions, k)
+        for length in history_lengths:
+            rows = [i for i, h in enumerate(histories) if len(h) == length]
+            n = T - length - k + 1
+            if n <= 0:
+                continue
+            past = _window_codes(pairs, pair_base, length)[:n] if length else np.zeros(n, dtype=np.int64)
+            future_pairs = pair_windows[length : length + n]
+            future_actions = action_windows[length : length + n]
+            history_codes = np.array([_code([a * n_observations + o for a, o in histories[i]], pair_base) for i in rows])
+            space_pairs, space_actions = pair_base**k, n_actions**k
+            wanted = (history_codes[:, None] * space_pairs + test_codes[None, :]).ravel()
+            hits = _count_pairs(past * space_pairs + future_pairs, wanted, pair_base**length * space_pairs)
+            wanted = (history_codes[:, None] * space_actions + action_codes[None, :]).ravel()
+            tries = _count_pairs(past * space_actions + future_actions, wanted, pair_base**length * space_actions)
+            grid = np.ix_(rows, columns)
+            successes[grid] = hits.reshape(len(rows), len(columns))
+            trials[grid] = tries.reshape(len(rows), len(columns))
+    keep = trials.min(axis=1) >= min_count
+    if not np.any(keep):
+        raise PSRError(f"dynamics matrix: no history has {min_count} samples of every test; use a longer trajectory")
+    successes, trials = successes[keep], trials[keep]
+    estimate = successes / trials
+    smoothed = (successes + 0.5) / (trials + 1.0)
+    error = np.sqrt(smoothed * (1.0 - smoothed) / trials)
+    return DynamicsMatrix([h for h, k in zip(histories, keep) if k], tests, estimate, error, trials)

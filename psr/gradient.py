@@ -43,6 +43,12 @@ _P_MAX = PROBABILITY_MAX
 _vecdot = getattr(np, "vecdot", None) or (lambda x, y: np.einsum("ij,ij->i", x, y))
 
 
+def _cap(state: np.ndarray) -> float:
+    """1 / ||p||^2, the largest step that does not overshoot a prediction with features p."""
+    norm = float(state @ state)
+    return 1.0 / norm if norm > 0 else np.inf
+
+
 class GradientPSR(OnlineLearner):
     """The paper's online PSR learner (III-C) with discovery (II-B) at a time of your choosing.
 
@@ -117,7 +123,8 @@ class GradientPSR(OnlineLearner):
         self._block = self.extension_parameters_.reshape(self.n_actions, self.n_observations, k + 1, k)
         self.initial_state_ = np.array(state, dtype=float)
         self._lags = max(len(x) for x in self.extension_tests_)  # L: longest extension test
-        self._ring = np.empty((self._lags, k))
+        self._ring = np.zeros((self._lags, k))
+        self._ring_caps = [np.inf] * self._lags  # 1 / ||p||^2 of each ring slot (caps weighted steps)
         self._completion_cache: dict = {}
         self._by_actions: dict[tuple[int, ...], tuple[np.ndarray, list[tuple[int, ...]]]] = {}
         for row, x in enumerate(self.extension_tests_):
@@ -139,6 +146,7 @@ class GradientPSR(OnlineLearner):
             self.state_ = self.initial_state_.copy()
         self._pos = 1 % self._lags
         self._ring[0] = self.state_
+        self._ring_caps[0] = _cap(self.state_)
         self._window: tuple[tuple[int, int], ...] = ()
         self._weights: tuple[float, ...] = ()
 
@@ -149,9 +157,13 @@ class GradientPSR(OnlineLearner):
 
     def predict(self, action: int) -> np.ndarray:
         """Pr(o | h, a) = clip(p^T m_ao), normalised over o.  # (n_observations,)"""
-        self._check_action(action)
-        values = np.clip(self._block[action, :, 0, :] @ self.state_, _P_MIN, _P_MAX)
-        return values / values.sum()
+        if not 0 <= action < self.n_actions:
+            self._check_action(action)
+        values = self._block[action, :, 0, :] @ self.state_
+        np.minimum(values, _P_MAX, out=values)
+        np.maximum(values, _P_MIN, out=values)
+        values /= values.sum()
+        return values
 
     def predict_test(self, test: Test) -> float:
         """Pr(test | h) through the learned linear PSR, restricted to [1e-4, 1]."""
@@ -185,38 +197,45 @@ class GradientPSR(OnlineLearner):
         return np.roll(self._history, -self._history_pos, axis=0)
 
     # --------------------------------------------------------------------------- learning
-    def _completions(self, window: tuple[tuple[int, int], ...], pos: int):
+    def _completions(self, window: tuple[tuple[int, int], ...], pos: int) -> list:
         """Rows of every extension test completed by ``window`` (newest last), their ring slots,
-        lags and outcomes; cached per (window, ring position)."""
-        key = (window, pos)
-        entry = self._completion_cache.get(key)
-        if entry is None:
-            rows, slots, lags, chi = [], [], [], []
-            for lag in range(len(window)):
-                part = window[len(window) - 1 - lag :]
-                found = self._by_actions.get(tuple(a for a, _ in part))
-                if found is None:
-                    continue
-                observed = tuple(o for _, o in part)
-                for row, obs in zip(*found):
-                    rows.append(row)
-                    slots.append((pos - 1 - lag) % self._lags)
-                    lags.append(lag)
-                    chi.append(1.0 if obs == observed else 0.0)
-            a, o = window[-1]
-            k = len(self.core_tests_)
-            first = (a * self.n_observations + o) * (k + 1)
-            core_hits = [self._core_index[x] for x in (self.extension_tests_[r] for r in rows) if x in self._core_index]
-            entry = (
-                np.array(rows, dtype=np.intp),
-                np.array(slots, dtype=np.intp),
-                np.array(lags, dtype=np.intp),
-                np.array(chi),
-                first,
-                np.array(sorted(set(core_hits)), dtype=np.intp),
-            )
-            self._completion_cache[key] = entry
+        lags and outcomes, the first row of the state update and the core tests whose action
+        sequence was just executed; cached per (window, ring position) with a use count."""
+        rows, slots, lags, chi = [], [], [], []
+        for lag in range(len(window)):
+            part = window[len(window) - 1 - lag :]
+            found = self._by_actions.get(tuple(a for a, _ in part))
+            if found is None:
+                continue
+            observed = tuple(o for _, o in part)
+            for row, obs in zip(*found):
+                rows.append(row)
+                slots.append((pos - 1 - lag) % self._lags)
+                lags.append(lag)
+                chi.append(1.0 if obs == observed else 0.0)
+        a, o = window[-1]
+        k = len(self.core_tests_)
+        executed = tuple(a for a, _ in window)
+        core_hits = [i for i, q in enumerate(self.core_tests_) if len(q) <= len(window) and tuple(b for b, _ in q) == executed[len(window) - len(q) :]]
+        entry = [
+            np.array(rows, dtype=np.intp),
+            np.array(slots, dtype=np.intp),
+            np.array(lags, dtype=np.intp),
+            np.array(chi),
+            (a * self.n_observations + o) * (k + 1),
+            np.array(core_hits, dtype=np.intp),
+            0,  # how many steps used this entry (for the execution counts)
+        ]
+        self._completion_cache[(window, pos)] = entry
         return entry
+
+    @property
+    def executions_(self) -> np.ndarray:
+        """How many times each core test's action sequence was executed since Q was set.  # (k,)"""
+        counts = np.zeros(len(self.core_tests_))
+        for entry in self._completion_cache.values():
+            counts[entry[5]] += entry[6]
+        return counts + self._executions
 
     def update(self, action: int, observation: int, behaviour_probability: float | None = None) -> None:
         """Learn from (a, o) (every extension test it completes), then advance the state."""
@@ -266,7 +285,9 @@ class GradientPSR(OnlineLearner):
         self._window = window
         self._weights = weights
         pos = self._pos
-        rows, slots, row_lags, chi, first, core_hits = self._completions(window, pos)
+        entry = self._completion_cache.get((window, pos)) or self._completions(window, pos)
+        entry[6] += 1
+        rows, slots, row_lags, chi, first = entry[0], entry[1], entry[2], entry[3], entry[4]
         ring = self._ring
         params = self.extension_parameters_
         alpha = self.learning_rate_scale / (self.learning_rate_offset + self.n_steps_)
@@ -278,14 +299,17 @@ class GradientPSR(OnlineLearner):
         else:
             # importance-weighted step, capped so one step never overshoots the target:
             # rate * ||p||^2 <= 1 (a rate below the per-step error prevents over-correction, III-C)
-            cumulative = np.cumprod(weights[::-1])  # weight of lags 0, 1, ..
-            rate = alpha * cumulative[row_lags]
-            np.minimum(rate, 1.0 / _vecdot(features, features), out=rate)
-            error *= rate
-        current += error[:, None] * features
+            rates, product, caps = [], 1.0, self._ring_caps
+            for lag in range(len(weights)):  # lag 0 is the newest step
+                product *= weights[-1 - lag]
+                rates.append(min(alpha * product, caps[(pos - 1 - lag) % lags]))
+            error *= np.array(rates)[row_lags]
+        np.multiply(features, error[:, None], out=features)
+        current += features
         params[rows] = current
         # state update with the new parameters: p(Q | hao) = p^T M_ao / p^T m_ao
-        values = params[first : first + len(self.state_) + 1] @ self.state_
+        state = self.state_
+        values = params[first : first + len(state) + 1] @ state
         denominator = values[0] if values[0] > _P_MIN else _P_MIN
         state = values[1:]
         state /= denominator
@@ -293,8 +317,8 @@ class GradientPSR(OnlineLearner):
         np.maximum(state, _P_MIN, out=state)
         self.state_ = state
         ring[pos] = state
+        self._ring_caps[pos] = 1.0 / float(state @ state)  # state entries are >= 1e-4
         self._pos = (pos + 1) % lags
-        self._executions[core_hits] += 1.0
         history_pos = self._history_pos
         self._history[history_pos] = state
         self._history_pos = (history_pos + 1) % self.history_limit
@@ -316,7 +340,7 @@ class GradientPSR(OnlineLearner):
         matrix = matrix[matrix.shape[0] // 2 :]  # the later half: the learner's settled predictions
         if matrix.shape[0] < 2:
             raise PSRError("gradient PSR: discovery needs at least two steps of experience")
-        executions = np.maximum(self._executions, 1.0)
+        executions = np.maximum(self.executions_, 1.0)
         error = np.sqrt(np.clip(matrix * (1.0 - matrix), 0.0, None) / executions[None, :])
         return matrix, error
 
@@ -341,7 +365,7 @@ class GradientPSR(OnlineLearner):
         state = self.state_[keep].copy()
         ring = self._ring[:, keep].copy()
         history = self.prediction_history[:, keep]
-        executions = self._executions[keep].copy()
+        executions = self.executions_[keep].copy()
         window, weights, pos = self._window, self._weights, self._pos
         self._install(new_core, new_parameters, self.initial_state_[keep])
         self.state_ = state
@@ -350,6 +374,7 @@ class GradientPSR(OnlineLearner):
             self._window, self._weights, self._pos = window, weights, pos
         else:  # longest extension test changed length: restart the lag window here
             self._ring[0] = state
+        self._ring_caps = [_cap(row) for row in self._ring]
         rows = min(history.shape[0], self.history_limit)
         self._history[:rows] = history[-rows:]
         self._history_rows = rows
