@@ -59,20 +59,23 @@ def calibrate_synthetic_person(person: Any, seed: int, frame_rate_hz: float, siz
     return fit_calibration([p.image for p in packets], [p.truth for p in packets])
 
 
-def build_arm_rig(robot: str, frame_rate_hz: float, latency_s: float = 0.03) -> tuple[ArmRig, Any]:
-    """robot.GesturePlayer -> robot.SimulatedDriver for ``robot``, recognised by robot.recognise_behaviour."""
-    from robot.gestures import GesturePlayer, recognise_behaviour
+def build_arm_rig(robot: str, seed: int = 0, window_s: float | None = None) -> tuple[ArmRig, Any]:
+    """robot.GesturePlayer -> robot.SimulatedDriver for ``robot``, recognised by robot.recognise_behaviour
+    over the last ``window_s`` seconds (default robot.recognition.RECOMMENDED_WINDOW_S)."""
     from robot.drivers import SimulatedDriver
+    from robot.gestures import GesturePlayer
     from robot.model import RobotModel
+    from robot.recognition import RECOMMENDED_WINDOW_S, recognise_behaviour
 
     model = RobotModel.load(robot)
     player = GesturePlayer(model)
-    driver = SimulatedDriver(model, control_rate_hz=frame_rate_hz, latency_s=latency_s)
+    driver = SimulatedDriver(model, seed=seed)
+    driver.connect()
 
-    def recognise(times: np.ndarray, measured: np.ndarray) -> str | None:
-        return recognise_behaviour(model, times, measured)
+    def recognise(measured: np.ndarray, dt: float) -> str:
+        return recognise_behaviour(measured, dt, model)
 
-    return ArmRig(player, driver, recognise), model
+    return ArmRig(player, driver, recognise, window_s=window_s or RECOMMENDED_WINDOW_S), model
 
 
 def build_embedded_loop(
@@ -104,7 +107,7 @@ def build_embedded_loop(
     calibration = calibrate_synthetic_person(person, seed, config.frame_rate_hz, camera_size, calibration_seconds)
     camera = SyntheticCamera(person, seed=seed * 7919 + 2, width=camera_size[0], height=camera_size[1], fps=config.frame_rate_hz)
     pipeline = GesturePipeline(calibration)
-    rig, model = build_arm_rig(robot, config.frame_rate_hz)
+    rig, model = build_arm_rig(robot, seed=seed)
     loop = InteractionLoop(
         config,
         _participant(seed, intent, tendency_to_mimic, config, participant),
@@ -126,8 +129,15 @@ def build_behaviour_loop(
     controller: Any = None,
     perception_accuracy: float = 0.95,
     robot_latency_frames: int = 4,
+    robot: str | None = None,
 ) -> InteractionLoop:
-    """The same loop at the behaviour level (no pixels, no kinematics) for large sweeps."""
+    """The same loop without pixels for large sweeps (sessions.sensing.ConfusionSensor).
+
+    ``robot`` None: a behaviour-level arm (BehaviourRig: the commanded behaviour is seen
+    ``robot_latency_frames`` frames late, an arm as quick as the step rate); a robot name
+    (e.g. "wam4"): the real gesture player, simulated driver and recognition (ArmRig), so the
+    participant sees what the simulated arm can actually show.
+    """
     config = config or LoopConfig(seed=seed, phase=intent, keep_images=False)
     if not 0.0 <= perception_accuracy <= 1.0:
         raise SessionError(f"perception_accuracy must be in [0, 1], got {perception_accuracy}")
@@ -136,5 +146,5 @@ def build_behaviour_loop(
         _participant(seed, intent, tendency_to_mimic, config, participant),
         controller if controller is not None else default_controller_factory(seed),
         ConfusionSensor(accuracy=perception_accuracy, seed=seed),
-        BehaviourRig(latency_frames=robot_latency_frames),
+        BehaviourRig(latency_frames=robot_latency_frames) if robot is None else build_arm_rig(robot, seed=seed)[0],
     )

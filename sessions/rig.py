@@ -64,38 +64,42 @@ class BehaviourRig:
 class ArmRig:
     """A kinematic arm: gesture player -> driver; the measured joints are recognised back.
 
-    ``player``: robot.GesturePlayer; ``driver``: robot.RobotDriver; ``recognise``: a callable
-    taking (times (k,) [s], measured q (k, n_joints) [rad]) and returning a behaviour name or
-    None (robot.recognise_behaviour bound to the model).
+    ``player``: robot.GesturePlayer; ``driver``: a connected robot.RobotDriver; ``recognise``:
+    a callable taking (measured q (k, n_joints) [rad] sampled every ``dt`` [s], dt) and
+    returning a behaviour name (robot.recognise_behaviour bound to the model), applied to the
+    last ``window_s`` seconds of measurements.
     """
 
-    def __init__(self, player: Any, driver: Any, recognise: Any, window_s: float = 0.6) -> None:
+    def __init__(self, player: Any, driver: Any, recognise: Any, window_s: float = 2.0) -> None:
+        if not window_s > 0:
+            raise SessionError(f"window_s must be positive, got {window_s}")
         self.player = player
         self.driver = driver
         self.recognise = recognise
         self.window_s = float(window_s)
-        self._times: deque[float] = deque()
         self._measured: deque[np.ndarray] = deque()
+        self._dt = 0.0
 
     def set_behaviour(self, name: str) -> None:
         self.player.set_behaviour(check_behaviour(name, "robot behaviour"))
 
     def advance(self, dt_s: float, time_s: float) -> tuple[np.ndarray, np.ndarray]:
         q_commanded = np.asarray(self.player.step(dt_s), dtype=float)
-        self.driver.command(q_commanded, time_s)
+        self.driver.command(q_commanded, time_s + dt_s)
         q_measured = np.asarray(self.driver.measured_positions(), dtype=float)
-        self._times.append(time_s)
+        self._dt = dt_s
         self._measured.append(q_measured)
-        while self._times and self._times[0] < time_s - self.window_s:
-            self._times.popleft()
+        keep = max(3, int(round(self.window_s / dt_s)))
+        while len(self._measured) > keep:
             self._measured.popleft()
         return q_commanded, q_measured
 
     def measured_behaviour(self) -> str | None:
-        if len(self._times) < 3:
+        if len(self._measured) < 3:
             return None
-        return self.recognise(np.asarray(self._times), np.stack(list(self._measured)))
+        return self.recognise(np.stack(list(self._measured)), self._dt)
 
     def emergency_stop(self) -> None:
+        """Halt the arm where it is (driver) and drop the gesture (player)."""
         self.player.emergency_stop()
         self.driver.emergency_stop()
