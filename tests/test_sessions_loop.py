@@ -101,3 +101,36 @@ def test_short_closed_loop_with_real_pixels() -> None:
     accuracy = np.mean([f.perception.label == f.truth_label for f in labelled])
     assert len(labelled) > 200 and accuracy > 0.6
     assert len({s.person_behaviour for s in steps}) >= 2  # the participant's gestures came through
+
+
+def test_arm_rig_shows_a_held_gesture_on_the_simulated_wam() -> None:
+    from sessions.embedded import build_arm_rig
+
+    rig, model = build_arm_rig("wam4")
+    rig.set_behaviour("Nod")
+    for frame in range(120):  # 4 s: the WAM's gestures cycle at 0.2 Hz and blend in
+        q_commanded, q_measured = rig.advance(1 / 30, frame / 30)
+    assert q_commanded.shape == (model.nq,) and q_measured.shape == (model.nq,)
+    assert rig.measured_behaviour() == "Nod"
+    rig.set_behaviour("Talk")  # the nod fades out and the talk blends in: seen within 6 s
+    seen = []
+    for frame in range(120, 300):
+        rig.advance(1 / 30, frame / 30)
+        seen.append(rig.measured_behaviour())
+    assert seen[-1] == "Talk" and seen[0] == "Nod"
+
+
+def test_embedded_default_loop_runs_pixels_perception_and_the_wam() -> None:
+    from sessions.embedded import build_embedded_loop
+
+    loop = build_embedded_loop(seed=2, intent="imitate", camera_size=(320, 240), calibration_seconds=16.0)
+    frames: list[FrameRecord] = []
+    loop.add_listener(lambda r: frames.append(r) if isinstance(r, FrameRecord) else None)
+    steps = loop.run_steps(40)  # 150 frames, 5 s
+    assert len(frames) == 150 and frames[-1].image.shape == (240, 320, 3)
+    assert frames[-1].robot_q_measured.shape == (loop.components["robot_model"].nq,)
+    assert all(s.measured_robot_behaviour in ("Nod", "Talk", "None") for s in steps)
+    assert {s.person_behaviour for s in steps} - {"None"}  # the participant's gestures were recognised
+    assert loop.components["calibration"].examples["Nod"] >= 10
+    loop.emergency_stop()
+    assert loop.stopped
