@@ -108,8 +108,10 @@ class Timeline:
         path = Path(path)
         try:
             text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as error:
-            raise TimelineError(f"{path}: cannot read: {error.__class__.__name__}: {error}") from None
+        except OSError as error:
+            raise TimelineError(f"{path}: cannot read: {error.strerror or error}") from None
+        except UnicodeDecodeError:
+            raise TimelineError(f"{path}: not a UTF-8 text file") from None
         rows = list(csv.reader(text.splitlines()))
         if not rows or tuple(cell.strip() for cell in rows[0]) != HEADER:
             raise TimelineError(f"{path}: line 1: header must be {','.join(HEADER)}")
@@ -129,10 +131,7 @@ class Timeline:
             segments.append(Segment(start, end, gesture))
         if not segments:
             raise TimelineError(f"{path}: no segments")
-        try:
-            return cls(segments, source=str(path))
-        except TimelineError:
-            raise
+        return cls(segments, source=str(path))
 
     def write_csv(self, path: str | Path) -> None:
         """Write the segments in the CSV format above (no temp file: callers write atomically)."""
