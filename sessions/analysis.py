@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from psr.exceptions import PSRError
 from sessions.exceptions import SessionError
 from sessions.records import StepRecord
 
@@ -117,7 +118,10 @@ def online_errors(learner: Any, pairs: Sequence[tuple[int, int]], discover_step:
     errors = np.zeros(len(pairs))
     for t, (a, o) in enumerate(pairs):
         if discover_step is not None and t == discover_step and hasattr(learner, "discover"):
-            learner.discover("qr")
+            try:
+                learner.discover("qr")
+            except PSRError:  # too little or too uniform data to find core tests: keep them all
+                pass
         errors[t] = float(learner.predict(a)[o] <= 0.5)
         learner.update(a, o)
     return errors

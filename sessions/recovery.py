@@ -201,7 +201,44 @@ def check_session_recording(store: Store, session_id: str) -> list[str]:
             raise RecoveryError(f"{path}: {entity} has {got} rows, the database {n}")
         same = "= database" if got == n else f"database {n}: killed mid-run, each kept what it had flushed"
         lines.append(f"  {entity:40} {got:7d} rows ({same})")
-    for entity in sorted(set(counts) - set(expected)):
-        if not entity.startswith("__"):
+    frame_lines = _check_frames(row, store, counts)
+    lines += frame_lines
+    core_rows = sum(n for entity, n in counts.items() if entity.startswith(E.CORE_TESTS + "/"))
+    stored = sum(len(step.core_test_predictions) for step in store.steps(session_id))
+    if core_rows != stored and row.status != "interrupted":
+        raise RecoveryError(f"{path}: {core_rows} core-test predictions recorded, the database has {stored}")
+    n_tests = sum(1 for entity in counts if entity.startswith(E.CORE_TESTS + "/"))
+    lines.append(f"  {E.CORE_TESTS + '/*':40} {core_rows:7d} rows over {n_tests} tests (= database {stored})")
+    reported = set(expected) | {line.split()[0] for line in frame_lines}
+    for entity in sorted(set(counts) - reported):
+        if not entity.startswith(("__", E.CORE_TESTS + "/")):
             lines.append(f"  {entity:40} {counts[entity]:7d} rows")
+    static = entity_row_counts(path, static=True)
+    lines.append(f"  {E.ROBOT_MODEL:40} {static.get(E.ROBOT_MODEL, 0):7d} static (model logged once)")
+    return lines
+
+
+def _check_frames(row: SessionRow, store: Store, counts: Counter[str]) -> list[str]:
+    """Per-frame streams: one row per camera frame (frames = steps x frame rate / step rate in
+    each phase), JPEG frames at video_fps under full-video consent, none otherwise."""
+    import math
+
+    from sessions import entities as E
+
+    frame_rate, step_rate = row.config.get("frame_rate_hz"), row.config.get("step_rate_hz")
+    if not frame_rate or not step_rate or row.status == "interrupted":
+        return []
+    frames = sum(math.ceil(round(len(store.steps(row.session_id, p["name"])) * frame_rate / step_rate, 6))
+                 for p in store.phases(row.session_id))
+    lines = []
+    for entity in (E.ROBOT_Q_COMMANDED, E.ROBOT_Q_MEASURED, E.GESTURE_LABEL, E.GESTURE_PROBABILITIES):
+        if entity in counts and counts[entity] != frames:
+            raise RecoveryError(f"{row.recording_path}: {entity} has {counts[entity]} rows, expected {frames} frames")
+        if entity in counts:
+            lines.append(f"  {entity:40} {counts[entity]:7d} rows (= frames)")
+    video_fps = float(row.config.get("video_fps", 15.0))
+    images = math.ceil(frames * min(1.0, video_fps / frame_rate)) if row.consent == "full-video" else 0
+    if abs(counts.get(E.CAMERA_IMAGE, 0) - images) > 1 and (row.consent != "full-video" or counts.get(E.CAMERA_IMAGE, 0)):
+        raise RecoveryError(f"{row.recording_path}: {E.CAMERA_IMAGE} has {counts.get(E.CAMERA_IMAGE, 0)} rows, expected {images}")
+    lines.append(f"  {E.CAMERA_IMAGE:40} {counts.get(E.CAMERA_IMAGE, 0):7d} rows (expected {images}: {row.consent})")
     return lines

@@ -107,6 +107,8 @@ class Session:
             "ordinal": self.participant.ordinal, "simulated": self.participant.simulated,
             "phases": [{"name": p.name, "intent": p.intent, "seconds": p.seconds} for p in protocol.phase_order],
             "counterbalance": protocol.config.counterbalance, "video_fps": video_fps, "pid": os.getpid(),
+            "frame_rate_hz": getattr(getattr(loop, "config", None), "frame_rate_hz", None),
+            "step_rate_hz": getattr(getattr(loop, "config", None), "step_rate_hz", None),
             **(extra_config or {}),
         }
         self.recording = SessionRecording(self.recording_path, self.session_id, self.participant.consent,

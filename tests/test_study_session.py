@@ -131,3 +131,22 @@ def test_a_killed_session_is_recovered_with_everything_up_to_the_kill(tmp_path: 
     session_time_at_kill = killed_at - running.started_wall
     assert max_time_s(running.recording_path) <= session_time_at_kill
     assert recover_interrupted(store) == []  # done once
+
+
+@pytest.mark.slow
+def test_embedded_pixels_session_records_video_and_model_per_consent(tmp_path: Path) -> None:
+    from sessions.embedded import build_embedded_loop
+    from sessions.recovery import check_session_recording
+
+    store = Store(tmp_path)
+    person = open_participant(store, "simulated", "full-video")
+    protocol = Protocol(person, ProtocolConfig(phases=paper_phases(2.0)))
+    session = Session(store, protocol, build_embedded_loop(seed=3, calibration_seconds=24.0))
+    assert session.run_protocol(speed="max") == "completed"
+    session.close()
+    lines = check_session_recording(store, session.session_id)  # raises on any mismatch
+    counts = entity_row_counts(session.recording_path)
+    frames = counts[E.ROBOT_Q_MEASURED]
+    assert frames == 2 * 2.0 * 30 and counts[E.CAMERA_IMAGE] == frames // 2
+    assert 0 < counts[E.OVERLAY_POINTS] <= frames and counts[E.GESTURE_LABEL] == frames
+    assert any("robot/model" in line and " 1 static" in line for line in lines)
