@@ -43,12 +43,6 @@ _P_MAX = PROBABILITY_MAX
 _vecdot = getattr(np, "vecdot", None) or (lambda x, y: np.einsum("ij,ij->i", x, y))
 
 
-def _cap(state: np.ndarray) -> float:
-    """1 / ||p||^2, the largest step that does not overshoot a prediction with features p."""
-    norm = float(state @ state)
-    return 1.0 / norm if norm > 0 else np.inf
-
-
 class GradientPSR(OnlineLearner):
     """The paper's online PSR learner (III-C) with discovery (II-B) at a time of your choosing.
 
@@ -124,7 +118,6 @@ class GradientPSR(OnlineLearner):
         self.initial_state_ = np.array(state, dtype=float)
         self._lags = max(len(x) for x in self.extension_tests_)  # L: longest extension test
         self._ring = np.zeros((self._lags, k))
-        self._ring_caps = [np.inf] * self._lags  # 1 / ||p||^2 of each ring slot (caps weighted steps)
         self._completion_cache: dict = {}
         self._by_actions: dict[tuple[int, ...], tuple[np.ndarray, list[tuple[int, ...]]]] = {}
         for row, x in enumerate(self.extension_tests_):
@@ -146,7 +139,6 @@ class GradientPSR(OnlineLearner):
             self.state_ = self.initial_state_.copy()
         self._pos = 1 % self._lags
         self._ring[0] = self.state_
-        self._ring_caps[0] = _cap(self.state_)
         self._window: tuple[tuple[int, int], ...] = ()
         self._weights: tuple[float, ...] = ()
 
@@ -248,6 +240,17 @@ class GradientPSR(OnlineLearner):
             weight = 1.0 / (self.n_actions * behaviour_probability)
         self._step(int(action), int(observation), weight)
 
+    def advance(self, action: int, observation: int) -> None:
+        """Advance the state by (a, o) without learning (evaluation on held-out data)."""
+        self._check_action(action)
+        self._check_observation(observation)
+        block, state = self._block, self.state_
+        denominator = max(float(block[action, observation, 0, :] @ state), _P_MIN)
+        self.state_ = np.clip(block[action, observation, 1:, :] @ state / denominator, _P_MIN, _P_MAX)
+        self._window, self._weights = (), ()  # no test spans unlearned steps
+        self._pos = (self._pos + 1) % self._lags
+        self._ring[self._pos - 1] = self.state_
+
     def fit(
         self,
         actions: Sequence[int] | np.ndarray,
@@ -270,10 +273,64 @@ class GradientPSR(OnlineLearner):
             if probabilities.shape != actions.shape or np.any(probabilities <= 0) or np.any(probabilities > 1):
                 raise PSRError("gradient PSR: behaviour probabilities must be in (0, 1], one per step")
             weights = (1.0 / (self.n_actions * probabilities)).tolist()
+        if behaviour_probabilities is None:
+            self._fit_unweighted(actions.tolist(), observations.tolist())
+            return self
         step = self._step
         for a, o, w in zip(actions.tolist(), observations.tolist(), weights):
             step(a, o, w)
         return self
+
+    def _fit_unweighted(self, actions: list[int], observations: list[int]) -> None:
+        """:meth:`_step` with weight 1, inlined with local names (the speed path; same arithmetic)."""
+        lags, cache, completions = self._lags, self._completion_cache, self._completions
+        ring, params, history, limit = self._ring, self.extension_parameters_, self._history, self.history_limit
+        scale, offset = self.learning_rate_scale, self.learning_rate_offset
+        multiply, minimum, maximum, vecdot = np.multiply, np.minimum, np.maximum, _vecdot
+        window, weights, pos, t = self._window, self._weights, self._pos, self.n_steps_
+        history_pos, history_rows = self._history_pos, self._history_rows
+        state = self.state_
+        width = len(state) + 1
+        for a, o in zip(actions, observations):
+            window = window + ((a, o),)
+            weights = weights + (1.0,)
+            if len(window) > lags:
+                window = window[1:]
+                weights = weights[1:]
+            entry = cache.get((window, pos)) or completions(window, pos)
+            entry[6] += 1
+            rows, slots, chi, first = entry[0], entry[1], entry[3], entry[4]
+            features = ring[slots]
+            current = params[rows]
+            error = chi - vecdot(current, features)
+            if weights.count(1.0) == len(weights):
+                error *= scale / (offset + t)
+            else:  # a weighted step from an earlier update() call is still in the window
+                self._window, self._weights, self._pos, self.n_steps_ = window[:-1], weights[:-1], pos, t
+                self.state_, self._history_pos, self._history_rows = state, history_pos, history_rows
+                entry[6] -= 1
+                self._step(a, o, 1.0)
+                window, weights, pos, t = self._window, self._weights, self._pos, self.n_steps_
+                state, history_pos, history_rows = self.state_, self._history_pos, self._history_rows
+                continue
+            multiply(features, error[:, None], out=features)
+            current += features
+            params[rows] = current
+            values = params[first : first + width] @ state
+            denominator = values[0] if values[0] > _P_MIN else _P_MIN
+            state = values[1:]
+            state /= denominator
+            minimum(state, _P_MAX, out=state)
+            maximum(state, _P_MIN, out=state)
+            ring[pos] = state
+            pos = (pos + 1) % lags
+            history[history_pos] = state
+            history_pos = (history_pos + 1) % limit
+            t += 1
+            if history_rows < limit:
+                history_rows += 1
+        self._window, self._weights, self._pos, self.n_steps_ = window, weights, pos, t
+        self.state_, self._history_pos, self._history_rows = state, history_pos, history_rows
 
     def _step(self, a: int, o: int, weight: float) -> None:
         lags = self._lags
@@ -299,10 +356,10 @@ class GradientPSR(OnlineLearner):
         else:
             # importance-weighted step, capped so one step never overshoots the target:
             # rate * ||p||^2 <= 1 (a rate below the per-step error prevents over-correction, III-C)
-            rates, product, caps = [], 1.0, self._ring_caps
+            rates, product, norms = [], 1.0, _vecdot(ring, ring).tolist()
             for lag in range(len(weights)):  # lag 0 is the newest step
                 product *= weights[-1 - lag]
-                rates.append(min(alpha * product, caps[(pos - 1 - lag) % lags]))
+                rates.append(min(alpha * product, 1.0 / norms[(pos - 1 - lag) % lags]))
             error *= np.array(rates)[row_lags]
         np.multiply(features, error[:, None], out=features)
         current += features
@@ -317,7 +374,6 @@ class GradientPSR(OnlineLearner):
         np.maximum(state, _P_MIN, out=state)
         self.state_ = state
         ring[pos] = state
-        self._ring_caps[pos] = 1.0 / float(state @ state)  # state entries are >= 1e-4
         self._pos = (pos + 1) % lags
         history_pos = self._history_pos
         self._history[history_pos] = state
@@ -374,7 +430,6 @@ class GradientPSR(OnlineLearner):
             self._window, self._weights, self._pos = window, weights, pos
         else:  # longest extension test changed length: restart the lag window here
             self._ring[0] = state
-        self._ring_caps = [_cap(row) for row in self._ring]
         rows = min(history.shape[0], self.history_limit)
         self._history[:rows] = history[-rows:]
         self._history_rows = rows

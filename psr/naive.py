@@ -50,6 +50,10 @@ class NaivePredictor(OnlineLearner):
         self.last_observation_ = int(observation)
         self.n_steps_ += 1
 
+    def advance(self, action: int, observation: int) -> None:
+        """Same as :meth:`update`: the naive predictor has nothing to learn."""
+        self.update(action, observation)
+
     def predict_test(self, test: Test) -> float:
         """Product of the one-step predictions along the test, each assuming the last o repeats."""
         probability, last = 1.0, self.last_observation_

@@ -151,3 +151,17 @@ def test_naive_predictor_repeats_the_last_observation() -> None:
     assert np.allclose(naive.predict(1), 1 / 3)
     with pytest.raises(PSRError):
         naive.update(0, 3)
+
+
+def test_advance_moves_the_state_without_learning() -> None:
+    rng = np.random.default_rng(8)
+    actions, observations = rng.integers(0, 2, 2_000), np.arange(2_000) % 2
+    learner = GradientPSR().fit(actions, observations)
+    parameters = learner.extension_parameters_.copy()
+    steps = learner.n_steps_
+    for t in range(2_000, 2_010):
+        assert learner.predict(0)[t % 2] > 0.9
+        learner.advance(int(rng.integers(2)), t % 2)
+    assert np.array_equal(parameters, learner.extension_parameters_) and learner.n_steps_ == steps
+    learner.update(0, 0)  # learning resumes after unlearned steps
+    assert learner.n_steps_ == steps + 1
