@@ -59,23 +59,24 @@ def calibrate_synthetic_person(person: Any, seed: int, frame_rate_hz: float, siz
     return fit_calibration([p.image for p in packets], [p.truth for p in packets])
 
 
-def build_arm_rig(robot: str, seed: int = 0, window_s: float | None = None) -> tuple[ArmRig, Any]:
-    """robot.GesturePlayer -> robot.SimulatedDriver for ``robot``, recognised by robot.recognise_behaviour
-    over the last ``window_s`` seconds (default robot.recognition.RECOMMENDED_WINDOW_S)."""
+def build_arm_rig(robot: str, seed: int = 0, window_s: float | None = None, driver: Any = None) -> tuple[ArmRig, Any]:
+    """robot.GesturePlayer -> ``driver`` (default a connected robot.SimulatedDriver) for ``robot``,
+    recognised by robot.recognise_behaviour over the last ``window_s`` seconds (default
+    robot.recognition.RECOMMENDED_WINDOW_S)."""
     from robot.drivers import SimulatedDriver
     from robot.gestures import GesturePlayer
     from robot.model import RobotModel
     from robot.recognition import RECOMMENDED_WINDOW_S, recognise_behaviour
 
     model = RobotModel.load(robot)
-    player = GesturePlayer(model)
-    driver = SimulatedDriver(model, seed=seed)
-    driver.connect()
+    if driver is None:
+        driver = SimulatedDriver(model, seed=seed)
+        driver.connect()
 
     def recognise(measured: np.ndarray, dt: float) -> str:
         return recognise_behaviour(measured, dt, model)
 
-    return ArmRig(player, driver, recognise, window_s=window_s or RECOMMENDED_WINDOW_S), model
+    return ArmRig(GesturePlayer(model), driver, recognise, window_s=window_s or RECOMMENDED_WINDOW_S), model
 
 
 def build_embedded_loop(
@@ -148,3 +149,34 @@ def build_behaviour_loop(
         ConfusionSensor(accuracy=perception_accuracy, seed=seed),
         BehaviourRig(latency_frames=robot_latency_frames) if robot is None else build_arm_rig(robot, seed=seed)[0],
     )
+
+
+def build_live_loop(
+    source: Any,
+    calibration: Any,
+    robot: str = "wam4",
+    *,
+    seed: int = 0,
+    config: LoopConfig | None = None,
+    controller: Any = None,
+    driver: Any = None,
+) -> InteractionLoop:
+    """A loop for a real person: frames from ``source`` (a perception FrameSource, or a spec
+    for perception.sources.open_source such as "0" or "video.mp4"), classified with the
+    person's ``calibration``; the robot is the simulated WAM unless a connected hardware
+    ``driver`` (robot.drivers.RobotDriver) is given. Run it with speed="max" (the camera paces it)."""
+    from perception.pipeline import GesturePipeline
+    from perception.sources import open_source
+
+    camera = open_source(source) if isinstance(source, str) else source
+    rig, model = build_arm_rig(robot, seed=seed, driver=driver)
+    pipeline = GesturePipeline(calibration)
+    loop = InteractionLoop(
+        config or LoopConfig(seed=seed),
+        None,
+        controller if controller is not None else default_controller_factory(seed),
+        PixelSensor(camera, pipeline),
+        rig,
+    )
+    loop.components.update(calibration=calibration, camera=camera, pipeline=pipeline, robot_model=model, rig=rig)
+    return loop

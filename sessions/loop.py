@@ -165,12 +165,16 @@ class InteractionLoop:
         return frame, step
 
     def run_steps(self, n: int, speed: str = "max") -> list[StepRecord]:
-        """Run until ``n`` more steps are done; "realtime" paces frames to the camera rate."""
+        """Run until ``n`` more steps are done; "realtime" paces frames to the camera rate
+        (use "max" with a live camera: its ``read`` already waits for each frame). Returns
+        early, with the steps so far, when ``emergency_stop`` is called (e.g. from another thread)."""
         if speed not in ("max", "realtime"):
             raise SessionError(f"speed must be 'max' or 'realtime', got {speed!r}")
+        if self.stopped:
+            raise LoopStopped("the loop was emergency-stopped")
         steps: list[StepRecord] = []
         start_wall, start_frame = time.monotonic(), self.frame_index
-        while len(steps) < n:
+        while len(steps) < n and not self.stopped:
             _, step = self.tick()
             if step is not None:
                 steps.append(step)

@@ -79,15 +79,22 @@ def test_intent_changes_what_the_robot_learns_to_do() -> None:
     assert rates["imitate"] > rates["non-imitate"]
 
 
-def test_short_closed_loop_with_real_pixels() -> None:
+@pytest.fixture(scope="module")
+def synthetic_person():  # type: ignore[no-untyped-def]
+    """A synthetic person and the calibration fitted on a clip of them (320 x 240, 16 s)."""
     from perception.person import PersonAppearance
-    from perception.pipeline import GesturePipeline
-    from perception.synthetic import SyntheticCamera
 
     from sessions.embedded import calibrate_synthetic_person
 
     person = PersonAppearance.random(np.random.default_rng(8))
-    calibration = calibrate_synthetic_person(person, seed=8, frame_rate_hz=30.0, size=(320, 240), seconds=16.0)
+    return person, calibrate_synthetic_person(person, seed=8, frame_rate_hz=30.0, size=(320, 240), seconds=16.0)
+
+
+def test_short_closed_loop_with_real_pixels(synthetic_person) -> None:  # type: ignore[no-untyped-def]
+    from perception.pipeline import GesturePipeline
+    from perception.synthetic import SyntheticCamera
+
+    person, calibration = synthetic_person
     camera = SyntheticCamera(person, seed=9, width=320, height=240)
     participant = IntentParticipant("imitate", seed=8)
     loop = InteractionLoop(
@@ -134,3 +141,19 @@ def test_embedded_default_loop_runs_pixels_perception_and_the_wam() -> None:
     assert loop.components["calibration"].examples["Nod"] >= 10
     loop.emergency_stop()
     assert loop.stopped
+
+
+def test_live_loop_for_a_real_person_reads_a_frame_source(synthetic_person) -> None:  # type: ignore[no-untyped-def]
+    from perception.synthetic import SyntheticCamera
+    from perception.timeline import Timeline
+
+    from sessions.embedded import build_live_loop
+
+    person, calibration = synthetic_person
+    timeline = Timeline.from_labels(["Talk"] * 90 + ["Nod"] * 90)
+    source = SyntheticCamera(person, seed=10, width=320, height=240, timeline=timeline, n_frames=180)
+    loop = build_live_loop(source, calibration, seed=10)
+    steps = loop.run_steps(40)
+    assert not any(s.simulated_participant for s in steps)
+    assert Counter(s.person_behaviour for s in steps[4:22]).most_common(1)[0][0] == "Talk"
+    assert Counter(s.person_behaviour for s in steps[28:]).most_common(1)[0][0] == "Nod"
