@@ -26,6 +26,7 @@ PAPER_TABLE1 = {"imitate": {"q1": (4.57, 0.67, 0.82), "q2": (4.86, 0.40, 0.63)},
 def _atomic_write_text(path: Path, text: str) -> None:
     with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", delete=False, encoding="utf-8") as f:
         f.write(text)
+    os.chmod(f.name, 0o644)
     os.replace(f.name, path)
 
 
@@ -91,6 +92,19 @@ def _fmt_stats(stats: object) -> str:
     return "-" if stats.n == 0 else f"{stats.mean:.2f} / {stats.variance:.2f} / {stats.std:.2f} (n={stats.n})"  # type: ignore[attr-defined]
 
 
+def _table2_cells(steps: Sequence) -> str:
+    """Best test (pseudo-probability) per prefix; the phase's most likely one in bold, as in the paper."""
+    rows = {r.prefix: r for r in table2_for([(s.action, s.observation) for s in steps])}
+    finite = [r for r in rows.values() if np.isfinite(r.pseudo_probability)]
+    top = max(finite, key=lambda r: r.pseudo_probability) if finite else None
+    cells = []
+    for prefix in ("[0 0]", "[0 1]", "[1 0]", "[1 1]"):
+        r = rows.get(prefix)
+        text = "-" if r is None else f"{r.best_test} ({r.pseudo_probability:.2f})"
+        cells.append(f"**{text}**" if r is not None and r is top else text)
+    return " | ".join(cells)
+
+
 def write_report(store: Store, out_dir: Path) -> Path:
     """Write report.md and its PNGs for every completed or interrupted session; returns report.md."""
     out_dir = ensure_writable_dir(Path(out_dir))
@@ -122,7 +136,8 @@ def write_report(store: Store, out_dir: Path) -> Path:
     by_phase: dict[tuple[bool, str], list[float]] = {}
     table2_lines = ["## Table II: most likely test after each extension prefix", "",
                     "The paper's learner re-run over each phase's stored a/o stream (discovery half-way), then "
-                    "Pr(q | ao) at the empty history (IV-C).", "",
+                    "the pseudo-probability Pr(q | ao) = sum m_aoq / sum m_ao at the empty history (IV-C); bold: the phase's "
+                    "most likely test over all prefixes.", "",
                     "| participant | phase | [0 0] | [0 1] | [1 0] | [1 1] |", "|---|---|---|---|---|---|"]
     figures: list[str] = []
     for row in sessions:
@@ -137,9 +152,7 @@ def write_report(store: Store, out_dir: Path) -> Path:
                          f"{len(phase_steps)} | {rate:.3f} | {copy_rate(phase_steps):.3f} | {second_half(psr_e):.3f} | "
                          f"{second_half(naive_e):.3f} |")
             panels.append((f"{phase} ({len(phase_steps)} steps)", {"PSR (online)": psr_e, "naive": naive_e}))
-            cells = {r.prefix: f"{r.best_test}" for r in table2_for([(s.action, s.observation) for s in phase_steps])}
-            table2_lines.append(f"| {row.participant_id} | {phase} | " +
-                                " | ".join(cells.get(p, "-") for p in ("[0 0]", "[0 1]", "[1 0]", "[1 1]")) + " |")
+            table2_lines.append(f"| {row.participant_id} | {phase} | " + _table2_cells(phase_steps) + " |")
         if panels:
             name = f"errors-{row.session_id}.png"
             _save_figure(error_figure(f"{row.participant_id}: online prediction error (Fig. 3 style)", panels), out_dir / name)
