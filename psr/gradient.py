@@ -32,7 +32,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from psr.discovery import DiscoveryResult, discover_core_tests
+from psr.discovery import DiscoveryResult, DynamicsMatrix, discover_core_tests
 from psr.exceptions import PSRError
 from psr.learner import OnlineLearner
 from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN, LinearPSR
@@ -400,17 +400,32 @@ class GradientPSR(OnlineLearner):
         error = np.sqrt(np.clip(matrix * (1.0 - matrix), 0.0, None) / executions[None, :])
         return matrix, error
 
-    def discover(self, method: str = "qr", threshold: float | None = None) -> DiscoveryResult:
-        """Find the core tests among Q from the learner's own predictions (II-B) and restrict
-        the model to them.
+    def discover(
+        self,
+        method: str = "qr",
+        threshold: float | None = None,
+        dynamics: DynamicsMatrix | None = None,
+    ) -> DiscoveryResult:
+        """Find the core tests among Q (II-B) and restrict the model to them.
 
-        The old state is expressed in the new core tests by least squares over D
-        (p(Q | h) ~ p(Q' | h)^T W), and every kept extension parameter becomes W m_x, so
-        predictions barely change at discovery (the paper saw no significant change).
+        By default D is the learner's own predictions over time (as in the paper); pass
+        ``dynamics`` (:func:`psr.discovery.dynamics_matrix_from_counts` over tests that are
+        all current core tests) to choose them from counts of the trajectory instead.
+        The old state is expressed in the new core tests by least squares over the
+        learner's D (p(Q | h) ~ p(Q' | h)^T W), and every kept extension parameter becomes
+        W m_x, so predictions barely change at discovery (the paper saw no significant change).
         """
         matrix, error = self.dynamics_matrix()
-        result = discover_core_tests(matrix, self.core_tests_, method=method, standard_error=error, threshold=threshold)
-        keep = np.asarray(result.indices, dtype=np.intp)
+        if dynamics is None:
+            result = discover_core_tests(matrix, self.core_tests_, method=method, standard_error=error, threshold=threshold)
+            keep = np.asarray(result.indices, dtype=np.intp)
+        else:
+            index = {q: i for i, q in enumerate(self.core_tests_)}
+            unknown = [q for q in dynamics.tests if q not in index]
+            if unknown:
+                raise PSRError(f"gradient PSR: the dynamics matrix has tests that are not core tests: {unknown[:3]}")
+            result = discover_core_tests(dynamics.estimate, dynamics.tests, method=method, standard_error=dynamics.standard_error, threshold=threshold)
+            keep = np.array(sorted(index[q] for q in result.core_tests), dtype=np.intp)
         if keep.size == 0:
             raise PSRError("gradient PSR: discovery kept no core test (is the history constant?)")
         old_core = self.core_tests_

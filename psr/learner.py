@@ -38,6 +38,12 @@ class OnlineLearner(ABC):
     def reset_history(self) -> None:
         """Return to the empty history, keeping what was learned (the start of a new sequence)."""
 
+    def advance(self, action: int, observation: int) -> None:
+        """Advance the history by (a, o) without learning (measuring on held-out data)."""
+        from psr.exceptions import PSRError
+
+        raise PSRError(f"{type(self).__name__} cannot advance its history without learning")
+
     def _check_action(self, action: int) -> None:
         if not 0 <= int(action) < self.n_actions:
             from psr.exceptions import PSRError

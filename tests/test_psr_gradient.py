@@ -165,3 +165,15 @@ def test_advance_moves_the_state_without_learning() -> None:
     assert np.array_equal(parameters, learner.extension_parameters_) and learner.n_steps_ == steps
     learner.update(0, 0)  # learning resumes after unlearned steps
     assert learner.n_steps_ == steps + 1
+
+
+def test_discovery_from_counts_of_the_trajectory() -> None:
+    from psr.discovery import dynamics_matrix_from_counts
+
+    rng = np.random.default_rng(9)
+    actions, observations = rng.integers(0, 2, 20_000), (rng.random(20_000) < 0.3).astype(int)
+    learner = GradientPSR().fit(actions, observations)
+    counts = dynamics_matrix_from_counts(actions, observations, learner.core_tests_, 2, 2, max_history_length=2)
+    result = learner.discover("svd", dynamics=counts)
+    assert result.rank == 1 and len(learner.core_tests_) == 1  # an i.i.d. coin has linear dimension 1
+    assert learner.predict(0)[1] == pytest.approx(0.3, abs=0.05)
