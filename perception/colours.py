@@ -17,7 +17,7 @@ from perception.hand import (
     STATE_OK,
 )
 
-AUTO_SATURATION_MIN = 160  # a marker is more saturated than skin and than most backgrounds
+AUTO_SATURATION_MIN = 170  # a marker is more saturated than skin (<= about 0.6 * 255) and most backgrounds
 AUTO_VALUE_MIN = 60
 LOOSE_SKIN = SkinColour(low=(25.0, 134.0, 70.0), high=(255.0, 190.0, 135.0))
 
@@ -49,11 +49,13 @@ def find_marker_colour(frames: Sequence[np.ndarray]) -> MarkerColour:
         hsv = cv2.cvtColor(downscaled(image, 4), cv2.COLOR_BGR2HSV).reshape(-1, 3)
         keep = (hsv[:, 1] >= AUTO_SATURATION_MIN) & (hsv[:, 2] >= AUTO_VALUE_MIN)
         selected = hsv[keep]
-        histogram += np.bincount(selected[:, 0], minlength=180)[:180]
+        excess = selected[:, 1].astype(np.float64) - (AUTO_SATURATION_MIN - 10)
+        frame_histogram = np.bincount(selected[:, 0], weights=excess * excess, minlength=180)[:180]  # favour the most saturated
+        histogram += frame_histogram / max(1.0, float(frame_histogram.sum()))  # each frame one vote: the band is in most
         hues.append(selected[:, 0])
         saturations.append(selected[:, 1])
         values.append(selected[:, 2])
-    if histogram.sum() < 5 * max(1, len(frames)):
+    if histogram.sum() < 0.5 * len(frames):
         raise CalibrationError("no marker found: no strongly saturated colour in the calibration frames")
     kernel = np.array([1, 2, 3, 2, 1], float)
     smooth = np.convolve(np.concatenate([histogram[-2:], histogram, histogram[:2]]), kernel, "valid")

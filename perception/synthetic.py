@@ -11,7 +11,7 @@ label; a camera is deterministic for its seed and the sequence of ``set_gesture`
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -19,7 +19,7 @@ import numpy as np
 from perception.exceptions import SourceError
 from perception.frames import FramePacket, FrameSource
 from perception.labels import GESTURES, NOD, NONE, TALK, check_gesture
-from perception.person import PersonAppearance
+from perception.person import PersonAppearance, hsv_to_bgr
 from perception.scene import Nuisances, noise_bank, render_background
 from perception.timeline import Timeline
 
@@ -34,7 +34,8 @@ class HandPose:
     hand_centre: tuple[float, float]
     fingertip1: tuple[float, float]  # tip of the fingers (upper jaw)
     fingertip2: tuple[float, float]  # tip of the thumb (lower jaw)
-    visible: bool
+    visible: bool  # the palm is inside the image
+    occluded: bool = False  # an object passes in front of the hand
 
 
 def _wave(phase: float) -> float:
@@ -169,8 +170,8 @@ class SyntheticCamera(FrameSource):
         wrist_x += self._leave_offset(index)
         pose = self._draw_hand(wrist_x, wrist_y, pitch, mouth)
         image = self._image
-        self._apply_nuisances(image, index, t, pose)
-        self.last_pose = pose
+        occluded = self._apply_nuisances(image, index, t, pose)
+        self.last_pose = replace(pose, occluded=occluded)
         self._frame += 1
         return FramePacket(image=image, index=index, timestamp_s=t, truth=gesture)
 
@@ -230,7 +231,8 @@ class SyntheticCamera(FrameSource):
             visible=bool(visible),
         )
 
-    def _apply_nuisances(self, image: np.ndarray, index: int, t: float, pose: HandPose) -> None:
+    def _apply_nuisances(self, image: np.ndarray, index: int, t: float, pose: HandPose) -> bool:
+        """Blur, occlusion, lighting and noise, in place; True while an object hides the hand."""
         nuisance = self.nuisances
         size = self.person.hand_size_px
         centre = pose.hand_centre
@@ -250,8 +252,10 @@ class SyntheticCamera(FrameSource):
             if self._rng.random() < nuisance.occlusions_per_min / (60.0 * self.fps):
                 low, high = nuisance.occlusion_frames
                 length = int(self._rng.integers(low, high + 1))
-                colour = tuple(int(c) for c in self._rng.integers(30, 140, size=3))
+                colour = hsv_to_bgr(float(self._rng.uniform(0, 180)), float(self._rng.uniform(0, 0.4)),
+                                    float(self._rng.uniform(0.15, 0.6)))
                 self._occlusion = (index + length, length, colour, float(self._rng.uniform(-1, 1)))  # type: ignore[assignment]
+        occluded = self._occlusion is not None
         if self._occlusion is not None:
             end, length, colour, side = self._occlusion
             progress = 1.0 - (end - index) / length  # 0 -> 1 while it passes
@@ -269,6 +273,7 @@ class SyntheticCamera(FrameSource):
             positive, negative = self._noise[int(self._rng.integers(len(self._noise)))]
             cv2.add(image, positive, dst=image)
             cv2.subtract(image, negative, dst=image)
+        return occluded
 
 
 def _pt(point: np.ndarray) -> tuple[int, int]:

@@ -1,0 +1,89 @@
+"""Gesture recognition accuracy on simulated people held out from tuning (issue 3, "must show").
+
+Tuning used PersonAppearance.random with seeds 1..6 and the default nuisances. The people here
+use other seeds, and each is pushed away from the tuning ranges: hand size, skin tone, marker
+hue (hues off the tuning list), lighting and noise. Each is calibrated from their own short
+clip (every gesture 3 x 2 s), then labels a 60 s test clip with a random timeline.
+
+Prints, per person and pooled: the per-frame confusion matrix over frames whose whole n = 7
+window shows one gesture, the accuracy, the same without frames where the camera hid the hand,
+and the delay from a gesture change to its recognition (frames, median and 95th percentile).
+
+    python benchmarks/perception_accuracy.py [--frames 1800] [--people 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+import cv2
+import numpy as np
+
+from perception.evaluation import PREDICTED, evaluate_person
+from perception.labels import GESTURES
+from perception.person import PersonAppearance, SKIN_TONES_BGR, hsv_to_bgr
+from perception.scene import Nuisances
+
+# (seed, hand size px, skin tone index or blend, marker hue, saturation, lighting amplitude, noise sigma)
+HELD_OUT = (
+    (5001, 24.0, 0.0, 44.0, 0.95, 0.25, 6.0),  # small hand, lightest skin, yellow-green band, strong light change
+    (5002, 62.0, 6.0, 98.0, 0.85, 0.12, 5.0),  # large hand, darkest skin, azure band
+    (5003, 36.0, 2.5, 132.0, 0.9, 0.22, 3.0),  # violet band
+    (5004, 46.0, 4.5, 68.0, 0.8, 0.20, 7.0),  # green band, noisy sensor
+    (5005, 30.0, 1.5, 156.0, 0.9, 0.15, 4.0),  # magenta band
+    (5006, 54.0, 5.5, 84.0, 0.9, 0.25, 5.0),  # cyan band, strong light change
+)
+
+
+def held_out_person(seed: int, size: float, tone: float, hue: float, saturation: float) -> PersonAppearance:
+    base = PersonAppearance.random(np.random.default_rng(seed))
+    low = int(np.floor(tone))
+    high = min(low + 1, len(SKIN_TONES_BGR) - 1)
+    blend = tone - low
+    skin = tuple(int(round((1 - blend) * a + blend * b)) for a, b in zip(SKIN_TONES_BGR[low], SKIN_TONES_BGR[high]))
+    return dataclasses.replace(base, hand_size_px=size, skin_bgr=skin, marker_bgr=hsv_to_bgr(hue, saturation, 0.85))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--frames", type=int, default=1800, help="test frames per person (default 1800 = 60 s)")
+    parser.add_argument("--people", type=int, default=len(HELD_OUT))
+    args = parser.parse_args()
+    cv2.setNumThreads(1)
+    pooled = np.zeros((3, 4), int)
+    pooled_visible = np.zeros((3, 4), int)
+    all_delays: list[int] = []
+    all_missed = 0
+    for seed, size, tone, hue, saturation, light, noise in HELD_OUT[: args.people]:
+        person = held_out_person(seed, size, tone, hue, saturation)
+        nuisances = Nuisances(noise_sigma=noise, lighting_amplitude=light, lighting_period_s=7.0 + seed % 5)
+        result = evaluate_person(person, seed, test_frames=args.frames, nuisances=nuisances)
+        matrix, visible = result.confusion(), result.confusion(exclude_hidden=True)
+        delays, missed = result.delays()
+        pooled += matrix
+        pooled_visible += visible
+        all_delays += delays
+        all_missed += missed
+        print(f"person {seed}: hand {size:.0f} px, skin {person.skin_bgr}, marker hue {hue:.0f}, light +-{light:.2f}, "
+              f"noise {noise:.0f} | accuracy {result.accuracy():.3f} (hand in view {result.accuracy(True):.3f}) | "
+              f"delay median {np.median(delays):.0f} p95 {np.percentile(delays, 95):.0f} frames, missed {missed} "
+              f"| examples {result.calibration.examples}")
+    print()
+    print("pooled per-frame confusion (rows truth, columns predicted), frames >= 6 after a change:")
+    _print_matrix(pooled)
+    print(f"accuracy {np.trace(pooled[:, :3]) / pooled.sum():.4f} over {pooled.sum()} frames")
+    print(f"accuracy without frames where the camera hid the hand: "
+          f"{np.trace(pooled_visible[:, :3]) / pooled_visible.sum():.4f} over {pooled_visible.sum()} frames")
+    print(f"delay from a gesture change to its recognition: median {np.median(all_delays):.1f} frames, "
+          f"p95 {np.percentile(all_delays, 95):.1f} frames ({len(all_delays)} changes, {all_missed} never recognised)")
+
+
+def _print_matrix(matrix: np.ndarray) -> None:
+    print(f"{'':>8}" + "".join(f"{name:>9}" for name in PREDICTED))
+    for row, gesture in enumerate(GESTURES):
+        print(f"{gesture:>8}" + "".join(f"{count:>9d}" for count in matrix[row]))
+
+
+if __name__ == "__main__":
+    main()

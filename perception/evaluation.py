@@ -1,0 +1,136 @@
+"""Measuring the pipeline against the synthetic camera's ground truth.
+
+Per-frame confusion matrices after the n = 7 warm-up, and the delay from a gesture change to
+its recognition, for one simulated person calibrated from their own short clip (III-A).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from perception.calibration import Calibration, fit_calibration
+from perception.labels import GESTURES, WINDOW_FRAMES
+from perception.person import PersonAppearance
+from perception.pipeline import GesturePipeline
+from perception.scene import Nuisances
+from perception.synthetic import SyntheticCamera
+from perception.timeline import Segment, Timeline
+
+PREDICTED = (*GESTURES, "no hand")  # columns of a confusion matrix
+
+
+def calibration_timeline(repeats: int = 3, frames_per_gesture: int = 60) -> Timeline:
+    """The participant performs Nod, Talk, None in turn, ``repeats`` times (III-A's training phase)."""
+    segments, start = [], 0
+    for _ in range(repeats):
+        for gesture in GESTURES:
+            segments.append(Segment(start, start + frames_per_gesture, gesture))
+            start += frames_per_gesture
+    return Timeline(segments)
+
+
+def frames_since_change(truth: Sequence[str]) -> np.ndarray:
+    """(T,) number of frames since the truth last changed (0 on the frame of a change and frame 0)."""
+    since = np.zeros(len(truth), dtype=int)
+    for index in range(1, len(truth)):
+        since[index] = since[index - 1] + 1 if truth[index] == truth[index - 1] else 0
+    return since
+
+
+def confusion_matrix(truth: Sequence[str], predicted: Sequence[str | None], mask: np.ndarray) -> np.ndarray:
+    """(3, 4) counts: rows truth (Nod, Talk, None), columns predicted (Nod, Talk, None, no hand)."""
+    matrix = np.zeros((3, 4), dtype=int)
+    for index in np.flatnonzero(mask):
+        column = GESTURES.index(predicted[index]) if predicted[index] is not None else 3
+        matrix[GESTURES.index(truth[index]), column] += 1
+    return matrix
+
+
+def recognition_delays(truth: Sequence[str], predicted: Sequence[str | None]) -> tuple[list[int], int]:
+    """Frames from each gesture change to the first frame labelled with the new gesture.
+
+    Returns (delays of the changes that were recognised before the next change, number missed).
+    """
+    delays, missed = [], 0
+    changes = [i for i in range(1, len(truth)) if truth[i] != truth[i - 1]]
+    for number, start in enumerate(changes):
+        end = changes[number + 1] if number + 1 < len(changes) else len(truth)
+        hit = next((i for i in range(start, end) if predicted[i] == truth[start]), None)
+        if hit is None:
+            missed += 1
+        else:
+            delays.append(hit - start)
+    return delays, missed
+
+
+@dataclass
+class PersonEvaluation:
+    """One simulated person's results on a test clip."""
+
+    person: PersonAppearance
+    calibration: Calibration
+    truth: list[str]
+    predicted: list[str | None]
+    hidden: np.ndarray  # (T,) bool: the camera hid the hand (out of frame or occluded)
+    render_s: float = 0.0
+    process_s: float = 0.0
+    extra: dict[str, float] = field(default_factory=dict)
+
+    def steady_mask(self, exclude_hidden: bool = False) -> np.ndarray:
+        """Frames whose whole n = 7 window shows one gesture (optionally: and the hand was seen)."""
+        mask = frames_since_change(self.truth) >= WINDOW_FRAMES - 1
+        mask[: WINDOW_FRAMES - 1] = False
+        if exclude_hidden:
+            recently_hidden = np.convolve(self.hidden.astype(float), np.ones(WINDOW_FRAMES), "full")[: len(self.hidden)] > 0
+            mask &= ~recently_hidden
+        return mask
+
+    def confusion(self, exclude_hidden: bool = False) -> np.ndarray:
+        return confusion_matrix(self.truth, self.predicted, self.steady_mask(exclude_hidden))
+
+    def accuracy(self, exclude_hidden: bool = False) -> float:
+        matrix = self.confusion(exclude_hidden)
+        return float(np.trace(matrix[:, :3]) / max(1, matrix.sum()))
+
+    def delays(self) -> tuple[list[int], int]:
+        return recognition_delays(self.truth, self.predicted)
+
+
+def evaluate_person(
+    person: PersonAppearance,
+    seed: int,
+    *,
+    test_frames: int = 1800,
+    calibration_repeats: int = 3,
+    frames_per_gesture: int = 60,
+    nuisances: Nuisances | None = None,
+    segment_frames: tuple[int, int] = (30, 120),
+) -> PersonEvaluation:
+    """Calibrate ``person`` from their own clip, then label a random-timeline test clip."""
+    import time
+
+    timeline = calibration_timeline(calibration_repeats, frames_per_gesture)
+    camera = SyntheticCamera(person, seed=seed, timeline=timeline, nuisances=nuisances, n_frames=timeline.n_frames)
+    calibration = fit_calibration([packet.image for packet in camera], timeline.labels())
+    test = Timeline.random(np.random.default_rng([seed, 9]), test_frames, *segment_frames)
+    camera = SyntheticCamera(person, seed=seed + 1, timeline=test, nuisances=nuisances, n_frames=test_frames)
+    pipeline = GesturePipeline(calibration)
+    truth, predicted, hidden = [], [], []
+    render_s = process_s = 0.0
+    while True:
+        started = time.perf_counter()
+        packet = camera.read()
+        render_s += time.perf_counter() - started
+        if packet is None:
+            break
+        started = time.perf_counter()
+        result = pipeline.process(packet.image)
+        process_s += time.perf_counter() - started
+        pose = camera.last_pose
+        truth.append(str(packet.truth))
+        predicted.append(result.label)
+        hidden.append(pose is not None and (not pose.visible or pose.occluded))
+    return PersonEvaluation(person, calibration, truth, predicted, np.array(hidden), render_s, process_s)

@@ -1,0 +1,108 @@
+"""The gesture pipeline on rendered clips with known labels (III-A)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from perception.calibration import fit_calibration
+from perception.evaluation import calibration_timeline, evaluate_person, recognition_delays
+from perception.exceptions import PerceptionError
+from perception.features import N_FEATURES
+from perception.hand import STATE_NO_HAND, STATE_NO_MARKER, STATE_OK
+from perception.labels import GESTURES
+from perception.person import PersonAppearance
+from perception.pipeline import GesturePipeline
+from perception.scene import Nuisances
+from perception.synthetic import SyntheticCamera
+
+
+@pytest.fixture(scope="module")
+def evaluated():
+    """One simulated person, calibrated from their own clip, labelling a 20 s test clip."""
+    person = PersonAppearance.random(np.random.default_rng(2))
+    return evaluate_person(person, seed=15, test_frames=450, segment_frames=(30, 75))
+
+
+def test_steady_frames_are_recognised(evaluated) -> None:
+    matrix = evaluated.confusion()
+    assert matrix.sum() > 300
+    assert evaluated.accuracy() >= 0.9, matrix
+    for row, gesture in enumerate(GESTURES):  # every class present and mostly right
+        assert matrix[row].sum() > 0
+        assert matrix[row, row] / matrix[row].sum() >= 0.8, (gesture, matrix)
+
+
+def test_changes_are_recognised_within_a_window(evaluated) -> None:
+    delays, missed = evaluated.delays()
+    assert missed == 0
+    assert np.median(delays) <= 7  # n = 7: the window holds the new gesture by then
+
+
+def test_calibration_has_examples_of_every_gesture(evaluated) -> None:
+    assert set(evaluated.calibration.examples) == set(GESTURES)
+    assert min(evaluated.calibration.examples.values()) >= 50
+
+
+def test_results_are_finite_and_states_explicit() -> None:
+    person = PersonAppearance.random(np.random.default_rng(4))
+    timeline = calibration_timeline(repeats=2, frames_per_gesture=45)
+    camera = SyntheticCamera(person, seed=3, timeline=timeline, n_frames=timeline.n_frames)
+    frames = [packet.image for packet in camera]
+    calibration = fit_calibration(frames, timeline.labels())
+    pipeline = GesturePipeline(calibration)
+    blank = np.full((480, 640, 3), 90, np.uint8)
+    for image in frames[:40] + [blank] + frames[40:60]:
+        result = pipeline.process(image)
+        assert np.all(np.isfinite(result.probabilities)) and result.probabilities.shape == (3,)
+        assert abs(result.probabilities.sum() - 1.0) < 1e-9
+        if result.label is None:
+            assert result.features is None
+        else:
+            assert result.state == STATE_OK and result.label in GESTURES
+            assert result.features.shape == (N_FEATURES,) and np.all(np.isfinite(result.features))
+    assert pipeline.process(blank).state == STATE_NO_MARKER
+    # the marker alone, no skin near it: "no hand"
+    marker_only = blank.copy()
+    marker_only[200:240, 300:320] = person.marker_bgr
+    result = pipeline.process(marker_only)
+    assert result.state == STATE_NO_HAND and result.label is None and result.wrist is not None
+    assert abs(result.wrist[0] - 309.5) < 2 and abs(result.wrist[1] - 219.5) < 2
+
+
+def test_points_follow_the_rendered_hand() -> None:
+    person = PersonAppearance.random(np.random.default_rng(6))
+    timeline = calibration_timeline(repeats=1, frames_per_gesture=60)
+    camera = SyntheticCamera(person, seed=8, timeline=timeline, nuisances=Nuisances.none(), n_frames=timeline.n_frames)
+    frames, poses = [], []
+    for packet in camera:
+        frames.append(packet.image)
+        poses.append(camera.last_pose)
+    pipeline = GesturePipeline(fit_calibration(frames, timeline.labels(), min_examples=5))
+    size = person.hand_size_px
+    for image, pose in zip(frames, poses):
+        result = pipeline.process(image)
+        assert result.state == STATE_OK
+        assert np.hypot(*np.subtract(result.wrist, pose.wrist)) < 0.2 * size
+        assert np.hypot(*np.subtract(result.hand_centre, pose.hand_centre)) < 0.5 * size
+        assert np.hypot(*np.subtract(result.fingertip1, pose.fingertip1)) < 0.5 * size
+
+
+def test_bad_images_are_refused() -> None:
+    person = PersonAppearance.random(np.random.default_rng(4))
+    timeline = calibration_timeline(repeats=1, frames_per_gesture=40)
+    camera = SyntheticCamera(person, seed=3, timeline=timeline, n_frames=timeline.n_frames)
+    pipeline = GesturePipeline(fit_calibration([p.image for p in camera], timeline.labels(), min_examples=5))
+    with pytest.raises(PerceptionError, match="uint8"):
+        pipeline.process(np.zeros((480, 640, 3), np.float32))
+    with pytest.raises(PerceptionError, match="shape"):
+        pipeline.process(np.zeros((480, 640, 2), np.uint8))
+    assert pipeline.process(np.zeros((480, 640), np.uint8)).state == STATE_NO_MARKER  # grey is converted
+    with pytest.raises(PerceptionError):
+        GesturePipeline("calib.json")  # type: ignore[arg-type]
+
+
+def test_recognition_delays_known_answer() -> None:
+    truth = ["None"] * 5 + ["Nod"] * 5 + ["Talk"] * 5
+    predicted = ["None"] * 7 + ["Nod"] * 5 + [None] * 3
+    assert recognition_delays(truth, predicted) == ([2], 1)
