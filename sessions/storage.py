@@ -156,7 +156,7 @@ class Store:
     """The study database in ``data_dir`` (created, and migrated, on first use)."""
 
     def __init__(self, data_dir: str | Path, commit_interval_s: float = 0.25) -> None:
-        self.data_dir = Path(data_dir).expanduser()
+        self.data_dir = Path(data_dir).expanduser().resolve()  # absolute: recording paths are stored
         self.db_path = self.data_dir / DB_NAME
         self.commit_interval_s = float(commit_interval_s)
         if self.db_path.exists():

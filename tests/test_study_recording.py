@@ -83,6 +83,9 @@ def test_every_stream_is_read_back_with_its_count(tmp_path: Path, consent: str) 
     assert entity_row_counts(path, static=True)[E.ROBOT_MODEL] == 1
     assert {k: v for k, v in counts.items() if not k.startswith("__")} == dict(recording.counts)
     assert max_time_s(path) == pytest.approx(2.0)
+    from rerun.chunk import RrdReader
+
+    assert len(RrdReader(str(path)).blueprints()) == 1  # the review layout travels with the file
     assert verify_recording(path)[0]
 
 

@@ -141,7 +141,7 @@ def test_embedded_pixels_session_records_video_and_model_per_consent(tmp_path: P
     store = Store(tmp_path)
     person = open_participant(store, "simulated", "full-video")
     protocol = Protocol(person, ProtocolConfig(phases=paper_phases(2.0)))
-    session = Session(store, protocol, build_embedded_loop(seed=3, calibration_seconds=24.0))
+    session = Session(store, protocol, build_embedded_loop(seed=1))
     assert session.run_protocol(speed="max") == "completed"
     session.close()
     lines = check_session_recording(store, session.session_id)  # raises on any mismatch
@@ -150,3 +150,8 @@ def test_embedded_pixels_session_records_video_and_model_per_consent(tmp_path: P
     assert frames == 2 * 2.0 * 30 and counts[E.CAMERA_IMAGE] == frames // 2
     assert 0 < counts[E.OVERLAY_POINTS] <= frames and counts[E.GESTURE_LABEL] == frames
     assert any("robot/model" in line and " 1 static" in line for line in lines)
+    from sessions.export import export_session
+
+    exported = export_session(store, session.session_id, tmp_path / "export", fmt="csv", no_video=True)
+    shared = entity_row_counts(next(p for p in exported if p.suffix == ".rrd"))
+    assert shared[E.CAMERA_IMAGE] == 0 and shared[E.OVERLAY_POINTS] == counts[E.OVERLAY_POINTS]
