@@ -38,7 +38,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=None, help="seed of the simulated participant (default: its ordinal)")
     p.add_argument("--mimic", type=float, default=0.0, help="simulated participant's tendency to mimic (0-1)")
     p.add_argument("--count", type=int, default=1, help="run this many sessions in a row (simulated participants)")
-    p.add_argument("--no-counterbalance", action="store_true", help="every participant gets the configured phase order")
+    p.add_argument("--phase-order", default="imitate,non-imitate",
+                   help="base order of the phases (comma-separated; reversed for even participant ordinals)")
+    p.add_argument("--no-counterbalance", action="store_true", help="every participant gets the base phase order")
     _data_dir_argument(p)
     p.set_defaults(func=_session_run)
 
@@ -123,7 +125,7 @@ def _ask_survey(phase: str) -> dict[str, Any]:
 # ---- session run ---------------------------------------------------------------------------
 
 def _session_run(args: argparse.Namespace) -> int:
-    from sessions.protocol import Protocol, ProtocolConfig, paper_phases
+    from sessions.protocol import Protocol, ProtocolConfig
     from sessions.session import Session, open_participant
 
     if args.count < 1:
@@ -133,10 +135,11 @@ def _session_run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.mimic <= 1.0:
         raise CommandError(f"--mimic must be in [0, 1], got {args.mimic}")
     speed = args.speed or ("max" if args.headless else "realtime")
+    phases = _phases(args.phase_order, args.phase_seconds)  # validated before any file is touched
     store = _open_store(args)
     for _ in range(args.count):
         participant = open_participant(store, args.participant, args.consent)
-        config = ProtocolConfig(phases=paper_phases(args.phase_seconds), counterbalance=not args.no_counterbalance)
+        config = ProtocolConfig(phases=phases, counterbalance=not args.no_counterbalance)
         protocol = Protocol(participant, config)
         seed = participant.ordinal if args.seed is None else args.seed
         loop, sensing = _build_loop(args.sensing, seed, args.mimic)
@@ -153,6 +156,14 @@ def _session_run(args: argparse.Namespace) -> int:
         steps = store.step_count(session.session_id)
         print(f"session {session.session_id}: {state}, {steps} steps, recording {session.recording_path}", flush=True)
     return 0
+
+
+def _phases(order: str, seconds: float) -> tuple:
+    """--phase-order "imitate,non-imitate" -> PhaseSpecs named after their intent."""
+    from sessions.protocol import PhaseSpec
+
+    names = [name.strip() for name in order.split(",") if name.strip()]
+    return tuple(PhaseSpec(name, name, seconds) for name in names)
 
 
 def _progress_printer(session: Any) -> Any:

@@ -109,7 +109,7 @@ def make_learner(name: str, max_length: int = 2) -> Any:
             from psr.spectral import SpectralPSR
         except ImportError:
             raise SessionError("learner 'spectral' is not available in this installation (psr.spectral)") from None
-        return SpectralPSR(n_actions=2, n_observations=2)
+        return SpectralPSR(n_actions=2, n_observations=2, test_length=max_length, history_length=max_length)
     raise SessionError(f"unknown learner {name!r}; use one of {', '.join(LEARNERS)}")
 
 
