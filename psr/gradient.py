@@ -151,7 +151,7 @@ class GradientPSR(OnlineLearner):
         """Pr(o | h, a) = clip(p^T m_ao), normalised over o.  # (n_observations,)"""
         if not 0 <= action < self.n_actions:
             self._check_action(action)
-        values = self._block[action, :, 0, :] @ self.state_
+        values = self._block[action, :, 0, :].dot(self.state_)
         np.minimum(values, _P_MAX, out=values)
         np.maximum(values, _P_MIN, out=values)
         values /= values.sum()
@@ -300,8 +300,8 @@ class GradientPSR(OnlineLearner):
             entry = cache.get((window, pos)) or completions(window, pos)
             entry[6] += 1
             rows, slots, chi, first = entry[0], entry[1], entry[3], entry[4]
-            features = ring[slots]
-            current = params[rows]
+            features = ring.take(slots, 0)
+            current = params.take(rows, 0)
             error = chi - vecdot(current, features)
             if weights.count(1.0) == len(weights):
                 error *= scale / (offset + t)
@@ -316,7 +316,7 @@ class GradientPSR(OnlineLearner):
             multiply(features, error[:, None], out=features)
             current += features
             params[rows] = current
-            values = params[first : first + width] @ state
+            values = params[first : first + width].dot(state)
             denominator = values[0] if values[0] > _P_MIN else _P_MIN
             state = values[1:]
             state /= denominator
@@ -348,8 +348,8 @@ class GradientPSR(OnlineLearner):
         ring = self._ring
         params = self.extension_parameters_
         alpha = self.learning_rate_scale / (self.learning_rate_offset + self.n_steps_)
-        features = ring[slots]  # (n_rows, k): the state each completed test started from
-        current = params[rows]  # (n_rows, k)
+        features = ring.take(slots, 0)  # (n_rows, k): the state each completed test started from
+        current = params.take(rows, 0)  # (n_rows, k)
         error = chi - _vecdot(current, features)
         if weights.count(1.0) == len(weights):
             error *= alpha
@@ -366,7 +366,7 @@ class GradientPSR(OnlineLearner):
         params[rows] = current
         # state update with the new parameters: p(Q | hao) = p^T M_ao / p^T m_ao
         state = self.state_
-        values = params[first : first + len(state) + 1] @ state
+        values = params[first : first + len(state) + 1].dot(state)
         denominator = values[0] if values[0] > _P_MIN else _P_MIN
         state = values[1:]
         state /= denominator
