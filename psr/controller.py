@@ -6,7 +6,10 @@ Each *move* selects a test and then executes its actions one per step:
   exploration utility, the number of distinct tests of the candidate set it contains as a
   contiguous sub-sequence (itself included; footnote 1: executing a test executes all its
   sub-sequences, so they all learn off-policy).
-- EXPLOITATION (otherwise): the test most likely to succeed from the current state. Tests of
+- EXPLOITATION (otherwise): the test most likely to succeed from the current state, among
+  the learner's core tests by default (``exploitation_tests="core"``: "the reduced
+  representation is used to select tests"; before discovery that is every test) or among
+  all candidate tests (``"all"``). Tests of
   different lengths are compared by their per-step success probability
   Pr(q | h)^(1 / |q|) (a plain Pr(q | h) would always favour the shortest tests, since a
   test never succeeds more often than its prefix). The controller does not know the
@@ -66,6 +69,7 @@ class Algorithm1Controller:
         error_window: int = 200,
         min_steps_before_discovery: int = 200,
         discovery_method: str = "qr",
+        exploitation_tests: str = "core",
         seed: int | None = None,
     ) -> None:
         if not 0.0 < exploration_decay <= 1.0:
@@ -74,6 +78,8 @@ class Algorithm1Controller:
             raise PSRError(f"controller: minimum_exploration must be in [0, 1], got {minimum_exploration}")
         if not discovery_tolerance >= 0.0:
             raise PSRError(f"controller: discovery_tolerance must be non-negative, got {discovery_tolerance}")
+        if exploitation_tests not in ("core", "all"):
+            raise PSRError(f"controller: exploitation_tests must be 'core' or 'all', got {exploitation_tests!r}")
         if error_window < 1 or min_steps_before_discovery < 0:
             raise PSRError("controller: error_window must be >= 1 and min_steps_before_discovery >= 0")
         self.learner = learner
@@ -88,6 +94,7 @@ class Algorithm1Controller:
         self.error_window = int(error_window)
         self.min_steps_before_discovery = int(min_steps_before_discovery)
         self.discovery_method = discovery_method
+        self.exploitation_tests = exploitation_tests
         self.seed = seed
         self._rng = np.random.default_rng(seed)
         self._utility = exploration_utilities(self.tests)
@@ -108,10 +115,21 @@ class Algorithm1Controller:
         self._discovery_now = False
 
     # ------------------------------------------------------------------------------ moves
+    def _exploit_candidates(self) -> list[int]:
+        """Indices into ``tests`` the exploitation move chooses among."""
+        core = getattr(self.learner, "core_tests_", None)
+        if self.exploitation_tests == "core" and core:
+            position = {q: i for i, q in enumerate(self.tests)}
+            chosen = [position[q] for q in core if q in position]
+            if chosen:
+                return chosen
+        return list(range(len(self.tests)))
+
     def _exploit_index(self) -> int:
-        scores = np.array([self.learner.predict_test(q) ** (1.0 / len(q)) for q in self.tests])
+        candidates = self._exploit_candidates()
+        scores = np.array([self.learner.predict_test(self.tests[i]) ** (1.0 / len(self.tests[i])) for i in candidates])
         best = np.flatnonzero(scores >= scores.max() - 1e-12)
-        return int(best[0]) if best.size == 1 else int(self._rng.choice(best))
+        return candidates[int(best[0]) if best.size == 1 else int(self._rng.choice(best))]
 
     def _new_move(self) -> None:
         alpha = self.exploration_probability_

@@ -75,3 +75,21 @@ def test_protocol_errors_and_validation() -> None:
         controller.observe(5)
     with pytest.raises(PSRError):
         Algorithm1Controller(GradientPSR(), exploration_decay=0.0)
+
+
+@pytest.mark.parametrize("reliable_action", [0, 1])
+def test_exploitation_follows_the_predictable_response(reliable_action: int) -> None:
+    """The partner answers one action predictably (95 %) and the other at random: the
+    controller learns this and, exploiting, mostly takes the predictable action."""
+    rng = np.random.default_rng(reliable_action)
+
+    def partner(action: int) -> int:
+        if action == reliable_action:
+            return reliable_action if rng.random() < 0.95 else 1 - reliable_action
+        return int(rng.random() < 0.5)
+
+    controller = Algorithm1Controller(GradientPSR(), exploration_decay=0.99, seed=11)
+    decisions = run(controller, 2_000, partner)
+    late = [d.action for d in decisions[-500:] if d.origin == "exploitation"]
+    assert len(late) > 400
+    assert late.count(reliable_action) > 0.9 * len(late)
