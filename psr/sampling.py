@@ -1,0 +1,68 @@
+"""Sampling action-observation trajectories from a POMDP under a behaviour policy.
+
+The uniform random policy chooses every action with probability 1 / |A| independently of
+the history (a blind policy), so all actions are drawn at once; the hidden state then
+follows step by step (inverse-CDF lookups with :func:`bisect.bisect_right` on plain lists,
+about a microsecond a step: 10^6 steps in about a second or two).
+"""
+
+from __future__ import annotations
+
+from bisect import bisect_right
+from dataclasses import dataclass
+
+import numpy as np
+
+from psr.exceptions import PSRError
+from psr.pomdp import POMDP
+
+POLICIES = ("uniform",)
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """One sampled sequence; ``behaviour_probabilities[t]`` = Pr(a_t) under the policy."""
+
+    actions: np.ndarray  # (N,) int
+    observations: np.ndarray  # (N,) int
+    states: np.ndarray  # (N,) int, the hidden state after each action
+    behaviour_probabilities: np.ndarray  # (N,)
+
+
+def _cumulative_rows(matrix: np.ndarray) -> list[list[list[float]]]:
+    """Per (first, second) index a cumulative distribution over the last axis, ending at 1."""
+    cumulative = np.cumsum(matrix, axis=-1)
+    cumulative[..., -1] = 1.0 + 1e-12  # guard rounding: every u in [0, 1) lands in the row
+    return cumulative.tolist()
+
+
+def sample_trajectory(pomdp: POMDP, steps: int, seed: int | None = None, policy: str = "uniform") -> Trajectory:
+    """Sample ``steps`` action-observation pairs from the start distribution.
+
+    Each step: a_t from the policy, s_t ~ T[a_t, s_{t-1}, :], o_t ~ O[a_t, s_t, :].
+    """
+    if policy not in POLICIES:
+        raise PSRError(f"unknown policy {policy!r}; known: {', '.join(POLICIES)}")
+    if steps < 0:
+        raise PSRError(f"steps must be non-negative, got {steps}")
+    rng = np.random.default_rng(seed)
+    actions = rng.integers(0, pomdp.n_actions, size=steps)
+    uniforms = rng.random((steps, 2)).tolist()
+    start_cdf = np.cumsum(pomdp.start)
+    start_cdf[-1] = 1.0 + 1e-12
+    state = int(np.searchsorted(start_cdf, rng.random(), side="right"))
+    transition_cdf = _cumulative_rows(pomdp.T)  # [a][s] -> cdf over s'
+    observation_cdf = _cumulative_rows(pomdp.O)  # [a][s'] -> cdf over o
+    states = [0] * steps
+    observations = [0] * steps
+    for t, a in enumerate(actions.tolist()):
+        u_state, u_observation = uniforms[t]
+        state = bisect_right(transition_cdf[a][state], u_state)
+        states[t] = state
+        observations[t] = bisect_right(observation_cdf[a][state], u_observation)
+    return Trajectory(
+        actions=actions.astype(np.int64),
+        observations=np.array(observations, dtype=np.int64),
+        states=np.array(states, dtype=np.int64),
+        behaviour_probabilities=np.full(steps, 1.0 / pomdp.n_actions),
+    )
