@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from sessions.records import FrameRecord, StepRecord
 
-STRIP_STEPS = 64  # steps in the behaviour strip: 8 s at the paper's ~8 Hz step rate
+STRIP_STEPS = 40  # steps in the behaviour strip: 5 s at the paper's ~8 Hz step rate
 
 
 @dataclass(frozen=True)

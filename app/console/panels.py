@@ -17,8 +17,10 @@ from app.console.render import camera_placeholder, encode_jpeg
 
 log = logging.getLogger(__name__)
 
-SHADOW_WALL_POSITION = (1.4, 0.0, 0.6)  # [m] the wall the shadow falls on, behind the arm
-SHADOW_WALL_SIZE = (1.2, 0.9)  # [m] width, height
+# The wall image faces +x with its right along +y and its up along +z (robot.shadow's default
+# wall: normal +x, right = (-normal) x up): the rotation taking the image plane's x, y, z to
+# world y, z, x.
+WALL_WXYZ = (0.5, 0.5, 0.5, 0.5)
 
 
 class _ClientViewer:
@@ -44,19 +46,24 @@ class SessionPanels:
         self.banner = gui.add_markdown("", order=0)
         self.status = gui.add_markdown("", order=1)
 
+        gui.main_panel.dock_left()
+        gui.main_panel.set_width(340)
         self.view_panel = gui.add_panel()
         with self.view_panel.add_tab("Camera and behaviour", viser.Icon.CAMERA):
-            self.label = gui.add_markdown("### gesture: –")
+            self.label = gui.add_markdown("**gesture** –")
             self.camera = gui.add_image(np.zeros((2, 2, 3), np.uint8), format="jpeg", label=None)
             set_jpeg(self.camera, placeholder)
             self.strip = gui.add_image(np.zeros((2, 2, 3), np.uint8), format="jpeg", label=None)
         self.view_panel.dock_right()
-        self.view_panel.set_width(420)
+        self.view_panel.set_width(460)
 
         self.psr_panel = gui.add_panel()
         with self.psr_panel.add_tab("PSR", viser.Icon.CHART_DOTS):
             self.psr = gui.add_markdown("*the PSR appears when the first phase starts*")
         self.psr_panel.dock_below(self.view_panel)
+        # Look at the arm and its shadow wall from the person's side of the table.
+        client.camera.position = (2.4, -1.6, 1.6)
+        client.camera.look_at = (-0.2, 0.2, 0.6)
 
         self.visualizer = self._add_robot(server, client, robot)
         self.wall: viser.ImageHandle | None = None
@@ -81,13 +88,11 @@ class SessionPanels:
         if self.visualizer is not None and q.shape == (self.visualizer.model.nq,):
             self.visualizer.display(q)
 
-    def show_shadow(self, jpeg: bytes, aspect: float) -> None:
+    def show_shadow(self, jpeg: bytes, aspect: float, centre: tuple[float, float, float], width_m: float) -> None:
         """The arm's shadow on the wall (paper Fig. 4), as a textured plane in the 3D scene."""
         if self.wall is None:
-            width, _ = SHADOW_WALL_SIZE
-            # A plane facing -x (towards the arm and the camera), upright.
             self.wall = self.client.scene.add_image(
-                "/shadow_wall", np.zeros((2, 2, 3), np.uint8), render_width=width, render_height=width / aspect,
-                format="jpeg", position=SHADOW_WALL_POSITION, wxyz=(0.5, 0.5, -0.5, -0.5),
+                "/shadow_wall", np.zeros((2, 2, 3), np.uint8), render_width=width_m, render_height=width_m / aspect,
+                format="jpeg", position=centre, wxyz=WALL_WXYZ, cast_shadow=False,
             )
         set_jpeg(self.wall, jpeg)

@@ -20,6 +20,7 @@ from app.console.render import (
     behaviour_strip,
     camera_placeholder,
     encode_jpeg,
+    fit_width,
     label_markdown,
     psr_markdown,
     status_markdown,
@@ -29,6 +30,8 @@ if TYPE_CHECKING:
     from app.console.server import ConsoleConfig, ConsoleServer
 
 log = logging.getLogger(__name__)
+
+CAMERA_WIDTH = 400  # [px] the camera feed as sent: the panel's width (smaller JPEGs, less CPU)
 
 
 class Publisher:
@@ -84,7 +87,7 @@ class Publisher:
                 camera_jpeg, self._placeholder = encode_jpeg(camera_placeholder(text)), text
         elif frame_version != self._frame_version and self._is_due("camera", config.camera_fps, now):
             self._frame_version, self._placeholder = frame_version, None
-            camera_jpeg = encode_jpeg(console.backend.overlay(frame))
+            camera_jpeg = encode_jpeg(fit_width(console.backend.overlay(frame), CAMERA_WIDTH))
             perception = frame.perception
             label_md = label_markdown(getattr(perception, "label", None),
                                       getattr(perception, "probabilities", None), frame.truth_label)
@@ -93,16 +96,19 @@ class Publisher:
         if frame is not None and self._is_due("robot", config.robot_hz, now):
             q = np.asarray(frame.robot_q_measured, dtype=float)
         if frame is not None and self._is_due("shadow", config.shadow_hz, now):
-            image = console.backend.shadow(np.asarray(frame.robot_q_measured, dtype=float))
-            if image is not None:
-                shadow = (encode_jpeg(image), image.shape[1] / image.shape[0])
+            wall = console.backend.shadow(np.asarray(frame.robot_q_measured, dtype=float))
+            if wall is not None:
+                image, centre, width_m = wall
+                # viser lays an image's first row along the plane's -y: flip so the wall's up is +z.
+                shadow = (encode_jpeg(np.ascontiguousarray(image[::-1])), image.shape[1] / image.shape[0], centre,
+                          width_m)
 
         tables = self._is_due("tables", config.table_hz, now, force=force_tables)
         strip_jpeg = psr_md = status_md = banner = None
         if tables:
             if step_version != self._step_version:
                 self._step_version = step_version
-                strip_jpeg = encode_jpeg(behaviour_strip(steps, n_columns=console.live.steps.maxlen or 64))
+                strip_jpeg = encode_jpeg(behaviour_strip(steps, n_columns=console.live.steps.maxlen or 40))
                 snapshot = console.controller.psr_snapshot()
                 if snapshot is not None:
                     psr_md = psr_markdown(snapshot, tally, matches)

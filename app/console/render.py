@@ -30,6 +30,14 @@ def encode_jpeg(image_bgr: np.ndarray, quality: int = 75) -> bytes:
     return data.tobytes()
 
 
+def fit_width(image: np.ndarray, width: int) -> np.ndarray:
+    """``image`` scaled down to ``width`` pixels wide (kept as is when already narrower)."""
+    if image.shape[1] <= width:
+        return image
+    height = round(image.shape[0] * width / image.shape[1])
+    return cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
+
+
 def camera_placeholder(text: str, width: int = 320, height: int = 240) -> np.ndarray:
     """A dark image with a centred message, shown before frames arrive or when the camera is lost."""
     image = np.full((height, width, 3), 30, np.uint8)
@@ -46,14 +54,15 @@ def behaviour_strip(steps: tuple[StepRecord, ...], n_columns: int, width: int = 
     (paper III-B: a = 0 when the robot did what the person did last, o = 0 when the person
     did what the robot did).
     """
-    label_w, row_h, pair_h, legend_h = 58, 22, 30, 20
+    label_w, row_h, pair_h, legend_h = 62, 26, 36, 22
     height = 2 * row_h + pair_h + legend_h + 6
     image = np.full((height, width, 3), 250, np.uint8)
     col_w = (width - label_w) / n_columns
     font = cv2.FONT_HERSHEY_SIMPLEX
-    cv2.putText(image, "person", (4, row_h - 6), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-    cv2.putText(image, "robot", (4, 2 * row_h - 6), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-    cv2.putText(image, "a / o", (4, 2 * row_h + 20), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(image, "person", (4, row_h - 8), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(image, "robot", (4, 2 * row_h - 8), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(image, "a", (4, 2 * row_h + 16), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(image, "o", (4, 2 * row_h + 32), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
     recent = steps[-n_columns:]
     offset = n_columns - len(recent)
     for i, step in enumerate(recent):
@@ -64,16 +73,16 @@ def behaviour_strip(steps: tuple[StepRecord, ...], n_columns: int, width: int = 
             cv2.rectangle(image, (x0, row * row_h + 2), (x1, (row + 1) * row_h - 2), colour, -1)
         pair_colour = (40, 40, 40) if step.action == step.observation else (30, 30, 200)
         cx = (x0 + x1) // 2
-        cv2.putText(image, str(step.action), (cx - 4, 2 * row_h + 13), font, 0.38, pair_colour, 1, cv2.LINE_AA)
-        cv2.putText(image, str(step.observation), (cx - 4, 2 * row_h + 26), font, 0.38, pair_colour, 1,
+        cv2.putText(image, str(step.action), (cx - 5, 2 * row_h + 16), font, 0.5, pair_colour, 1, cv2.LINE_AA)
+        cv2.putText(image, str(step.observation), (cx - 5, 2 * row_h + 32), font, 0.5, pair_colour, 1,
                     cv2.LINE_AA)
     x = label_w
     y = height - 6
     for behaviour in BEHAVIOURS:
         cv2.rectangle(image, (x, y - 11), (x + 14, y), BEHAVIOUR_COLOURS[behaviour], -1)
-        cv2.putText(image, behaviour, (x + 18, y), font, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
-        x += 80
-    cv2.putText(image, "newest ->", (width - 80, y), font, 0.4, (90, 90, 90), 1, cv2.LINE_AA)
+        cv2.putText(image, behaviour, (x + 18, y), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+        x += 84
+    cv2.putText(image, "red: a != o   newest ->", (width - 215, y), font, 0.45, (90, 90, 90), 1, cv2.LINE_AA)
     return image
 
 
@@ -81,7 +90,7 @@ def _rate(value: float | None) -> str:
     return "–" if value is None else f"{value:.3f}"
 
 
-def psr_markdown(psr: PsrSnapshot, tally: ErrorTally, matches: int, max_tests: int = 20) -> str:
+def psr_markdown(psr: PsrSnapshot, tally: ErrorTally, matches: int, max_tests: int = 12) -> str:
     """The PSR panel: stage, exploration probability, core tests, Table II, one-step error."""
     lines = [
         f"**Stage** `{psr.stage}` &nbsp; **exploration p** `{psr.exploration_probability:.3f}`",
@@ -97,7 +106,8 @@ def psr_markdown(psr: PsrSnapshot, tally: ErrorTally, matches: int, max_tests: i
     else:
         lines.append("| – | (no steps yet) | |")
     tests = sorted(psr.core_test_predictions.items(), key=lambda item: -item[1])[:max_tests]
-    lines += ["", f"**Core tests** ({len(psr.core_test_predictions)}), Pr(q | h) now:", "",
+    shown = f"the {len(tests)} most likely" if len(tests) < len(psr.core_test_predictions) else "all"
+    lines += ["", f"**Core tests**: {len(psr.core_test_predictions)}; Pr(q | h) now, {shown}:", "",
               "| test | Pr | test | Pr |", "|---|---|---|---|"]
     for i in range(0, len(tests), 2):
         pair = tests[i:i + 2]
@@ -145,12 +155,15 @@ def banner_markdown(status: ControllerStatus) -> str:
 
 
 def label_markdown(label: str | None, probabilities: np.ndarray | None, truth: str | None) -> str:
-    """The recognised gesture and its confidence, large."""
+    """The recognised gesture large with its probability; for a simulated person, the truth small.
+
+    The full p(Nod, Talk, None) is drawn on the camera image by perception's overlay.
+    """
     if label is None:
-        return "### gesture: –"
-    text = f"### gesture: **{label}**"
-    if probabilities is not None and len(probabilities) == len(BEHAVIOURS):
-        text += " &nbsp; " + " ".join(f"{b} {p:.2f}" for b, p in zip(BEHAVIOURS, probabilities))
+        text = "### gesture: – <small>(no hand classified)</small>"
+    else:
+        confidence = "" if probabilities is None else f" <small>p = {float(np.max(probabilities)):.2f}</small>"
+        text = f"### gesture: {label}{confidence}"
     if truth is not None:
-        text += f" &nbsp; <small>(simulated: {truth})</small>"
+        text += f" <small>· simulated person shows {truth}</small>"
     return text

@@ -263,13 +263,15 @@ class SessionBackend:
             return image
         return draw_overlay(image, frame.perception, frame.truth_label)
 
-    def shadow(self, q: np.ndarray) -> np.ndarray | None:
-        from robot.shadow import render_shadow
+    def shadow(self, q: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float], float] | None:
+        """(the shadow image, the wall's centre [m], its width [m]) for joints ``q``."""
+        from robot.shadow import DEFAULT_WALL, render_shadow
 
         model = self._model()
         if q.shape != (model.nq,):
             return None
-        return render_shadow(model, q, size=(320, 240), bgr=True)
+        image = render_shadow(model, q, size=(320, 240), bgr=True)
+        return image, tuple(float(c) for c in DEFAULT_WALL.centre), float(DEFAULT_WALL.width_m)
 
     def close(self) -> None:
         try:
