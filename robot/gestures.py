@@ -90,7 +90,12 @@ class GesturePlayer:
 
     # ---- configuration -------------------------------------------------------------------
     def set_cycle_rate(self, cycle_rate_hz: float) -> None:
-        """Change the gesture cycle rate [Hz]; LimitError if the motion bound would exceed the limits."""
+        """Change the gesture cycle rate [Hz]; LimitError if the motion bound would exceed the limits.
+
+        Only while the arm holds its rest pose: a new rate mid-gesture would jump the velocity.
+        """
+        if hasattr(self, "_envelope") and not self.at_rest:
+            raise RobotConfigError("the cycle rate can change only while the arm is at rest (behaviour None, settled)")
         if not np.isfinite(cycle_rate_hz) or cycle_rate_hz <= 0:
             raise RobotConfigError(f"cycle rate must be a positive number of Hz, got {cycle_rate_hz}")
         bounds = motion_bounds(self.model.rest, self.gestures, cycle_rate_hz)

@@ -163,23 +163,26 @@ def render_shadow(
     light = np.asarray(light, dtype=float)
     if light.shape != (3,):
         raise RobotConfigError(f"light must be a point (x, y, z), got shape {light.shape}")
-    if (light - np.asarray(wall.centre, dtype=float)) @ wall.axes()[0] <= 0:
+    normal = wall.axes()[0]
+    if (light - np.asarray(wall.centre, dtype=float)) @ normal <= 0:
         raise RobotConfigError("the light must be on the viewer's side of the wall (along the wall normal)")
     pixels_per_metre = width / wall.width_m
     shift = 4  # sub-pixel bits for cv2's fills
-    factor = pixels_per_metre * (1 << shift)
+    parts = caster_for(model).world_points(q)
+    uv = project_to_wall(np.vstack(parts), light, wall)  # (total, 2) [m]
+    pixels = np.empty_like(uv)
+    pixels[:, 0] = (uv[:, 0] + wall.width_m / 2) * pixels_per_metre
+    pixels[:, 1] = height / 2 - uv[:, 1] * pixels_per_metre
+    valid = np.all(np.isfinite(pixels), axis=1)
+    pixels = np.clip(np.nan_to_num(pixels) * (1 << shift), -1e6, 1e6).astype(np.int32)
     image = np.full((height, width), WALL_GREY, dtype=np.uint8)
-    for points in caster_for(model).world_points(q):
-        uv = project_to_wall(points, light, wall)
-        uv = uv[np.all(np.isfinite(uv), axis=1)]
-        if len(uv) < 3:
-            continue
-        pixel = np.empty_like(uv)
-        pixel[:, 0] = (uv[:, 0] + wall.width_m / 2) * factor
-        pixel[:, 1] = (height / 2 - uv[:, 1] * pixels_per_metre) * (1 << shift)
-        pixel = np.clip(pixel, -1e6, 1e6).astype(np.int32)
-        hull = cv2.convexHull(pixel)
-        cv2.fillConvexPoly(image, hull, SHADOW_GREY, lineType=cv2.LINE_AA, shift=shift)
+    start = 0
+    for part in parts:
+        stop = start + len(part)
+        keep = pixels[start:stop][valid[start:stop]]
+        start = stop
+        if len(keep) >= 3:
+            cv2.fillConvexPoly(image, cv2.convexHull(keep), SHADOW_GREY, lineType=cv2.LINE_AA, shift=shift)
     if bgr:
         tint = np.array([0.93, 0.98, 1.0])  # a warm lamp-lit wall
         return (image[:, :, None] * tint).astype(np.uint8)

@@ -100,6 +100,11 @@ def test_bad_requests_are_refused(wam4: RobotModel) -> None:
         GesturePlayer(wam4, cycle_rate_hz=1.0)
     with pytest.raises(RobotConfigError):
         player.step(-0.1)
+    player.set_cycle_rate(0.1)  # at rest: fine
+    player.set_behaviour("Nod")
+    player.step(0.5)
+    with pytest.raises(RobotConfigError, match="only while the arm is at rest"):
+        player.set_cycle_rate(0.15)
 
 
 def test_fourier_fit_recovers_a_known_series() -> None:

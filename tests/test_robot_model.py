@@ -8,6 +8,7 @@ import pytest
 
 from robot.dh import WAM4_ROWS, WAM4_TOOL_LENGTH, WAM7_ROWS, WAM7_TOOL_LENGTH, dh_frames, dh_transform, DHRow
 from robot.exceptions import RobotDescriptionError, RobotConfigError
+from robot.ik import IKError, solve_ik
 from robot.model import RobotModel
 from robot.wam_description import DESCRIPTIONS, wam_urdf
 
@@ -74,6 +75,21 @@ def test_jacobian_matches_finite_differences(name: str) -> None:
     for _ in range(10):
         q = rng.uniform(np.maximum(model.lower, -3), np.minimum(model.upper, 3))
         np.testing.assert_allclose(model.jacobian(q), finite_difference_jacobian(model, q), atol=1e-7)
+
+
+@pytest.mark.parametrize("name", ["wam7", "ur5"])
+def test_ik_reaches_poses_the_arm_can_take(name: str) -> None:
+    model = RobotModel.load(name)
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        q_goal = np.clip(model.rest + rng.normal(0.0, 0.2, model.nq), model.lower, model.upper)
+        target = model.end_pose(q_goal)
+        q = solve_ik(model, target, model.rest)
+        np.testing.assert_allclose(model.end_pose(q), target, atol=1e-6)
+    far = model.end_pose(model.rest)
+    far[:3, 3] += [5.0, 0.0, 0.0]
+    with pytest.raises(IKError, match="from the target"):
+        solve_ik(model, far, model.rest, max_iterations=50)
 
 
 def test_limits_and_rest_are_read_only(wam4: RobotModel) -> None:
