@@ -32,7 +32,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from psr.discovery import DiscoveryResult, DynamicsMatrix, discover_core_tests
+from psr.discovery import DiscoveryResult
+from psr.gradient_discovery import DiscoveryMixin
 from psr.exceptions import PSRError
 from psr.learner import OnlineLearner
 from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN, LinearPSR
@@ -43,7 +44,7 @@ _P_MAX = PROBABILITY_MAX
 _vecdot = getattr(np, "vecdot", None) or (lambda x, y: np.einsum("ij,ij->i", x, y))
 
 
-class GradientPSR(OnlineLearner):
+class GradientPSR(DiscoveryMixin, OnlineLearner):
     """The paper's online PSR learner (III-C) with discovery (II-B) at a time of your choosing.
 
     ``tests`` (default: all tests up to ``max_length``) is the initial core set Q.
@@ -129,7 +130,6 @@ class GradientPSR(OnlineLearner):
         self._history_rows = 0
         self._history_pos = 0
         self._executions = np.zeros(k)
-        self._core_index = {q: i for i, q in enumerate(core)}
         self.state_ = np.array(state, dtype=float)
         self.reset_history(keep_state=True)
 
@@ -381,74 +381,3 @@ class GradientPSR(OnlineLearner):
         if self._history_rows < self.history_limit:
             self._history_rows += 1
         self.n_steps_ += 1
-
-    # -------------------------------------------------------------------------- discovery
-    def dynamics_matrix(self) -> tuple[np.ndarray, np.ndarray]:
-        """The learner's system-dynamics matrix D (rows: the later half of the recorded
-        states, so early transients of learning do not count as structure; columns: Q) and
-        the per-entry standard error used to set discovery's threshold.
-
-        Rule: entry D_tj is treated as an estimate of Pr(q_j | h_t) worth as much as the
-        empirical frequency of q_j over the n_j times its action sequence was executed, so its
-        binomial standard error is sqrt(D_tj (1 - D_tj) / n_j) (n_j >= 1).
-        """
-        matrix = self.prediction_history
-        matrix = matrix[matrix.shape[0] // 2 :]  # the later half: the learner's settled predictions
-        if matrix.shape[0] < 2:
-            raise PSRError("gradient PSR: discovery needs at least two steps of experience")
-        executions = np.maximum(self.executions_, 1.0)
-        error = np.sqrt(np.clip(matrix * (1.0 - matrix), 0.0, None) / executions[None, :])
-        return matrix, error
-
-    def discover(
-        self,
-        method: str = "qr",
-        threshold: float | None = None,
-        dynamics: DynamicsMatrix | None = None,
-    ) -> DiscoveryResult:
-        """Find the core tests among Q (II-B) and restrict the model to them.
-
-        By default D is the learner's own predictions over time (as in the paper); pass
-        ``dynamics`` (:func:`psr.discovery.dynamics_matrix_from_counts` over tests that are
-        all current core tests) to choose them from counts of the trajectory instead.
-        The old state is expressed in the new core tests by least squares over the
-        learner's D (p(Q | h) ~ p(Q' | h)^T W), and every kept extension parameter becomes
-        W m_x, so predictions barely change at discovery (the paper saw no significant change).
-        """
-        matrix, error = self.dynamics_matrix()
-        if dynamics is None:
-            result = discover_core_tests(matrix, self.core_tests_, method=method, standard_error=error, threshold=threshold)
-            keep = np.asarray(result.indices, dtype=np.intp)
-        else:
-            index = {q: i for i, q in enumerate(self.core_tests_)}
-            unknown = [q for q in dynamics.tests if q not in index]
-            if unknown:
-                raise PSRError(f"gradient PSR: the dynamics matrix has tests that are not core tests: {unknown[:3]}")
-            result = discover_core_tests(dynamics.estimate, dynamics.tests, method=method, standard_error=dynamics.standard_error, threshold=threshold)
-            keep = np.array(sorted(index[q] for q in result.core_tests), dtype=np.intp)
-        if keep.size == 0:
-            raise PSRError("gradient PSR: discovery kept no core test (is the history constant?)")
-        old_core = self.core_tests_
-        transfer = np.linalg.lstsq(matrix[:, keep], matrix, rcond=None)[0]  # (k', k) W
-        old_rows = {x: i for i, x in enumerate(self.extension_tests_)}
-        new_core = [old_core[i] for i in keep]
-        new_parameters = np.array([transfer @ self.extension_parameters_[old_rows[x]] for x in self._extension_tests(new_core)])
-        state = self.state_[keep].copy()
-        ring = self._ring[:, keep].copy()
-        history = self.prediction_history[:, keep]
-        executions = self.executions_[keep].copy()
-        window, weights, pos = self._window, self._weights, self._pos
-        self._install(new_core, new_parameters, self.initial_state_[keep])
-        self.state_ = state
-        if ring.shape[0] == self._lags:  # tests in progress carry over
-            self._ring[:] = ring
-            self._window, self._weights, self._pos = window, weights, pos
-        else:  # longest extension test changed length: restart the lag window here
-            self._ring[0] = state
-        rows = min(history.shape[0], self.history_limit)
-        self._history[:rows] = history[-rows:]
-        self._history_rows = rows
-        self._history_pos = rows % self.history_limit
-        self._executions = executions
-        self.discovery_ = result
-        return result

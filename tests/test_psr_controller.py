@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from psr.controller import Algorithm1Controller, exploration_utilities
+from psr.controller import STAGES, Algorithm1Controller, exploration_utilities
 from psr.exceptions import PSRError
 from psr.gradient import GradientPSR
 from psr.tests import enumerate_tests, parse_test
@@ -93,3 +95,18 @@ def test_exploitation_follows_the_predictable_response(reliable_action: int) -> 
     late = [d.action for d in decisions[-500:] if d.origin == "exploitation"]
     assert len(late) > 400
     assert late.count(reliable_action) > 0.9 * len(late)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 1000), responses=st.lists(st.integers(0, 1), min_size=1, max_size=120))
+def test_decisions_are_well_formed(seed: int, responses: list[int]) -> None:
+    controller = Algorithm1Controller(GradientPSR(), exploration_decay=0.97, min_steps_before_discovery=40, error_window=20, seed=seed)
+    previous_alpha = 1.0
+    for observation in responses:
+        decision = controller.act()
+        assert decision.action in (0, 1) and decision.origin in ("exploration", "exploitation")
+        assert decision.stage in STAGES and 0.0 <= decision.exploration_probability <= previous_alpha
+        assert decision.action in [a for a, _ in decision.test]
+        previous_alpha = decision.exploration_probability
+        controller.observe(observation)
+    assert controller.n_steps_ == len(responses)
