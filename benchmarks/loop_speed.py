@@ -19,14 +19,15 @@ from sessions.embedded import build_behaviour_loop, build_embedded_loop
 from sessions.reproduce import ReproduceConfig, run_reproduce
 
 
-def two_phase_behaviour_run(seed: int = 0, minutes: float = 5.0) -> float:
-    loop = build_behaviour_loop(seed=seed, intent="imitate")
+def two_phase_behaviour_run(seed: int = 0, minutes: float = 5.0, robot: str | None = None) -> tuple[float, float]:
+    """(wall, CPU) seconds of imitate + non-imitate phases of ``minutes`` each."""
+    loop = build_behaviour_loop(seed=seed, intent="imitate", robot=robot)
     steps = int(minutes * 60 * loop.config.step_rate_hz)
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     loop.run_steps(steps)
     loop.set_phase("non-imitate")
     loop.run_steps(steps)
-    return time.perf_counter() - started
+    return time.perf_counter() - started, time.process_time() - cpu
 
 
 def pixel_run(seconds: float, seed: int = 0) -> tuple[float, float, int]:
@@ -46,11 +47,18 @@ def main() -> None:
     parser.add_argument("--pixel-seconds", type=float, default=10.0, help="simulated seconds of the pixel run (0: skip)")
     args = parser.parse_args()
     if not args.skip_reproduce:
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), time.process_time()
         run_reproduce(ReproduceConfig())
-        print(f"reproduce (6 pairs x 1000 steps, lengths 2, 3, 4): {time.perf_counter() - started:.1f} s (goal < 30 s)")
-    elapsed = two_phase_behaviour_run()
-    print(f"headless two-phase 2 x 5 min at 8 Hz, behaviour level (4800 steps, 18000 frames): {elapsed:.1f} s (goal < 30 s)")
+        print(
+            f"reproduce (6 pairs x 1000 steps, lengths 2, 3, 4): {time.perf_counter() - started:.1f} s wall, "
+            f"{time.process_time() - cpu:.1f} s CPU (goal < 30 s)"
+        )
+    for robot, label in ((None, "quick behaviour-level arm"), ("wam4", "simulated WAM (player, driver, recognition)")):
+        wall, cpu = two_phase_behaviour_run(robot=robot)
+        print(
+            f"headless two-phase 2 x 5 min at 8 Hz, behaviour-level perception, {label} "
+            f"(4800 steps, 18000 frames): {wall:.1f} s wall, {cpu:.1f} s CPU (goal < 30 s)"
+        )
     if args.pixel_seconds > 0:
         build_seconds, elapsed, frames = pixel_run(args.pixel_seconds)
         print(
