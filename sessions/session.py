@@ -209,12 +209,15 @@ class Session:
                 self._finish("completed")
 
     def abort(self, reason: str = "aborted by the experimenter") -> None:
+        """End the session early; everything so far is kept and the session is marked aborted.
+        After the protocol has ended this does nothing (a completed session stays completed)."""
         with self._lock:
-            if not self.protocol.is_terminal:
-                phase = self.protocol.current_phase
-                if self.protocol.state in (RUNNING, "paused") and phase is not None:
-                    self.store.mark_phase(self.session_id, phase.name, ended_s=self.now_s, end_reason="aborted")
-                self.protocol.abort(reason=reason)
+            if self.protocol.is_terminal:
+                return
+            phase = self.protocol.current_phase
+            if self.protocol.state in (RUNNING, "paused") and phase is not None:
+                self.store.mark_phase(self.session_id, phase.name, ended_s=self.now_s, end_reason="aborted")
+            self.protocol.abort(reason=reason)
             self._finish("aborted")
 
     def emergency_stop(self) -> None:

@@ -35,6 +35,7 @@ def test_full_protocol_headless_stores_and_records_every_step(tmp_path: Path) ->
     seen: list[str] = []
     session.add_listener(lambda kind, payload: seen.append(kind))
     assert session.run_protocol(speed="max") == "completed"
+    session.emergency_stop()  # after the end: the robot stops, the session stays completed
     session.close()
     store = session.store
     per_phase = round(15.0 * STEP_RATE)
