@@ -83,7 +83,8 @@ class PersonAppearance:
         )
         marker_hue = float(rng.choice(MARKER_HUES)) + rng.uniform(-4.0, 4.0)
         marker = hsv_to_bgr(marker_hue, rng.uniform(0.75, 1.0), rng.uniform(0.7, 1.0))
-        sleeve = hsv_to_bgr(rng.uniform(0, 180), rng.uniform(0.0, 0.3), rng.uniform(0.15, 0.45))
+        # clothing: greys, greens and blues (a skin-toned sleeve would join the hand's blob)
+        sleeve = hsv_to_bgr(rng.uniform(35, 130), rng.uniform(0.0, 0.3), rng.uniform(0.15, 0.45))
         return cls(
             hand_size_px=float(rng.uniform(28.0, 52.0)),
             finger_length=float(rng.uniform(1.3, 1.8)),
