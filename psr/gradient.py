@@ -218,6 +218,8 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
             np.array(core_hits, dtype=np.intp),
             0,  # how many steps used this entry (for the execution counts)
         ]
+        first = entry[4]
+        entry.append(self.extension_parameters_[first : first + k + 1])  # view for the state update
         self._completion_cache[(window, pos)] = entry
         return entry
 
@@ -283,40 +285,32 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
 
     def _fit_unweighted(self, actions: list[int], observations: list[int]) -> None:
         """:meth:`_step` with weight 1, inlined with local names (the speed path; same arithmetic)."""
+        if any(w != 1.0 for w in self._weights):  # weighted steps of update() still in the window
+            head = min(self._lags, len(actions))
+            for a, o in zip(actions[:head], observations[:head]):
+                self._step(a, o, 1.0)
+            actions, observations = actions[head:], observations[head:]
         lags, cache, completions = self._lags, self._completion_cache, self._completions
         ring, params, history, limit = self._ring, self.extension_parameters_, self._history, self.history_limit
         scale, offset = self.learning_rate_scale, self.learning_rate_offset
         multiply, minimum, maximum, vecdot = np.multiply, np.minimum, np.maximum, _vecdot
-        window, weights, pos, t = self._window, self._weights, self._pos, self.n_steps_
+        window, pos, t = self._window, self._pos, self.n_steps_
         history_pos, history_rows = self._history_pos, self._history_rows
         state = self.state_
-        width = len(state) + 1
         for a, o in zip(actions, observations):
             window = window + ((a, o),)
-            weights = weights + (1.0,)
             if len(window) > lags:
                 window = window[1:]
-                weights = weights[1:]
             entry = cache.get((window, pos)) or completions(window, pos)
             entry[6] += 1
-            rows, slots, chi, first = entry[0], entry[1], entry[3], entry[4]
-            features = ring.take(slots, 0)
-            current = params.take(rows, 0)
-            error = chi - vecdot(current, features)
-            if weights.count(1.0) == len(weights):
-                error *= scale / (offset + t)
-            else:  # a weighted step from an earlier update() call is still in the window
-                self._window, self._weights, self._pos, self.n_steps_ = window[:-1], weights[:-1], pos, t
-                self.state_, self._history_pos, self._history_rows = state, history_pos, history_rows
-                entry[6] -= 1
-                self._step(a, o, 1.0)
-                window, weights, pos, t = self._window, self._weights, self._pos, self.n_steps_
-                state, history_pos, history_rows = self.state_, self._history_pos, self._history_rows
-                continue
+            features = ring.take(entry[1], 0)  # the state each completed test started from
+            current = params.take(entry[0], 0)
+            error = entry[3] - vecdot(current, features)
+            error *= scale / (offset + t)
             multiply(features, error[:, None], out=features)
             current += features
-            params[rows] = current
-            values = params[first : first + width].dot(state)
+            params[entry[0]] = current
+            values = entry[7].dot(state)  # rows [ao, a o q_1 .. a o q_k] of the observed pair
             denominator = values[0] if values[0] > _P_MIN else _P_MIN
             state = values[1:]
             state /= denominator
@@ -329,7 +323,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
             t += 1
             if history_rows < limit:
                 history_rows += 1
-        self._window, self._weights, self._pos, self.n_steps_ = window, weights, pos, t
+        self._window, self._weights, self._pos, self.n_steps_ = window, (1.0,) * len(window), pos, t
         self.state_, self._history_pos, self._history_rows = state, history_pos, history_rows
 
     def _step(self, a: int, o: int, weight: float) -> None:

@@ -177,3 +177,18 @@ def test_discovery_from_counts_of_the_trajectory() -> None:
     result = learner.discover("svd", dynamics=counts)
     assert result.rank == 1 and len(learner.core_tests_) == 1  # an i.i.d. coin has linear dimension 1
     assert learner.predict(0)[1] == pytest.approx(0.3, abs=0.05)
+
+
+def test_fit_after_weighted_updates_equals_the_update_loop() -> None:
+    rng = np.random.default_rng(10)
+    actions, observations = coin(rng, 300, 0.4)
+    fitted, stepped = GradientPSR(), GradientPSR()
+    for learner in (fitted, stepped):
+        for a, o in zip(actions[:5], observations[:5]):
+            learner.update(int(a), int(o), behaviour_probability=0.8)
+    fitted.fit(actions[5:], observations[5:])
+    for a, o in zip(actions[5:], observations[5:]):
+        stepped.update(int(a), int(o))
+    assert np.array_equal(fitted.extension_parameters_, stepped.extension_parameters_)
+    assert np.array_equal(fitted.state_, stepped.state_)
+    assert np.array_equal(fitted.executions_, stepped.executions_)
