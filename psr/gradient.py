@@ -17,7 +17,9 @@ Each step t (strictly sequential, nothing of the future is used):
    (the gradient of the squared prediction error; off-policy: every executed test learns,
    whatever policy chose the actions). ``w`` is the importance weight of the test's action
    sequence, prod_j 1 / (n_actions * pi(a_j)) with pi the behaviour probability where it
-   is given (1 per step otherwise), so w = 1 under the uniform random policy.
+   is given (1 per step otherwise), so w = 1 under the uniform random policy. A weighted
+   step is capped at alpha_t * w <= 1 / ||p||^2 so that no single step overshoots its
+   target (III-C: a rate below the per-step error prevents over-correction).
 2. the state advances by the linear PSR update p(Q | h a o) = p^T M_ao / p^T m_ao with the
    new parameters, restricted to [1e-4, 1].
 
@@ -33,8 +35,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from psr.discovery import DiscoveryResult
-from psr.gradient_discovery import DiscoveryMixin
 from psr.exceptions import PSRError
+from psr.gradient_discovery import DiscoveryMixin
 from psr.learner import OnlineLearner
 from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN, LinearPSR
 from psr.tests import Test, enumerate_tests
