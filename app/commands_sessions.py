@@ -35,6 +35,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--phase-seconds", type=float, default=300.0, help="length of each phase [s] (paper: 300)")
     p.add_argument("--sensing", default="auto", choices=("auto", "pixels", "behaviour"),
                    help="pixels: synthetic camera + perception (embedded default); behaviour: no pixels (fast)")
+    p.add_argument("--camera", default=None, help="a real person: camera spec for perception (device index, video file, URL)")
+    p.add_argument("--calibration", default=None, help="with --camera: the person's calibration file (shadowpsr perception calibrate)")
     p.add_argument("--seed", type=int, default=None, help="seed of the simulated participant (default: its ordinal)")
     p.add_argument("--mimic", type=float, default=0.0, help="simulated participant's tendency to mimic (0-1)")
     p.add_argument("--count", type=int, default=1, help="run this many sessions in a row (simulated participants)")
@@ -112,6 +114,14 @@ def _build_loop(sensing: str, seed: int, mimic: float) -> tuple[Any, str]:
     return build_behaviour_loop(seed=seed, tendency_to_mimic=mimic), "behaviour"
 
 
+def _build_live_loop(camera: str, calibration_path: str, seed: int) -> Any:
+    """A real person in front of ``camera``, classified with their calibration (IV-B)."""
+    from perception.calibration import Calibration
+    from sessions.embedded import build_live_loop
+
+    return build_live_loop(camera, Calibration.load(calibration_path), seed=seed)
+
+
 def _ask_survey(phase: str) -> dict[str, Any]:
     from sessions.protocol import SURVEY_QUESTIONS
 
@@ -132,6 +142,10 @@ def _session_run(args: argparse.Namespace) -> int:
         raise CommandError("--count must be at least 1")
     if args.count > 1 and args.participant != "simulated":
         raise CommandError("--count needs --participant simulated")
+    if args.camera is not None and (args.participant == "simulated" or args.calibration is None):
+        raise CommandError("--camera is for a real participant: give --participant ID and --calibration FILE")
+    if args.calibration is not None and not Path(args.calibration).is_file():
+        raise CommandError(f"--calibration {args.calibration}: file not found")
     if not 0.0 <= args.mimic <= 1.0:
         raise CommandError(f"--mimic must be in [0, 1], got {args.mimic}")
     speed = args.speed or ("max" if args.headless else "realtime")
@@ -142,7 +156,10 @@ def _session_run(args: argparse.Namespace) -> int:
         config = ProtocolConfig(phases=phases, counterbalance=not args.no_counterbalance)
         protocol = Protocol(participant, config)
         seed = participant.ordinal if args.seed is None else args.seed
-        loop, sensing = _build_loop(args.sensing, seed, args.mimic)
+        if args.camera is not None:
+            loop, sensing = _build_live_loop(args.camera, args.calibration, seed), "camera"
+        else:
+            loop, sensing = _build_loop(args.sensing, seed, args.mimic)
         session = Session(store, protocol, loop, extra_config={"seed": seed, "sensing": sensing, "speed": speed, "mimic": args.mimic})
         print(f"session {session.session_id}: participant {participant.participant_id} (ordinal {participant.ordinal}), "
               f"phases {' then '.join(p.name for p in protocol.phase_order)}, {sensing} sensing, speed {speed}", flush=True)
