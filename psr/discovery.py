@@ -261,8 +261,8 @@ def dynamics_matrix_from_counts(
     actions: Sequence[int] | np.ndarray,
     observations: Sequence[int] | np.ndarray,
     tests: Sequence[Test],
-    n_actions: int,
-    n_observations: int,
+    n_actions: int | None = None,
+    n_observations: int | None = None,
     histories: Sequence[Test] | None = None,
     max_history_length: int = 2,
     min_count: int = 5,
@@ -275,12 +275,18 @@ def dynamics_matrix_from_counts(
     observations inside the test (e.g. the uniform random policy). The standard error is
     binomial, sqrt(p~ (1 - p~) / n) with p~ = (successes + 1/2) / (n + 1) so that empirical
     0s and 1s still carry noise. Histories (default: all up to ``max_history_length``) whose
-    rarest entry has fewer than ``min_count`` samples are dropped.
+    rarest entry has fewer than ``min_count`` samples are dropped. ``n_actions`` and
+    ``n_observations`` default to the largest index in the data or the tests, plus one.
     """
     actions = np.asarray(actions, dtype=np.int64)
     observations = np.asarray(observations, dtype=np.int64)
     if actions.shape != observations.shape or actions.ndim != 1:
         raise PSRError("dynamics matrix: actions and observations must be equal-length 1-D sequences")
+    symbols = [pair for q in tests for pair in q]
+    if n_actions is None:  # default: every symbol seen in the data or the tests
+        n_actions = int(max([int(actions.max(initial=0))] + [a for a, _ in symbols])) + 1
+    if n_observations is None:
+        n_observations = int(max([int(observations.max(initial=0))] + [o for _, o in symbols])) + 1
     if actions.size and (actions.min() < 0 or actions.max() >= n_actions or observations.min() < 0 or observations.max() >= n_observations):
         raise PSRError(f"dynamics matrix: symbols outside {n_actions} actions, {n_observations} observations")
     if min_count < 1:
