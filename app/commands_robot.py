@@ -118,18 +118,6 @@ def run_check_command(args: argparse.Namespace) -> int:
 
 
 # ---- robot show -------------------------------------------------------------------------------
-def wall_pose(wall: Any) -> tuple[tuple[float, float, float, float], tuple[float, float, float]]:
-    """Quaternion (w, x, y, z) and position that lay a viser image plane on the shadow wall."""
-    import pinocchio as pin
-
-    _, right, up = wall.axes()
-    # viser draws an image in its local x-y plane with its rows running down local +y.
-    down = -up
-    rotation = np.column_stack([right, down, np.cross(right, down)])
-    quaternion = pin.Quaternion(rotation)
-    return (quaternion.w, quaternion.x, quaternion.y, quaternion.z), tuple(float(v) for v in wall.centre)
-
-
 class RobotShow:
     """A viser server showing the arm playing its gestures, with its shadow on the wall."""
 
@@ -140,22 +128,20 @@ class RobotShow:
 
         from robot.gestures import GesturePlayer
         from robot.model import RobotModel
-        from robot.shadow import DEFAULT_LIGHT, DEFAULT_WALL
+        from robot.shadow import DEFAULT_LIGHT, DEFAULT_WALL, wall_placement
 
         self.model = RobotModel.load(spec)
         self.player = GesturePlayer(self.model, cycle_rate_hz=cycle_rate_hz)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.scene.set_up_direction("+z")
         self.server.scene.add_grid("/floor", width=3.0, height=3.0, cell_size=0.25, position=(0.3, 0.3, 0.0))
-        self.visualizer = ViserVisualizer(self.model.model, self.model.collision_model, self.model.visual_model)
-        self.visualizer.initViewer(viewer=self.server, loadModel=True)
+        self.visualizer = self._visualizer(ViserVisualizer)
         self.visualizer.display(self.player.q)
         self.wall = DEFAULT_WALL
         self.shadow_size = shadow_size
-        wxyz, position = wall_pose(self.wall)
-        width = self.wall.width_m
+        wxyz, position, width, height = wall_placement(self.wall, shadow_size)
         self.wall_image = self.server.scene.add_image(
-            "/shadow_wall", self._shadow(), render_width=width, render_height=width * shadow_size[1] / shadow_size[0],
+            "/shadow_wall", self._shadow(), render_width=width, render_height=height,
             format="jpeg", jpeg_quality=80, wxyz=wxyz, position=position, cast_shadow=False, receive_shadow=False,
         )
         self.server.scene.add_icosphere("/light", radius=0.04, color=(255, 225, 120), position=tuple(DEFAULT_LIGHT))
@@ -172,6 +158,19 @@ class RobotShow:
         self.server.initial_camera.look_at = (-0.25, 0.4, 0.62)
 
         self._stop = threading.Event()
+
+    def _visualizer(self, visualizer_class: Any) -> Any:
+        """Pinocchio's viser visualizer of the arm; COLLADA visuals without pycollada fall back to the collision meshes."""
+        try:
+            visualizer = visualizer_class(self.model.model, self.model.collision_model, self.model.visual_model)
+            visualizer.initViewer(viewer=self.server, loadModel=True)
+        except ImportError as error:  # trimesh needs pycollada for .dae meshes
+            print(f"shadowpsr robot show: visual meshes need an extra package ({error}); showing collision meshes", flush=True)
+            self.server.scene.reset()
+            visualizer = visualizer_class(self.model.model, self.model.collision_model, self.model.collision_model)
+            visualizer.initViewer(viewer=self.server, loadModel=True)
+            self.server.scene.add_grid("/floor", width=3.0, height=3.0, cell_size=0.25, position=(0.3, 0.3, 0.0))
+        return visualizer
 
     def _shadow(self, q: np.ndarray | None = None) -> np.ndarray:
         from robot.shadow import render_shadow

@@ -36,7 +36,7 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-def browser_screenshots(robot: str, out: Path) -> list[Path]:
+def browser_screenshots(robot: str, out: Path, prefix: str = "robot") -> list[Path]:
     from playwright.sync_api import sync_playwright
 
     port = free_port()
@@ -56,7 +56,7 @@ def browser_screenshots(robot: str, out: Path) -> list[Path]:
                 show.status.content = f"**Behaviour:** {name} (peak of the stroke)"
                 show.display(q)
                 page.wait_for_timeout(2500)
-                path = out / f"robot-{name.lower()}.png"
+                path = out / f"{prefix}-{name.lower()}.png"
                 page.screenshot(path=str(path))
                 shrink_png(path, 720)
                 written.append(path)
@@ -151,12 +151,14 @@ def main() -> int:
     parser.add_argument("--robot", default="wam4")
     parser.add_argument("--out", type=Path, default=ROOT / "docs")
     parser.add_argument("--no-browser", action="store_true", help="only the shadow and design figures")
+    parser.add_argument("--only-browser", action="store_true", help="only the viser screenshots")
+    parser.add_argument("--prefix", default="robot", help="file name prefix of the screenshots")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     start = time.monotonic()
-    written = [shadow_sheet(args.robot, args.out), gesture_figure(args.out)]
+    written = [] if args.only_browser else [shadow_sheet(args.robot, args.out), gesture_figure(args.out)]
     if not args.no_browser:
-        written += browser_screenshots(args.robot, args.out)
+        written += browser_screenshots(args.robot, args.out, args.prefix)
     for path in written:
         print(f"{path} ({path.stat().st_size // 1024} kB)")
     print(f"done in {time.monotonic() - start:.1f} s")

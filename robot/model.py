@@ -39,11 +39,11 @@ BUILTIN_ROBOTS: dict[str, BuiltinRobot] = {
     "panda": BuiltinRobot(
         "panda_description/urdf/panda.urdf",
         "panda_hand_tcp",
-        (np.pi / 2, 0.2, 0.0, -1.9, 0.0, 2.1, 0.785),
+        (1.524, -0.351, 0.036, -1.685, 0.032, 2.605, -0.805),  # hand along +y, fingers in the wall plane
         False,
         (("panda_finger_joint1", 0.035), ("panda_finger_joint2", 0.035)),
     ),
-    "ur5": BuiltinRobot("ur_description/urdf/ur5_robot.urdf", "tool0", (np.pi / 2, -1.3, 1.5, -1.8, -np.pi / 2, 0.0), False),
+    "ur5": BuiltinRobot("ur_description/urdf/ur5_robot.urdf", "tool0", (1.269, -1.629, 1.34, -2.852, -1.269, 0.0), False),
 }
 
 

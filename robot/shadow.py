@@ -47,6 +47,20 @@ class Wall:
         return normal, np.cross(-normal, up), up
 
 
+def wall_placement(wall: Wall, size: tuple[int, int]) -> tuple[tuple[float, float, float, float], tuple[float, float, float], float, float]:
+    """Where a 3D view puts the shadow image on the wall: (quaternion w, x, y, z; centre [m]; width, height [m]).
+
+    The quaternion turns a plane whose local x runs along the image's columns and whose local
+    +y runs down its rows (as viser lays out images) onto the wall, facing the viewer.
+    """
+    _, right, up = wall.axes()
+    down = -up
+    rotation = np.column_stack([right, down, np.cross(right, down)])
+    quaternion = pin.Quaternion(rotation)
+    height = wall.width_m * size[1] / size[0]
+    return (quaternion.w, quaternion.x, quaternion.y, quaternion.z), tuple(float(v) for v in wall.centre), wall.width_m, height
+
+
 DEFAULT_LIGHT: tuple[float, float, float] = (2.6, 0.35, 1.05)  # [m] behind the person, across the table
 DEFAULT_WALL = Wall()
 
