@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import hashlib
 import sqlite3
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from sessions.protocol import Participant, Protocol, SurveyAnswers
 from sessions.records import StepRecord
@@ -104,3 +107,27 @@ def test_unusable_data_dirs_give_one_clear_error(tmp_path: Path) -> None:
     (tmp_path / "junk" / DB_NAME).write_bytes(b"this is not sqlite" * 100)
     with pytest.raises(StorageError, match="not a shadowpsr database"):
         Store(tmp_path / "junk")
+
+
+_behaviour = st.sampled_from(["Nod", "Talk", "None"])
+_probability = st.floats(0.0, 1.0, allow_nan=False)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.builds(
+    StepRecord, step=st.just(0), time_s=st.floats(0, 1e4, allow_nan=False), phase=st.just("imitate"),
+    robot_behaviour=_behaviour, person_behaviour=_behaviour, measured_robot_behaviour=st.none() | _behaviour,
+    action=st.integers(0, 1), observation=st.integers(0, 1), origin=st.sampled_from(["exploration", "exploitation"]),
+    stage=st.sampled_from(["exploration", "discovery", "exploitation"]), exploration_probability=_probability,
+    predicted_observation=st.tuples(_probability, _probability), naive_observation=st.none() | st.integers(0, 1),
+    core_test_predictions=st.dictionaries(st.sampled_from(["[0 0]", "[1 1]", "[0 1][1 0]"]), _probability),
+    frame_labels=st.lists(st.none() | _behaviour, max_size=5).map(tuple), simulated_participant=st.booleans(),
+    test=st.sampled_from(["", "[0 0][1 1]"])), min_size=1, max_size=6))
+def test_any_steps_round_trip(tmp_path_factory: pytest.TempPathFactory, records: list[StepRecord]) -> None:
+    store = Store(tmp_path_factory.mktemp("db"))
+    store.create_session("S", Participant("P1"), {}, None)
+    numbered = [replace(r, step=i) for i, r in enumerate(records)]
+    for record in numbered:
+        store.add_step("S", record)
+    store.close()
+    assert Store(store.data_dir).steps("S") == numbered
