@@ -128,7 +128,7 @@ def build_behaviour_loop(
     tendency_to_mimic: float = 0.0,
     participant: Any = None,
     controller: Any = None,
-    perception_accuracy: float = 0.95,
+    perception_accuracy: float = 0.9,
     robot_latency_frames: int = 4,
     robot: str | None = None,
 ) -> InteractionLoop:
@@ -146,7 +146,7 @@ def build_behaviour_loop(
         config,
         _participant(seed, intent, tendency_to_mimic, config, participant),
         controller if controller is not None else default_controller_factory(seed),
-        ConfusionSensor(accuracy=perception_accuracy, seed=seed),
+        ConfusionSensor(accuracy=perception_accuracy, seed=seed),  # lag and no-hand rate: defaults
         BehaviourRig(latency_frames=robot_latency_frames) if robot is None else build_arm_rig(robot, seed=seed)[0],
     )
 

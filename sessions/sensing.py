@@ -10,9 +10,11 @@ perception result and the frame label.
 - :class:`ConfusionSensor` skips the pixels for large sweeps. Its perception model
   (documented here, used by ``benchmarks/loop_intent_study.py``): the frame label is the
   gesture shown ``lag_frames`` frames ago (the recogniser's dispersion window of n = 7
-  frames, III-A, centres about 3 frames back), replaced with probability
-  ``1 - accuracy`` by one of the two other gestures at random, and missing (no hand found,
-  label None) with probability ``no_hand_probability``.
+  frames, III-A, lags the hand), replaced with probability ``1 - accuracy`` by one of the
+  two other gestures at random, and missing (no hand found, label None) with probability
+  ``no_hand_probability``. Defaults measured on the real GesturePipeline with synthetic
+  persons (3 persons, 1200 frames each, gestures held 0.2-2 s, 640 x 480): best agreement
+  at a lag of 3-4 frames, 0.87-0.92 agreement, 1-3 % frames without a hand.
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ class PersonSensor(Protocol):
 class ConfusionSensor:
     """Behaviour-level perception model (no pixels); see the module docstring."""
 
-    def __init__(self, accuracy: float = 0.95, lag_frames: int = 3, no_hand_probability: float = 0.01, seed: int = 0) -> None:
+    def __init__(self, accuracy: float = 0.9, lag_frames: int = 4, no_hand_probability: float = 0.02, seed: int = 0) -> None:
         if not 0.0 <= accuracy <= 1.0 or not 0.0 <= no_hand_probability < 1.0:
             raise SessionError(f"accuracy and no_hand_probability must be probabilities, got {accuracy}, {no_hand_probability}")
         if lag_frames < 0:
