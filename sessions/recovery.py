@@ -159,6 +159,19 @@ class Recovered:
     message: str
 
 
+def _record_interruption(store: Store, row: SessionRow) -> None:
+    """A last transition "interrupted" at the last stored session time, for the record."""
+    from sessions.protocol import Transition
+
+    transitions = store.transitions(row.session_id)
+    last = transitions[-1] if transitions else None
+    store.add_transition(row.session_id, Transition(
+        seq=len(transitions), event="interrupted", from_state=last["to_state"] if last else "created",
+        to_state="interrupted", phase=last["phase"] if last else None,
+        time_s=max(store.last_step_time(row.session_id) or 0.0, last["time_s"] if last else 0.0),
+        wall_time=time.time(), detail=f"process {row.pid} on {row.hostname} ended without closing the session"))
+
+
 def recover_interrupted(store: Store) -> list[Recovered]:
     """Find, repair and mark every killed session in ``store``; returns what was done."""
     recovered: list[Recovered] = []
@@ -174,6 +187,7 @@ def recover_interrupted(store: Store) -> list[Recovered]:
                 message = "recording repaired and verified"
             except RecoveryError as error:
                 message = str(error)
+        _record_interruption(store, row)
         store.set_status(row.session_id, "interrupted")
         recovered.append(Recovered(row.session_id, store.step_count(row.session_id),
                                    store.last_step_time(row.session_id), repaired, verified, message))

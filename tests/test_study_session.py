@@ -131,6 +131,7 @@ def test_a_killed_session_is_recovered_with_everything_up_to_the_kill(tmp_path: 
     assert counts[E.LOOP_ACTION] >= seen - 8  # the recording's last flush is at most ~0.5 s old
     session_time_at_kill = killed_at - running.started_wall
     assert max_time_s(running.recording_path) <= session_time_at_kill
+    assert store.transitions(running.session_id)[-1]["event"] == "interrupted"
     assert recover_interrupted(store) == []  # done once
 
 
