@@ -35,8 +35,9 @@ Methods:
 - ``"condition"``: McCracken & Bowling's incremental test: add tests in order (shortest
   first) while the condition number of Pr({Q, t} | H) stays below sigma_max(D) / tau.
 
-Tall matrices (many time steps) are first reduced by an unpivoted QR, D = Q0 R0; R0 has the
-same column geometry (norms, residuals, singular values) as D, so every method works on R0.
+Tall matrices (many time steps) are first reduced to R0 with R0^T R0 = D^T D (through the
+Gram matrix, or an unpivoted QR when the threshold is near rounding level); R0 has the same
+column geometry (norms, residuals, singular values) as D, so every method works on R0.
 """
 
 from __future__ import annotations
@@ -93,12 +94,24 @@ def whitening_scales(standard_error: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return rows, columns
 
 
-def reduce_rows(matrix: np.ndarray) -> np.ndarray:
-    """R0 of an unpivoted QR of a tall D (same column geometry, at most n_tests rows)."""
+def reduce_rows(matrix: np.ndarray, threshold: float = 0.0) -> np.ndarray:
+    """A square-or-wide R0 with R0^T R0 = D^T D: the same column geometry (norms, residuals,
+    singular values) as D, at most n_tests rows.
+
+    Tall D (more than twice as many rows as columns) is reduced through the Gram matrix,
+    R0 = Lambda^(1/2) V^T from D^T D = V Lambda V^T (one matrix product, cheap even when the
+    machine's BLAS threads are contended), when the threshold is well above the
+    sqrt(machine epsilon) * ||D|| resolution of that route; otherwise by an unpivoted QR.
+    """
     n_rows, n_cols = matrix.shape
-    if n_rows <= n_cols:
+    if n_rows <= 2 * n_cols:
         return matrix
-    return scipy.linalg.qr(matrix, mode="r", overwrite_a=False, check_finite=False)[0][:n_cols]
+    scale = float(np.linalg.norm(matrix))
+    if threshold > 1e-6 * scale:
+        gram = matrix.T @ matrix
+        eigenvalues, vectors = np.linalg.eigh(gram)
+        return np.sqrt(np.clip(eigenvalues, 0.0, None))[:, None] * vectors.T
+    return scipy.linalg.qr(matrix, mode="r", check_finite=False)[0][:n_cols]
 
 
 def discover_core_tests(
@@ -142,7 +155,7 @@ def discover_core_tests(
     threshold = float(threshold)
     if not threshold >= 0:
         raise PSRError(f"discovery: threshold must be non-negative, got {threshold}")
-    reduced = reduce_rows(matrix)
+    reduced = reduce_rows(matrix, threshold)
     if method == "qr":
         indices, values, orthogonality = _by_qr(reduced, threshold)
         return DiscoveryResult([tests[i] for i in indices], indices, len(indices), threshold, values, method, orthogonality)

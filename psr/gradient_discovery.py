@@ -63,7 +63,8 @@ class DiscoveryMixin:
         if keep.size == 0:
             raise PSRError("gradient PSR: discovery kept no core test (is the history constant?)")
         old_core = self.core_tests_
-        transfer = np.linalg.lstsq(matrix[:, keep], matrix, rcond=None)[0]  # (k', k) W
+        gram = matrix.T @ matrix  # W by the normal equations: the kept columns are well conditioned
+        transfer = np.linalg.lstsq(gram[np.ix_(keep, keep)], gram[keep], rcond=None)[0]  # (k', k) W
         old_rows = {x: i for i, x in enumerate(self.extension_tests_)}
         new_core = [old_core[i] for i in keep]
         new_parameters = np.array([transfer @ self.extension_parameters_[old_rows[x]] for x in self._extension_tests(new_core)])
