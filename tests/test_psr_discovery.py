@@ -129,3 +129,16 @@ def test_bad_input_is_rejected() -> None:
         dynamics_matrix_from_counts([0, 1], [0], enumerate_tests(2, 2, 1), 2, 2)
     with pytest.raises(PSRError):
         dynamics_matrix_from_counts([0, 1], [0, 1], enumerate_tests(2, 2, 1), 2, 2, min_count=50)
+
+
+def test_tall_reduction_keeps_the_column_geometry() -> None:
+    from psr.discovery import reduce_rows
+
+    rng = np.random.default_rng(4)
+    matrix = rng.random((2_000, 3)) @ rng.random((3, 12)) + 1e-3 * rng.standard_normal((2_000, 12))
+    for threshold in (0.0, 0.5):  # QR route, Gram route
+        reduced = reduce_rows(matrix, threshold)
+        assert reduced.shape == (12, 12)
+        assert np.allclose(reduced.T @ reduced, matrix.T @ matrix, rtol=1e-9, atol=1e-9)
+        assert np.allclose(np.linalg.svd(reduced, compute_uv=False), np.linalg.svd(matrix, compute_uv=False), rtol=1e-8)
+    assert discover_core_tests(matrix, method="qr", threshold=0.5).rank == 3
