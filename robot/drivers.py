@@ -12,7 +12,7 @@ from collections import deque
 
 import numpy as np
 
-from robot.exceptions import RobotConfigError, RobotError
+from robot.exceptions import LimitError, RobotConfigError, RobotError
 from robot.model import RobotModel
 from robot.safety import DEFAULT_LIMITS, SafetyLimits, SafetyMonitor
 
@@ -117,16 +117,18 @@ class SimulatedDriver(RobotDriver):
         if self._halted:
             raise DriverStateError(f"{self.model.name}: driver is halted by its emergency stop (call connect() to re-arm)")
         q = self.model.check_configuration(q)
-        if self._last_command is not None and t < self._last_command[0]:
-            raise RobotConfigError(f"command time {t} s is earlier than the previous command at {self._last_command[0]} s")
-        previous = self._last_command
-        if previous is None:
+        t = float(t)
+        previous = self._last_command if self._last_command is not None else (self._time, self._state.copy())
+        if t < max(previous[0], self._time) - 1e-12:
+            raise RobotConfigError(f"command time {t} s is earlier than the arm's time {max(previous[0], self._time)} s")
+        if t - previous[0] <= 1e-12:
             self.monitor.check_position(q)
-            self.monitor.check_command(q, self._state, 0.0)
+            if np.abs(q - previous[1]).max() > 1e-9:
+                raise LimitError(f"{self.model.name}: a command that moves the arm needs a later time than {previous[0]} s")
         else:
             self.monitor.check_command(q, previous[1], t - previous[0])
-        self._run_servo(previous, (float(t), q.copy()))
-        self._last_command = (float(t), q.copy())
+        self._run_servo(previous, (t, q.copy()))
+        self._last_command = (t, q.copy())
 
     def _run_servo(self, previous: tuple[float, np.ndarray] | None, current: tuple[float, np.ndarray]) -> None:
         """Integrate the servo from its time to ``current``'s time, tracking the interpolated command."""

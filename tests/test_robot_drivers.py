@@ -96,4 +96,9 @@ def test_emergency_stop_halts_until_rearmed(wam4: RobotModel) -> None:
     with pytest.raises(DriverStateError, match="emergency stop"):
         driver.command(commands[-1], 10.0)
     driver.connect()
-    driver.command(driver.measured_positions(), 10.0)
+    now = driver.time_s
+    with pytest.raises(LimitError, match="velocity"):
+        driver.command(wam4.rest + 0.3, now + 0.05)  # re-armed: the first command is checked against where the arm is
+    with pytest.raises(LimitError, match="later time"):
+        driver.command(wam4.rest + 0.01, now)
+    driver.command(commands[-1], now + 0.05)
