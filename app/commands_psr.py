@@ -1,9 +1,228 @@
-"""``shadowpsr`` subcommands of the psr capability."""
+"""``shadowpsr psr`` subcommands: rank, sample and evaluate (PSR learning on standard systems).
+
+``shadowpsr psr rank FILE.POMDP [--max-length K] [--json]``
+    The linear dimension (rank of the exact system-dynamics matrix from the file's start
+    distribution) and the core tests found (breadth first, shortest first). ``--json`` prints
+    ``{"file", "linear_dimension", "belief_rank", "max_length", "core_tests": ["[a o]..."]}``.
+
+``shadowpsr psr sample FILE.POMDP --steps N --seed S [--policy uniform] -o seq.csv``
+    One trajectory from the start distribution: CSV header ``action,observation`` with the
+    file's symbol names (indices where it has none).
+
+``shadowpsr psr evaluate seq.csv [--learner gradient|spectral|naive|exact] [--model FILE.POMDP]
+[--max-length K] [--discover-at FRACTION] [--predictions out.csv] [--test other.csv] [--json]``
+    Online evaluation (predict, then learn, step by step). ``--model`` gives the symbols and
+    the exact model (the sequence must start at its start distribution): the MSE of
+    Pr(o | h, a) against it, mean over steps and observations; ``exact`` needs it. Without
+    ``--model`` the alphabet is the sorted symbols of seq.csv. ``--max-length K``: tests up to
+    length K (gradient: the initial core tests, default 2; spectral: tests and suffix
+    histories). ``--discover-at F`` (gradient): QR discovery after the fraction F of the
+    training steps (the paper: 0.5). ``--test other.csv``: measure, without learning, on the
+    second file after training on the first. ``--predictions`` writes
+    ``step,action,observation,p_<symbol>...`` for the measured sequence. ``--json`` prints
+    ``{"learner", "train": M, "test": M | null, "core_tests": [...], "rank": int | null}`` with
+    M = ``{"file", "steps", "error_rate", "log_loss", "naive_error_rate", "mse" (null without
+    --model)}``. Progress goes to stderr every 100,000 steps.
+
+Bad input (missing or malformed file, unknown symbols, nonsense options) is one line on
+stderr and exit status 2; nothing is written.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+from typing import Any
+
+import numpy as np
+
+from app.errors import CommandError
+from app.psr_io import check_writable, read_pomdp, read_sequence, write_csv
+
+LEARNERS = ("gradient", "spectral", "naive", "exact")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add this capability's subcommands to the ``shadowpsr`` parser."""
+    psr = subparsers.add_parser("psr", help="predictive state representations on standard POMDPs and your data")
+    commands = psr.add_subparsers(dest="psr_command", metavar="SUBCOMMAND")
+    commands.required = True
+
+    rank = commands.add_parser("rank", help="linear dimension and core tests of a .POMDP file")
+    rank.add_argument("file", help="a Cassandra .POMDP file")
+    rank.add_argument("--max-length", type=int, help="search core tests up to this length only")
+    rank.add_argument("--json", action="store_true", help="print JSON (see the module documentation)")
+    rank.set_defaults(func=run_rank)
+
+    sample = commands.add_parser("sample", help="sample a trajectory of a .POMDP file to CSV")
+    sample.add_argument("file", help="a Cassandra .POMDP file")
+    sample.add_argument("--steps", type=int, required=True, help="number of action-observation pairs")
+    sample.add_argument("--seed", type=int, required=True, help="random seed")
+    sample.add_argument("--policy", default="uniform", help="behaviour policy (uniform)")
+    sample.add_argument("-o", "--output", required=True, help="CSV to write (action,observation)")
+    sample.set_defaults(func=run_sample)
+
+    evaluate = commands.add_parser("evaluate", help="online evaluation of a learner on a CSV sequence")
+    evaluate.add_argument("sequence", help="CSV with header action,observation")
+    evaluate.add_argument("--learner", default="gradient", help="gradient (the paper's), spectral, naive or exact")
+    evaluate.add_argument("--model", help="the generating .POMDP file: symbols and the exact model")
+    evaluate.add_argument("--max-length", type=int, help="longest test (default 2)")
+    evaluate.add_argument("--discover-at", type=float, help="gradient: run discovery at this fraction (0..1)")
+    evaluate.add_argument("--predictions", help="CSV of per-step predictions to write")
+    evaluate.add_argument("--test", help="a second CSV to measure on without learning")
+    evaluate.add_argument("--json", action="store_true", help="print JSON (see the module documentation)")
+    evaluate.set_defaults(func=run_evaluate)
+
+
+# ---- rank ---------------------------------------------------------------------------------------
+def run_rank(args: argparse.Namespace) -> int:
+    from psr.exact import linear_dimension
+    from psr.tests import Alphabet, format_test
+
+    if args.max_length is not None and args.max_length < 1:
+        raise CommandError(f"--max-length must be at least 1, got {args.max_length}")
+    pomdp = read_pomdp(args.file)
+    found = linear_dimension(pomdp, max_length=args.max_length)
+    alphabet = Alphabet(pomdp.actions, pomdp.observations)
+    tests = [format_test(q, alphabet) for q in found.core_tests]
+    if args.json:
+        print(json.dumps({"file": args.file, "linear_dimension": found.rank, "belief_rank": found.belief_rank,
+                          "max_length": args.max_length, "core_tests": tests}))
+    else:
+        limit = "" if args.max_length is None else f" (tests up to length {args.max_length})"
+        print(f"{args.file}: linear dimension {found.rank}{limit}; "
+              f"{pomdp.n_states} states, {pomdp.n_actions} actions, {pomdp.n_observations} observations")
+        print("core tests: " + " ".join(tests))
+    return 0
+
+
+# ---- sample -------------------------------------------------------------------------------------
+def run_sample(args: argparse.Namespace) -> int:
+    from psr.sampling import POLICIES, sample_trajectory
+
+    if args.steps < 1:
+        raise CommandError(f"--steps must be at least 1, got {args.steps}")
+    if args.policy not in POLICIES:
+        raise CommandError(f"--policy {args.policy!r} is not one of: {', '.join(POLICIES)}")
+    check_writable(args.output)
+    pomdp = read_pomdp(args.file)
+    trajectory = sample_trajectory(pomdp, args.steps, seed=args.seed, policy=args.policy)
+    actions = np.array(pomdp.actions, dtype=object)[trajectory.actions]
+    observations = np.array(pomdp.observations, dtype=object)[trajectory.observations]
+    write_csv(args.output, ("action", "observation"), zip(actions.tolist(), observations.tolist()))
+    print(f"{args.output}: {args.steps} steps of {args.file} (policy {args.policy}, seed {args.seed})")
+    return 0
+
+
+# ---- evaluate -----------------------------------------------------------------------------------
+def _check_evaluate_options(args: argparse.Namespace) -> None:
+    if args.learner not in LEARNERS:
+        raise CommandError(f"--learner {args.learner!r} is not one of: {', '.join(LEARNERS)}")
+    if args.max_length is not None and not 1 <= args.max_length <= 4:
+        raise CommandError(f"--max-length must be 1..4, got {args.max_length}")
+    if args.discover_at is not None:
+        if not 0.0 < args.discover_at < 1.0:
+            raise CommandError(f"--discover-at must be a fraction strictly between 0 and 1, got {args.discover_at}")
+        if args.learner != "gradient":
+            raise CommandError("--discover-at applies to the gradient learner only")
+    if args.learner == "exact" and not args.model:
+        raise CommandError("--learner exact needs --model FILE.POMDP")
+    if args.predictions:
+        check_writable(args.predictions)
+
+
+def _make_learner(name: str, n_actions: int, n_observations: int, max_length: int | None,
+                  pomdp: Any | None) -> Any:
+    if name == "gradient":
+        from psr.gradient import GradientPSR
+
+        return GradientPSR(n_actions, n_observations, max_length=max_length or 2)
+    if name == "spectral":
+        from psr.exact import linear_dimension
+        from psr.spectral import SpectralPSR
+
+        rank = linear_dimension(pomdp).rank if pomdp is not None else None
+        length = max_length or 2
+        return SpectralPSR(n_actions, n_observations, rank=rank, test_length=length, history_length=length)
+    if name == "naive":
+        from psr.naive import NaivePredictor
+
+        return NaivePredictor(n_actions, n_observations)
+    from psr.exact import ExactPSR
+
+    return ExactPSR(pomdp)
+
+
+def _progress(label: str, total: int):
+    if total < 100_000:
+        return None
+    return lambda done, _: print(f"{label}: {done}/{total} steps", file=sys.stderr, flush=True)
+
+
+def _measure(learner: Any, path: str, actions: np.ndarray, observations: np.ndarray, pomdp: Any | None,
+             learn: bool, discover_at: float | None = None) -> tuple[dict[str, Any], np.ndarray]:
+    from psr.evaluation import evaluate_online, summarise
+    from psr.exact import belief_predictions
+    from psr.exceptions import PSRError
+
+    truth = None
+    if pomdp is not None:
+        try:
+            truth = belief_predictions(pomdp, actions, observations)
+        except PSRError as error:  # an impossible observation under the model
+            raise CommandError(f"{path}: does not fit --model: {error}") from None
+    label = f"{'train' if learn else 'test'} {path}"
+    if discover_at is None:
+        result = evaluate_online(learner, actions, observations, truth, learn=learn,
+                                 progress=_progress(label, len(actions)))
+        return {"file": path, **result.as_dict()}, result.predictions
+    split = max(1, int(round(discover_at * len(actions))))
+    first = evaluate_online(learner, actions[:split], observations[:split],
+                            None if truth is None else truth[:split], progress=_progress(label, split))
+    learner.discover("qr")
+    second = evaluate_online(learner, actions[split:], observations[split:],
+                             None if truth is None else truth[split:], progress=_progress(label, len(actions) - split))
+    predictions = np.vstack([first.predictions, second.predictions])
+    return {"file": path, **summarise(predictions, observations, truth).as_dict()}, predictions
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    from psr.tests import Alphabet, format_test
+
+    _check_evaluate_options(args)
+    pomdp = read_pomdp(args.model) if args.model else None
+    alphabet = Alphabet(pomdp.actions, pomdp.observations) if pomdp is not None else None
+    actions, observations, alphabet = read_sequence(args.sequence, alphabet)
+    test_data = read_sequence(args.test, alphabet) if args.test else None
+    learner = _make_learner(args.learner, alphabet.n_actions, alphabet.n_observations, args.max_length, pomdp)
+    train, predictions = _measure(learner, args.sequence, actions, observations, pomdp, True, args.discover_at)
+    test = None
+    measured = (actions, observations)
+    if test_data is not None:
+        learner.reset_history()
+        test, predictions = _measure(learner, args.test, test_data[0], test_data[1], pomdp, False)
+        measured = (test_data[0], test_data[1])
+    core = getattr(learner, "core_tests_", None)
+    core_tests = [format_test(q, alphabet) for q in core] if core is not None else []
+    rank = getattr(learner, "rank_", None) if args.learner == "spectral" else len(core_tests) or None
+    if args.predictions:
+        header = ["step", "action", "observation"] + [f"p_{symbol}" for symbol in alphabet.observations]
+        rows = ([t, alphabet.actions[a], alphabet.observations[o]] + [f"{p:.6g}" for p in predictions[t]]
+                for t, (a, o) in enumerate(zip(measured[0].tolist(), measured[1].tolist())))
+        write_csv(args.predictions, header, rows)
+    if args.json:
+        print(json.dumps({"learner": args.learner, "train": train, "test": test, "core_tests": core_tests,
+                          "rank": rank}))
+        return 0
+    for title, summary in (("train (online)", train), ("test (no learning)", test)):
+        if summary is None:
+            continue
+        line = (f"{title}: {summary['file']}: {summary['steps']} steps; one-step error {summary['error_rate']:.4f}; "
+                f"log-loss {summary['log_loss']:.4f}; naive error {summary['naive_error_rate']:.4f}")
+        if summary["mse"] is not None:
+            line += f"; MSE vs exact {summary['mse']:.3g}"
+        print(line)
+    print(f"learner {args.learner}; core tests ({len(core_tests)}): {' '.join(core_tests) or '-'}"
+          + (f"; rank {rank}" if args.learner == "spectral" else ""))
+    return 0
