@@ -47,7 +47,7 @@ class ConsoleConfig:
     camera_fps: float = 15.0  # [Hz] camera pushes to browsers
     table_hz: float = 4.0  # [Hz] PSR tables, status, behaviour strip
     robot_hz: float = 15.0  # [Hz] 3D arm pose
-    shadow_hz: float = 4.0  # [Hz] shadow wall image
+    shadow_hz: float = 2.0  # [Hz] shadow wall image (rendering it costs ~10 ms)
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
@@ -125,8 +125,11 @@ class ConsoleServer:
         return time.monotonic() - self._started_at
 
     def verified_clients(self) -> list[ClientSession]:
+        """Connected clients that gave the token (or needed none) and have their panels."""
+        connected = self.server.get_clients()
         with self._clients_lock:
-            return [c for c in self._clients.values() if c.verified and c.panels is not None]
+            return [c for c in self._clients.values()
+                    if c.verified and c.panels is not None and c.client.client_id in connected]
 
     # ----- the loop ------------------------------------------------------------------------
     def _run_loop(self) -> None:
