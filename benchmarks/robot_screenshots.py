@@ -27,6 +27,11 @@ from robot.shadow import render_shadow  # noqa: E402
 
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+SCREENSHOT_NOTES = {
+    "Nod": "bottom of the dip: head 4 cm down, beak pitched down",
+    "Talk": "head jutted 2.5 cm forward, beak tilted up",
+    "None": "rest pose, still",
+}
 PEAK_PHASE = np.pi / 2  # the first extreme of each stroke (head down for Nod, forward for Talk)
 
 
@@ -53,7 +58,7 @@ def browser_screenshots(robot: str, out: Path, prefix: str = "robot") -> list[Pa
             dismiss_notifications(page)
             for name in BEHAVIOURS:
                 q = show.model.rest + gestures[name].offset(PEAK_PHASE)
-                show.status.content = f"**Behaviour:** {name} (peak of the stroke)"
+                show.status.content = f"**Behaviour:** {name} ({SCREENSHOT_NOTES[name]})"
                 show.display(q)
                 page.wait_for_timeout(2500)
                 path = out / f"{prefix}-{name.lower()}.png"
