@@ -67,30 +67,24 @@ class DispersionWindow:
 
 def dispersion_features(frames: np.ndarray) -> np.ndarray:
     """Features of a (T, 9) array of rows (wx, wy, hx, hy, f1x, f1y, f2x, f2y, size), T >= 2."""
-    wrist, centre, tip1, tip2 = frames[:, 0:2], frames[:, 2:4], frames[:, 4:6], frames[:, 6:8]
+    count = len(frames)
+    wrist = frames[:, 0:2]
     size = float(np.median(frames[:, 8]))
-    angle_hand = _angles(centre - wrist)
-    angle_tip1 = _angles(tip1 - wrist)
-    angle_tip2 = _angles(tip2 - wrist)
-    mouth = np.hypot(*(tip1 - tip2).T) / size
-    mouth_angle = np.unwrap(angle_tip2 - angle_tip1)
-    wrist_spread = math.sqrt(float(np.var(wrist[:, 0]) + np.var(wrist[:, 1]))) / size
-    raw = np.array(
-        [
-            np.std(angle_hand),
-            np.std(angle_tip1),
-            np.std(angle_tip2),
-            np.std(mouth),
-            np.std(mouth_angle),
-            wrist_spread,
-            np.mean(np.abs(np.diff(angle_tip1))),
-            np.mean(np.abs(np.diff(mouth))),
-        ]
-    )
-    features = np.log10(np.nan_to_num(raw, nan=0.0, posinf=1e3) + LOG_FLOOR)
-    return features
+    vectors = frames[:, 2:8].reshape(count, 3, 2) - wrist[:, None, :]  # (T, 3, 2): h - w, f1 - w, f2 - w
+    angles = np.arctan2(vectors[..., 1], vectors[..., 0])  # (T, 3)
+    angles = _wrap(angles - angles[0])  # about the first frame: a window never turns by pi
+    tips = frames[:, 4:6] - frames[:, 6:8]
+    series = np.empty((count, 5))
+    series[:, 0:3] = angles  # directions of h, f1, f2 about the wrist [rad]
+    series[:, 3] = np.sqrt(np.einsum("ij,ij->i", tips, tips)) / size  # mouth |f1 - f2| / size
+    series[:, 4] = _wrap(angles[:, 2] - angles[:, 1])  # mouth angle f1 - w - f2 [rad]
+    spread = series.std(axis=0)  # (5,)
+    wrist_spread = math.sqrt(float(wrist.var(axis=0).sum())) / size
+    speeds = np.abs(np.diff(series[:, [1, 3]], axis=0)).mean(axis=0)  # (2,)
+    raw = np.array([spread[0], spread[1], spread[2], spread[3], spread[4], wrist_spread, speeds[0], speeds[1]])
+    return np.log10(np.nan_to_num(raw, nan=0.0, posinf=1e3) + LOG_FLOOR)
 
 
-def _angles(vectors: np.ndarray) -> np.ndarray:
-    """Unwrapped directions [rad] of (T, 2) vectors."""
-    return np.unwrap(np.arctan2(vectors[:, 1], vectors[:, 0]))
+def _wrap(angles: np.ndarray) -> np.ndarray:
+    """Angles [rad] wrapped into [-pi, pi)."""
+    return (angles + math.pi) % (2 * math.pi) - math.pi

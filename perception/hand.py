@@ -122,7 +122,7 @@ def downscaled(image: np.ndarray, factor: int) -> np.ndarray:
     if factor == 1:
         return image
     height, width = image.shape[:2]
-    return cv2.resize(image, (width // factor, height // factor), interpolation=cv2.INTER_LINEAR)
+    return cv2.resize(image, (width // factor, height // factor), interpolation=cv2.INTER_NEAREST)
 
 
 def locate_hand(image: np.ndarray, params: SegmentationParams) -> HandObservation:
