@@ -137,3 +137,16 @@ def test_wrong_joint_vector_is_refused(wam4: RobotModel) -> None:
         wam4.end_point(np.zeros(3))
     with pytest.raises(RobotConfigError, match="NaN"):
         wam4.end_point(np.array([0, np.nan, 0, 0]))
+
+
+def test_robot_package_imports_only_its_own_modules_and_its_stack() -> None:
+    import ast
+    import sys
+    from pathlib import Path
+
+    allowed = {"robot", "numpy", "scipy", "pinocchio", "cv2", "__future__"} | set(sys.stdlib_module_names)
+    for path in (Path(__file__).resolve().parents[1] / "robot").glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module] if isinstance(node, ast.ImportFrom) else []
+            for name in names:
+                assert name.split(".")[0] in allowed, f"{path.name} imports {name}"
