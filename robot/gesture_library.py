@@ -170,7 +170,7 @@ def gestures_for(model: RobotModel) -> dict[str, Gesture]:
 
 
 def _design_gestures(model: RobotModel) -> dict[str, Gesture]:
-    if model.name == "wam4" and model.nq == 4:
+    if model.name == "wam4" and model.builtin:
         directions = wam4_directions(model)
         return {NOD: sine_gesture(NOD, directions[NOD]), TALK: sine_gesture(TALK, directions[TALK]), NONE: still_gesture(4)}
     reference = wam4_reference()

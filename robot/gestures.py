@@ -76,6 +76,8 @@ class GesturePlayer:
         self.monitor = SafetyMonitor(model, limits)
         self.limits = limits
         safe_rate = max_safe_cycle_rate(model, self.gestures, limits)
+        if safe_rate <= 1e-3:
+            raise LimitError(f"{model.name}: the gestures move the joints too far for the safety limits at any cycle rate")
         if cycle_rate_hz is None:
             cycle_rate_hz = min(DEFAULT_CYCLE_RATE_HZ, np.floor(safe_rate * 1000) / 1000)
         self.set_cycle_rate(cycle_rate_hz)

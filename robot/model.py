@@ -105,8 +105,9 @@ class RobotModel:
                 ids.append(joint_id)
             model, (visual, collision) = pin.buildReducedModel(model, [visual, collision], ids, reference)
         if model.nq != model.nv:
-            raise RobotDescriptionError(f"{source}: only revolute and prismatic joints are supported")
+            raise RobotDescriptionError(f"{source}: continuous and multi-DOF joints are not supported (only revolute and prismatic)")
         self.name = name
+        self.builtin = False  # True for the named robots, whose rest poses the project chose
         self.urdf_xml = urdf_xml
         self.model = model
         self.visual_model = visual
@@ -127,8 +128,9 @@ class RobotModel:
         self.lower = read_only(model.lowerPositionLimit)  # (nq,) [rad]
         self.upper = read_only(model.upperPositionLimit)  # (nq,) [rad]
         self.velocity_limit = read_only(model.velocityLimit)  # (nq,) [rad/s] as the URDF states
-        if rest is None:
-            rest = np.clip(np.zeros(model.nq), self.lower, self.upper)
+        if rest is None:  # an arbitrary URDF: the middle of each joint's range (finite limits)
+            middle = (self.lower + self.upper) / 2
+            rest = np.where(np.isfinite(middle), middle, 0.0)
         rest = np.asarray(rest, dtype=float)
         if rest.shape != (model.nq,):
             raise RobotConfigError(f"{name}: rest pose has {rest.size} values, the model has {model.nq} joints")
@@ -153,7 +155,9 @@ class RobotModel:
             folder = DESCRIPTIONS if builtin.ours else example_robots_folder()
             path = folder / builtin.urdf
             package_dirs = [str(folder.parent.parent)]  # share/, so package://example-robot-data/... resolves
-            return cls(spec, path.read_text(), package_dirs, builtin.end_frame, np.array(builtin.rest), builtin.locked, str(path))
+            model = cls(spec, path.read_text(), package_dirs, builtin.end_frame, np.array(builtin.rest), builtin.locked, str(path))
+            model.builtin = True
+            return model
         path = Path(spec)
         if path.suffix.lower() != ".urdf":
             names = ", ".join(BUILTIN_ROBOTS)
@@ -164,7 +168,12 @@ class RobotModel:
             text = path.read_text()
         except (OSError, UnicodeDecodeError) as error:
             raise RobotDescriptionError(f"{path}: cannot be read ({error})") from None
-        return cls(path.stem, text, [str(path.parent), str(path.parent.parent)], source=str(path))
+        package_dirs = [str(folder) for folder in path.resolve().parents]  # package://NAME/... under any ancestor
+        try:
+            package_dirs.append(str(example_robots_folder().parent.parent))
+        except RobotDescriptionError:
+            pass
+        return cls(path.stem, text, package_dirs, source=str(path))
 
     # ---- kinematics ----------------------------------------------------------------------
     @property
