@@ -24,7 +24,7 @@ from psr.naive import NaivePredictor
 from psr.tests import format_test
 from sessions.exceptions import SessionError
 from sessions.pair_model import PairParameters
-from sessions.participants import BehaviourStream, HumanHumanPair
+from sessions.participants import BehaviourStream, HumanHumanPair, load_behaviour_csv
 
 Progress = Callable[[str], None]
 
@@ -39,14 +39,15 @@ class ReproduceConfig:
     max_lengths: tuple[int, ...] = (2, 3, 4)
     discover_at: float = 0.5  # fraction of the sequence
     discovery_method: str = "qr"
+    csv_paths: tuple[str, ...] = ()  # recorded streams (x,y per step) instead of simulated pairs
 
     def __post_init__(self) -> None:
         if self.n_pairs < 1:
             raise SessionError(f"n_pairs must be at least 1, got {self.n_pairs}")
         if self.n_steps < 20:
             raise SessionError(f"n_steps must be at least 20, got {self.n_steps}")
-        if not self.max_lengths or any(k < 1 or k > 5 for k in self.max_lengths):
-            raise SessionError(f"max_lengths must be in 1..5, got {self.max_lengths}")
+        if not self.max_lengths or any(k < 1 or k > 4 for k in self.max_lengths):  # 5: 1364 tests, too slow online
+            raise SessionError(f"max_lengths must be in 1..4, got {self.max_lengths}")
         if not 0.0 < self.discover_at < 1.0:
             raise SessionError(f"discover_at must be in (0, 1), got {self.discover_at}")
 
@@ -56,22 +57,25 @@ class PairRun:
     """One pair at one maximum test length: per-step errors of every predictor."""
 
     pair_index: int
-    pair_seed: int
-    parameters: PairParameters
+    pair_seed: int | None  # None for a recorded stream
+    parameters: PairParameters | None  # the generating model; None for a recorded stream
     max_length: int
     discovery_step: int
     psr_errors: np.ndarray  # (T,) 0/1, with discovery at discovery_step
     no_discovery_errors: np.ndarray  # (T,) 0/1, the same learner never reduced
     naive_errors: np.ndarray  # (T,) 0/1
-    bayes_errors: np.ndarray  # (T,) 0/1, the generating model's Bayes filter
+    bayes_errors: np.ndarray | None  # (T,) 0/1, the generating model's Bayes filter (None: unknown model)
     psr_log_loss: np.ndarray  # (T,) -ln Pr(o_t) under the PSR (with discovery)
-    bayes_log_loss: np.ndarray  # (T,) -ln Pr(o_t) under the Bayes filter
+    bayes_log_loss: np.ndarray | None  # (T,) -ln Pr(o_t) under the Bayes filter
     n_initial_tests: int
     kept_tests: list[str]
     learn_seconds: float
 
-    def second_half(self, errors: np.ndarray) -> float:
-        return float(errors[self.discovery_step :].mean())
+    source: str = ""
+
+    def second_half(self, errors: np.ndarray | None) -> float:
+        """Mean over the steps from discovery on (NaN when there is no such series)."""
+        return float("nan") if errors is None else float(errors[self.discovery_step :].mean())
 
     @property
     def discovery_p_value(self) -> float:
@@ -120,15 +124,18 @@ def _errors_of(learner, actions: np.ndarray, observations: np.ndarray, discover_
 
 
 def run_pair(
-    pair: HumanHumanPair,
+    pair: HumanHumanPair | None,
     stream: BehaviourStream,
     pair_index: int,
     max_length: int,
     discover_at: float = 0.5,
     method: str = "qr",
 ) -> PairRun:
-    """The III-C protocol on one stream for one initial test length."""
+    """The III-C protocol on one stream for one initial test length (``pair`` None: a recorded
+    stream, no generating model and so no floor)."""
     actions, observations = stream.actions, stream.observations
+    if actions.size < 20:
+        raise SessionError(f"{stream.source}: {actions.size} steps; need at least 20")
     discovery_step = int(round(discover_at * actions.size))
     started = time.perf_counter()
     learner = GradientPSR(n_actions=2, n_observations=2, max_length=max_length)
@@ -139,11 +146,13 @@ def run_pair(
     control = GradientPSR(n_actions=2, n_observations=2, max_length=max_length)
     no_discovery_errors, _ = _errors_of(control, actions, observations, None, method)
     naive_errors, _ = _errors_of(NaivePredictor(n_actions=2, n_observations=2), actions, observations, None, method)
-    bayes_errors, bayes_losses = _errors_of(pair.bayes_predictor(), actions, observations, None, method)
+    bayes_errors = bayes_losses = None
+    if pair is not None:
+        bayes_errors, bayes_losses = _errors_of(pair.bayes_predictor(), actions, observations, None, method)
     return PairRun(
         pair_index=pair_index,
-        pair_seed=pair.seed,
-        parameters=pair.parameters,
+        pair_seed=None if pair is None else pair.seed,
+        parameters=None if pair is None else pair.parameters,
         max_length=max_length,
         discovery_step=discovery_step,
         psr_errors=psr_errors,
@@ -155,6 +164,7 @@ def run_pair(
         n_initial_tests=n_initial,
         kept_tests=kept,
         learn_seconds=learn_seconds,
+        source=stream.source,
     )
 
 
@@ -167,8 +177,13 @@ def run_reproduce(config: ReproduceConfig, progress: Progress | None = None) -> 
     """Every pair at every maximum test length; ``progress`` gets one line per run."""
     say = progress or (lambda message: None)
     started = time.perf_counter()
-    pairs = simulated_pairs(config.seed, config.n_pairs)
-    result = ReproduceResult(config=config, streams=[pair.generate(config.n_steps) for pair in pairs])
+    if config.csv_paths:
+        pairs: list[HumanHumanPair | None] = [None] * len(config.csv_paths)
+        streams = [load_behaviour_csv(path) for path in config.csv_paths]
+    else:
+        pairs = list(simulated_pairs(config.seed, config.n_pairs))
+        streams = [pair.generate(config.n_steps) for pair in pairs if pair is not None]
+    result = ReproduceResult(config=config, streams=streams)
     total, done = len(config.max_lengths) * len(pairs), 0
     for max_length in config.max_lengths:
         result.runs[max_length] = []

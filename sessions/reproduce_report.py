@@ -52,9 +52,11 @@ def plot_fig3(result: ReproduceResult, max_length: int, path: Path) -> None:
         steps = np.arange(1, run.psr_errors.size + 1)
         ax.plot(steps, running_average(run.psr_errors), "-", color="tab:blue", lw=1.4, label="PSR")
         ax.plot(steps, running_average(run.naive_errors), "--", color="tab:red", lw=1.2, label="naive")
-        ax.plot(steps, running_average(run.bayes_errors), ":", color="black", lw=1.2, label="Bayes floor")
+        if run.bayes_errors is not None:
+            ax.plot(steps, running_average(run.bayes_errors), ":", color="black", lw=1.2, label="Bayes floor")
         ax.axvline(run.discovery_step, color="grey", lw=1.0)
-        ax.set_title(f"pair {run.pair_index}: {len(run.kept_tests)}/{run.n_initial_tests} tests kept", fontsize=9)
+        name = f"pair {run.pair_index}" if run.parameters is not None else Path(run.source).name
+        ax.set_title(f"{name}: {len(run.kept_tests)}/{run.n_initial_tests} tests kept", fontsize=9)
         ax.set_xlabel("time step", fontsize=8)
         ax.set_ylim(0, 0.6)
         ax.tick_params(labelsize=7)
@@ -64,9 +66,10 @@ def plot_fig3(result: ReproduceResult, max_length: int, path: Path) -> None:
     for ax in list(axes.flat)[len(runs) :]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=7, loc="upper right")
+    kind = "recorded streams" if result.config.csv_paths else "simulated human-human pairs"
     fig.suptitle(
-        f"Prediction error on simulated human-human pairs, tests of length <= {max_length} "
-        "(vertical line: discovery) - simulated data",
+        f"Prediction error on {kind}, tests of length <= {max_length} (vertical line: discovery)"
+        + ("" if result.config.csv_paths else " - simulated data"),
         fontsize=9,
     )
     fig.tight_layout()
@@ -76,34 +79,54 @@ def plot_fig3(result: ReproduceResult, max_length: int, path: Path) -> None:
     _atomic_write_bytes(path, buffer.getvalue())
 
 
+def _number(value: float, spec: str) -> str:
+    """``value`` formatted, or "-" where it is not known (NaN: no generating model)."""
+    return "-" if np.isnan(value) else format(value, spec)
+
+
 def report_markdown(result: ReproduceResult, figure_names: dict[int, str]) -> str:
     """The report text (tables per maximum length, comparison with the paper)."""
     cfg = result.config
-    lines = [
-        "# Paper section III reproduced on simulated human-human pairs",
-        "",
-        f"SIMULATED DATA: {cfg.n_pairs} pairs drawn from the Fig. 2 two-state model (parameters vary per pair), "
-        f"{cfg.n_steps} steps each, seed {cfg.seed}. Discovery ({cfg.discovery_method}) at step "
-        f"{int(round(cfg.discover_at * cfg.n_steps))}. Errors are 0/1 (1 when Pr(o_t) <= 0.5), online, "
-        f"means over the second half. Floor: the Bayes filter of the generating model. Run time {result.seconds:.1f} s.",
-        "",
-        "Note: with every Fig. 2 parameter << 1 the Bayes decision is O_t = A_t in both states, so the 0/1 floor "
-        "is reached by any learner that has learnt Pr(o | a); the log-loss column shows how close the PSR's "
-        "probabilities are to the generating model's. The Fig. 2 system has linear dimension 2 (column below), so "
-        "discovery may keep fewer core tests than the paper found on real pairs.",
-        "",
-        "Pair parameters (Fig. 2; leave/copy are player 1's policy):",
-        "",
-        "| pair | leave_match | copy_partner | alpha | beta | delta | epsilon | linear dimension (psr.exact) | expected Bayes error |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for index, stream_run in enumerate(result.runs[cfg.max_lengths[0]]):
-        p = stream_run.parameters
-        rank = linear_dimension(p.to_pomdp()).rank
-        lines.append(
-            f"| {index + 1} | {p.leave_match:.3f} | {p.copy_partner:.3f} | {p.alpha:.3f} | {p.beta:.3f} | {p.delta:.3f} | "
-            f"{p.epsilon:.3f} | {rank} | {bayes_error_rate(p):.3f} |"
+    simulated = not cfg.csv_paths
+    if simulated:
+        source = (
+            f"SIMULATED DATA: {cfg.n_pairs} pairs drawn from the Fig. 2 two-state model (parameters vary per pair), "
+            f"{cfg.n_steps} steps each, seed {cfg.seed}."
         )
+    else:
+        source = f"RECORDED DATA: {', '.join(cfg.csv_paths)} (no generating model, so no Bayes floor)."
+    lines = [
+        "# Paper section III reproduced" + (" on simulated human-human pairs" if simulated else " on recorded behaviour streams"),
+        "",
+        f"{source} Discovery ({cfg.discovery_method}) at {cfg.discover_at:.0%} of each sequence. Errors are 0/1 "
+        f"(1 when Pr(o_t) <= 0.5), online, means over the second half."
+        + (" Floor: the Bayes filter of the generating model." if simulated else "")
+        + f" Run time {result.seconds:.1f} s.",
+        "",
+    ]
+    if simulated:
+        lines += [
+            "Note: with every Fig. 2 parameter << 1 the Bayes decision is O_t = A_t in both states, so the 0/1 floor "
+            "is reached by any learner that has learnt Pr(o | a); the log-loss column shows how close the PSR's "
+            "probabilities are to the generating model's. The Fig. 2 system has linear dimension 2 (column below), so "
+            "discovery may keep fewer core tests than the paper found on real pairs.",
+            "",
+            "Pair parameters (Fig. 2; leave/copy are player 1's policy):",
+            "",
+            "| pair | leave_match | copy_partner | alpha | beta | delta | epsilon | linear dimension (psr.exact) | expected Bayes error |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for index, stream_run in enumerate(result.runs[cfg.max_lengths[0]]):
+            p = stream_run.parameters
+            rank = linear_dimension(p.to_pomdp()).rank
+            lines.append(
+                f"| {index + 1} | {p.leave_match:.3f} | {p.copy_partner:.3f} | {p.alpha:.3f} | {p.beta:.3f} | {p.delta:.3f} | "
+                f"{p.epsilon:.3f} | {rank} | {bayes_error_rate(p):.3f} |"
+            )
+    else:
+        lines += ["| pair | file | steps |", "|---|---|---|"]
+        for run in result.runs[cfg.max_lengths[0]]:
+            lines.append(f"| {run.pair_index} | {run.source} | {run.psr_errors.size} |")
     for max_length in cfg.max_lengths:
         rows = summary_rows(result, max_length)
         lines += [
@@ -118,17 +141,20 @@ def report_markdown(result: ReproduceResult, figure_names: dict[int, str]) -> st
         ]
         for row in rows:
             lines.append(
-                f"| {row['pair']} | {row['psr']:.3f} | {row['naive']:.3f} | {row['floor']:.3f} | "
-                f"{row['psr'] - row['floor']:+.3f} | {row['psr_without_discovery']:.3f} | {row['discovery_p']:.2f} | "
-                f"{row['psr_first_half']:.3f} | {row['psr_log_loss']:.3f} / {row['floor_log_loss']:.3f} | {row['kept']} / {row['initial']} |"
+                f"| {row['pair']} | {row['psr']:.3f} | {row['naive']:.3f} | {_number(row['floor'], '.3f')} | "
+                f"{_number(row['psr'] - row['floor'], '+.3f')} | {row['psr_without_discovery']:.3f} | {row['discovery_p']:.2f} | "
+                f"{row['psr_first_half']:.3f} | {row['psr_log_loss']:.3f} / {_number(row['floor_log_loss'], '.3f')} | "
+                f"{row['kept']} / {row['initial']} |"
             )
         below = sum(row["psr"] < row["naive"] for row in rows)
-        within = sum(row["psr"] - row["floor"] <= 0.02 for row in rows)
+        within = sum(row["psr"] - row["floor"] <= 0.02 for row in rows)  # NaN floors never count
         significant = sum(row["discovery_p"] < 0.05 for row in rows)
         lines += [
             "",
             f"- PSR below the naive predictor in {below} of {len(rows)} pairs (paper: all 6).",
-            f"- PSR within 0.02 of the Bayes floor on the second half in {within} of {len(rows)} pairs (goal: all).",
+            f"- PSR within 0.02 of the Bayes floor on the second half in {within} of {len(rows)} pairs (goal: all)."
+            if simulated
+            else "- No Bayes floor: the generating model of recorded data is unknown.",
             f"- Discovery changed the second-half error significantly (McNemar p < 0.05) in {significant} of {len(rows)} pairs "
             "(paper: no significant change).",
             f"- Core tests kept: {', '.join(str(row['kept']) for row in rows)} of {rows[0]['initial']}"

@@ -38,3 +38,20 @@ def test_reproduce_command_line(tmp_path: Path, capsys) -> None:  # type: ignore
     assert Path(captured.out.strip()).name == "report.md"
     assert main(["reproduce", "--out", str(tmp_path / "x"), "--steps", "5"]) == 2
     assert "n_steps must be at least 20" in capsys.readouterr().err
+
+
+def test_reproduce_on_recorded_csv_streams(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    from sessions.participants import HumanHumanPair
+
+    stream = HumanHumanPair(seed=77).generate(300)
+    recorded = tmp_path / "pair.csv"
+    recorded.write_text("x,y\n" + "".join(f"{x},{y}\n" for x, y in zip(stream.xs, stream.ys)))
+    out = tmp_path / "rec"
+    assert main(["reproduce", "--csv", str(recorded), "--lengths", "2", "--out", str(out)]) == 0
+    text = (out / "report.md").read_text()
+    assert "RECORDED DATA" in text and "No Bayes floor" in text and "pair.csv" in text
+    bad = tmp_path / "bad.csv"
+    bad.write_text("x,y\nNod,Nod\n")
+    assert main(["reproduce", "--csv", str(bad), "--out", str(tmp_path / "bad")]) == 2
+    assert "bad.csv: 1 steps; need at least 20" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
