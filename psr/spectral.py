@@ -226,13 +226,15 @@ class SpectralPSR(OnlineLearner):
 
         After scaling, each entry's sampling noise has standard deviation about sqrt(w / n)
         (w the largest importance weight); the spectral norm of such noise is about
-        sqrt(w / n) (sqrt(rows) + sqrt(cols)), the threshold used.
+        sqrt(w / n) (sqrt(rows) + sqrt(cols)); twice that is the threshold (a margin against
+        the heavier tails of count noise). Directions weaker than the noise are dropped, so
+        with little data the rank chosen can be below the linear dimension.
         """
         base = self.n_actions * self.n_observations
         rows = sum(base**length for length in range(1, self.test_length + 1))
         cols = 1 + sum(base**length for length in range(1, self.history_length + 1))
         weight = float(self.n_actions) ** self.test_length
-        noise = np.sqrt(weight / n) * (np.sqrt(rows) + np.sqrt(cols))
+        noise = 2.0 * np.sqrt(weight / n) * (np.sqrt(rows) + np.sqrt(cols))
         return max(1, int((singular > noise).sum()))
 
     # ---- the online interface ------------------------------------------------------

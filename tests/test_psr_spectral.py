@@ -1,0 +1,103 @@
+"""The spectral PSR learner: accuracy on a known system, valid predictions, online refits."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from psr.evaluation import advance_without_learning, evaluate_online, naive_error_rate
+from psr.exact import ExactPSR, belief_predictions
+from psr.exceptions import PSRError
+from psr.pomdp import parse_pomdp
+from psr.sampling import sample_trajectory
+from psr.spectral import SpectralPSR
+
+
+@pytest.fixture
+def tiger(pomdp_dir: Path):
+    return parse_pomdp((pomdp_dir / "tiger.95.POMDP").read_text(), "tiger.95")
+
+
+def test_spectral_learns_tiger_close_to_exact(tiger) -> None:
+    train = sample_trajectory(tiger, 30_000, seed=1)
+    test = sample_trajectory(tiger, 2_000, seed=2)
+    truth = belief_predictions(tiger, test.actions, test.observations)
+    model = SpectralPSR(3, 2, rank=2).fit(train.actions, train.observations)
+    assert model.rank_ == 2
+    model.reset_history()
+    learned = evaluate_online(model, test.actions, test.observations, truth, learn=False)
+    uniform = float(np.mean((truth - 0.5) ** 2))
+    assert learned.mse < 2e-3 < uniform  # far better than knowing nothing
+    # the exact model is the floor
+    exact = evaluate_online(ExactPSR(tiger), test.actions, test.observations, truth, learn=False)
+    assert exact.mse < 1e-20
+
+
+def test_rank_from_the_data_finds_tiger_dimension(tiger) -> None:
+    train = sample_trajectory(tiger, 50_000, seed=5)
+    assert SpectralPSR(3, 2).fit(train.actions, train.observations).rank_ == 2
+
+
+def test_online_refits_on_a_doubling_schedule(tiger) -> None:
+    data = sample_trajectory(tiger, 5_000, seed=3)
+    model = SpectralPSR(3, 2, rank=2, first_fit=1_000)
+    assert np.allclose(model.predict(0), 0.5)  # nothing learned yet: uniform
+    for a, o in zip(data.actions.tolist(), data.observations.tolist()):
+        model.update(a, o, behaviour_probability=1 / 3)
+    assert model.n_fitted_ == 4_000  # fits after 1000, 2000 and 4000 steps
+    probabilities = model.predict(0)
+    assert np.isclose(probabilities.sum(), 1.0) and 0.3 < probabilities[0] < 0.7
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), n_actions=st.integers(1, 3), n_observations=st.integers(2, 4),
+       rank=st.integers(1, 6))
+def test_predictions_are_probabilities_on_any_data(seed: int, n_actions: int, n_observations: int, rank: int) -> None:
+    rng = np.random.default_rng(seed)
+    actions = rng.integers(0, n_actions, 400)
+    observations = rng.integers(0, n_observations, 400)
+    model = SpectralPSR(n_actions, n_observations, rank=rank, first_fit=50).fit(actions, observations)
+    for a, o in zip(actions[:60].tolist(), observations[:60].tolist()):
+        for action in range(n_actions):
+            p = model.predict(action)
+            assert np.all((p >= 0) & (p <= 1)) and np.isclose(p.sum(), 1.0)
+        assert 0.0 <= model.predict_test(((a, o), (a, o))) <= 1.0
+        model.update(a, o)
+
+
+def test_advance_does_not_learn(tiger) -> None:
+    data = sample_trajectory(tiger, 3_000, seed=4)
+    model = SpectralPSR(3, 2, rank=2).fit(data.actions, data.observations)
+    before = model.B_ao_.copy()
+    advance = advance_without_learning(model)
+    for a, o in zip(data.actions[:100].tolist(), data.observations[:100].tolist()):
+        advance(a, o)
+    assert np.array_equal(before, model.B_ao_)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [dict(rank=0), dict(test_length=0), dict(history_length=0), dict(first_fit=0), dict(refinements=-1),
+     dict(test_length=9)],
+)
+def test_constructor_validates(kwargs) -> None:
+    with pytest.raises(PSRError):
+        SpectralPSR(3, 2, **kwargs)
+
+
+def test_bad_updates_are_refused() -> None:
+    model = SpectralPSR(2, 2)
+    with pytest.raises(PSRError):
+        model.update(2, 0)
+    with pytest.raises(PSRError):
+        model.update(0, 0, behaviour_probability=0.0)
+    with pytest.raises(PSRError):
+        model.fit(np.array([0, 1]), np.array([0]))
+
+
+def test_naive_error_rate_by_hand() -> None:
+    assert naive_error_rate(np.array([0, 0, 1, 1, 1, 0])) == pytest.approx(3 / 6)
