@@ -21,6 +21,7 @@ cycle and stored as a short Fourier series so that derivatives are exact.
 
 from __future__ import annotations
 
+import functools
 import weakref
 from dataclasses import dataclass
 
@@ -66,10 +67,16 @@ class Gesture:
         """Joint offset Delta q [rad] from the rest pose at ``phase``."""
         return self.derivative(phase, 0)
 
-    def peaks(self, samples: int = 720) -> np.ndarray:
-        """Peak |d^n Delta q / d phi^n| for n = 0, 1, 2 over a cycle: (3, nq)."""
-        phases = np.linspace(0.0, 2 * np.pi, samples, endpoint=False)
-        return np.array([np.abs(self.derivative(phases, n)).max(axis=0) for n in range(3)])
+    def peaks(self) -> np.ndarray:
+        """Peak |d^n Delta q / d phi^n| for n = 0, 1, 2 over a cycle (720 phases): (3, nq), read-only."""
+        return self._peaks
+
+    @functools.cached_property
+    def _peaks(self) -> np.ndarray:
+        phases = np.linspace(0.0, 2 * np.pi, 720, endpoint=False)
+        peaks = np.array([np.abs(self.derivative(phases, n)).max(axis=0) for n in range(3)])
+        peaks.flags.writeable = False
+        return peaks
 
 
 def still_gesture(nq: int) -> Gesture:

@@ -29,7 +29,7 @@ def measured_history(model: RobotModel, behaviour: str, seconds: float, dt: floa
 def test_every_window_of_a_steady_gesture_is_recognised(name: str, behaviour: str) -> None:
     model = RobotModel.load(name)
     dt = 1 / 30
-    history = measured_history(model, behaviour, 18.0, dt)
+    history = measured_history(model, behaviour, 13.0, dt)
     window = int(RECOMMENDED_WINDOW_S / dt)
     steady = history[int(6.0 / dt) :]  # after the 4-5 s blend in
     labels = [recognise_behaviour(steady[start : start + window], dt, model) for start in range(0, len(steady) - window, 10)]

@@ -13,16 +13,16 @@ from robot.gestures import GesturePlayer, motion_bounds
 from robot.model import RobotModel
 from robot.safety import LIBBARRETT_JOINT_ACCELERATION, LIBBARRETT_JOINT_VELOCITY, SafetyLimits, SafetyMonitor
 
-MODELS = {name: RobotModel.load(name) for name in ("wam4", "panda")}
+MODELS = {name: RobotModel.load(name) for name in ("wam4", "panda", "ur5")}
 
 schedules = st.lists(
-    st.tuples(st.sampled_from(BEHAVIOURS + ("STOP", "RESUME")), st.floats(min_value=0.0, max_value=2.5)),
+    st.tuples(st.sampled_from(BEHAVIOURS + ("STOP", "RESUME")), st.floats(min_value=0.0, max_value=4.0)),
     min_size=1,
     max_size=6,
 )
 
 
-@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(name=st.sampled_from(sorted(MODELS)), schedule=schedules, dt=st.sampled_from([0.005, 0.01, 1 / 30]))
 def test_random_behaviour_sequences_respect_every_limit(name: str, schedule, dt: float) -> None:
     model = MODELS[name]
