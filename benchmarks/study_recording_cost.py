@@ -5,8 +5,11 @@ A pool of real frames is made first (perception's synthetic camera at 640x480 an
 GesturePipeline, gestures changing every ~0.7 s) together with the steps of a behaviour-level
 loop; then a whole session of ``--minutes`` at 30 camera fps and 8 steps/s is written through
 SessionRecording as fast as possible (cycling the pool), so 10 minutes take well under 10
-minutes. CPU is the process CPU time of the writing (all threads, including the SDK's own),
-divided by the session's length: the fraction of one core a real-time session needs.
+minutes; flushes fall due on the session clock, as in a real-time session, so the chunking
+(and so the size as written) is that of a live run. CPU is the process CPU time of the
+writing (all threads, including the SDK's own) plus the one compaction at close (``rerun
+rrd optimize``, a child process), divided by the session's length: the fraction of one
+core a real-time session needs.
 Figures taken on a loaded machine are indicative.
 
     python benchmarks/study_recording_cost.py [--minutes 10] [--pool 240]
@@ -15,6 +18,7 @@ Figures taken on a loaded machine are indicative.
 from __future__ import annotations
 
 import argparse
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -24,6 +28,7 @@ import numpy as np
 
 from sessions.embedded import build_behaviour_loop, calibrate_synthetic_person
 from sessions.recording import SessionRecording
+from sessions.recovery import optimize_recording
 from sessions.records import BEHAVIOURS, FrameRecord, StepRecord
 
 FRAME_RATE, STEP_RATE = 30.0, 8.0
@@ -71,11 +76,13 @@ def record(path: Path, consent: str, minutes: float, pool: list, steps: list[Ste
     q = rng.normal(size=(64, 4))
     frames = [FrameRecord(i, i / FRAME_RATE, i * 8 // 30, pool[i % len(pool)][0], pool[i % len(pool)][1], None, q[i % 64], q[(i + 1) % 64])
               for i in range(min(n_frames, len(pool)))]  # the records themselves are cheap; images are shared
+    now = [0.0]  # [s] session time: flushes fall due as they would in a real-time session
     cpu0, wall0 = time.process_time(), time.perf_counter()
-    recording = SessionRecording(path, f"bench-{consent}", consent, video_fps=15.0)
+    recording = SessionRecording(path, f"bench-{consent}", consent, video_fps=15.0, clock=lambda: now[0])
     recording.log_model(["j1", "j2", "j3", "j4"], None, "wam4")
     step_index = 0
     for i in range(n_frames):
+        now[0] = i / FRAME_RATE
         template = frames[i % len(frames)]
         frame = FrameRecord(i, i / FRAME_RATE, step_index, template.image, template.perception, None,
                             template.robot_q_commanded, template.robot_q_measured)
@@ -89,10 +96,18 @@ def record(path: Path, consent: str, minutes: float, pool: list, steps: list[Ste
             step_index += 1
     recording.close()
     cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
+    written_mb = path.stat().st_size / 1e6
+    children0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    compact_wall0 = time.perf_counter()
+    optimize_recording(path)  # what Session.close does once at the end
+    children1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    compact_cpu = (children1.ru_utime + children1.ru_stime) - (children0.ru_utime + children0.ru_stime)
     session_s = n_frames / FRAME_RATE
+    size_mb = path.stat().st_size / 1e6
     return {"frames": n_frames, "steps": step_index, "images": recording.counts["camera/image"],
-            "size_mb": path.stat().st_size / 1e6, "cpu_s": cpu, "wall_s": wall,
-            "core_fraction": cpu / session_s, "mb_per_10min": path.stat().st_size / 1e6 * 600 / session_s}
+            "written_mb": written_mb, "size_mb": size_mb, "cpu_s": cpu, "wall_s": wall, "compact_cpu_s": compact_cpu,
+            "compact_wall_s": time.perf_counter() - compact_wall0,
+            "core_fraction": (cpu + compact_cpu) / session_s, "mb_per_10min": size_mb * 600 / session_s}
 
 
 def main() -> None:
@@ -108,9 +123,10 @@ def main() -> None:
         for consent in ("full-video", "landmarks", "no-video"):
             r = record(Path(folder) / f"{consent}.rrd", consent, args.minutes, pool, steps)
             print(f"{consent:10}: {args.minutes:g} min = {r['frames']} frames, {r['steps']} steps, {r['images']} JPEG frames; "
-                  f"{r['size_mb']:.1f} MB (goal <= 300 MB per 10 min: {r['mb_per_10min']:.1f}); "
-                  f"CPU {r['cpu_s']:.1f} s = {100 * r['core_fraction']:.1f}% of one core in real time "
-                  f"(goal <= 15%), written in {r['wall_s']:.1f} s")
+                  f"{r['written_mb']:.1f} MB as written, {r['size_mb']:.1f} MB compacted (goal <= 300 MB per 10 min: "
+                  f"{r['mb_per_10min']:.1f}); CPU {r['cpu_s']:.1f} s writing + {r['compact_cpu_s']:.1f} s compacting = "
+                  f"{100 * r['core_fraction']:.1f}% of one core in real time (goal <= 15%); "
+                  f"wall {r['wall_s']:.1f} s + {r['compact_wall_s']:.1f} s")
 
 
 if __name__ == "__main__":

@@ -4,13 +4,12 @@ Rows per entity (what `shadowpsr replay --check` and the tests expect):
 per recorded video frame (full-video consent, at most ``video_fps``): CAMERA_IMAGE;
 per camera frame: GESTURE_PROBABILITIES, GESTURE_LABEL, ROBOT_Q_COMMANDED, ROBOT_Q_MEASURED,
 and OVERLAY_POINTS where consent allows landmarks and the hand was found;
-per step: every path in STEP_ENTITIES, and one row of core_test_path(test) per test predicted;
+per step: every path in STEP_ENTITIES (CORE_TESTS holds Pr(q | h) of every core test as one
+vector, NaN for a test no longer in the core set after discovery);
 per survey: SURVEY and SURVEY_RATINGS; per protocol transition: PROTOCOL; once (static): ROBOT_MODEL.
 """
 
 from __future__ import annotations
-
-import re
 
 CAMERA = "camera"
 CAMERA_IMAGE = "camera/image"  # rr.EncodedImage, JPEG
@@ -33,7 +32,7 @@ CONTROLLER_EXPLORATION = "controller/exploration_probability"  # rr.Scalars: alp
 PSR = "psr"
 PREDICTED_OBSERVATION = "psr/predicted_observation"  # rr.Scalars (2,): Pr(o | h, A_t)
 PREDICTION_ERROR = "psr/prediction_error"  # rr.Scalars: 1 if Pr(O_t) <= 0.5 (III-C)
-CORE_TESTS = "psr/core_tests"  # one rr.Scalars entity per core test, see core_test_path
+CORE_TESTS = "psr/core_tests"  # rr.Scalars (n_tests,): Pr(q | h) per core test, series named "[0 0][1 0]"
 
 ROBOT = "robot"
 ROBOT_MODEL = "robot/model"  # rr.TextDocument, static: joint names and the URDF
@@ -47,19 +46,10 @@ PROTOCOL = "protocol/transitions"  # rr.TextLog, one per transition
 FRAME_ENTITIES: tuple[str, ...] = (GESTURE_PROBABILITIES, GESTURE_LABEL, ROBOT_Q_COMMANDED, ROBOT_Q_MEASURED)
 STEP_ENTITIES: tuple[str, ...] = (
     LOOP_ACTION, LOOP_OBSERVATION, LOOP_BEHAVIOURS, LOOP_STEP_LOG,
-    CONTROLLER_STAGE, CONTROLLER_EXPLORATION, PREDICTED_OBSERVATION, PREDICTION_ERROR,
+    CONTROLLER_STAGE, CONTROLLER_EXPLORATION, PREDICTED_OBSERVATION, PREDICTION_ERROR, CORE_TESTS,
 )
 
 TIMELINE_STEP = "step"  # sequence: session-wide step counter (0, 1, ... over all phases)
 TIMELINE_TIME = "time"  # duration: the session clock [s]
 TIMELINE_FRAME = "frame"  # sequence: camera frame index
 
-
-def core_test_path(test: str) -> str:
-    """Entity path of a core test: ``"[0 0][1 0]"`` -> ``"psr/core_tests/a0o0_a1o0"``."""
-    pairs = re.findall(r"\[\s*(\w+)\s+(\w+)\s*\]", test)
-    if not pairs:
-        name = re.sub(r"[^A-Za-z0-9]+", "_", test).strip("_") or "empty"
-    else:
-        name = "_".join(f"a{a}o{o}" for a, o in pairs)
-    return f"{CORE_TESTS}/{name}"

@@ -3,14 +3,17 @@
 What is kept of the camera follows the consent tier (``sessions.protocol.CONSENT_TIERS``):
 full-video keeps JPEG frames (at most ``video_fps``) and the overlay points, landmarks keeps
 only the overlay points, no-video keeps neither (labels and probabilities are always kept).
-Entity paths are in :mod:`sessions.entities`. The stream is flushed to disk at least every
-``flush_interval_s`` so a killed process loses at most that much (see sessions.recovery).
+Entity paths are in :mod:`sessions.entities`. The stream is flushed to disk every
+``flush_interval_s`` (0.2 s) so a killed process loses little (see sessions.recovery); each
+flush starts new chunks, so a finished recording is compacted once (``rerun rrd optimize``,
+sessions.recovery.optimize_recording) when the session closes.
 """
 
 from __future__ import annotations
 
 import time
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -70,7 +73,8 @@ class SessionRecording:
         consent: str,
         video_fps: float = 15.0,
         jpeg_quality: int = 75,
-        flush_interval_s: float = 0.25,
+        flush_interval_s: float = 0.2,
+        clock: Callable[[], float] | None = None,
     ) -> None:
         if consent not in CONSENT_TIERS:
             raise RecordingError(f"consent tier {consent!r} unknown; use one of {', '.join(CONSENT_TIERS)}")
@@ -83,14 +87,17 @@ class SessionRecording:
         self.video_fps = float(video_fps)
         self.jpeg_quality = int(jpeg_quality)
         self.flush_interval_s = float(flush_interval_s)
+        self._clock = clock or time.monotonic  # [s] when flushes are due (a benchmark passes session time)
         self.counts: Counter[str] = Counter()  # temporal rows logged per entity path
         self.static_counts: Counter[str] = Counter()  # static rows (the model) per entity path
         self.global_step = 0  # session-wide step counter (the `step` timeline)
         self._last_video_time = -np.inf
-        self._last_flush = time.monotonic()
+        self._last_flush = self._clock()
         self._last_stage: str | None = None
-        batcher = rr.ChunkBatcherConfig(flush_tick=min(self.flush_interval_s, 0.2))
+        self._core_order: list[str] = []  # core tests in the order of the CORE_TESTS vector
+        batcher = rr.ChunkBatcherConfig(flush_tick=self.flush_interval_s)
         self.stream = rr.RecordingStream(APP_ID, recording_id=session_id, batcher_config=batcher)
+        self.stream.set_log_time_enabled(False)  # the `time` timeline is the session clock; wall time is in the DB
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.stream.save(self.path, default_blueprint=review_blueprint())
@@ -165,10 +172,20 @@ class SessionRecording:
         self._log(E.CONTROLLER_EXPLORATION, rr.Scalars(float(step.exploration_probability)))
         self._log(E.PREDICTED_OBSERVATION, rr.Scalars([float(p) for p in step.predicted_observation]))
         self._log(E.PREDICTION_ERROR, rr.Scalars(float(step.prediction_error)))
-        for test, value in step.core_test_predictions.items():
-            self._log(E.core_test_path(test), rr.Scalars(float(value)))
+        self._log_core_tests(step.core_test_predictions)
         self.global_step += 1
         self.maybe_flush()
+
+    def _log_core_tests(self, predictions: dict[str, float]) -> None:
+        """All core-test predictions as one vector (one chunk per flush, not one per test); the
+        order is fixed by the first step (the initial core set), NaN where a test was dropped."""
+        new = [test for test in predictions if test not in self._core_order]
+        if new:
+            self._core_order.extend(new)
+            self.stream.log(E.CORE_TESTS, rr.SeriesLines(names=list(self._core_order)), static=True)
+        values = [float(predictions.get(test, np.nan)) for test in self._core_order]  # (n_tests,)
+        if values:
+            self._log(E.CORE_TESTS, rr.Scalars(values))
 
     def log_transition(self, transition: Transition, time_s: float | None = None) -> None:
         self._time(transition.time_s if time_s is None else time_s)
@@ -190,14 +207,14 @@ class SessionRecording:
     # -- durability
     def maybe_flush(self) -> bool:
         """Flush when the last flush is older than ``flush_interval_s``; True if it did."""
-        if time.monotonic() - self._last_flush >= self.flush_interval_s:
+        if self._clock() - self._last_flush >= self.flush_interval_s:
             self.flush()
             return True
         return False
 
     def flush(self) -> None:
         self.stream.flush(timeout_sec=5.0)
-        self._last_flush = time.monotonic()
+        self._last_flush = self._clock()
 
     def close(self) -> None:
         """Flush and finish the file (writes its footer)."""

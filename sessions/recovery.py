@@ -20,6 +20,8 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from sessions.exceptions import SessionError
 from sessions.storage import SessionRow, Store
 
@@ -73,6 +75,23 @@ def entity_row_counts(path: str | Path, static: bool = False) -> Counter[str]:
     return counts
 
 
+def scalar_rows(path: str | Path, entity: str) -> list[np.ndarray]:
+    """The rr.Scalars rows of one entity, in file order (each an array of that row's values)."""
+    from rerun.chunk import RrdReader
+
+    rows: list[np.ndarray] = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        chunks = RrdReader(str(path)).stream().to_chunks()
+    for chunk in chunks:
+        if str(chunk.entity_path).lstrip("/") != entity or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        name = next(n for n in batch.schema.names if n.endswith("Scalars:scalars"))
+        rows += [np.asarray(v if v is not None else [], dtype=float) for v in batch.column(name).to_pylist()]
+    return rows
+
+
 def max_time_s(path: str | Path, timeline: str = "time") -> float | None:
     """The largest value of a duration timeline in the recording [s] (what survived a kill)."""
     from rerun.chunk import RrdReader
@@ -92,10 +111,11 @@ def max_time_s(path: str | Path, timeline: str = "time") -> float | None:
     return latest
 
 
-def repair_recording(path: str | Path) -> Path:
-    """Rewrite a footerless recording with ``rerun rrd optimize`` (temp file, then replace).
+def optimize_recording(path: str | Path) -> Path:
+    """Rewrite a recording with ``rerun rrd optimize`` (temp file, verified, then replace): repairs a
+    footerless file of a killed process, and compacts the many small chunks of periodic flushes.
 
-    The original is kept next to it as ``<name>.killed.rrd`` until the repaired file verifies.
+    The original is kept next to it as ``<name>.killed.rrd`` until the rewritten file verifies.
     """
     path = Path(path)
     if not path.is_file():
@@ -182,7 +202,7 @@ def recover_interrupted(store: Store) -> list[Recovered]:
         message = "no recording"
         if row.recording_path and Path(row.recording_path).is_file():
             try:
-                repair_recording(row.recording_path)
+                optimize_recording(row.recording_path)
                 repaired = verified = True
                 message = "recording repaired and verified"
             except RecoveryError as error:
@@ -217,15 +237,14 @@ def check_session_recording(store: Store, session_id: str) -> list[str]:
         lines.append(f"  {entity:40} {got:7d} rows ({same})")
     frame_lines = _check_frames(row, store, counts)
     lines += frame_lines
-    core_rows = sum(n for entity, n in counts.items() if entity.startswith(E.CORE_TESTS + "/"))
+    recorded = int(sum(np.count_nonzero(~np.isnan(v)) for v in scalar_rows(path, E.CORE_TESTS)))
     stored = sum(len(step.core_test_predictions) for step in store.steps(session_id))
-    if core_rows != stored and row.status != "interrupted":
-        raise RecoveryError(f"{path}: {core_rows} core-test predictions recorded, the database has {stored}")
-    n_tests = sum(1 for entity in counts if entity.startswith(E.CORE_TESTS + "/"))
-    lines.append(f"  {E.CORE_TESTS + '/*':40} {core_rows:7d} rows over {n_tests} tests (= database {stored})")
+    if recorded != stored and row.status != "interrupted":
+        raise RecoveryError(f"{path}: {recorded} core-test predictions recorded, the database has {stored}")
+    lines.append(f"  {E.CORE_TESTS + ' (values)':40} {recorded:7d} predictions ({'=' if recorded == stored else '!='} database {stored})")
     reported = set(expected) | {line.split()[0] for line in frame_lines}
     for entity in sorted(set(counts) - reported):
-        if not entity.startswith(("__", E.CORE_TESTS + "/")):
+        if not entity.startswith("__"):
             lines.append(f"  {entity:40} {counts[entity]:7d} rows")
     static = entity_row_counts(path, static=True)
     lines.append(f"  {E.ROBOT_MODEL:40} {static.get(E.ROBOT_MODEL, 0):7d} static (model logged once)")

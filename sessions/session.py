@@ -307,13 +307,24 @@ class Session:
         self.flush()
         self._emit("closed", status)
 
-    def close(self) -> None:
-        """Finish the files; a session closed before its end is kept and marked aborted."""
+    def close(self, compact: bool = True) -> None:
+        """Finish the files; a session closed before its end is kept and marked aborted.
+
+        ``compact`` rewrites the recording once with ``rerun rrd optimize`` (merges the small
+        chunks of the periodic flushes; about 1 s of CPU per 2 minutes of session); if that
+        fails the recording is kept as written."""
         with self._lock:
             if not self.protocol.is_terminal:
                 self.abort(reason="closed before the end of the protocol")
             self.store.commit()
             self.recording.close()
+            if compact:
+                from sessions.recovery import RecoveryError, optimize_recording
+
+                try:
+                    optimize_recording(self.recording_path)
+                except RecoveryError:
+                    pass  # the uncompacted recording is complete and valid
 
 
 def open_participant(store: Store, participant_id: str, consent: str = "full-video") -> Participant:

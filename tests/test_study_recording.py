@@ -12,7 +12,7 @@ from sessions import entities as E
 from sessions.protocol import Participant, Protocol, SurveyAnswers
 from sessions.records import FrameRecord, StepRecord
 from sessions.recording import RecordingError, SessionRecording
-from sessions.recovery import RecoveryError, entity_row_counts, max_time_s, verify_recording
+from sessions.recovery import RecoveryError, entity_row_counts, max_time_s, scalar_rows, verify_recording
 
 FRAMES_PER_STEP = 4  # 30 fps camera, 7.5 Hz steps
 
@@ -75,8 +75,9 @@ def test_every_stream_is_read_back_with_its_count(tmp_path: Path, consent: str) 
         assert counts[entity] == n_frames, entity
     for entity in E.STEP_ENTITIES:
         assert counts[entity] == n_steps, entity
-    assert counts[E.core_test_path("[0 0]")] == n_steps
-    assert counts[E.core_test_path("[1 1]")] == 5
+    core = scalar_rows(path, E.CORE_TESTS)  # one vector per step; [1 1] dropped after step 5
+    assert len(core) == n_steps and [int(np.isnan(v).sum()) for v in core] == [0] * 5 + [1] * (n_steps - 5)
+    assert core[0].tolist() == [0.5, 0.4] and core[-1][0] == 0.6
     assert counts[E.CAMERA_IMAGE] == (n_frames // 2 if consent == "full-video" else 0)
     assert counts[E.OVERLAY_POINTS] == (0 if consent == "no-video" else n_hands)
     assert counts[E.PROTOCOL] == 4 and counts[E.SURVEY] == 1 and counts[E.SURVEY_RATINGS] == 1
@@ -98,7 +99,3 @@ def test_a_bad_consent_tier_or_unreadable_file_is_refused(tmp_path: Path) -> Non
         entity_row_counts(junk)
     assert verify_recording(junk)[0] is False
 
-
-def test_core_test_paths_are_safe_entity_names() -> None:
-    assert E.core_test_path("[0 0][1 0]") == "psr/core_tests/a0o0_a1o0"
-    assert E.core_test_path("[1 1]") != E.core_test_path("[1 0]")
