@@ -22,7 +22,7 @@ schedules = st.lists(
 )
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 @given(name=st.sampled_from(sorted(MODELS)), schedule=schedules, dt=st.sampled_from([0.005, 0.01, 1 / 30]))
 def test_random_behaviour_sequences_respect_every_limit(name: str, schedule, dt: float) -> None:
     model = MODELS[name]
