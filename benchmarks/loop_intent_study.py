@@ -168,9 +168,18 @@ def main() -> None:
             mark_b = "*" if b["best"] == (prefix, test_b) else ""
             p1, p2 = (paper[0][k], paper[1][k]) if paper else ("", "")
             print(f"| {i} | {prefix} | {test_a}{mark_a} | {test_b}{mark_b} | {p1} | {p2} |")
+    def transitional(test: str) -> bool:
+        return "[0 1]" in test or "[1 0]" in test
+
+    ours = [test for i in ids for phase in PHASES for _, test, _ in by[(i, phase)]["table"]]
+    paper = [test for phases in PAPER_TABLE2.values() for column in phases for test in column]
+    print(
+        f"\nTable II entries without a transitional pair ([0 1] or [1 0]): {sum(not transitional(t) for t in ours)} of "
+        f"{len(ours)} (paper: {sum(not transitional(t) for t in paper)} of {len(paper)})"
+    )
     ideal = sum(kind_of("".join(by[(i, "imitate")]["best"])) == "imitate" for i in ids)
     ideal_b = sum(kind_of("".join(by[(i, "non-imitate")]["best"])) == "non-imitate" for i in ids)
-    print(f"\nmost likely overall sequence (prefix + test): [0 0]-runs in the imitate phase for {ideal} of {len(ids)}; "
+    print(f"most likely overall sequence (prefix + test): [0 0]-runs in the imitate phase for {ideal} of {len(ids)}; "
           f"[1 1]-runs in the non-imitate phase for {ideal_b} of {len(ids)} (paper: ideal in both phases for subjects 1, 2, 4, 5 of 7)")
 
 
