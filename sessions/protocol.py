@@ -229,6 +229,10 @@ class Protocol:
         events = table.get(self.state, ())
         return events + (("abort",) if not self.is_terminal else ())
 
+    def set_clock(self, clock: Callable[[], float]) -> None:
+        """Where transition times come from when none is given (a Session passes the loop's clock)."""
+        self._clock = clock
+
     def add_listener(self, listener: Callable[[Transition], None]) -> None:
         """Call ``listener(transition)`` after every transition."""
         self._listeners.append(listener)

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from sessions.protocol import (
-    ABORTED, COMPLETED, RUNNING, SIMULATED_PREFIX, Participant, Protocol, ProtocolConfig, ProtocolError,
+    COMPLETED, RUNNING, SIMULATED_PREFIX, Participant, Protocol, ProtocolError,
     SurveyAnswers, Transition,
 )
 from sessions.recording import SessionRecording
@@ -119,7 +119,7 @@ class Session:
         names, urdf, name = robot_description(robot_model if robot_model is not None else find_robot_model(loop))
         if names or urdf:
             self.recording.log_model(names, urdf, name)
-        protocol._clock = lambda: self.now_s
+        protocol.set_clock(lambda: self.now_s)  # transitions carry the loop's session time
         protocol.add_listener(self._on_transition)
         for transition in protocol.transitions:  # anything that happened before the session
             self._on_transition(transition)
@@ -348,6 +348,4 @@ def data_dir_from(value: str | Path | None) -> Path:
     env = os.environ.get("SHADOWPSR_DATA")
     return Path(env).expanduser() if env else Path.home() / ".local" / "share" / "shadowpsr"
 
-
-__all__ = ["Session", "open_participant", "data_dir_from", "new_session_id", "ABORTED", "COMPLETED", "ProtocolConfig"]
 
