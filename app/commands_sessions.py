@@ -30,7 +30,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = run_sub.add_parser("run", help="calibration, two phases and their surveys; stored and recorded")
     p.add_argument("--participant", default="simulated", help="'simulated' (a new simulated participant) or a pseudonymous ID")
     p.add_argument("--consent", default="full-video", choices=("full-video", "landmarks", "no-video"))
-    p.add_argument("--headless", action="store_true", help="no browser; progress on the terminal")
+    p.add_argument("--headless", action="store_true",
+                   help="as fast as the CPU allows by default, no progress lines (without it: real time with progress; "
+                        "the browser console is `shadowpsr console`)")
     p.add_argument("--speed", default=None, choices=("realtime", "max"), help="default: max when headless, else realtime")
     p.add_argument("--phase-seconds", type=float, default=300.0, help="length of each phase [s] (paper: 300)")
     p.add_argument("--sensing", default="auto", choices=("auto", "pixels", "behaviour"),
