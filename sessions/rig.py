@@ -79,13 +79,22 @@ class ArmRig:
         self.window_s = float(window_s)
         self._measured: deque[np.ndarray] = deque()
         self._dt = 0.0
+        self.stopped = False
+        self._q_commanded: np.ndarray | None = None
 
     def set_behaviour(self, name: str) -> None:
         self.player.set_behaviour(check_behaviour(name, "robot behaviour"))
 
     def advance(self, dt_s: float, time_s: float) -> tuple[np.ndarray, np.ndarray]:
+        if self.stopped and self._q_commanded is not None:  # halted: no more commands
+            return self._q_commanded, np.asarray(self.driver.measured_positions(), dtype=float)
         q_commanded = np.asarray(self.player.step(dt_s), dtype=float)
-        self.driver.command(q_commanded, time_s + dt_s)
+        try:
+            self.driver.command(q_commanded, time_s + dt_s)
+        except Exception:
+            if not self.stopped:  # an emergency stop from another thread may halt the driver mid-frame
+                raise
+        self._q_commanded = q_commanded
         q_measured = np.asarray(self.driver.measured_positions(), dtype=float)
         self._dt = dt_s
         self._measured.append(q_measured)
@@ -101,5 +110,6 @@ class ArmRig:
 
     def emergency_stop(self) -> None:
         """Halt the arm where it is (driver) and drop the gesture (player)."""
+        self.stopped = True
         self.player.emergency_stop()
         self.driver.emergency_stop()

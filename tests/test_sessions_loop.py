@@ -157,3 +157,19 @@ def test_live_loop_for_a_real_person_reads_a_frame_source(synthetic_person) -> N
     assert not any(s.simulated_participant for s in steps)
     assert Counter(s.person_behaviour for s in steps[4:22]).most_common(1)[0][0] == "Talk"
     assert Counter(s.person_behaviour for s in steps[28:]).most_common(1)[0][0] == "Nod"
+
+
+def test_emergency_stop_from_another_thread_ends_a_running_loop() -> None:
+    import threading
+    import time
+
+    loop = build_behaviour_loop(seed=5, intent="imitate", robot="wam4")
+    done: list[list[StepRecord]] = []
+    runner = threading.Thread(target=lambda: done.append(loop.run_steps(10**6)))
+    runner.start()
+    time.sleep(0.5)
+    loop.emergency_stop()
+    runner.join(timeout=10)
+    assert not runner.is_alive() and 0 < len(done[0]) < 10**6
+    with pytest.raises(LoopStopped):
+        loop.run_steps(1)
