@@ -192,6 +192,7 @@ class IntentParticipant:
         self.lead_mean_steps = float(lead_mean_steps)
         self.copy_when_ignored = float(copy_when_ignored)
         self._rng = np.random.default_rng([self.seed, 3])
+        self._surveys = 0
         self.behaviour: str = _other(self._rng, INITIAL_BEHAVIOUR)  # she starts with a gesture
         self._reset_counters()
 
@@ -233,7 +234,7 @@ class IntentParticipant:
             self._unmet_steps = 0 if met else self._unmet_steps + 1
             if self._waiting_answer is not None:
                 self._waiting_answer += 1
-                if robot == self.behaviour if self.intent == "imitate" else robot != self.behaviour:
+                if met:
                     self.changes_answered_ += 1
                     self._waiting_answer = None
                 elif self._waiting_answer > self.step_rate_hz:  # 1 s without the wanted answer
@@ -266,7 +267,9 @@ class IntentParticipant:
         """Answer the IV-B survey from how well the intent was met (Q2) and how often the robot
         answered her changes (Q1), each with a little seeded noise, rounded into 1..6."""
         responsiveness = self.changes_answered_ / self.changes_ if self.changes_ else self.satisfaction()
-        noise = self._rng.normal(0.0, 0.4, size=2)
+        # own generator: answering the survey must not change how she plays afterwards
+        noise = np.random.default_rng([self.seed, 4, self._surveys]).normal(0.0, 0.4, size=2)
+        self._surveys += 1
         q1 = int(np.clip(round(1 + 5 * responsiveness + noise[0]), 1, 6))
         q2 = int(np.clip(round(1 + 5 * self.satisfaction() + noise[1]), 1, 6))
         goal = "follow me" if self.intent == "imitate" else "do something different from me"
