@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import signal
 import threading
 from pathlib import Path
 
@@ -70,6 +71,11 @@ def run_console(args: argparse.Namespace, ready: threading.Event | None = None,
     if ready is not None:
         ready.set()
     stop = stop or threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        # Ctrl-C and a plain `kill` both end the console cleanly (flushing the session), also when
+        # it was started from a script that ignores SIGINT for background jobs.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
         while not stop.wait(0.5):
             pass

@@ -289,7 +289,8 @@ class SessionController:
     def tick(self) -> tuple[FrameRecord | None, StepRecord | None] | None:
         """Called by the loop at the camera rate: one frame of the running phase, else None.
 
-        While the phase is paused for a lost camera, it only checks whether frames came back.
+        While the phase is paused for a lost camera, it only checks whether frames came back;
+        during the calibration it returns live preview frames (no step).
         """
         with self._lock:
             state = self.state
@@ -307,6 +308,9 @@ class SessionController:
                 return result
             if state is ConsoleState.PAUSED and self.paused_by == "camera" and self.backend.probe_camera():
                 self._camera(True)
+            if state is ConsoleState.CALIBRATION:
+                preview = self.backend.preview_frame()
+                return None if preview is None else (preview, None)
             return None
 
     def _camera(self, frames_arrive: bool) -> None:

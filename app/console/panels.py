@@ -51,9 +51,9 @@ class SessionPanels:
         self.view_panel = gui.add_panel()
         with self.view_panel.add_tab("Camera and behaviour", viser.Icon.CAMERA):
             self.label = gui.add_markdown("**gesture** –")
+            self.strip = gui.add_image(np.zeros((2, 2, 3), np.uint8), format="jpeg", label=None)
             self.camera = gui.add_image(np.zeros((2, 2, 3), np.uint8), format="jpeg", label=None)
             set_jpeg(self.camera, placeholder)
-            self.strip = gui.add_image(np.zeros((2, 2, 3), np.uint8), format="jpeg", label=None)
         self.view_panel.dock_right()
         self.view_panel.set_width(460)
 
@@ -66,6 +66,8 @@ class SessionPanels:
         client.camera.look_at = (-0.2, 0.2, 0.6)
 
         self.visualizer = self._add_robot(server, client, robot)
+        if robot is not None:
+            self.show_robot(robot.rest)
         self.wall: viser.ImageHandle | None = None
         client.scene.add_grid("/floor", width=3.0, height=3.0, cell_size=0.25)
 

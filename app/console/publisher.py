@@ -31,7 +31,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-CAMERA_WIDTH = 400  # [px] the camera feed as sent: the panel's width (smaller JPEGs, less CPU)
+CAMERA_WIDTH = 380  # [px] the camera feed as sent: the panel's width (smaller JPEGs, less CPU)
 
 
 class Publisher:

@@ -165,5 +165,5 @@ def label_markdown(label: str | None, probabilities: np.ndarray | None, truth: s
         confidence = "" if probabilities is None else f" <small>p = {float(np.max(probabilities)):.2f}</small>"
         text = f"### gesture: {label}{confidence}"
     if truth is not None:
-        text += f" <small>· simulated person shows {truth}</small>"
+        text += f" <small>(simulated: {truth})</small>"
     return text

@@ -146,7 +146,7 @@ class ConsoleServer:
                 result = self.controller.tick()
                 if result is not None:
                     frame, step = result
-                    if frame is not None:
+                    if frame is not None and frame.frame_index >= 0:  # not a calibration preview
                         self.tick_durations_s.append(time.perf_counter() - started)
                     self.live.record(frame, step)
             except Exception as error:  # keep serving: show it, pause the phase

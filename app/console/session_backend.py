@@ -175,6 +175,26 @@ class SessionBackend:
         except CameraLost:
             return None, None
 
+    def preview_frame(self) -> FrameRecord | None:
+        """During calibration: one live frame through the pipeline, so the experimenter sees what
+        the camera sees (the marker, the hand) before any phase runs."""
+        if self.session is None:
+            return None
+        sensor = self.session.loop.sensor.inner
+        camera = getattr(sensor, "camera", None)
+        if camera is None or not hasattr(sensor, "pipeline"):
+            return None
+        try:
+            packet = camera.read(CAMERA_READ_TIMEOUT_S)
+        except Exception:
+            return None
+        if packet is None:
+            return None
+        rest = np.asarray(self._model().rest, dtype=float)
+        return FrameRecord(frame_index=-1, time_s=self.session.now_s, step=0, image=packet.image,
+                           perception=sensor.pipeline.process(packet.image), truth_label=packet.truth,
+                           robot_q_commanded=rest, robot_q_measured=rest)
+
     def probe_camera(self) -> bool:
         """While paused for a lost camera: does a frame arrive now?"""
         assert self.session is not None
@@ -253,7 +273,7 @@ class SessionBackend:
 
     def robot_scene(self) -> RobotScene | None:
         model = self._model()
-        return RobotScene(model.model, model.collision_model, model.visual_model)
+        return RobotScene(model.model, model.collision_model, model.visual_model, np.asarray(model.rest, dtype=float))
 
     def overlay(self, frame: FrameRecord) -> np.ndarray:
         from perception.overlay import draw_overlay
