@@ -44,6 +44,24 @@ from psr.tests import Test, enumerate_tests
 _P_MIN = PROBABILITY_MIN
 _P_MAX = PROBABILITY_MAX
 _vecdot = getattr(np, "vecdot", None) or (lambda x, y: np.einsum("ij,ij->i", x, y))
+_CACHE_LIMIT = 4096  # completion entries kept (windows x ring positions)
+_BLAS_SIZE = 64  # above this many core tests, matrix-vector products avoid BLAS threads
+
+
+def _matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:
+    """matrix @ vector; large ones through einsum (single-threaded, no BLAS thread start-up,
+    which costs more than the product on a busy machine)."""
+    if matrix.shape[-1] > _BLAS_SIZE:
+        return np.einsum("ij,j->i", matrix, vector)
+    return matrix.dot(vector)
+
+
+def _code(symbols: Sequence[int], base: int) -> int:
+    """A symbol sequence as one base-``base`` integer."""
+    code = 0
+    for symbol in symbols:
+        code = code * base + int(symbol)
+    return code
 
 
 class GradientPSR(DiscoveryMixin, OnlineLearner):
@@ -122,12 +140,18 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self._lags = max(len(x) for x in self.extension_tests_)  # L: longest extension test
         self._ring = np.zeros((self._lags, k))
         self._completion_cache: dict = {}
-        self._by_actions: dict[tuple[int, ...], tuple[np.ndarray, list[tuple[int, ...]]]] = {}
+        # per action sequence: the extension rows with it and their observation codes, and
+        # the core tests with it (so a completed window's entry is a few array operations)
+        grouped: dict[tuple[int, ...], tuple[list[int], list[int]]] = {}
         for row, x in enumerate(self.extension_tests_):
-            key = tuple(a for a, _ in x)
-            rows, obs = self._by_actions.setdefault(key, ([], []))  # type: ignore[arg-type]
+            rows, codes = grouped.setdefault(tuple(a for a, _ in x), ([], []))
             rows.append(row)
-            obs.append(tuple(o for _, o in x))
+            codes.append(_code([o for _, o in x], self.n_observations))
+        self._by_actions = {key: (np.array(r, dtype=np.intp), np.array(c)) for key, (r, c) in grouped.items()}
+        core_grouped: dict[tuple[int, ...], list[int]] = {}
+        for i, q in enumerate(core):
+            core_grouped.setdefault(tuple(a for a, _ in q), []).append(i)
+        self._core_by_actions = {key: np.array(v, dtype=np.intp) for key, v in core_grouped.items()}
         self._history = np.empty((self.history_limit, k))
         self._history_rows = 0
         self._history_pos = 0
@@ -153,7 +177,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         """Pr(o | h, a) = clip(p^T m_ao), normalised over o.  # (n_observations,)"""
         if not 0 <= action < self.n_actions:
             self._check_action(action)
-        values = self._block[action, :, 0, :].dot(self.state_)
+        values = _matvec(self._block[action, :, 0, :], self.state_)
         np.minimum(values, _P_MAX, out=values)
         np.maximum(values, _P_MIN, out=values)
         values /= values.sum()
@@ -168,7 +192,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
             return 1.0
         block, vector = self._block, self.state_
         for a, o in test[:-1]:  # unnormalised forward chain p^T M_a1o1 ... m_anon
-            vector = block[a, o, 1:, :] @ vector
+            vector = _matvec(block[a, o, 1:, :], vector)
         a, o = test[-1]
         return float(min(max(float(block[a, o, 0, :] @ vector), _P_MIN), _P_MAX))
 
@@ -195,33 +219,38 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         """Rows of every extension test completed by ``window`` (newest last), their ring slots,
         lags and outcomes, the first row of the state update and the core tests whose action
         sequence was just executed; cached per (window, ring position) with a use count."""
-        rows, slots, lags, chi = [], [], [], []
-        for lag in range(len(window)):
-            part = window[len(window) - 1 - lag :]
-            found = self._by_actions.get(tuple(a for a, _ in part))
-            if found is None:
-                continue
-            observed = tuple(o for _, o in part)
-            for row, obs in zip(*found):
-                rows.append(row)
-                slots.append((pos - 1 - lag) % self._lags)
-                lags.append(lag)
-                chi.append(1.0 if obs == observed else 0.0)
+        if len(self._completion_cache) >= _CACHE_LIMIT:  # large alphabets: keep memory bounded
+            self._executions = self.executions_
+            self._completion_cache.clear()
+        n = len(window)
+        actions = tuple(a for a, _ in window)
+        observations = [o for _, o in window]
+        rows, slots, lags, chi, core_hits = [], [], [], [], []
+        for lag in range(n):
+            found = self._by_actions.get(actions[n - 1 - lag :])
+            if found is not None:
+                group, codes = found
+                rows.append(group)
+                slots.append(np.full(group.size, (pos - 1 - lag) % self._lags, dtype=np.intp))
+                lags.append(np.full(group.size, lag, dtype=np.intp))
+                chi.append((codes == _code(observations[n - 1 - lag :], self.n_observations)).astype(float))
+            hits = self._core_by_actions.get(actions[n - 1 - lag :])
+            if hits is not None:
+                core_hits.append(hits)
         a, o = window[-1]
         k = len(self.core_tests_)
-        executed = tuple(a for a, _ in window)
-        core_hits = [i for i, q in enumerate(self.core_tests_) if len(q) <= len(window) and tuple(b for b, _ in q) == executed[len(window) - len(q) :]]
+        first = (a * self.n_observations + o) * (k + 1)
+        empty = np.zeros(0, dtype=np.intp)
         entry = [
-            np.array(rows, dtype=np.intp),
-            np.array(slots, dtype=np.intp),
-            np.array(lags, dtype=np.intp),
-            np.array(chi),
-            (a * self.n_observations + o) * (k + 1),
-            np.array(core_hits, dtype=np.intp),
+            np.concatenate(rows) if rows else empty,
+            np.concatenate(slots) if slots else empty,
+            np.concatenate(lags) if lags else empty,
+            np.concatenate(chi) if chi else np.zeros(0),
+            first,
+            np.concatenate(core_hits) if core_hits else empty,
             0,  # how many steps used this entry (for the execution counts)
+            self.extension_parameters_[first : first + k + 1],  # view for the state update
         ]
-        first = entry[4]
-        entry.append(self.extension_parameters_[first : first + k + 1])  # view for the state update
         self._completion_cache[(window, pos)] = entry
         return entry
 
@@ -250,7 +279,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self._check_observation(observation)
         block, state = self._block, self.state_
         denominator = max(float(block[action, observation, 0, :] @ state), _P_MIN)
-        self.state_ = np.clip(block[action, observation, 1:, :] @ state / denominator, _P_MIN, _P_MAX)
+        self.state_ = np.clip(_matvec(block[action, observation, 1:, :], state) / denominator, _P_MIN, _P_MAX)
         self._window, self._weights = (), ()  # no test spans unlearned steps
         self._pos = (self._pos + 1) % self._lags
         self._ring[self._pos - 1] = self.state_
@@ -299,6 +328,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         window, pos, t = self._window, self._pos, self.n_steps_
         history_pos, history_rows = self._history_pos, self._history_rows
         state = self.state_
+        small, einsum = len(state) <= _BLAS_SIZE, np.einsum
         for a, o in zip(actions, observations):
             window = window + ((a, o),)
             if len(window) > lags:
@@ -312,7 +342,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
             multiply(features, error[:, None], out=features)
             current += features
             params[entry[0]] = current
-            values = entry[7].dot(state)  # rows [ao, a o q_1 .. a o q_k] of the observed pair
+            values = entry[7].dot(state) if small else einsum("ij,j->i", entry[7], state)  # rows [ao, a o q_i ..]
             denominator = values[0] if values[0] > _P_MIN else _P_MIN
             state = values[1:]
             state /= denominator
@@ -362,7 +392,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         params[rows] = current
         # state update with the new parameters: p(Q | hao) = p^T M_ao / p^T m_ao
         state = self.state_
-        values = params[first : first + len(state) + 1].dot(state)
+        values = _matvec(params[first : first + len(state) + 1], state)
         denominator = values[0] if values[0] > _P_MIN else _P_MIN
         state = values[1:]
         state /= denominator
