@@ -34,7 +34,8 @@ def _run_reproduce(args: argparse.Namespace) -> int:
     if out_dir.exists() and not out_dir.is_dir():
         raise CommandError(f"--out {out_dir}: exists and is not a folder")
     config = ReproduceConfig(
-        seed=args.seed, n_pairs=args.pairs, n_steps=args.steps, max_lengths=args.lengths, csv_paths=tuple(args.csv or ())
+        seed=args.seed, n_pairs=args.pairs, n_steps=args.steps, max_lengths=args.lengths, csv_paths=tuple(args.csv or ()),
+        misread=args.misread,
     )
     result = run_reproduce(config, progress=lambda line: print(line, file=sys.stderr, flush=True))
     report = write_report(result, out_dir)
@@ -55,6 +56,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--pairs", type=int, default=6, help="number of pairs (default 6, as in the paper)")
     parser.add_argument("--steps", type=int, default=1000, help="steps per pair (default 1000, ~2 min at 8 Hz)")
     parser.add_argument("--lengths", type=_lengths, default=(2, 3, 4), help="maximum test lengths (default 2,3,4)")
+    parser.add_argument(
+        "--misread", type=float, default=0.0,
+        help="probability that the recogniser misreads a simulated player's behaviour per step (default 0: Fig. 2 as is)",
+    )
     parser.add_argument(
         "--csv", nargs="+", metavar="FILE", help="recorded behaviour streams (header x,y; Nod/Talk/None per step) instead of simulated pairs"
     )

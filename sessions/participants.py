@@ -15,6 +15,7 @@ import numpy as np
 from sessions.coding import INITIAL_BEHAVIOUR, check_behaviour, code_sequence
 from sessions.exceptions import SessionError
 from sessions.pair_model import PairFilter, PairParameters, bayes_error_rate, sample_coded
+from sessions.pair_noise import NoisyPairFilter, sample_noisy
 from sessions.records import BEHAVIOURS
 
 INTENTS: tuple[str, ...] = ("imitate", "non-imitate")
@@ -74,26 +75,38 @@ class HumanHumanPair:
 
     simulated = True
 
-    def __init__(self, seed: int, parameters: PairParameters | None = None) -> None:
+    def __init__(self, seed: int, parameters: PairParameters | None = None, misread: float = 0.0) -> None:
+        if not 0.0 <= misread < 2.0 / 3.0:
+            raise SessionError(f"misread must be in [0, 2/3), got {misread!r}")
         self.seed = int(seed)
         self.parameters = parameters if parameters is not None else PairParameters.draw(np.random.default_rng([self.seed, 1]))
+        self.misread = float(misread)  # per player and step: the recogniser reports another behaviour
 
     def generate(self, n_steps: int = 1000) -> BehaviourStream:
-        """One interaction of ``n_steps`` steps (about 2 minutes at 8 Hz for 1000)."""
+        """One interaction of ``n_steps`` steps (about 2 minutes at 8 Hz for 1000); with
+        ``misread`` > 0 the streams are the recorded (misread) behaviours (sessions.pair_noise)."""
         rng = np.random.default_rng([self.seed, 2])
+        if self.misread > 0:
+            xs, ys = sample_noisy(self.parameters, self.misread, n_steps, rng)
+            coded_a, coded_o = code_sequence(xs, ys)
+            source = f"simulated pair seed {self.seed}, misread {self.misread:g}"
+            return BehaviourStream(tuple(xs), tuple(ys), coded_a, coded_o, None, source=source)
         actions, observations, states = sample_coded(self.parameters, n_steps, rng)
         xs, ys = render_behaviours(actions, observations, rng)
         coded_a, coded_o = code_sequence(xs, ys)
         assert np.array_equal(coded_a, actions) and np.array_equal(coded_o, observations)
         return BehaviourStream(tuple(xs), tuple(ys), actions, observations, states, source=f"simulated pair seed {self.seed}")
 
-    def bayes_predictor(self) -> PairFilter:
-        """A fresh Bayes filter of this pair's generating model."""
+    def bayes_predictor(self) -> PairFilter | NoisyPairFilter:
+        """A fresh Bayes filter of this pair's generating model (misreads included)."""
+        if self.misread > 0:
+            return NoisyPairFilter(self.parameters, self.misread)
         return PairFilter(self.parameters)
 
     def expected_bayes_error(self) -> float:
-        """The long-run Bayes error of the model under its own policy."""
-        return bayes_error_rate(self.parameters)
+        """The long-run Bayes error of the model under its own policy (NaN with misreads:
+        measure it on a long stream with ``bayes_predictor`` instead)."""
+        return bayes_error_rate(self.parameters) if self.misread == 0 else float("nan")
 
 
 def load_behaviour_csv(path: str | Path) -> BehaviourStream:

@@ -40,6 +40,7 @@ class ReproduceConfig:
     discover_at: float = 0.5  # fraction of the sequence
     discovery_method: str = "qr"
     csv_paths: tuple[str, ...] = ()  # recorded streams (x,y per step) instead of simulated pairs
+    misread: float = 0.0  # per player and step, the recogniser reports another behaviour (sessions.pair_noise)
 
     def __post_init__(self) -> None:
         if self.n_pairs < 1:
@@ -48,6 +49,8 @@ class ReproduceConfig:
             raise SessionError(f"n_steps must be at least 20, got {self.n_steps}")
         if not self.max_lengths or any(k < 1 or k > 4 for k in self.max_lengths):  # 5: 1364 tests, too slow online
             raise SessionError(f"max_lengths must be in 1..4, got {self.max_lengths}")
+        if not 0.0 <= self.misread < 2.0 / 3.0:
+            raise SessionError(f"misread must be in [0, 2/3), got {self.misread}")
         if not 0.0 < self.discover_at < 1.0:
             raise SessionError(f"discover_at must be in (0, 1), got {self.discover_at}")
 
@@ -168,9 +171,9 @@ def run_pair(
     )
 
 
-def simulated_pairs(seed: int, n_pairs: int) -> list[HumanHumanPair]:
+def simulated_pairs(seed: int, n_pairs: int, misread: float = 0.0) -> list[HumanHumanPair]:
     """The pairs of one reproduce run: pair i has seed 1000 * seed + i (reproducible, distinct)."""
-    return [HumanHumanPair(seed=1000 * int(seed) + i) for i in range(n_pairs)]
+    return [HumanHumanPair(seed=1000 * int(seed) + i, misread=misread) for i in range(n_pairs)]
 
 
 def run_reproduce(config: ReproduceConfig, progress: Progress | None = None) -> ReproduceResult:
@@ -181,7 +184,7 @@ def run_reproduce(config: ReproduceConfig, progress: Progress | None = None) -> 
         pairs: list[HumanHumanPair | None] = [None] * len(config.csv_paths)
         streams = [load_behaviour_csv(path) for path in config.csv_paths]
     else:
-        pairs = list(simulated_pairs(config.seed, config.n_pairs))
+        pairs = list(simulated_pairs(config.seed, config.n_pairs, config.misread))
         streams = [pair.generate(config.n_steps) for pair in pairs if pair is not None]
     result = ReproduceResult(config=config, streams=streams)
     total, done = len(config.max_lengths) * len(pairs), 0

@@ -91,7 +91,8 @@ def report_markdown(result: ReproduceResult, figure_names: dict[int, str]) -> st
     if simulated:
         source = (
             f"SIMULATED DATA: {cfg.n_pairs} pairs drawn from the Fig. 2 two-state model (parameters vary per pair), "
-            f"{cfg.n_steps} steps each, seed {cfg.seed}."
+            f"{cfg.n_steps} steps each, seed {cfg.seed}"
+            + (f", each behaviour misread by the recogniser with probability {cfg.misread:g}." if cfg.misread else ".")
         )
     else:
         source = f"RECORDED DATA: {', '.join(cfg.csv_paths)} (no generating model, so no Bayes floor)."
@@ -104,12 +105,24 @@ def report_markdown(result: ReproduceResult, figure_names: dict[int, str]) -> st
         + f" Run time {result.seconds:.1f} s.",
         "",
     ]
+    if simulated and cfg.misread:
+        lines += [
+            "Note: with misreads the Fig. 2 state is hidden; the floor is the exact filter over the true and "
+            "recorded behaviours (sessions.pair_noise).",
+            "",
+        ]
     if simulated:
         lines += [
             "Note: with every Fig. 2 parameter << 1 the Bayes decision is O_t = A_t in both states, so the 0/1 floor "
             "is reached by any learner that has learnt Pr(o | a); the log-loss column shows how close the PSR's "
-            "probabilities are to the generating model's. The Fig. 2 system has linear dimension 2 (column below), so "
-            "discovery may keep fewer core tests than the paper found on real pairs.",
+            "probabilities are to the generating model's."
+            + (
+                ""
+                if cfg.misread
+                else " The Fig. 2 system has linear dimension 2 (column below), so discovery may keep fewer core tests "
+                "than the paper found on real pairs (try --misread 0.05: a recogniser's errors hide the state)."
+            )
+            + " The floor is optimal in expectation; on one finite stream a learner can land slightly below it.",
             "",
             "Pair parameters (Fig. 2; leave/copy are player 1's policy):",
             "",
@@ -118,10 +131,11 @@ def report_markdown(result: ReproduceResult, figure_names: dict[int, str]) -> st
         ]
         for index, stream_run in enumerate(result.runs[cfg.max_lengths[0]]):
             p = stream_run.parameters
-            rank = linear_dimension(p.to_pomdp()).rank
+            rank = "-" if cfg.misread else str(linear_dimension(p.to_pomdp()).rank)  # misreads: no controlled POMDP
+            expected = "-" if cfg.misread else f"{bayes_error_rate(p):.3f}"
             lines.append(
                 f"| {index + 1} | {p.leave_match:.3f} | {p.copy_partner:.3f} | {p.alpha:.3f} | {p.beta:.3f} | {p.delta:.3f} | "
-                f"{p.epsilon:.3f} | {rank} | {bayes_error_rate(p):.3f} |"
+                f"{p.epsilon:.3f} | {rank} | {expected} |"
             )
     else:
         lines += ["| pair | file | steps |", "|---|---|---|"]

@@ -36,6 +36,9 @@ def test_reproduce_command_line(tmp_path: Path, capsys) -> None:  # type: ignore
     assert status == 0
     assert "[1/1] length <= 2, pair 1" in captured.err
     assert Path(captured.out.strip()).name == "report.md"
+    assert main(["reproduce", "--out", str(tmp_path / "m"), "--pairs", "1", "--steps", "200", "--lengths", "2", "--misread", "0.05"]) == 0
+    assert "misread by the recogniser with probability 0.05" in (tmp_path / "m" / "report.md").read_text()
+    capsys.readouterr()
     assert main(["reproduce", "--out", str(tmp_path / "x"), "--steps", "5"]) == 2
     assert "n_steps must be at least 20" in capsys.readouterr().err
 

@@ -137,3 +137,35 @@ def test_pair_filter_equals_the_psr_belief_filter_of_the_same_pomdp() -> None:
         np.testing.assert_allclose(ours.predict(a), exact.predict(a), atol=1e-12)
         ours.update(a, o)
         exact.update(a, o)
+
+
+def test_misread_pair_filter_reduces_to_the_clean_one_and_beats_it_on_misread_data() -> None:
+    from sessions.pair_model import PairFilter
+    from sessions.pair_noise import NoisyPairFilter
+
+    pair = HumanHumanPair(seed=3)
+    stream = pair.generate(300)
+    clean, zero = PairFilter(pair.parameters), NoisyPairFilter(pair.parameters, 0.0)
+    for a, o in zip(stream.actions.tolist(), stream.observations.tolist()):
+        np.testing.assert_allclose(zero.predict(a), clean.predict(a), atol=1e-12)
+        clean.update(a, o)
+        zero.update(a, o)
+    noisy_pair = HumanHumanPair(seed=3, misread=0.08)
+    noisy = noisy_pair.generate(4000)
+    coded = code_sequence(noisy.xs, noisy.ys)
+    assert np.array_equal(coded[0], noisy.actions) and np.array_equal(coded[1], noisy.observations)
+    exact, naive_model = noisy_pair.bayes_predictor(), PairFilter(pair.parameters)
+    loss_exact = loss_naive = 0.0
+    for a, o in zip(noisy.actions.tolist(), noisy.observations.tolist()):
+        p_exact, p_naive = exact.predict(a), naive_model.predict(a)
+        assert abs(p_exact.sum() - 1) < 1e-9
+        loss_exact -= np.log(p_exact[o])
+        loss_naive -= np.log(max(p_naive[o], 1e-12))
+        exact.update(a, o)
+        try:
+            naive_model.update(a, o)
+        except SessionError:
+            naive_model.reset_history()
+    assert loss_exact < loss_naive  # the exact filter of the misread model is the better model of misread data
+    with pytest.raises(SessionError, match="misread"):
+        HumanHumanPair(seed=1, misread=0.9)
