@@ -228,26 +228,49 @@ def _fine_hand_outline(image: np.ndarray, box: np.ndarray, factor: int,
 
 
 def fingertips(contour: np.ndarray, wrist: np.ndarray, centre: np.ndarray) -> tuple[Point, Point]:
-    """f1, f2: the farthest contour point from the wrist, and the farthest on the other side of w-h.
+    """f1, f2: the tips of the two jaws of the shadow-puppet hand (III-A, Fig. 1a).
 
-    The hand axis w -> h splits the puppet's "mouth": the fingers lie on one side, the thumb on
-    the other, so the two tips are the extreme points of each side (III-A, Fig. 1a).
+    Along the contour, the distance from the wrist has its highest peak at the tip of the
+    longer jaw; walking down that peak on both sides ends at the wrist on one side and at the
+    corner of the mouth on the other; the highest point beyond is the other jaw's tip. f1 is
+    the tip on the side of the axis w -> h where the fingers are for a right hand pointing
+    right (image y down), f2 the other; with no second peak (a fist), f2 = f1.
     """
     relative = contour - wrist  # (N, 2)
-    axis = centre - wrist
-    norm = math.hypot(axis[0], axis[1])
-    distance_sq = np.einsum("ij,ij->i", relative, relative)
-    first = int(np.argmax(distance_sq))
-    if norm < 1e-9:
+    distance = np.sqrt(np.einsum("ij,ij->i", relative, relative))  # (N,)
+    count = len(distance)
+    if count < 8:
+        first = int(np.argmax(distance))
         point = (float(contour[first, 0]), float(contour[first, 1]))
         return point, point
-    axis = axis / norm
-    across = relative[:, 0] * -axis[1] + relative[:, 1] * axis[0]
-    along = relative @ axis
-    side = across[first] >= 0
-    other = ((across >= 0) != side) & (along > 0)
-    if other.any():
-        second = int(np.argmax(np.where(other, distance_sq, -1.0)))
-    else:
-        second = first
-    return (float(contour[first, 0]), float(contour[first, 1])), (float(contour[second, 0]), float(contour[second, 1]))
+    half = max(1, count // 80)
+    kernel = np.full(2 * half + 1, 1.0 / (2 * half + 1))
+    smooth = np.convolve(np.concatenate([distance[-half:], distance, distance[:half]]), kernel, "valid")  # (N,)
+    first = int(np.argmax(smooth))
+    steps = np.arange(count)
+    forward = smooth[(first + steps) % count]
+    backward = smooth[(first - steps) % count]
+    tolerance = max(1.5, 0.04 * float(smooth[first]))  # [px] a rise smaller than this is staircase or noise
+    end_forward = _descent_length(forward, tolerance)
+    end_backward = _descent_length(backward, tolerance)
+    tip1 = (float(contour[first, 0]), float(contour[first, 1]))
+    if end_forward + end_backward >= count - 2:
+        return tip1, tip1
+    beyond = (first + np.arange(end_forward, count - end_backward)) % count
+    second = int(beyond[np.argmax(smooth[beyond])])
+    tip2 = (float(contour[second, 0]), float(contour[second, 1]))
+    # name the jaws by side of the hand axis w -> h, not by length, so they never swap
+    axis = centre - wrist
+    across_first = axis[0] * relative[first, 1] - axis[1] * relative[first, 0]
+    across_second = axis[0] * relative[second, 1] - axis[1] * relative[second, 0]
+    return (tip1, tip2) if across_first <= across_second else (tip2, tip1)
+
+
+def _descent_length(profile: np.ndarray, tolerance: float) -> int:
+    """Steps from profile[0] (a peak) to the lowest point before the profile rises by ``tolerance``."""
+    lowest = np.minimum.accumulate(profile)
+    rising = profile - lowest > tolerance
+    if not rising.any():
+        return len(profile) - 1
+    end = int(np.argmax(rising))
+    return int(np.argmin(profile[:end]))
