@@ -391,3 +391,32 @@ def test_invalid_input_and_callback_errors_are_shown_not_fatal(make_console, mon
     client.click("3. Finish calibration")  # the server still serves
     wait_until(lambda: console.controller.state is ConsoleState.READY)
     client.close()
+
+
+def test_a_second_browser_answers_the_survey_for_the_participant(make_console) -> None:
+    console = make_console()
+    experimenter = WireClient(console.port)
+    experimenter.wait_for(lambda m: (m.get("props") or {}).get("label") == "Register participant")
+    participant = WireClient(console.port)
+    participant.wait_for(lambda m: (m.get("props") or {}).get("label") == "Use this screen for the participant's survey")
+    controller, cid = console.controller, console.controller.experimenter_id
+    controller.new_participant(cid, "P07", "landmarks", ORDER)
+    controller.finish_calibration(cid)
+    controller.start_phase(cid)
+    wait_until(lambda: console.live.snapshot()[4].steps >= 2)
+    participant.click("Use this screen for the participant's survey")
+    participant.wait_for(lambda m: (m.get("props") or {}).get("label") == "Submit survey")
+    participant_id = controller.participant_screen_id
+    assert participant_id is not None and participant_id != cid
+    with pytest.raises(NotExperimenter):
+        controller.stop_phase(participant_id)  # the participant's screen only answers the survey
+    controller.stop_phase(cid)
+    participant.wait_for(lambda m: "After phase" in str(m.get("updates", "")))
+    participant.set_value("Q1 The robot could recognize my actions", 5.0)
+    participant.set_value("Q3 Briefly describe your strategy for this phase", "I nodded and it nodded back")
+    participant.click("Submit survey")
+    wait_until(lambda: controller.state is ConsoleState.READY)
+    answers = console.backend.store.surveys(console.backend.session.session_id)
+    assert answers[0]["q1"] == 5 and answers[0]["q3"] == "I nodded and it nodded back"
+    for client in (experimenter, participant):
+        client.close()

@@ -101,7 +101,7 @@ def test_a_session_in_the_browser(tmp_path: Path) -> None:
 
             button("Stop phase (go to survey)").click()
             page.get_by_text("SURVEY", exact=True).wait_for()
-            field("Q3 my strategy").fill("I led with Nod and waited for the robot to follow")
+            field("Q3 Briefly describe").fill("I led with Nod and waited for the robot to follow")
             button("Submit survey").click()
             page.get_by_text("READY", exact=True).wait_for()
             page.get_by_text("non-imitate", exact=True).first.wait_for()  # the next phase is up

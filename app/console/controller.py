@@ -107,6 +107,7 @@ class ControllerStatus:
 
     state: ConsoleState
     experimenter_id: int | None
+    participant_screen_id: int | None
     participant_id: str | None
     phase_order: tuple[str, ...]
     current_phase: str | None
@@ -132,6 +133,7 @@ class SessionController:
 
     def __post_init__(self) -> None:
         self.experimenter_id: int | None = None
+        self.participant_screen_id: int | None = None  # a browser that may answer the survey only
         self.emergency_stopped = False
         self.camera_lost = False
         self.paused_by: str | None = None
@@ -161,13 +163,25 @@ class SessionController:
                 self.experimenter_id = None
                 self._log(f"experimenter (client {client_id}) left; the role is free")
                 self._changed()
+            if self.participant_screen_id == client_id:
+                self.participant_screen_id = None
+                self._done(f"the participant's screen (client {client_id}) left")
 
     def is_experimenter(self, client_id: int) -> bool:
         with self._lock:
             return self.experimenter_id == client_id
 
+    def claim_participant_screen(self, client_id: int) -> bool:
+        """A second browser for the participant: it may answer the survey, nothing else."""
+        with self._lock:
+            if self.participant_screen_id is None and client_id != self.experimenter_id:
+                self.participant_screen_id = client_id
+                self._done(f"client {client_id} is the participant's screen (survey)")
+            return self.participant_screen_id == client_id
+
     def _require(self, client_id: int, action: str) -> None:
-        if self.experimenter_id != client_id:
+        survey_by_participant = action == "submit_survey" and client_id == self.participant_screen_id
+        if self.experimenter_id != client_id and not survey_by_participant:
             raise NotExperimenter("only the experimenter's browser can change the session")
         state = self.state
         if state not in _ALLOWED[action]:
@@ -354,6 +368,7 @@ class SessionController:
             return ControllerStatus(
                 state=state,
                 experimenter_id=self.experimenter_id,
+                participant_screen_id=self.participant_screen_id,
                 participant_id=self.backend.participant_id(),
                 phase_order=self.backend.phase_order(),
                 current_phase=self.backend.current_phase(),

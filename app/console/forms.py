@@ -85,16 +85,7 @@ class ExperimenterForms:
         self.stop.on_click(guard()(lambda _: controller.stop_phase(cid)))
         self.abort.on_click(guard()(lambda _: controller.abort(cid)))
 
-        with gui.add_folder("Survey", order=5) as self.survey_folder:
-            self.survey_title = gui.add_markdown("")
-            self.q1 = gui.add_slider("Q1 recognised my actions", 1, 6, 1, 4)
-            self.q2 = gui.add_slider("Q2 understood my intent", 1, 6, 1, 4)
-            self.q3 = gui.add_text("Q3 my strategy", "", multiline=True)
-            self.survey_errors = {"Q1": gui.add_markdown(""), "Q2": gui.add_markdown(""),
-                                  "Q3": gui.add_markdown("")}
-            self.submit = gui.add_button("Submit survey")
-        self.submit.on_click(guard(self.survey_errors)(
-            lambda _: controller.submit_survey(cid, self.q1.value, self.q2.value, self.q3.value)))
+        self.survey = SurveyForm(client, controller, order=5)
 
         with gui.add_folder("New participant", order=6) as self.participant_folder:
             self.pid = gui.add_text("Participant ID", "", hint="a pseudonym, e.g. P07")
@@ -163,7 +154,7 @@ class ExperimenterForms:
     def refresh(self, status: ControllerStatus) -> None:
         """Enable exactly the controls the current state allows; prefill what the session suggests."""
         allowed = status.allowed
-        opening = {name for name in ("new_participant", "submit_survey") if name in allowed} - self._allowed
+        opening = {name for name in ("new_participant",) if name in allowed} - self._allowed
         self._allowed = set(allowed)
         self.register.disabled = "new_participant" not in allowed or status.emergency_stopped
         for handle in (self.set_marker, self.finish, *self.record.values()):
@@ -172,26 +163,56 @@ class ExperimenterForms:
             self._feedback.clear()
             self.calibration_feedback.content = ""
         for handle, action in ((self.start, "start_phase"), (self.pause, "pause"), (self.resume, "resume"),
-                               (self.stop, "stop_phase"), (self.abort, "abort"), (self.submit, "submit_survey"),
+                               (self.stop, "stop_phase"), (self.abort, "abort"),
                                (self.apply_sources, "choose_sources")):
             handle.disabled = action not in allowed
         self.release.visible = status.emergency_stopped
-        self.survey_folder.visible = "submit_survey" in allowed
+        self.survey.refresh(status)
         self.calibration_folder.visible = "record_gesture" in allowed
         self.participant_folder.visible = "new_participant" in allowed
         self.sources_folder.visible = "choose_sources" in allowed
-        if "submit_survey" in opening:
-            self.survey_title.content = f"**Survey after phase `{status.current_phase}`** (paper IV-B)"
-            if status.suggested_survey is not None:  # the simulated participant's own answers
-                q1, q2, q3 = status.suggested_survey
-                self.q1.value, self.q2.value, self.q3.value = q1, q2, q3
-            else:
-                self.q1.value, self.q2.value, self.q3.value = 4, 4, ""
         if "new_participant" in opening:
+            if not self.pid.value:
+                self.pid.value = self.controller.backend.suggested_participant_id()
             order = self.controller.backend.next_phase_order()
             for label, phases in PHASE_ORDERS.items():
                 if phases == order:
                     self.order.value = label  # the counterbalancing rule's order for the next ordinal
+
+
+class SurveyForm:
+    """The survey after each phase (paper IV-B): in the experimenter's browser, and in a
+    second browser for the participant if one was opened."""
+
+    def __init__(self, client: viser.ClientHandle, controller: SessionController, order: float) -> None:
+        gui = client.gui
+        self.controller = controller
+        with gui.add_folder("Survey", order=order, visible=False) as self.folder:
+            self.title = gui.add_markdown("")
+            self.q1 = gui.add_slider("Q1 The robot could recognize my actions", 1, 6, 1, 4)
+            self.q2 = gui.add_slider("Q2 The robot could understand my intent", 1, 6, 1, 4)
+            self.q3 = gui.add_text("Q3 Briefly describe your strategy for this phase", "", multiline=True)
+            self.errors = {"Q1": gui.add_markdown(""), "Q2": gui.add_markdown(""), "Q3": gui.add_markdown("")}
+            self.submit = gui.add_button("Submit survey")
+        cid = client.client_id
+        self.submit.on_click(guarded(controller, client, self.errors)(
+            lambda _: controller.submit_survey(cid, self.q1.value, self.q2.value, self.q3.value)))
+        self._open = False
+
+    def refresh(self, status: ControllerStatus) -> None:
+        opened = "submit_survey" in status.allowed
+        self.folder.visible = opened
+        self.submit.disabled = not opened
+        if opened and not self._open:
+            self.title.content = (f"**After phase `{status.current_phase}`**: 1 = not true, 6 = very true "
+                                  "(paper IV-B)")
+            if status.suggested_survey is not None:  # the simulated participant's own answers
+                q1, q2, q3 = status.suggested_survey
+                self.q1.value, self.q2.value, self.q3.value = q1, q2, q3
+                self.title.content += " — prefilled with the simulated participant's answers"
+            else:
+                self.q1.value, self.q2.value, self.q3.value = 4, 4, ""
+        self._open = opened
 
 
 def _camera_kind(camera: str) -> str:

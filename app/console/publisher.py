@@ -113,7 +113,7 @@ class Publisher:
                 if snapshot is not None:
                     psr_md = psr_markdown(snapshot, tally, matches)
             status_md = {role: status_markdown(status, tally.steps, console.session_clock_s(), role)
-                         for role in ("experimenter", "observer")}
+                         for role in ("experimenter", "observer", "participant (survey)")}
             banner = banner_markdown(status)
 
         role_free = status.experimenter_id is None
@@ -138,11 +138,17 @@ class Publisher:
                     panels.status.content = status_md[role]
                     if panels.banner.content != banner:
                         panels.banner.content = banner
-                applied = (status.allowed, status.emergency_stopped, role_free, status.current_phase)
+                applied = (status.allowed, status.emergency_stopped, role_free, status.current_phase,
+                           status.participant_screen_id)
                 if self._applied.get(session.client.client_id) != applied:
                     self._applied[session.client.client_id] = applied
                     if session.forms is not None:
                         session.forms.refresh(status)
+                    if session.survey is not None:
+                        session.survey.refresh(status)
                     if session.take_role is not None:
                         session.take_role.visible = role_free and session.forms is None
+                    if session.participant_button is not None:
+                        session.participant_button.visible = (
+                            session.forms is None and session.survey is None and status.participant_screen_id is None)
             self.pushes += 1

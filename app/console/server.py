@@ -27,7 +27,7 @@ from app.console.access import MAX_TOKEN_ATTEMPTS, token_matches
 from app.console.backend import ConsoleBackend
 from app.console.backend import ConsoleState
 from app.console.controller import SessionController
-from app.console.forms import ExperimenterForms, guarded
+from app.console.forms import ExperimenterForms, SurveyForm, guarded
 from app.console.live import LiveView
 from app.console.panels import SessionPanels
 from app.console.publisher import Publisher
@@ -67,6 +67,8 @@ class ClientSession:
         self.panels: SessionPanels | None = None
         self.forms: ExperimenterForms | None = None
         self.take_role: viser.GuiButtonHandle | None = None
+        self.participant_button: viser.GuiButtonHandle | None = None
+        self.survey: SurveyForm | None = None  # the participant's screen
         self.gate: list = []
         self.lock = threading.Lock()
 
@@ -213,9 +215,22 @@ class ConsoleServer:
             session.verified = True
             session.panels = SessionPanels(self.server, client, self._robot_scene())
             take = client.gui.add_button("Take the experimenter role", order=1.5, visible=False)
-            session.take_role = take
+            screen = client.gui.add_button("Use this screen for the participant's survey", order=1.6,
+                                           visible=False)
+            session.take_role, session.participant_button = take, screen
         take.on_click(guarded(self.controller, client)(lambda _: self._claim(session)))
+        screen.on_click(guarded(self.controller, client)(lambda _: self._claim_participant_screen(session)))
         self._claim(session)
+        if session.forms is None:
+            screen.visible = True
+        self.publisher.wake()
+
+    def _claim_participant_screen(self, session: ClientSession) -> None:
+        if self.controller.claim_participant_screen(session.client.client_id) and session.survey is None:
+            session.survey = SurveyForm(session.client, self.controller, order=2)
+            session.survey.refresh(self.controller.status())
+            if session.participant_button is not None:
+                session.participant_button.visible = False
         self.publisher.wake()
 
     def _robot_scene(self):
@@ -233,7 +248,9 @@ class ConsoleServer:
         self.publisher.wake()
 
     def role_of(self, session: ClientSession) -> str:
-        return "experimenter" if self.controller.is_experimenter(session.client.client_id) else "observer"
+        if self.controller.is_experimenter(session.client.client_id):
+            return "experimenter"
+        return "participant (survey)" if session.survey is not None else "observer"
 
     def is_running(self) -> bool:
         return self.controller.status().state is ConsoleState.RUNNING

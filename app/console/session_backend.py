@@ -118,6 +118,15 @@ class SessionBackend:
     def participant_id(self) -> str | None:
         return None if self.session is None else self.session.participant.participant_id
 
+    def suggested_participant_id(self) -> str:
+        """``sim-NNN`` when the person is simulated (synthetic camera), else "" (the experimenter types it)."""
+        if self.camera != "synthetic":
+            return ""
+        ordinal = self.store.next_ordinal()
+        while self.store.participant_ordinal(f"sim-{ordinal:03d}") is not None:
+            ordinal += 1
+        return f"sim-{ordinal:03d}"
+
     def next_phase_order(self) -> tuple[str, ...]:
         """The counterbalanced order (sessions.protocol's rule) for the next participant's ordinal."""
         probe = Participant("next", ordinal=self.store.next_ordinal())
