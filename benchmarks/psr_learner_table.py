@@ -13,8 +13,9 @@ Settings (documented here because they matter):
   to length 1 (its per-step cost grows with the number of tests: length 2 on cheese, 812
   tests, runs at ~20 steps/s). Trained incrementally (the 10^4 model continues the 10^3 one);
   no discovery.
-- spectral: SpectralPSR with tests and suffix histories up to length 2 and rank = the linear
-  dimension of the file (psr.exact.linear_dimension), fitted in one batch.
+- spectral: SpectralPSR with tests and suffix histories up to length 2, the last 4
+  observations as a further history feature, and rank = the linear dimension of the file
+  (psr.exact.linear_dimension), fitted in one batch.
 - naive: the last observation repeats (no training). exact: the exact linear PSR.
 
     python benchmarks/psr_learner_table.py            # full table (minutes)
@@ -43,6 +44,7 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "pomdp"
 DOMAINS = ("tiger.95", "paint.95", "network", "shuttle.95", "4x3.95", "cheese.95")
 LEARNERS = ("gradient", "spectral", "naive", "exact")
 TEST_STEPS = 10_000
+SPECTRAL_SETTINGS = {"test_length": 2, "history_length": 2, "observation_history_length": 4}
 
 
 def held_out_mse(learner, test, truth) -> float:
@@ -52,30 +54,34 @@ def held_out_mse(learner, test, truth) -> float:
     return float(evaluate_online(frozen, test.actions, test.observations, truth, learn=False).mse)
 
 
-def domain_rows(name: str, sizes: list[int], data_dir: Path) -> dict[str, list[float]]:
+def domain_rows(name: str, sizes: list[int], data_dir: Path, learners: list[str]) -> dict[str, list[float]]:
     pomdp = parse_pomdp((data_dir / f"{name}.POMDP").read_text(), name)
     train = sample_trajectory(pomdp, max(sizes), seed=1)
     test = sample_trajectory(pomdp, TEST_STEPS, seed=2)
     truth = belief_predictions(pomdp, test.actions, test.observations)
     rank = linear_dimension(pomdp).rank
     n_a, n_o = pomdp.n_actions, pomdp.n_observations
-    rows: dict[str, list[float]] = {learner: [] for learner in LEARNERS}
+    rows: dict[str, list[float]] = {learner: [] for learner in learners}
     gradient = GradientPSR(n_a, n_o, max_length=2 if n_a * n_o <= 8 else 1)
     trained = 0
     for size in sizes:
         start = time.perf_counter()
-        gradient.fit(train.actions[trained:size], train.observations[trained:size])
-        trained = size
-        rows["gradient"].append(held_out_mse(gradient, test, truth))
+        if "gradient" in learners:
+            gradient.fit(train.actions[trained:size], train.observations[trained:size])
+            trained = size
+            rows["gradient"].append(held_out_mse(gradient, test, truth))
         middle = time.perf_counter()
-        spectral = SpectralPSR(n_a, n_o, rank=rank, test_length=2, history_length=2)
-        spectral.fit(train.actions[:size], train.observations[:size])
-        rows["spectral"].append(held_out_mse(spectral, test, truth))
+        if "spectral" in learners:
+            spectral = SpectralPSR(n_a, n_o, rank=rank, **SPECTRAL_SETTINGS)
+            spectral.fit(train.actions[:size], train.observations[:size])
+            rows["spectral"].append(held_out_mse(spectral, test, truth))
         end = time.perf_counter()
         print(f"{name} {size}: gradient {middle - start:.1f} s, spectral {end - middle:.1f} s",
               file=sys.stderr, flush=True)
-        rows["naive"].append(held_out_mse(NaivePredictor(n_a, n_o), test, truth))
-        rows["exact"].append(held_out_mse(ExactPSR(pomdp), test, truth))
+        if "naive" in learners:
+            rows["naive"].append(held_out_mse(NaivePredictor(n_a, n_o), test, truth))
+        if "exact" in learners:
+            rows["exact"].append(held_out_mse(ExactPSR(pomdp), test, truth))
     return rows
 
 
@@ -84,15 +90,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="train on 10^3 and 10^4 steps only")
     parser.add_argument("--data-dir", type=Path, default=DATA, help="folder of the .POMDP files")
     parser.add_argument("--domains", nargs="*", default=list(DOMAINS), help="subset of the six")
+    parser.add_argument("--learners", nargs="*", default=list(LEARNERS), choices=LEARNERS, help="subset of the four")
     args = parser.parse_args(argv)
     sizes = [10**3, 10**4] if args.quick else [10**3, 10**4, 10**5, 10**6]
     header = "| system | learner | " + " | ".join(f"10^{int(np.log10(s))}" for s in sizes) + " |"
     lines = [header, "|" + "---|" * (len(sizes) + 2)]
     for name in args.domains:
-        rows = domain_rows(name, sizes, args.data_dir)
-        for learner in LEARNERS:
+        rows = domain_rows(name, sizes, args.data_dir, args.learners)
+        for learner in args.learners:
             lines.append(f"| {name} | {learner} | " + " | ".join(f"{v:.2e}" for v in rows[learner]) + " |")
-        print("\n".join(lines[-len(LEARNERS):]), file=sys.stderr, flush=True)
+        print("\n".join(lines[-len(args.learners):]), file=sys.stderr, flush=True)
     print(f"MSE of Pr(o | h, a) vs the exact model on a separate {TEST_STEPS}-step sequence "
           "(mean over steps and observations), uniform random policy; columns: training steps.\n")
     print("\n".join(lines))

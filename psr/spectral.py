@@ -4,14 +4,21 @@ The learner follows the TPSR / spectral-PSR construction (Rosencrantz, Gordon an
 2004; Boots, Siddiqi and Gordon 2010) with *suffix histories* so that a single trajectory
 without resets suffices:
 
-- history features phi_H(tau): a constant 1 and indicators of the last 1..``history_length``
-  action-observation pairs before step tau;
+- history features phi_H(tau): a constant 1, indicators of the last 1..``history_length``
+  action-observation pairs before step tau and, if ``observation_history_length`` > 0, of
+  the last that many observations alone (a longer memory at little cost: on cheese.95 the
+  side of the maze a corridor was entered from is invisible in 2-pair suffixes, and the
+  observation window is what brings the MSE below 1e-3); optionally (``refinements``) the
+  state of a previous fit as real-valued features; features seen fewer than ``min_count``
+  times are dropped;
 - tests T: every test of length 1..``test_length``; the indicator that test t succeeds at tau
   is importance-weighted by 1 / prod pi(a) of its actions (the behaviour policy; uniform
   1 / |A| unless ``update`` is told the probability), so it estimates Pr(t | h) whatever
   the (blind) policy;
 - P_TH = E[w phi_T phi_H^T], P_TaoH[ao] = E[w_ao phi_T(tau + 1) phi_H(tau)^T], P_H = E[phi_H];
-- U = the top ``rank`` left singular vectors of P_TH; with S = (U^T P_TH)^+:
+- U = the top ``rank`` left singular vectors of P_TH (rows and columns scaled by
+  1 / sqrt(frequency) first; computed from the Gram matrix's leading eigenvectors); with
+  S = (U^T P_TH)^+:
   B_ao = U^T P_TaoH[ao] S,  b_inf^T = P_H^T S,  b_* = U^T P_T (the state of the average
   history, used at the start and after a reset).
 
@@ -27,6 +34,7 @@ last ``warmup`` steps from b_* after each refit; before the first fit it predict
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg
 import scipy.sparse
 
 from psr.exceptions import PSRError
@@ -52,7 +60,8 @@ class SpectralPSR(OnlineLearner):
 
     def __init__(self, n_actions: int, n_observations: int, rank: int | None = None, test_length: int = 2,
                  history_length: int = 2, first_fit: int = 1000, warmup: int = 200,
-                 max_rank: int = 100, refinements: int = 0, min_count: int = 0) -> None:
+                 max_rank: int = 100, refinements: int = 0, min_count: int = 0,
+                 observation_history_length: int = 0) -> None:
         if n_actions < 1 or n_observations < 1:
             raise PSRError(f"need at least one action and observation, got {n_actions}, {n_observations}")
         if rank is not None and rank < 1:
@@ -76,6 +85,10 @@ class SpectralPSR(OnlineLearner):
         self.max_rank = max_rank
         self.refinements = refinements
         self.min_count = min_count
+        if observation_history_length < 0 or n_observations ** observation_history_length > 200_000:
+            raise PSRError(f"observation_history_length {observation_history_length} is negative or too long")
+        self.observation_history_length = observation_history_length
+        self._lag = max(history_length, observation_history_length)
         self._pairs: list[int] = []
         self._weights: list[float] = []  # 1 / Pr(a_t) under the behaviour policy
         self._next_fit = first_fit
@@ -111,7 +124,7 @@ class SpectralPSR(OnlineLearner):
     def _refit(self) -> None:
         pairs = np.asarray(self._pairs, dtype=np.int64)
         weights = np.asarray(self._weights, dtype=float)
-        if len(pairs) <= self.test_length + self.history_length + 1:
+        if len(pairs) <= self.test_length + self._lag + 1:
             return
         self._estimate(pairs, weights)
         for _ in range(self.refinements):
@@ -137,14 +150,18 @@ class SpectralPSR(OnlineLearner):
     def _features(self, pairs: np.ndarray, weights: np.ndarray, n: int) -> tuple[list, list]:
         """Per step tau in [L_h, L_h + n): history feature indices and (test index, weight) per length."""
         base = self.n_actions * self.n_observations
-        lh, lt = self.history_length, self.test_length
-        taus = np.arange(lh, lh + n)
+        lh, lt, lag = self.history_length, self.test_length, self._lag
+        taus = np.arange(lag, lag + n)
         history_blocks = [np.zeros(n, dtype=np.int64)]  # the constant feature, index 0
         offset = 1
         for length in range(1, lh + 1):
             codes = _window_codes(pairs, length, base)
             history_blocks.append(offset + codes[taus - length])
             offset += base**length
+        if self.observation_history_length:
+            length = self.observation_history_length
+            codes = _window_codes(pairs % self.n_observations, length, self.n_observations)
+            history_blocks.append(offset + codes[taus - length])
         log_w = np.log(weights)
         cumulative = np.concatenate([[0.0], np.cumsum(log_w)])
         tests = []
@@ -164,12 +181,12 @@ class SpectralPSR(OnlineLearner):
         previous fit before each step), appended to the suffix indicators as columns.
         """
         base = self.n_actions * self.n_observations
-        lh, lt = self.history_length, self.test_length
+        lh, lt, lag = self.history_length, self.test_length, self._lag
         n_tests = sum(base**length for length in range(1, lt + 1))
-        n_ind = 1 + sum(base**length for length in range(1, lh + 1))
-        n = len(pairs) - lh - lt  # steps tau with a full history and tests starting at tau and tau + 1
+        n_ind = self._n_history_indicators()
+        n = len(pairs) - lag - lt  # steps tau with a full history and tests starting at tau and tau + 1
         hist, tests = self._features(pairs, weights, n + 1)
-        taus = np.arange(lh, lh + n)
+        taus = np.arange(lag, lag + n)
         rows = np.concatenate([t[:n] for t, _ in tests for _ in hist])
         cols = np.concatenate([b[:n] for _ in tests for b in hist])
         vals = np.concatenate([w[:n] for _, w in tests for _ in hist])
@@ -192,7 +209,8 @@ class SpectralPSR(OnlineLearner):
             P_T += np.bincount(test_index[:n], weights=test_weight[:n], minlength=n_tests) / n
         # Scaling rows and columns by 1/sqrt of their frequencies makes the SVD weigh rare entries less.
         row_scale = 1.0 / np.sqrt(np.maximum(P_T, 1.0 / n))
-        left, singular, _ = np.linalg.svd(row_scale[:, None] * P_TH * col_scale[None, :], full_matrices=False)
+        wanted = self.max_rank + 1 if self.rank is None else self.rank + 1
+        left, singular = _left_singular(row_scale[:, None] * P_TH * col_scale[None, :], wanted)
         self.singular_values_ = singular
         k = self.rank if self.rank is not None else self._choose_rank(singular, n)
         k = min(k, len(singular), self.max_rank)
@@ -203,8 +221,8 @@ class SpectralPSR(OnlineLearner):
         past = sum(S[block[:n]] for block in hist)  # (n, k)
         if dense is not None:
             past = past + features @ S[n_ind:]
-        pair_now = pairs[lh : lh + n]
-        w_now = weights[lh : lh + n]
+        pair_now = pairs[lag : lag + n]
+        w_now = weights[lag : lag + n]
         order = np.argsort(pair_now, kind="stable")
         bounds = np.searchsorted(pair_now[order], np.arange(base + 1))
         past = past[order]
@@ -221,6 +239,11 @@ class SpectralPSR(OnlineLearner):
         self.b_star_ = U.T @ P_T
         self.rank_ = k
 
+    def _n_history_indicators(self) -> int:
+        base = self.n_actions * self.n_observations
+        count = 1 + sum(base**length for length in range(1, self.history_length + 1))
+        return count + (self.n_observations**self.observation_history_length if self.observation_history_length else 0)
+
     def _choose_rank(self, singular: np.ndarray, n: int) -> int:
         """Singular values of the scaled P_TH above the noise level of its entries.
 
@@ -232,7 +255,7 @@ class SpectralPSR(OnlineLearner):
         """
         base = self.n_actions * self.n_observations
         rows = sum(base**length for length in range(1, self.test_length + 1))
-        cols = 1 + sum(base**length for length in range(1, self.history_length + 1))
+        cols = self._n_history_indicators()
         weight = float(self.n_actions) ** self.test_length
         noise = 2.0 * np.sqrt(weight / n) * (np.sqrt(rows) + np.sqrt(cols))
         return max(1, int((singular > noise).sum()))
@@ -292,6 +315,17 @@ class SpectralPSR(OnlineLearner):
 
     def reset_history(self) -> None:
         self.state_ = None if self.b_star_ is None else self.b_star_.copy()
+
+
+def _left_singular(matrix: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """The leading ``count`` left singular vectors and singular values, from the eigenvectors of
+    the (rows x rows) Gram matrix (only leading directions are used, where this is accurate)."""
+    rows = matrix.shape[0]
+    count = min(count, rows)
+    gram = matrix @ matrix.T
+    eigenvalues, vectors = scipy.linalg.eigh(gram, subset_by_index=[rows - count, rows - 1])
+    order = np.argsort(eigenvalues)[::-1]
+    return vectors[:, order], np.sqrt(np.maximum(eigenvalues[order], 0.0))
 
 
 def _valid_distribution(raw: np.ndarray) -> np.ndarray:

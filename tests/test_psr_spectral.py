@@ -37,6 +37,15 @@ def test_spectral_learns_tiger_close_to_exact(tiger) -> None:
     assert exact.mse < 1e-20
 
 
+def test_observation_window_and_refinement_fit(tiger) -> None:
+    train = sample_trajectory(tiger, 20_000, seed=6)
+    test = sample_trajectory(tiger, 1_000, seed=7)
+    truth = belief_predictions(tiger, test.actions, test.observations)
+    model = SpectralPSR(3, 2, rank=2, observation_history_length=3, refinements=1, min_count=5)
+    model.fit(train.actions, train.observations).reset_history()
+    assert evaluate_online(model, test.actions, test.observations, truth, learn=False).mse < 3e-3
+
+
 def test_rank_from_the_data_finds_tiger_dimension(tiger) -> None:
     train = sample_trajectory(tiger, 50_000, seed=5)
     assert SpectralPSR(3, 2).fit(train.actions, train.observations).rank_ == 2
@@ -82,7 +91,7 @@ def test_advance_does_not_learn(tiger) -> None:
 @pytest.mark.parametrize(
     "kwargs",
     [dict(rank=0), dict(test_length=0), dict(history_length=0), dict(first_fit=0), dict(refinements=-1),
-     dict(test_length=9)],
+     dict(test_length=9), dict(observation_history_length=-1)],
 )
 def test_constructor_validates(kwargs) -> None:
     with pytest.raises(PSRError):
