@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from psr.pomdp import POMDP
 from sessions.exceptions import SessionError
 
 N_STATES, N_ACTIONS, N_OBSERVATIONS = 2, 2, 2
@@ -57,11 +58,9 @@ class PairParameters:
         """Player 1's behaviour policy Pr(a | s).  # (n_states, n_actions)"""
         return np.array([[1 - self.leave_match, self.leave_match], [self.copy_partner, 1 - self.copy_partner]])
 
-    def to_pomdp(self, name: str = "fig2-pair"):
+    def to_pomdp(self, name: str = "fig2-pair") -> POMDP:
         """The same model as a psr.pomdp.POMDP (state after the step = S_o), so psr.exact's
         belief filter and exact PSR apply: T[a, s, s'] = Pr(o = s' | s, a), O[a, s', o] = [o = s']."""
-        from psr.pomdp import POMDP
-
         z = self.observation_model()
         return POMDP(
             states=("match", "differ"),
