@@ -166,6 +166,16 @@ def wait_until(predicate, timeout: float = 10.0) -> None:
         time.sleep(0.05)
 
 
+def run_first_phase(console: ConsoleServer, participant: str, steps: int, consent: str = "full-video"):
+    """As the experimenter: register, calibrate, start the first phase and let ``steps`` steps run."""
+    controller, cid = console.controller, console.controller.experimenter_id
+    controller.new_participant(cid, participant, consent, ORDER)
+    controller.finish_calibration(cid)
+    controller.start_phase(cid)
+    wait_until(lambda: console.live.snapshot()[4].steps >= steps)
+    return controller, cid
+
+
 SESSION_MESSAGES = {"GuiImageMessage", "GuiPanelMessage", "GridMessage", "MeshMessage", "ImageMessage"}
 
 
@@ -348,11 +358,7 @@ def test_camera_lost_pauses_the_phase_and_frames_resume_it(make_console) -> None
     console = make_console(loop_factory=pluggable_loop)
     client = WireClient(console.port)
     client.wait_for(lambda m: (m.get("props") or {}).get("label") == "Register participant")
-    controller, cid = console.controller, console.controller.experimenter_id
-    controller.new_participant(cid, "P05", "full-video", ORDER)
-    controller.finish_calibration(cid)
-    controller.start_phase(cid)
-    wait_until(lambda: console.live.snapshot()[4].steps >= 3)
+    controller, cid = run_first_phase(console, "P05", steps=3)
     sensor = console.backend.session.loop.sensor.inner
     sensor.plugged = False
     wait_until(lambda: controller.status().paused_by == "camera")
@@ -399,11 +405,7 @@ def test_a_second_browser_answers_the_survey_for_the_participant(make_console) -
     experimenter.wait_for(lambda m: (m.get("props") or {}).get("label") == "Register participant")
     participant = WireClient(console.port)
     participant.wait_for(lambda m: (m.get("props") or {}).get("label") == "Use this screen for the participant's survey")
-    controller, cid = console.controller, console.controller.experimenter_id
-    controller.new_participant(cid, "P07", "landmarks", ORDER)
-    controller.finish_calibration(cid)
-    controller.start_phase(cid)
-    wait_until(lambda: console.live.snapshot()[4].steps >= 2)
+    controller, cid = run_first_phase(console, "P07", steps=2, consent="landmarks")
     participant.click("Use this screen for the participant's survey")
     participant.wait_for(lambda m: (m.get("props") or {}).get("label") == "Submit survey")
     participant_id = controller.participant_screen_id
