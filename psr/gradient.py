@@ -134,11 +134,16 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self.core_tests_: list[Test] = list(core)
         k = len(core)
         self.extension_tests_: list[Test] = self._extension_tests(core)
-        self.extension_parameters_ = np.ascontiguousarray(parameters, dtype=float)  # (n_ext, k)
+        n_ext = len(self.extension_tests_)
+        lags = max(len(x) for x in self.extension_tests_)
+        # parameters and the ring of recent states share one array, so one gather fetches both
+        self._store = np.zeros((n_ext + lags, k))
+        self._store[:n_ext] = parameters
+        self.extension_parameters_ = self._store[:n_ext]  # (n_ext, k)
         self._block = self.extension_parameters_.reshape(self.n_actions, self.n_observations, k + 1, k)
         self.initial_state_ = np.array(state, dtype=float)
         self._lags = max(len(x) for x in self.extension_tests_)  # L: longest extension test
-        self._ring = np.zeros((self._lags, k))
+        self._ring = self._store[n_ext:]  # (L, k): p(Q | h) of the last L histories
         self._completion_cache: dict = {}
         # per action sequence: the extension rows with it and their observation codes, and
         # the core tests with it (so a completed window's entry is a few array operations)
@@ -251,6 +256,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
             0,  # how many steps used this entry (for the execution counts)
             self.extension_parameters_[first : first + k + 1],  # view for the state update
         ]
+        entry.append(np.concatenate([entry[0], entry[1] + len(self.extension_tests_)]))  # rows, then ring rows
         self._completion_cache[(window, pos)] = entry
         return entry
 
@@ -323,6 +329,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
             actions, observations = actions[head:], observations[head:]
         lags, cache, completions = self._lags, self._completion_cache, self._completions
         ring, params, history, limit = self._ring, self.extension_parameters_, self._history, self.history_limit
+        store = self._store
         scale, offset = self.learning_rate_scale, self.learning_rate_offset
         multiply, minimum, maximum, vecdot = np.multiply, np.minimum, np.maximum, _vecdot
         window, pos, t = self._window, self._pos, self.n_steps_
@@ -335,13 +342,14 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
                 window = window[1:]
             entry = cache.get((window, pos)) or completions(window, pos)
             entry[6] += 1
-            features = ring.take(entry[1], 0)  # the state each completed test started from
-            current = params.take(entry[0], 0)
+            rows = entry[0]
+            both = store.take(entry[8], 0)  # completed tests' parameters, then their start states
+            current, features = both[: rows.size], both[rows.size :]
             error = entry[3] - vecdot(current, features)
             error *= scale / (offset + t)
             multiply(features, error[:, None], out=features)
             current += features
-            params[entry[0]] = current
+            params[rows] = current
             values = entry[7].dot(state) if small else einsum("ij,j->i", entry[7], state)  # rows [ao, a o q_i ..]
             denominator = values[0] if values[0] > _P_MIN else _P_MIN
             state = values[1:]
