@@ -124,3 +124,20 @@ def test_survey_accepts_the_scale_and_integral_text() -> None:
     assert SurveyAnswers("4", 5.0).q1 == 4 and SurveyAnswers("4", 5.0).q2 == 5
     with pytest.raises(ProtocolError, match="consent"):
         Participant("P1", consent="everything")
+
+
+@given(st.lists(st.sampled_from(EVENTS), max_size=30))
+def test_any_event_sequence_keeps_the_machine_consistent(events: list[str]) -> None:
+    protocol = Protocol(Participant("P02", ordinal=2))
+    for i, event in enumerate(events):
+        allowed, state, count = protocol.allowed_events(), protocol.state, len(protocol.transitions)
+        if event in allowed:
+            _fire(protocol, event, time_s=float(i))
+            assert len(protocol.transitions) == count + 1 and protocol.transitions[-1].from_state == state
+        else:
+            with pytest.raises(ProtocolError):
+                _fire(protocol, event, time_s=float(i))
+            assert protocol.state == state and len(protocol.transitions) == count
+    surveys = [t for t in protocol.transitions if t.event == "submit_survey"]
+    assert len(protocol.answers) == len(surveys) <= 2
+    assert [t.phase for t in surveys] == [p.name for p in protocol.phase_order][: len(surveys)]
