@@ -72,6 +72,12 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
     ``history_limit`` is how many recent states p(Q | h_t) are kept as rows of the
     system-dynamics matrix the learner's discovery uses (the paper builds D from its own
     predictions over time).
+
+    Cost: k = |Q| tests give |A| |O| (k + 1) parameter vectors of length k and a
+    (k + 1) x k product per step. The paper's binary case (k = 20) runs tens of thousands of
+    steps per second; large alphabets at length 2 are heavy (cheese.95: k = 812, about
+    150 MB of parameters, a few hundred steps per second), where ``max_length=1`` is the
+    practical choice.
     """
 
     def __init__(

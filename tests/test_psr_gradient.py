@@ -205,3 +205,15 @@ def test_bounded_cache_gives_the_same_learning(monkeypatch: pytest.MonkeyPatch) 
     assert len(bounded._completion_cache) <= 8
     assert np.array_equal(reference.extension_parameters_, bounded.extension_parameters_)
     assert np.array_equal(reference.executions_, bounded.executions_)
+
+
+@settings(max_examples=25, deadline=None)
+@given(pairs=st.lists(st.tuples(st.integers(0, 1), st.integers(0, 2)), max_size=30), action=st.integers(0, 1))
+def test_naive_predictions_are_distributions(pairs: list[tuple[int, int]], action: int) -> None:
+    naive = NaivePredictor(n_actions=2, n_observations=3)
+    for a, o in pairs:
+        naive.update(a, o)
+    probabilities = naive.predict(action)
+    assert probabilities.sum() == pytest.approx(1.0) and np.all((probabilities > 0) & (probabilities < 1))
+    if pairs:
+        assert probabilities.argmax() == pairs[-1][1]
