@@ -92,11 +92,20 @@ def _fmt_stats(stats: object) -> str:
     return "-" if stats.n == 0 else f"{stats.mean:.2f} / {stats.variance:.2f} / {stats.std:.2f} (n={stats.n})"  # type: ignore[attr-defined]
 
 
-def _table2_cells(steps: Sequence) -> str:
-    """Best test (pseudo-probability) per prefix; the phase's most likely one in bold, as in the paper."""
+def _is_ideal(phase: str, prefix: str, test: str) -> bool:
+    """Paper IV-C: "ideal" when the phase's most likely sequence is all [0 0] (imitate) or all [1 1]."""
+    wanted = {"imitate": "[0 0]", "non-imitate": "[1 1]"}.get(phase)
+    sequence = prefix + test
+    return wanted is not None and sequence.replace(wanted, "") == ""
+
+
+def _table2_cells(steps: Sequence, ideal: list[bool]) -> str:
+    """Best test (pseudo-probability) per prefix; the phase's most likely one in bold, as in the paper.
+    Appends to ``ideal`` whether that most likely sequence is the ideal one for the phase."""
     rows = {r.prefix: r for r in table2_for([(s.action, s.observation) for s in steps])}
     finite = [r for r in rows.values() if np.isfinite(r.pseudo_probability)]
     top = max(finite, key=lambda r: r.pseudo_probability) if finite else None
+    ideal.append(top is not None and _is_ideal(steps[0].phase, top.prefix, top.best_test))
     cells = []
     for prefix in ("[0 0]", "[0 1]", "[1 0]", "[1 1]"):
         r = rows.get(prefix)
@@ -140,6 +149,7 @@ def write_report(store: Store, out_dir: Path) -> Path:
                     "most likely test over all prefixes.", "",
                     "| participant | phase | [0 0] | [0 1] | [1 0] | [1 1] |", "|---|---|---|---|---|---|"]
     figures: list[str] = []
+    ideal: list[bool] = []  # per phase run: is its most likely sequence the ideal one (IV-C)?
     for row in sessions:
         steps = store.steps(row.session_id)
         panels = []
@@ -152,7 +162,7 @@ def write_report(store: Store, out_dir: Path) -> Path:
                          f"{len(phase_steps)} | {rate:.3f} | {copy_rate(phase_steps):.3f} | {second_half(psr_e):.3f} | "
                          f"{second_half(naive_e):.3f} |")
             panels.append((f"{phase} ({len(phase_steps)} steps)", {"PSR (online)": psr_e, "naive": naive_e}))
-            table2_lines.append(f"| {row.participant_id} | {phase} | " + _table2_cells(phase_steps) + " |")
+            table2_lines.append(f"| {row.participant_id} | {phase} | " + _table2_cells(phase_steps, ideal) + " |")
         if panels:
             name = f"errors-{row.session_id}.png"
             _save_figure(error_figure(f"{row.participant_id}: online prediction error (Fig. 3 style)", panels), out_dir / name)
@@ -164,6 +174,8 @@ def write_report(store: Store, out_dir: Path) -> Path:
     if rates:
         _save_figure(rates_figure(rates), out_dir / "match-rates.png")
         lines += ["", "![match rates](match-rates.png)"]
+    table2_lines += ["", f"Ideal (most likely sequence all [0 0] in the imitate phase, all [1 1] in the non-imitate "
+                         f"phase; the paper: subjects 1, 2, 4, 5 in both phases): {sum(ideal)} of {len(ideal)} phases."]
     lines += ["", *table2_lines, "", "## Online prediction error per session (Fig. 3 style)", "",
               "Running average of the 0/1 error per time-step; solid: the robot's PSR as it ran, dashed: the naive "
               "predictor (O_t = O_{t-1}); the vertical line marks the half-way point.", ""]
