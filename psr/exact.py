@@ -174,22 +174,40 @@ class LinearDimension:
 
 def _search_core_tests(pomdp: POMDP, coordinates: np.ndarray, max_length: int | None,
                        tolerance: float) -> list[Test]:
-    """Breadth-first extension of core tests (shortest first) until the rank is reached."""
+    """Core tests length by length: the candidates of length l + 1 are the one-pair prefix
+    extensions a o q of the core tests q of length l (epsilon at the start); among them the
+    one furthest from the span found so far is taken while its relative residual exceeds
+    ``tolerance`` (column pivoting, which keeps the exact PSR well conditioned)."""
     operators = _operators(pomdp).reshape(pomdp.n_actions, pomdp.n_observations, pomdp.n_states, pomdp.n_states)
     rank = coordinates.shape[0]
-    basis: list[np.ndarray] = []
+    basis = np.zeros((0, rank))
     core: list[Test] = []
-    queue: deque[tuple[Test, np.ndarray]] = deque([((), np.ones(pomdp.n_states))])
-    while queue and len(core) < rank:
-        test, outcome = queue.popleft()
-        if max_length is not None and len(test) >= max_length:
-            continue
-        for a in range(pomdp.n_actions):
-            for o in range(pomdp.n_observations):
-                extended = operators[a, o] @ outcome  # u(ao t)
-                if len(core) < rank and _grow_span(basis, coordinates @ extended, tolerance):
-                    core.append(((a, o),) + test)
-                    queue.append((((a, o),) + test, extended))
+    level: list[tuple[Test, np.ndarray]] = [((), np.ones(pomdp.n_states))]
+    length = 0
+    while level and len(core) < rank and (max_length is None or length < max_length):
+        length += 1
+        tests = [((a, o),) + t for t, _ in level for a in range(pomdp.n_actions) for o in range(pomdp.n_observations)]
+        outcomes = np.stack([operators[a, o] @ u for _, u in level for a in range(pomdp.n_actions)
+                             for o in range(pomdp.n_observations)], axis=1)  # (S, m)
+        columns = coordinates @ outcomes  # (k, m)
+        norms = np.linalg.norm(columns, axis=0)
+        usable = norms > 1e-300
+        columns = columns[:, usable] / norms[usable]
+        outcomes, tests = outcomes[:, usable], [t for t, keep in zip(tests, usable) if keep]
+        residual = columns - basis.T @ (basis @ columns)
+        level = []
+        while len(core) < rank and residual.shape[1]:
+            sizes = np.linalg.norm(residual, axis=0)
+            best = int(np.argmax(sizes))
+            if sizes[best] <= tolerance:
+                break
+            direction = residual[:, best] / sizes[best]
+            direction -= basis.T @ (basis @ direction)  # re-orthogonalise
+            direction /= np.linalg.norm(direction)
+            basis = np.vstack([basis, direction])
+            core.append(tests[best])
+            level.append((tests[best], outcomes[:, best]))
+            residual = residual - np.outer(direction, direction @ residual)
     return core
 
 
@@ -206,7 +224,7 @@ def linear_dimension(pomdp: POMDP, max_length: int | None = None,
         raise PSRError(f"max_length must be at least 1, got {max_length}")
     coordinates, belief_rank = _dynamics_coordinates(pomdp, tolerance)
     core: list[Test] = []
-    for relative in (1e-3, 1e-6, tolerance):  # loosen only if a generous threshold misses some
+    for relative in (1e-6, tolerance):  # loosen only if the first threshold misses some
         core = _search_core_tests(pomdp, coordinates, max_length, relative)
         if len(core) == coordinates.shape[0]:
             break

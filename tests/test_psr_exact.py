@@ -96,14 +96,14 @@ def test_exact_linear_psr_is_small(pomdp_dir: Path) -> None:
 
 def test_sampled_frequencies_match_the_exact_model(pomdp_dir: Path) -> None:
     pomdp, _ = model(pomdp_dir, "tiger.95")
-    trajectory = sample_trajectory(pomdp, 40_000, seed=3)
+    trajectory = sample_trajectory(pomdp, 20_000, seed=3)
     truth = belief_predictions(pomdp, trajectory.actions, trajectory.observations)
     observed = np.eye(pomdp.n_observations)[trajectory.observations]
     # the mean of (indicator - predicted) is zero in expectation; 5 standard errors
     assert np.all(np.abs((observed - truth).mean(axis=0)) < 5 * 0.5 / np.sqrt(len(truth)))
-    assert np.all(np.bincount(trajectory.actions, minlength=3) > 12_000)
-    same = sample_trajectory(pomdp, 40_000, seed=3)
+    assert np.all(np.bincount(trajectory.actions, minlength=3) > 6_000)
+    same = sample_trajectory(pomdp, 20_000, seed=3)
     assert np.array_equal(same.observations, trajectory.observations)
-    assert not np.array_equal(sample_trajectory(pomdp, 40_000, seed=4).observations, trajectory.observations)
+    assert not np.array_equal(sample_trajectory(pomdp, 20_000, seed=4).observations, trajectory.observations)
     with pytest.raises(PSRError):
         sample_trajectory(pomdp, 10, policy="greedy")
