@@ -6,9 +6,10 @@ without resets suffices:
 
 - history features phi_H(tau): a constant 1, indicators of the last 1..``history_length``
   action-observation pairs before step tau and, if ``observation_history_length`` > 0, of
-  the last that many observations alone (a longer memory at little cost: on cheese.95 the
-  side of the maze a corridor was entered from is invisible in 2-pair suffixes, and the
-  observation window is what brings the MSE below 1e-3); optionally (``refinements``) the
+  the last that many observations alone (default: 4 where |O|^4 <= 10^4). This longer
+  memory is cheap and matters: on cheese.95 the side of the maze a corridor was entered
+  from is invisible in 2-pair suffixes (the population P_TH then has rank 10, not 11), and
+  the observation window brings the MSE from 1.9e-3 to 4e-4; optionally (``refinements``) the
   state of a previous fit as real-valued features; features seen fewer than ``min_count``
   times are dropped;
 - tests T: every test of length 1..``test_length``; the indicator that test t succeeds at tau
@@ -61,7 +62,7 @@ class SpectralPSR(OnlineLearner):
     def __init__(self, n_actions: int, n_observations: int, rank: int | None = None, test_length: int = 2,
                  history_length: int = 2, first_fit: int = 1000, warmup: int = 200,
                  max_rank: int = 100, refinements: int = 0, min_count: int = 0,
-                 observation_history_length: int = 0) -> None:
+                 observation_history_length: int | None = None) -> None:
         if n_actions < 1 or n_observations < 1:
             raise PSRError(f"need at least one action and observation, got {n_actions}, {n_observations}")
         if rank is not None and rank < 1:
@@ -85,10 +86,16 @@ class SpectralPSR(OnlineLearner):
         self.max_rank = max_rank
         self.refinements = refinements
         self.min_count = min_count
+        if observation_history_length is None:  # default: 4 observations where that is cheap
+            observation_history_length = 4 if n_observations**4 <= 10_000 else 0
         if observation_history_length < 0 or n_observations ** observation_history_length > 200_000:
             raise PSRError(f"observation_history_length {observation_history_length} is negative or too long")
         self.observation_history_length = observation_history_length
         self._lag = max(history_length, observation_history_length)
+        n_tests = sum(n_pairs**length for length in range(1, test_length + 1))
+        if n_tests * self._n_history_indicators() > 30_000_000:
+            raise PSRError(f"{n_tests} tests x {self._n_history_indicators()} history features is too large; "
+                           "use shorter tests or histories")
         self._pairs: list[int] = []
         self._weights: list[float] = []  # 1 / Pr(a_t) under the behaviour policy
         self._next_fit = first_fit
