@@ -156,7 +156,8 @@ def main() -> None:
     for phase in PHASES:
         for q in ("q1", "q2"):
             values = np.array([by[(i, phase)][q] for i in ids], dtype=float)
-            print(f"  {phase:12s} {q.upper()}: mean {values.mean():.2f}  var {values.var(ddof=1):.2f}  sd {values.std(ddof=1):.2f}")
+            spread = f"  var {values.var(ddof=1):.2f}  sd {values.std(ddof=1):.2f}" if values.size > 1 else ""
+            print(f"  {phase:12s} {q.upper()}: mean {values.mean():.2f}{spread}")
     print("\nHypothesis 2: Table II (most likely extension of each prefix at h = empty; * = most likely overall)")
     print("| participant | prefix | imitate phase | non-imitate phase | paper phase 1 | paper phase 2 |")
     print("|---|---|---|---|---|---|")
