@@ -49,7 +49,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     commands = psr.add_subparsers(dest="psr_command", metavar="SUBCOMMAND")
     commands.required = True
 
-    rank = commands.add_parser("rank", help="linear dimension and core tests of a .POMDP file")
+    rank = commands.add_parser(
+        "rank", help="linear dimension and core tests of a .POMDP file",
+        epilog='--json prints {"file", "linear_dimension", "belief_rank", "max_length", "core_tests": ["[a o]..."]}')
     rank.add_argument("file", help="a Cassandra .POMDP file")
     rank.add_argument("--max-length", type=int, help="search core tests up to this length only")
     rank.add_argument("--json", action="store_true", help="print JSON (see the module documentation)")
@@ -63,7 +65,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sample.add_argument("-o", "--output", required=True, help="CSV to write (action,observation)")
     sample.set_defaults(func=run_sample)
 
-    evaluate = commands.add_parser("evaluate", help="online evaluation of a learner on a CSV sequence")
+    evaluate = commands.add_parser(
+        "evaluate", help="online evaluation of a learner on a CSV sequence",
+        epilog='--json prints {"learner", "train": M, "test": M or null, "core_tests": [...], "rank": int or null} '
+               'with M = {"file", "steps", "error_rate", "log_loss", "naive_error_rate", "mse" (null without '
+               '--model)}; mse is the mean over steps and observations of (p_hat - p_exact)^2.')
     evaluate.add_argument("sequence", help="CSV with header action,observation")
     evaluate.add_argument("--learner", default="gradient", help="gradient (the paper's), spectral, naive or exact")
     evaluate.add_argument("--model", help="the generating .POMDP file: symbols and the exact model")
