@@ -138,6 +138,7 @@ class SessionController:
         self.camera_lost = False
         self.paused_by: str | None = None
         self.last_error: str | None = None
+        self._preparing = False  # a participant's loop is being built
         self.phase_serial = 0  # counts phase starts, so watchers can tell a new phase began
         self._events: list[tuple[float, str]] = []
         self._started_at = self.clock()
@@ -196,8 +197,13 @@ class SessionController:
             self._done(f"camera {camera}, robot {robot} for the next participant")
 
     def new_participant(self, client_id: int, participant_id: str, consent: str, phase_order: tuple[str, ...]) -> None:
-        """Register a participant and open the calibration (IV-B: a calibration per person)."""
-        with self._lock:
+        """Register a participant and open the calibration (IV-B: a calibration per person).
+
+        The loop is built (seconds: the embedded default calibrates its simulated person)
+        without holding the lock, so every browser stays live meanwhile.
+        """
+
+        def check() -> SessionSetup:
             self._require(client_id, "new_participant")
             if self.emergency_stopped:
                 raise ControlError("release the emergency stop first")
@@ -206,9 +212,23 @@ class SessionController:
                 raise InvalidField("Consent tier", f"choose one of {', '.join(CONSENT_TIERS)}")
             if sorted(phase_order) != sorted(PHASE_NAMES):
                 raise InvalidField("Phase order", f"must contain each of {', '.join(PHASE_NAMES)} once")
-            self.backend.new_participant(SessionSetup(pid, consent, tuple(phase_order)))
-            self.last_error = None
-            self._done(f"participant {pid} ({consent}): {' then '.join(phase_order)}")
+            return SessionSetup(pid, consent, tuple(phase_order))
+
+        with self._lock:
+            setup = check()
+            if self._preparing:
+                raise ControlError("a participant is being prepared already")
+            self._preparing = True
+            self._done(f"preparing participant {setup.participant_id}...")
+        try:
+            loop = self.backend.build_loop(setup)
+            with self._lock:
+                setup = check()  # nothing changed meanwhile (the role, the state, an emergency stop)
+                self.backend.new_participant(setup, loop)
+                self.last_error = None
+                self._done(f"participant {setup.participant_id} ({consent}): {' then '.join(phase_order)}")
+        finally:
+            self._preparing = False
 
     def set_marker_colour(self, client_id: int, rgb: tuple[int, ...]) -> str:
         """Calibration step 1 (III-A): the wrist marker's colour; returns the feedback to show."""

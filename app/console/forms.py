@@ -94,8 +94,7 @@ class ExperimenterForms:
             self.participant_errors = {"Participant ID": gui.add_markdown(""), "Consent tier": gui.add_markdown(""),
                                        "Phase order": gui.add_markdown("")}
             self.register = gui.add_button("Register participant")
-        self.register.on_click(guard(self.participant_errors)(lambda _: controller.new_participant(
-            cid, self.pid.value, self.consent.value, PHASE_ORDERS[self.order.value])))
+        self.register.on_click(guard(self.participant_errors)(self._on_register))
 
         with gui.add_folder("Calibration", order=7) as self.calibration_folder:
             self.marker = gui.add_rgb("1. Wrist marker colour", (230, 60, 60))
@@ -120,6 +119,15 @@ class ExperimenterForms:
         self._allowed: set[str] = set()
 
     # ----- callbacks -----------------------------------------------------------------
+    def _on_register(self, _: viser.GuiEvent) -> None:
+        notice = self.client.add_notification("Preparing the session", "building the loop and its calibration",
+                                              loading=True, with_close_button=False)
+        try:
+            self.controller.new_participant(self.client.client_id, self.pid.value, self.consent.value,
+                                            PHASE_ORDERS[self.order.value])
+        finally:
+            notice.remove()
+
     def _on_marker(self, _: viser.GuiEvent) -> None:
         feedback = self.controller.set_marker_colour(self.client.client_id, tuple(int(c) for c in self.marker.value))
         self._feedback["marker"] = feedback

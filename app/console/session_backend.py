@@ -139,13 +139,17 @@ class SessionBackend:
         RobotModel.load(robot)  # a bad robot fails here, not at the next participant
         self.camera, self.robot, self._robot_model = camera, robot, None
 
-    def new_participant(self, setup: SessionSetup) -> None:
+    def build_loop(self, setup: SessionSetup) -> Any:
+        """The participant's loop (slow for the embedded default; changes no state of the backend)."""
+        self._sessions_run += 1
+        return self.loop_factory(seed=self.seed + self._sessions_run - 1, intent=setup.phase_order[0],
+                                 robot=self.robot, camera=self.camera)
+
+    def new_participant(self, setup: SessionSetup, loop: Any) -> None:
+        """Close the previous session and open this participant's, in its calibration."""
         if self.session is not None:
             self.session.close()
         phases = tuple(PhaseSpec(name, name, self.phase_seconds) for name in setup.phase_order)
-        loop = self.loop_factory(seed=self.seed + self._sessions_run, intent=setup.phase_order[0], robot=self.robot,
-                                 camera=self.camera)
-        self._sessions_run += 1
         simulated = bool(getattr(loop.participant, "simulated", False))
         ordinal = self.store.participant_ordinal(setup.participant_id) or self.store.next_ordinal()
         participant = Participant(setup.participant_id, setup.consent, ordinal, simulated=simulated)
