@@ -14,7 +14,6 @@ as the shared :class:`psr.linear.LinearPSR` structure.
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
