@@ -84,7 +84,7 @@ class Calibration:
                 "saturation_min": marker.saturation_min,
                 "value_min": marker.value_min,
             },
-            "skin": {"low": list(skin.low), "high": list(skin.high)},
+            "skin": {"low": list(skin.low), "high": list(skin.high), "table": list(skin.table) if skin.table else None},
             "regularisation": self.regularisation,
             "examples": dict(self.examples),
             "priors": self.priors.tolist(),
@@ -131,6 +131,7 @@ class Calibration:
             skin = SkinColour(
                 low=tuple(_array(skin_data, "low", (3,), source, "skin.low")),  # type: ignore[arg-type]
                 high=tuple(_array(skin_data, "high", (3,), source, "skin.high")),  # type: ignore[arg-type]
+                table=_table(skin_data.get("table"), source),
             )
             segmentation = SegmentationParams(marker=marker, skin=skin, downscale=int(data.get("downscale", 4)))
         except (TypeError, ValueError) as error:
@@ -167,6 +168,17 @@ def _check_model(means: np.ndarray, covariances: np.ndarray, priors: np.ndarray,
             np.linalg.cholesky(covariance)
         except np.linalg.LinAlgError:
             raise CalibrationError(f"{source}: field 'covariances': {GESTURES[index]} is not positive definite") from None
+
+
+def _table(value: Any, source: str) -> tuple[str, ...] | None:
+    if value is None:
+        return None
+    if not isinstance(value, list) or not all(isinstance(row, str) for row in value):
+        raise CalibrationError(f"{source}: field 'skin.table': not a list of strings")
+    try:
+        return SkinColour(table=tuple(value)).table
+    except ValueError as error:
+        raise CalibrationError(f"{source}: field 'skin.table': {error}") from None
 
 
 def _mapping(data: dict[str, Any], name: str, source: str) -> dict[str, Any]:

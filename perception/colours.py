@@ -15,6 +15,8 @@ from perception.hand import (
     downscaled,
     locate_hand,
     STATE_OK,
+    CHROMA_BINS,
+    chroma_cells,
 )
 
 AUTO_SATURATION_MIN = 170  # a marker is more saturated than skin (<= about 0.6 * 255) and most backgrounds
@@ -69,29 +71,45 @@ def find_marker_colour(frames: Sequence[np.ndarray]) -> MarkerColour:
 
 
 def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour) -> SkinColour:
-    """A YCrCb skin box fitted to the blob nearest the marker in each frame (loose box first)."""
+    """A per-person skin table over chroma (Cr, Cb), from the blob nearest the marker in each frame.
+
+    A loose box finds the hand; chroma cells much more frequent on the hand than in the rest
+    of the frames become skin (a likelihood ratio), so a wall or sleeve whose colour is close
+    to the participant's skin stays out even when a box around the skin would take it in.
+    """
     params = SegmentationParams(marker=marker, skin=LOOSE_SKIN)
-    samples = []
+    hand_pixels, other_pixels = [], []
     for image in frames:
         observation = locate_hand(image, params)
         if observation.state != STATE_OK or observation.contour is None:
             continue
         mask = np.zeros(image.shape[:2], np.uint8)
         cv2.drawContours(mask, [observation.contour.reshape(-1, 1, 2)], -1, 255, -1)
-        mask = cv2.erode(mask, np.ones((5, 5), np.uint8))
         ycrcb = cv2.cvtColor(image, cv2.COLOR_BGR2YCrCb)
-        samples.append(ycrcb[mask > 0])
-    if not samples or sum(len(s) for s in samples) < 100:
+        hand_pixels.append(ycrcb[cv2.erode(mask, np.ones((3, 3), np.uint8)) > 0])
+        outside = cv2.dilate(mask, np.ones((9, 9), np.uint8)) == 0
+        other_pixels.append(ycrcb[::3, ::3][outside[::3, ::3]])
+    if not hand_pixels or sum(len(s) for s in hand_pixels) < 100:
         raise CalibrationError("no hand found next to the marker in the calibration frames")
-    pixels = np.concatenate(samples).astype(np.float64)  # (k, 3)
-    low = np.percentile(pixels, 3.0, axis=0)
-    high = np.percentile(pixels, 97.0, axis=0)
-    spread = high - low
-    margin = np.maximum(8.0, 0.3 * spread)  # room for the light changing after calibration
-    y_low = max(15.0, 0.55 * low[0])
+    hand = np.concatenate(hand_pixels)  # (k, 3)
+    other = np.concatenate(other_pixels)
+    cells = CHROMA_BINS * CHROMA_BINS
+    p_hand = np.bincount(chroma_cells(hand), minlength=cells) / len(hand)
+    p_other = np.bincount(chroma_cells(other), minlength=cells) / max(1, len(other))
+    skin = (p_hand >= 0.001) & (p_hand > 2.0 * p_other)
+    grid = skin.reshape(CHROMA_BINS, CHROMA_BINS).astype(np.uint8)
+    grown = cv2.dilate(grid, np.ones((3, 3), np.uint8)).astype(bool)  # room for the light changing later
+    rare_elsewhere = (p_other < 0.002).reshape(CHROMA_BINS, CHROMA_BINS)
+    grid = grid.astype(bool) | (grown & rare_elsewhere)
+    if not grid.any():
+        raise CalibrationError("the hand's colour cannot be told from the background in the calibration frames")
+    rows, columns = np.nonzero(grid)
+    width = 256 // CHROMA_BINS
+    y_low = max(15.0, 0.55 * float(np.percentile(hand[:, 0], 2.0)))
     return SkinColour(
-        low=(y_low, float(max(0, low[1] - margin[1])), float(max(0, low[2] - margin[2]))),
-        high=(255.0, float(min(255, high[1] + margin[1])), float(min(255, high[2] + margin[2]))),
+        low=(y_low, float(rows.min() * width), float(columns.min() * width)),
+        high=(255.0, float(min(255, (rows.max() + 1) * width - 1)), float(min(255, (columns.max() + 1) * width - 1))),
+        table=tuple("".join("1" if cell else "0" for cell in row) for row in grid),
     )
 
 

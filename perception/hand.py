@@ -7,7 +7,7 @@ point returned is in full-image pixels.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -55,12 +55,21 @@ def _wrapped(low: float, high: float) -> tuple[tuple[float, float], tuple[float,
     return ((low, 179.0), (0.0, high - 180.0))
 
 
+CHROMA_BINS = 32  # skin table resolution over (Cr, Cb): 8 levels a bin
+_CHROMA_SHIFT = 3
+
+
 @dataclass(frozen=True)
 class SkinColour:
-    """Skin as a YCrCb box (OpenCV units 0..255)."""
+    """Skin in YCrCb: luma at least ``low[0]`` and chroma in the box ``low..high``, or, when
+    ``table`` is given, chroma in the table's cells (CHROMA_BINS rows of Cr, each a string of
+    CHROMA_BINS "0"/"1" over Cb), fitted to one participant's hand and camera.
+    """
 
     low: tuple[float, float, float] = (30.0, 133.0, 77.0)
     high: tuple[float, float, float] = (255.0, 180.0, 130.0)
+    table: tuple[str, ...] | None = None
+    _lut: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if len(self.low) != 3 or len(self.high) != 3:
@@ -69,6 +78,15 @@ class SkinColour:
             raise ValueError("SkinColour: values must be finite and in 0..255")
         if any(lo > hi for lo, hi in zip(self.low, self.high)):
             raise ValueError("SkinColour: low must not exceed high")
+        if self.table is not None:
+            rows = tuple(self.table)
+            if len(rows) != CHROMA_BINS or any(
+                not isinstance(row, str) or len(row) != CHROMA_BINS or set(row) - {"0", "1"} for row in rows
+            ):
+                raise ValueError(f"SkinColour: table must be {CHROMA_BINS} strings of {CHROMA_BINS} '0'/'1'")
+            lut = np.array([[255 if c == "1" else 0 for c in row] for row in rows], np.uint8).ravel()
+            object.__setattr__(self, "table", rows)
+            object.__setattr__(self, "_lut", lut)
 
 
 @dataclass(frozen=True)
@@ -114,7 +132,18 @@ def marker_mask(hsv: np.ndarray, marker: MarkerColour) -> np.ndarray:
 
 def skin_mask(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
     """Binary (H, W) uint8 mask of skin-coloured pixels of a YCrCb image."""
-    return cv2.inRange(ycrcb, np.array(skin.low, np.float64), np.array(skin.high, np.float64))
+    if skin._lut is None:
+        return cv2.inRange(ycrcb, np.array(skin.low, np.float64), np.array(skin.high, np.float64))
+    chroma = (ycrcb[..., 1] >> _CHROMA_SHIFT).astype(np.intp) * CHROMA_BINS + (ycrcb[..., 2] >> _CHROMA_SHIFT)
+    mask = skin._lut[chroma]
+    mask[ycrcb[..., 0] < skin.low[0]] = 0
+    return mask
+
+
+def chroma_cells(ycrcb_pixels: np.ndarray) -> np.ndarray:
+    """(k,) flat skin-table cell of each of (k, 3) YCrCb pixels."""
+    pixels = ycrcb_pixels.astype(np.intp)
+    return (pixels[:, 1] >> _CHROMA_SHIFT) * CHROMA_BINS + (pixels[:, 2] >> _CHROMA_SHIFT)
 
 
 def downscaled(image: np.ndarray, factor: int) -> np.ndarray:

@@ -15,7 +15,7 @@ from perception.calibration import VERSION, Calibration, fit_calibration, fit_ga
 from perception.colours import find_marker_colour, marker_from_pixel
 from perception.exceptions import CalibrationError, PerceptionError
 from perception.features import N_FEATURES
-from perception.hand import MarkerColour, SegmentationParams
+from perception.hand import CHROMA_BINS, MarkerColour, SegmentationParams, SkinColour
 from perception.labels import GESTURES
 from perception.person import PersonAppearance, hsv_to_bgr
 from perception.scene import Nuisances
@@ -27,7 +27,9 @@ def _toy_calibration() -> Calibration:
     rng = np.random.default_rng(0)
     examples = {g: rng.normal(i, 0.3, size=(20, N_FEATURES)) for i, g in enumerate(GESTURES)}
     means, covariances = fit_gaussians(examples, 0.01)
-    return Calibration(SegmentationParams(MarkerColour(hue=60.0)), means, covariances, examples={g: 20 for g in GESTURES})
+    table = tuple(("1" if 16 <= row <= 22 else "0") * CHROMA_BINS for row in range(CHROMA_BINS))
+    segmentation = SegmentationParams(MarkerColour(hue=60.0), skin=SkinColour(table=table))
+    return Calibration(segmentation, means, covariances, examples={g: 20 for g in GESTURES})
 
 
 def test_gaussians_known_answer_and_regularised() -> None:
@@ -69,7 +71,7 @@ def test_round_trip(tmp_path: Path) -> None:
     loaded = Calibration.load(path)
     assert np.array_equal(loaded.means, calibration.means)
     assert np.array_equal(loaded.covariances, calibration.covariances)
-    assert loaded.segmentation == calibration.segmentation
+    assert loaded.segmentation == calibration.segmentation and loaded.segmentation.skin.table is not None
     assert loaded.examples == calibration.examples and loaded.window_frames == 7
     features = np.linspace(-1, 2, N_FEATURES)
     assert np.allclose(loaded.probabilities(features), calibration.probabilities(features))
@@ -98,6 +100,8 @@ def _mutated(tmp_path: Path, change) -> Path:
         (lambda d: d.pop("marker"), "marker"),
         (lambda d: d["marker"].update(hue=400), "marker"),
         (lambda d: d["skin"].update(low=[1, 2]), "skin.low"),
+        (lambda d: d["skin"].update(table=["01"] * 3), "skin.table"),
+        (lambda d: d["skin"].update(table=[7] * CHROMA_BINS), "skin.table"),
         (lambda d: d.update(window_frames=1), "window_frames"),
         (lambda d: d.update(feature_names=["x"]), "feature_names"),
         (lambda d: d.update(means="abc"), "means"),
