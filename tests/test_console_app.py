@@ -422,3 +422,16 @@ def test_a_second_browser_answers_the_survey_for_the_participant(make_console) -
     assert answers[0]["q1"] == 5 and answers[0]["q3"] == "I nodded and it nodded back"
     for client in (experimenter, participant):
         client.close()
+
+
+def test_camera_and_robot_choice(backend: SessionBackend) -> None:
+    controller = SessionController(backend)
+    controller.claim_experimenter(1)
+    with pytest.raises(InvalidField, match="unknown robot"):
+        controller.choose_sources(1, "synthetic", "no-such-arm")
+    assert backend.robot == "wam4"
+    controller.choose_sources(1, "synthetic", "ur5")
+    assert backend.robot == "ur5" and backend.robot_scene().model.nq == 6
+    controller.new_participant(1, "P08", "full-video", ORDER)
+    with pytest.raises(ControlError, match="cannot choose sources"):
+        controller.choose_sources(1, "0", "wam4")  # not while a participant's session is open

@@ -26,6 +26,7 @@ from app.console.rules import (  # noqa: F401 (the errors are re-exported for th
     ALLOWED, PHASE_NAMES, ControlError, InvalidField, NotExperimenter, allowed_actions, validate_participant_id,
     validate_survey,
 )
+from app.errors import USER_ERRORS
 from sessions.protocol import CONSENT_TIERS
 from sessions.records import BEHAVIOURS, FrameRecord, StepRecord
 
@@ -121,7 +122,10 @@ class SessionController:
         """Choose the camera source and robot for the next participant."""
         with self._lock:
             self._require(client_id, "choose_sources")
-            self.backend.choose_sources(camera, robot)
+            try:
+                self.backend.choose_sources(camera, robot)
+            except USER_ERRORS as error:
+                raise InvalidField("Robot", str(error)) from None
             self._done(f"camera {camera}, robot {robot} for the next participant")
 
     def new_participant(self, client_id: int, participant_id: str, consent: str, phase_order: tuple[str, ...]) -> None:
@@ -149,7 +153,10 @@ class SessionController:
             self._preparing = True
             self._done(f"preparing participant {setup.participant_id}...")
         try:
-            loop = self.backend.build_loop(setup)
+            try:
+                loop = self.backend.build_loop(setup)
+            except USER_ERRORS as error:  # e.g. the chosen camera does not open
+                raise ControlError(f"the session could not start: {error}") from None
             with self._lock:
                 setup = check()  # nothing changed meanwhile (the role, the state, an emergency stop)
                 self.backend.new_participant(setup, loop)

@@ -112,7 +112,7 @@ class ExperimenterForms:
             self.camera_arg = gui.add_text("Index or file", "" if default_camera == "synthetic" else default_camera)
             self.robot = gui.add_dropdown("Robot", ROBOTS if default_robot in ROBOTS else (*ROBOTS, default_robot),
                                           initial_value=default_robot)
-            self.source_errors = {"Camera source": gui.add_markdown("")}
+            self.source_errors = {"Camera source": gui.add_markdown(""), "Robot": gui.add_markdown("")}
             self.apply_sources = gui.add_button("Use for the next participant")
         self.apply_sources.on_click(guard(self.source_errors)(self._on_sources))
         self._feedback: dict[str, str] = {}

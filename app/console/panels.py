@@ -65,9 +65,9 @@ class SessionPanels:
         client.camera.position = (2.4, -1.6, 1.6)
         client.camera.look_at = (-0.2, 0.2, 0.6)
 
-        self.visualizer = self._add_robot(server, client, robot)
-        if robot is not None:
-            self.show_robot(robot.rest)
+        self.server = server
+        self.visualizer = None
+        self.set_robot(robot)
         self.wall: viser.ImageHandle | None = None
         client.scene.add_grid("/floor", width=3.0, height=3.0, cell_size=0.25)
 
@@ -85,6 +85,18 @@ class SessionPanels:
             log.exception("the robot's 3D view could not be built")
             return None
         return visualizer
+
+    def set_robot(self, robot: RobotScene | None) -> None:
+        """Show this robot in the 3D view (replacing the one shown, e.g. after a robot choice)."""
+        if self.visualizer is not None:
+            for handle in self.visualizer.frames.values():
+                handle.remove()
+            for root in (self.visualizer.visualRootFrame, self.visualizer.collisionRootFrame,
+                         self.visualizer.framesRootFrame):
+                root.remove()
+        self.visualizer = self._add_robot(self.server, self.client, robot)
+        if robot is not None:
+            self.show_robot(robot.rest)
 
     def show_robot(self, q: np.ndarray) -> None:
         if self.visualizer is not None and q.shape == (self.visualizer.model.nq,):

@@ -117,6 +117,13 @@ class Publisher:
             banner = banner_markdown(status)
 
         role_free = status.experimenter_id is None
+        robot = getattr(console.backend, "robot", None)
+        scene = None
+        for session in clients:
+            if session.robot_shown != robot:  # the experimenter chose another robot
+                scene = scene or console.robot_scene()
+                session.panels.set_robot(scene)
+                session.robot_shown = robot
         for session in clients:
             panels = session.panels
             assert panels is not None

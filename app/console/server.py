@@ -68,6 +68,7 @@ class ClientSession:
         self.forms: ExperimenterForms | None = None
         self.take_role: viser.GuiButtonHandle | None = None
         self.participant_button: viser.GuiButtonHandle | None = None
+        self.robot_shown: str | None = None  # the robot its 3D view shows
         self.survey: SurveyForm | None = None  # the participant's screen
         self.gate: list = []
         self.lock = threading.Lock()
@@ -214,6 +215,7 @@ class ConsoleServer:
         with session.lock:
             session.verified = True
             session.panels = SessionPanels(self.server, client, self._robot_scene())
+            session.robot_shown = self.backend.robot
             take = client.gui.add_button("Take the experimenter role", order=1.5, visible=False)
             screen = client.gui.add_button("Use this screen for the participant's survey", order=1.6,
                                            visible=False)
@@ -232,6 +234,10 @@ class ConsoleServer:
             if session.participant_button is not None:
                 session.participant_button.visible = False
         self.publisher.wake()
+
+    def robot_scene(self):
+        """The current robot's models for the 3D views (None, logged, if it cannot be built)."""
+        return self._robot_scene()
 
     def _robot_scene(self):
         try:
