@@ -9,7 +9,7 @@ Prints, per person and pooled: the per-frame confusion matrix over frames whose 
 window shows one gesture, the accuracy, the same without frames where the camera hid the hand,
 and the delay from a gesture change to its recognition (frames, median and 95th percentile).
 
-    python benchmarks/perception_accuracy.py [--frames 1800] [--people 6]
+    python benchmarks/perception_accuracy.py [--frames 1800] [--group A|B|all]
 """
 
 from __future__ import annotations
@@ -34,6 +34,16 @@ HELD_OUT = (
     (5005, 30.0, 1.5, 156.0, 0.9, 0.15, 4.0),  # magenta band
     (5006, 54.0, 5.5, 84.0, 0.9, 0.25, 5.0),  # cyan band, strong light change
 )
+# A second group, first run after the fixes prompted by group A's first run (see the report).
+HELD_OUT_B = (
+    (6001, 26.0, 1.0, 40.0, 0.9, 0.22, 5.0),
+    (6002, 58.0, 5.0, 110.0, 0.85, 0.18, 6.0),
+    (6003, 33.0, 3.5, 148.0, 0.95, 0.25, 4.0),
+    (6004, 42.0, 0.5, 92.0, 0.8, 0.15, 7.0),
+    (6005, 50.0, 6.0, 60.0, 0.9, 0.20, 3.0),
+    (6006, 28.0, 2.0, 120.0, 0.85, 0.25, 5.0),
+)
+GROUPS = {"A": HELD_OUT, "B": HELD_OUT_B}
 
 
 def held_out_person(seed: int, size: float, tone: float, hue: float, saturation: float) -> PersonAppearance:
@@ -48,14 +58,15 @@ def held_out_person(seed: int, size: float, tone: float, hue: float, saturation:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=1800, help="test frames per person (default 1800 = 60 s)")
-    parser.add_argument("--people", type=int, default=len(HELD_OUT))
+    parser.add_argument("--group", choices=["A", "B", "all"], default="all", help="which held-out people (default all)")
     args = parser.parse_args()
     cv2.setNumThreads(1)
     pooled = np.zeros((3, 4), int)
     pooled_visible = np.zeros((3, 4), int)
     all_delays: list[int] = []
     all_missed = 0
-    for seed, size, tone, hue, saturation, light, noise in HELD_OUT[: args.people]:
+    people = HELD_OUT + HELD_OUT_B if args.group == "all" else GROUPS[args.group]
+    for seed, size, tone, hue, saturation, light, noise in people:
         person = held_out_person(seed, size, tone, hue, saturation)
         nuisances = Nuisances(noise_sigma=noise, lighting_amplitude=light, lighting_period_s=7.0 + seed % 5)
         result = evaluate_person(person, seed, test_frames=args.frames, nuisances=nuisances)
