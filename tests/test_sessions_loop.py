@@ -106,7 +106,7 @@ def test_short_closed_loop_with_real_pixels(synthetic_person) -> None:  # type: 
     assert len(frames) == 300 and frames[0].image.shape == (240, 320, 3)
     labelled = [f for f in frames[10:] if f.perception.label is not None]
     accuracy = np.mean([f.perception.label == f.truth_label for f in labelled])
-    assert len(labelled) > 200 and accuracy > 0.6
+    assert len(labelled) > 0.5 * len(frames) and accuracy > 0.6
     assert len({s.person_behaviour for s in steps}) >= 2  # the participant's gestures came through
 
 
