@@ -1,0 +1,79 @@
+"""Screenshots of a running console mid-session (how docs/console.png is made).
+
+Start the console first (``shadowpsr console --port 8765 --data-dir /tmp/console-demo``), then
+
+    python benchmarks/console_screenshot.py http://127.0.0.1:8765 /tmp/console.png [--seconds 25]
+
+drives it in Debian's headless chromium as the experimenter would: registers a simulated
+participant, records each gesture of the calibration (saving ``<out>-calibration.png``),
+starts the first phase, waits, and saves ``<out>``. Prints the time of each stage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+HIDE_NOTICES = "document.querySelectorAll('[class*=Notification-root]').forEach(e => e.remove())"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("url")
+    parser.add_argument("out")
+    parser.add_argument("--seconds", type=float, default=25.0, help="phase time before the screenshot")
+    parser.add_argument("--participant", default="sim-007")
+    args = parser.parse_args()
+    from playwright.sync_api import sync_playwright
+
+    started = time.monotonic()
+
+    def stage(name: str) -> None:
+        print(f"{time.monotonic() - started:6.1f} s  {name}", flush=True)
+
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path="/usr/bin/chromium", headless=True, args=CHROMIUM_ARGS)
+        page = browser.new_page(viewport={"width": 1440, "height": 900})
+        page.set_default_timeout(60_000)
+        page.goto(args.url)
+
+        def field(label: str):
+            row = page.locator("label", has_text=label).locator(
+                "xpath=ancestor::div[contains(@class,'mantine-Flex-root')][1]")
+            return row.locator("input, textarea").first
+
+        def button(name: str):
+            return page.get_by_role("button", name=name)
+
+        button("Register participant").wait_for()
+        stage("console loaded")
+        field("Participant ID").fill(args.participant)
+        button("Register participant").click()
+        page.get_by_text("CALIBRATION", exact=True).wait_for()
+        stage("participant registered")
+        for gesture in ("Nod", "Talk", "None"):
+            button(f"2. Record {gesture}").click()
+            time.sleep(2.5)
+        page.get_by_text("frames recognised").first.wait_for()
+        page.evaluate(HIDE_NOTICES)
+        calibration = args.out.removesuffix(".png") + "-calibration.png"
+        page.screenshot(path=calibration)
+        stage(f"calibration feedback shown: {calibration}")
+        button("3. Finish calibration").click()
+        page.get_by_text("READY", exact=True).wait_for()
+        button("Start phase").click()
+        page.get_by_text("RUNNING", exact=True).wait_for()
+        stage("phase running")
+        time.sleep(args.seconds)
+        page.evaluate(HIDE_NOTICES)
+        time.sleep(0.5)
+        page.screenshot(path=args.out)
+        stage(f"mid-session screenshot: {args.out}")
+        browser.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
