@@ -18,7 +18,6 @@ STATE_NO_HAND = "no hand"
 STATES: tuple[str, str, str] = (STATE_OK, STATE_NO_MARKER, STATE_NO_HAND)
 
 Point = tuple[float, float]
-_OPEN_KERNEL = np.ones((3, 3), np.uint8)
 
 
 @dataclass(frozen=True)
@@ -151,7 +150,7 @@ def downscaled(image: np.ndarray, factor: int) -> np.ndarray:
     if factor == 1:
         return image
     height, width = image.shape[:2]
-    return cv2.resize(image, (width // factor, height // factor), interpolation=cv2.INTER_NEAREST)
+    return cv2.resize(image, (width // factor, height // factor), interpolation=cv2.INTER_LINEAR)
 
 
 def locate_hand(image: np.ndarray, params: SegmentationParams) -> HandObservation:
@@ -177,7 +176,7 @@ def locate_hand(image: np.ndarray, params: SegmentationParams) -> HandObservatio
     marker_length = math.hypot(marker_box[2], marker_box[3])
     wrist = _refine_marker(image, marker_box, factor, params.marker, wrist_small)
 
-    skin = skin_mask(cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb), params.skin)
+    skin = cv2.medianBlur(skin_mask(cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb), params.skin), 3)  # speckle and holes
     count, _, stats, _ = cv2.connectedComponentsWithStats(skin, connectivity=8)
     if count <= 1:
         return HandObservation(STATE_NO_HAND, wrist=wrist)
@@ -240,7 +239,7 @@ def _fine_hand_outline(image: np.ndarray, box: np.ndarray, factor: int,
     """(contour (N, 2) int32, area [px^2], centroid) of the largest full-res skin blob in the box."""
     x0, y0, x1, y1 = _roi(box, factor, image.shape, 2 * factor)
     mask = skin_mask(cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2YCrCb), skin)
-    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _OPEN_KERNEL)
+    mask = cv2.medianBlur(mask, 5)  # removes noise speckles and fills pinholes of a washed-out hand
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         return None
