@@ -19,6 +19,16 @@ CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-
 HIDE_NOTICES = "document.querySelectorAll('[class*=Notification-root]').forEach(e => e.remove())"
 
 
+def field(page, label: str):
+    """The input of the console's GUI field with this label (viser's labels are not linked to inputs)."""
+    row = page.locator("label", has_text=label).locator("xpath=ancestor::div[contains(@class,'mantine-Flex-root')][1]")
+    return row.locator("input, textarea").first
+
+
+def button(page, name: str):
+    return page.get_by_role("button", name=name)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("url")
@@ -38,32 +48,23 @@ def main() -> int:
         page = browser.new_page(viewport={"width": 1440, "height": 900})
         page.set_default_timeout(60_000)
         page.goto(args.url)
-
-        def field(label: str):
-            row = page.locator("label", has_text=label).locator(
-                "xpath=ancestor::div[contains(@class,'mantine-Flex-root')][1]")
-            return row.locator("input, textarea").first
-
-        def button(name: str):
-            return page.get_by_role("button", name=name)
-
-        button("Register participant").wait_for()
+        button(page, "Register participant").wait_for()
         stage("console loaded")
-        field("Participant ID").fill(args.participant)
-        button("Register participant").click()
+        field(page, "Participant ID").fill(args.participant)
+        button(page, "Register participant").click()
         page.get_by_text("CALIBRATION", exact=True).wait_for()
         stage("participant registered")
         for gesture in ("Nod", "Talk", "None"):
-            button(f"2. Record {gesture}").click()
+            button(page, f"2. Record {gesture}").click()
             time.sleep(2.5)
         page.get_by_text("frames recognised").first.wait_for()
         page.evaluate(HIDE_NOTICES)
         calibration = args.out.removesuffix(".png") + "-calibration.png"
         page.screenshot(path=calibration)
         stage(f"calibration feedback shown: {calibration}")
-        button("3. Finish calibration").click()
+        button(page, "3. Finish calibration").click()
         page.get_by_text("READY", exact=True).wait_for()
-        button("Start phase").click()
+        button(page, "Start phase").click()
         page.get_by_text("RUNNING", exact=True).wait_for()
         stage("phase running")
         time.sleep(args.seconds)

@@ -10,6 +10,7 @@ SHADOWPSR_REQUIRE_BROWSER=1 (then it fails).
 from __future__ import annotations
 
 import functools
+import importlib.util
 import os
 import re
 import time
@@ -26,6 +27,12 @@ CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 
 pytestmark = pytest.mark.browser
+
+# The page helpers shared with benchmarks/console_screenshot.py (how docs/console.png is made).
+_spec = importlib.util.spec_from_file_location(
+    "console_screenshot", Path(__file__).resolve().parents[1] / "benchmarks" / "console_screenshot.py")
+SCREENSHOT = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(SCREENSHOT)
 
 
 def _require_browser() -> None:
@@ -70,14 +77,8 @@ def test_a_session_in_the_browser(tmp_path: Path) -> None:
             page.set_default_timeout(40_000)
             page.goto(console.url)
 
-            def field(label: str):
-                row = page.locator("label", has_text=label).locator(
-                    "xpath=ancestor::div[contains(@class,'mantine-Flex-root')][1]")
-                return row.locator("input, textarea").first
-
-            def button(name: str):
-                return page.get_by_role("button", name=name)
-
+            field = functools.partial(SCREENSHOT.field, page)
+            button = functools.partial(SCREENSHOT.button, page)
             button("Register participant").wait_for()
             field("Participant ID").fill("sim-browser-01")
             button("Register participant").click()
