@@ -99,7 +99,9 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour) -> SkinCol
     skin = (p_hand >= 0.001) & (p_hand > 2.0 * p_other)
     grid = skin.reshape(CHROMA_BINS, CHROMA_BINS).astype(np.uint8)
     grown = cv2.dilate(grid, np.ones((3, 3), np.uint8)).astype(bool)  # room for the light changing later
-    rare_elsewhere = (p_other < 0.002).reshape(CHROMA_BINS, CHROMA_BINS)
+    # grow only into cells far from the background's colours (the wall drifts with the light)
+    dense_elsewhere = (p_other >= 0.0005).reshape(CHROMA_BINS, CHROMA_BINS).astype(np.uint8)
+    rare_elsewhere = cv2.dilate(dense_elsewhere, np.ones((3, 3), np.uint8)) == 0
     grid = grid.astype(bool) | (grown & rare_elsewhere)
     if not grid.any():
         raise CalibrationError("the hand's colour cannot be told from the background in the calibration frames")
