@@ -53,13 +53,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     render = subparsers.add_parser(
         "render",
         help="render the synthetic camera to a video file, with ground truth",
-        description="Render a simulated participant (the random person of --seed) performing the gestures of "
+        description="Render a simulated participant (the random person of --person-seed, default --seed) performing the gestures of "
         "--timeline. Timeline: " + SEGMENTS_HELP + "; frames after the last segment are not rendered. "
         "truth.csv columns: " + ",".join(TRUTH_COLUMNS) + " (points in pixels).",
     )
-    render.add_argument("--seed", type=int, required=True, help="seed of the person, scene and nuisances")
+    render.add_argument("--seed", type=int, required=True, help="seed of the scene and nuisances (and of the person)")
+    render.add_argument("--person-seed", type=int, default=None,
+                        help="seed of the random person (default: --seed); the same person in another clip")
     render.add_argument("--timeline", type=Path, required=True, help=SEGMENTS_HELP)
-    render.add_argument("-o", "--output", type=Path, required=True, help="video to write (.mp4 or .avi)")
+    render.add_argument("-o", "--output", type=Path, required=True,
+                        help="video to write: .avi (MJPG, near lossless: use it for clips to calibrate or measure "
+                        "from) or .mp4 (mp4v: smaller, but it smears the moving hand)")
     render.add_argument("--truth", type=Path, required=True, help="ground-truth CSV to write")
     render.add_argument("--width", type=int, default=640)
     render.add_argument("--height", type=int, default=480)
@@ -167,6 +171,7 @@ def run_perceive(args: argparse.Namespace) -> int:
 
 def run_render(args: argparse.Namespace) -> int:
     from perception.exceptions import PerceptionError
+    from perception.person import PersonAppearance
     from perception.scene import Nuisances
     from perception.synthetic import SyntheticCamera
     from perception.timeline import Timeline
@@ -178,7 +183,9 @@ def run_render(args: argparse.Namespace) -> int:
         raise PerceptionError(f"{output}: video and truth must be different files")
     timeline = Timeline.read_csv(args.timeline)
     try:
-        camera = SyntheticCamera(seed=args.seed, width=args.width, height=args.height, fps=args.fps, timeline=timeline,
+        person_seed = args.seed if args.person_seed is None else args.person_seed
+        person = PersonAppearance.random(np.random.default_rng(person_seed))
+        camera = SyntheticCamera(person, seed=args.seed, width=args.width, height=args.height, fps=args.fps, timeline=timeline,
                                  nuisances=Nuisances.none() if args.clean else None, n_frames=timeline.n_frames)
     except ValueError as error:
         raise PerceptionError(str(error)) from None

@@ -60,7 +60,11 @@ class _AtomicFile:
 
 
 class AtomicVideoWriter(_AtomicFile):
-    """cv2.VideoWriter into a temp file; the codec follows the suffix (.mp4 mp4v, .avi/.mkv MJPG)."""
+    """cv2.VideoWriter into a temp file; the codec follows the suffix (.mp4 mp4v, .avi/.mkv MJPG).
+
+    MJPG (quality 95) keeps each frame nearly as rendered; mp4v is smaller but its compression
+    smears the moving hand, which costs recognition accuracy when calibrating from such a clip.
+    """
 
     def __init__(self, path: str | Path, fps: float, size: tuple[int, int]) -> None:
         path = Path(path)
@@ -75,6 +79,8 @@ class AtomicVideoWriter(_AtomicFile):
         if not self._writer.isOpened():
             self.discard()
             raise PerceptionError(f"{path}: cannot write video (codec {fourcc})")
+        if fourcc == "MJPG":
+            self._writer.set(cv2.VIDEOWRITER_PROP_QUALITY, 95)
 
     def write(self, image: np.ndarray) -> None:
         if self._writer is None:
