@@ -62,7 +62,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="seed of the random person (default: --seed); the same person in another clip")
     render.add_argument("--timeline", type=Path, required=True, help=SEGMENTS_HELP)
     render.add_argument("-o", "--output", type=Path, required=True,
-                        help="video to write: .avi (MJPG, near lossless: use it for clips to calibrate or measure "
+                        help="video to write: .avi (MJPG, quality 95: better for clips to calibrate or measure "
                         "from) or .mp4 (mp4v: smaller, but it smears the moving hand)")
     render.add_argument("--truth", type=Path, required=True, help="ground-truth CSV to write")
     render.add_argument("--width", type=int, default=640)
