@@ -27,7 +27,7 @@ from scipy.stats import wilcoxon
 
 from psr.table2 import extension_table
 from psr.tests import format_test
-from sessions.embedded import build_behaviour_loop, build_embedded_loop
+from sessions.embedded import EMBODIED_STEP_RATE_HZ, HUMAN_STEP_RATE_HZ, build_behaviour_loop, build_embedded_loop
 from sessions.loop import LoopConfig
 from sessions.participants import IntentParticipant
 
@@ -83,7 +83,7 @@ def run_participant(index: int, seed: int, minutes: float, pixels: bool, arm: st
     loop_seed = 1000 * seed + index
     if pixels:
         config = LoopConfig(step_rate_hz=step_rate_hz, seed=loop_seed, phase="imitate")
-        loop = build_embedded_loop(seed=loop_seed, intent="imitate", participant=participant, config=config)
+        loop = build_embedded_loop(seed=loop_seed, intent="imitate", participant=participant, config=config, robot=arm or "wam4")
     else:
         config = LoopConfig(step_rate_hz=step_rate_hz, seed=loop_seed, phase="imitate", keep_images=False)
         loop = build_behaviour_loop(seed=loop_seed, intent="imitate", participant=participant, robot=arm, config=config)
@@ -121,10 +121,14 @@ def main() -> None:
     parser.add_argument("--participants", type=int, default=10)
     parser.add_argument("--minutes", type=float, default=5.0, help="minutes per phase (paper: 5)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--step-rate", type=float, default=8.0, help="loop step rate [Hz] (paper's human-human rate: 8)")
+    parser.add_argument("--step-rate", type=float, default=None,
+                        help="loop step rate [Hz] (default: 8, the paper's human-human rate, with the quick arm; "
+                             "sessions.embedded.EMBODIED_STEP_RATE_HZ with --arm or --pixels)")
     parser.add_argument("--pixels", action="store_true", help="embedded loop with real pixels and the simulated WAM (slow)")
     parser.add_argument("--arm", default=None, help="behaviour level but with this simulated arm (e.g. wam4) instead of a quick one")
     args = parser.parse_args()
+    if args.step_rate is None:
+        args.step_rate = EMBODIED_STEP_RATE_HZ if (args.arm or args.pixels) else HUMAN_STEP_RATE_HZ
     started = time.perf_counter()
     rows = [row for i in range(1, args.participants + 1) for row in run_participant(i, args.seed, args.minutes, args.pixels, args.arm, args.step_rate)]
     elapsed = time.perf_counter() - started

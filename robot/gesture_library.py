@@ -4,9 +4,9 @@ Design (docs/robot-gestures.png): the arm stands beside the wall with its puppet
 profile (joint 1 at +pi/2 puts the arm plane parallel to the wall), so the shoulder pitch
 (joint 2) and the elbow (joint 4) move the head within the plane the shadow shows.
 
-- Nod: the head dips 8 cm and comes back, leaning 2.4 cm forward and pitching its beak
+- Nod: the head dips 3 cm and comes back, leaning 0.9 cm forward and pitching its beak
   down on the way: a bow, read in the shadow as a nod.
-- Talk: the head juts 5 cm forward along its beak and back, the beak tilting up as it goes:
+- Talk: the head juts 1.9 cm forward along its beak and back, the beak tilting up as it goes:
   the snout-lifting "yap" of a talking hand puppet (a rigid 4-DOF end piece cannot open
   a jaw, so the mouth's opening is carried by the head's pitch and jut).
 - None: the rest pose, held still.
@@ -38,8 +38,11 @@ MOVING_BEHAVIOURS: tuple[str, ...] = (NOD, TALK)
 # Peak-to-peak end-point strokes of the 4-DOF WAM's head about its rest pose, in the wall
 # plane [m]: (along the wall towards the beak = world +y, up = world +z). The first half
 # cycle goes along the stroke (down for Nod, forward for Talk), the second half back past rest.
-NOD_STROKE = (0.024, -0.08)
-TALK_STROKE = (0.05, 0.0)
+# The strokes are 3/8 of the first design (8 cm dip, 5 cm jut): with both gestures' peaks
+# summed in the safety bound, this is what lets a switch take ~1.35 s instead of 4-5 s
+# under the same joint limits (docs/robot.md, "Speed of a switch").
+NOD_STROKE = (0.009, -0.03)
+TALK_STROKE = (0.01875, 0.0)
 SAMPLES_PER_CYCLE = 64
 HARMONICS = 6
 

@@ -25,8 +25,12 @@ from robot.model import RobotModel
 from robot.safety import DEFAULT_LIMITS, SafetyLimits, SafetyMonitor
 
 DEFAULT_CYCLE_RATE_HZ = 0.2  # [Hz] one gesture cycle every 5 s (slow enough for the limits)
-BLEND_RATE = 0.25  # [1/s] envelope speed limit V_e
-BLEND_ACCELERATION = 0.25  # [1/s^2] envelope acceleration limit A_e
+# Envelope limits chosen with the strokes of robot/gesture_library.py so that a switch of
+# behaviour completes in about 1.35 s (0 -> 1 in 1 / V_e + V_e / A_e, a time-optimal
+# trapezoid) while the bound of the module docstring stays inside 0.35 rad/s, 0.35 rad/s^2
+# at 0.2 Hz (docs/robot.md, "Speed of a switch").
+BLEND_RATE = 1.1  # [1/s] envelope speed limit V_e
+BLEND_ACCELERATION = 2.5  # [1/s^2] envelope acceleration limit A_e
 SUBSTEP_S = 0.005  # [s] internal integration step of the envelopes
 
 

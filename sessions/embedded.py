@@ -30,14 +30,59 @@ from sessions.sensing import ConfusionSensor, PixelSensor
 CALIBRATION_SECONDS = 24.0
 """Length of the synthetic calibration clip: each gesture performed several times (III-A)."""
 
+HUMAN_STEP_RATE_HZ = 8.0
+"""The paper's human-human rate (reproduce, and loops with the behaviour-level BehaviourRig)."""
+EMBODIED_STEP_RATE_HZ = 1.0
+"""Default step rate of every loop with a kinematic arm, chosen by measurement against the
+simulated WAM's gesture switches (~1.35 s) and recognition (docs/sessions-loop.md)."""
 
-def default_controller_factory(seed: int, max_length: int = 2, **controller_options: Any) -> Callable[[], Algorithm1Controller]:
-    """A fresh Algorithm 1 controller over the paper's PSR (all tests of length <= 2) per phase."""
+# Algorithm 1's schedule in seconds of the phase: the controller's step-based defaults
+# (decay 0.995 per move, 200-step error windows, >= 200 steps before discovery) read at 8 Hz.
+EXPLORATION_DECAY_PER_S = 0.995**8  # alpha multiplier per second of moves
+ERROR_WINDOW_S = 25.0  # [s] window of the one-step prediction error
+MIN_EXPLORATION_S = 25.0  # [s] before discovery may run
+DISCOVERY_TOLERANCE_AT_8HZ = 0.02  # change of the windowed error that counts as settled (200 steps)
+
+
+def schedule_options(step_rate_hz: float) -> dict[str, Any]:
+    """Algorithm1Controller options that explore and then exploit on the same time scale at any step rate.
+
+    The decay is per move, converted from EXPLORATION_DECAY_PER_S at one move per step (moves
+    of length 2 make alpha fall a little slower); the settling tolerance grows as 1 / sqrt of
+    the window's step count, so discovery waits for the same statistical change. At 8 Hz
+    these are exactly the controller's defaults.
+    """
+    if not step_rate_hz > 0:
+        raise SessionError(f"step_rate_hz must be positive, got {step_rate_hz}")
+    window = max(1, int(round(ERROR_WINDOW_S * step_rate_hz)))
+    return {
+        "exploration_decay": float(EXPLORATION_DECAY_PER_S ** (1.0 / step_rate_hz)),
+        "error_window": window,
+        "min_steps_before_discovery": int(round(MIN_EXPLORATION_S * step_rate_hz)),
+        "discovery_tolerance": DISCOVERY_TOLERANCE_AT_8HZ * float(np.sqrt(200.0 / window)),
+    }
+
+
+def default_controller_factory(
+    seed: int, max_length: int = 2, step_rate_hz: float | None = None, **controller_options: Any,
+) -> Callable[[], Algorithm1Controller]:
+    """A fresh Algorithm 1 controller over the paper's PSR (all tests of length <= 2) per phase.
+
+    ``step_rate_hz`` given: the exploration schedule is the seconds-based one of
+    :func:`schedule_options` (explicit ``controller_options`` win).
+    """
+    options = {**(schedule_options(step_rate_hz) if step_rate_hz is not None else {}), **controller_options}
 
     def make() -> Algorithm1Controller:
-        return Algorithm1Controller(GradientPSR(n_actions=2, n_observations=2, max_length=max_length), seed=seed, **controller_options)
+        return Algorithm1Controller(GradientPSR(n_actions=2, n_observations=2, max_length=max_length), seed=seed, **options)
 
     return make
+
+
+def embodied_config(seed: int = 0, phase: str = "imitate", **options: Any) -> LoopConfig:
+    """LoopConfig for a loop with an arm: EMBODIED_STEP_RATE_HZ unless ``step_rate_hz`` is given."""
+    options.setdefault("step_rate_hz", EMBODIED_STEP_RATE_HZ)
+    return LoopConfig(seed=seed, phase=phase, **options)
 
 
 def _participant(seed: int, intent: str, tendency_to_mimic: float, config: LoopConfig, participant: Any) -> Any:
@@ -93,15 +138,16 @@ def build_embedded_loop(
 ) -> InteractionLoop:
     """The embedded default loop (see the module docstring); ``loop.components`` holds its parts.
 
-    ``config`` defaults to LoopConfig(seed=seed, phase=intent); ``controller`` to a fresh
-    Algorithm 1 controller over GradientPSR(max_length=2) each phase; ``participant`` to an
+    ``config`` defaults to embodied_config(seed, intent) (EMBODIED_STEP_RATE_HZ); ``controller``
+    to a fresh Algorithm 1 controller over GradientPSR(max_length=2) each phase, scheduled in
+    seconds at the config's step rate; ``participant`` to an
     IntentParticipant(intent, tendency_to_mimic, seed).
     """
     from perception.person import PersonAppearance
     from perception.pipeline import GesturePipeline
     from perception.synthetic import SyntheticCamera
 
-    config = config or LoopConfig(seed=seed, phase=intent)
+    config = config or embodied_config(seed, intent)
     if config.seed != seed:
         config = replace(config, seed=seed)
     person = PersonAppearance.random(np.random.default_rng([seed, 21]))
@@ -112,7 +158,7 @@ def build_embedded_loop(
     loop = InteractionLoop(
         config,
         _participant(seed, intent, tendency_to_mimic, config, participant),
-        controller if controller is not None else default_controller_factory(seed),
+        controller if controller is not None else default_controller_factory(seed, step_rate_hz=config.step_rate_hz),
         PixelSensor(camera, pipeline),
         rig,
     )
@@ -137,15 +183,18 @@ def build_behaviour_loop(
     ``robot`` None: a behaviour-level arm (BehaviourRig: the commanded behaviour is seen
     ``robot_latency_frames`` frames late, an arm as quick as the step rate); a robot name
     (e.g. "wam4"): the real gesture player, simulated driver and recognition (ArmRig), so the
-    participant sees what the simulated arm can actually show.
+    participant sees what the simulated arm can actually show; its default step rate is then
+    EMBODIED_STEP_RATE_HZ (HUMAN_STEP_RATE_HZ without an arm) and the controller is scheduled
+    in seconds at the config's step rate.
     """
-    config = config or LoopConfig(seed=seed, phase=intent, keep_images=False)
+    if config is None:
+        config = LoopConfig(seed=seed, phase=intent, keep_images=False) if robot is None else embodied_config(seed, intent, keep_images=False)
     if not 0.0 <= perception_accuracy <= 1.0:
         raise SessionError(f"perception_accuracy must be in [0, 1], got {perception_accuracy}")
     return InteractionLoop(
         config,
         _participant(seed, intent, tendency_to_mimic, config, participant),
-        controller if controller is not None else default_controller_factory(seed),
+        controller if controller is not None else default_controller_factory(seed, step_rate_hz=config.step_rate_hz),
         ConfusionSensor(accuracy=perception_accuracy, seed=seed),  # lag and no-hand rate: defaults
         BehaviourRig(latency_frames=robot_latency_frames) if robot is None else build_arm_rig(robot, seed=seed)[0],
     )
@@ -164,17 +213,19 @@ def build_live_loop(
     """A loop for a real person: frames from ``source`` (a perception FrameSource, or a spec
     for perception.sources.open_source such as "0" or "video.mp4"), classified with the
     person's ``calibration``; the robot is the simulated WAM unless a connected hardware
-    ``driver`` (robot.drivers.RobotDriver) is given. Run it with speed="max" (the camera paces it)."""
+    ``driver`` (robot.drivers.RobotDriver) is given. Run it with speed="max" (the camera paces it).
+    ``config`` defaults to embodied_config(seed) (EMBODIED_STEP_RATE_HZ)."""
     from perception.pipeline import GesturePipeline
     from perception.sources import open_source
 
     camera = open_source(source) if isinstance(source, str) else source
     rig, model = build_arm_rig(robot, seed=seed, driver=driver)
     pipeline = GesturePipeline(calibration)
+    config = config or embodied_config(seed)
     loop = InteractionLoop(
-        config or LoopConfig(seed=seed),
+        config,
         None,
-        controller if controller is not None else default_controller_factory(seed),
+        controller if controller is not None else default_controller_factory(seed, step_rate_hz=config.step_rate_hz),
         PixelSensor(camera, pipeline),
         rig,
     )

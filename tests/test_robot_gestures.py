@@ -54,7 +54,7 @@ def test_nod_and_talk_move_the_head_differently(wam4: RobotModel) -> None:
         path = np.array([wam4.end_point(wam4.rest + gestures[name].offset(p)) for p in phases])
         extent = np.ptp(path, axis=0)  # (x, y, z)
         assert (extent[2] > 2 * extent[1]) == vertical
-        assert max(extent[1], extent[2]) > 0.04  # strokes of several centimetres
+        assert max(extent[1], extent[2]) > 0.015  # strokes of 2-3 cm (docs/robot.md)
 
 
 @pytest.mark.parametrize("first, second", [(a, b) for a in BEHAVIOURS for b in BEHAVIOURS if a != b])

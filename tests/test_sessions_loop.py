@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from sessions.coding import code_step, person_behaviour
-from sessions.embedded import build_behaviour_loop, default_controller_factory
+from psr.controller import Algorithm1Controller
+from psr.gradient import GradientPSR
+from sessions.embedded import EMBODIED_STEP_RATE_HZ, build_behaviour_loop, default_controller_factory, schedule_options
 from sessions.exceptions import SessionError
 from sessions.loop import InteractionLoop, LoopConfig, LoopStopped
 from sessions.participants import IntentParticipant
@@ -133,7 +135,8 @@ def test_embedded_default_loop_runs_pixels_perception_and_the_wam() -> None:
     loop = build_embedded_loop(seed=2, intent="imitate", camera_size=(320, 240), calibration_seconds=16.0)
     frames: list[FrameRecord] = []
     loop.add_listener(lambda r: frames.append(r) if isinstance(r, FrameRecord) else None)
-    steps = loop.run_steps(40)  # 150 frames, 5 s
+    assert loop.config.step_rate_hz == EMBODIED_STEP_RATE_HZ  # the arm's rate, not the human-human 8 Hz
+    steps = loop.run_steps(int(5 * EMBODIED_STEP_RATE_HZ))  # 150 frames, 5 s
     assert len(frames) == 150 and frames[-1].image.shape == (240, 320, 3)
     assert frames[-1].robot_q_measured.shape == (loop.components["robot_model"].nq,)
     assert all(s.measured_robot_behaviour in ("Nod", "Talk", "None") for s in steps)
@@ -152,11 +155,28 @@ def test_live_loop_for_a_real_person_reads_a_frame_source(synthetic_person) -> N
     person, calibration = synthetic_person
     timeline = Timeline.from_labels(["Talk"] * 90 + ["Nod"] * 90)
     source = SyntheticCamera(person, seed=10, width=320, height=240, timeline=timeline, n_frames=180)
-    loop = build_live_loop(source, calibration, seed=10)
+    loop = build_live_loop(source, calibration, seed=10, config=LoopConfig(seed=10, step_rate_hz=8.0))
     steps = loop.run_steps(40)
     assert not any(s.simulated_participant for s in steps)
     assert Counter(s.person_behaviour for s in steps[4:22]).most_common(1)[0][0] == "Talk"
     assert Counter(s.person_behaviour for s in steps[28:]).most_common(1)[0][0] == "Nod"
+
+
+def test_loops_with_an_arm_step_at_the_embodied_rate_and_schedule_in_seconds() -> None:
+    arm = build_behaviour_loop(seed=1, intent="imitate", robot="wam4")
+    quick = build_behaviour_loop(seed=1, intent="imitate")
+    assert arm.config.step_rate_hz == EMBODIED_STEP_RATE_HZ < quick.config.step_rate_hz == 8.0
+    fast, slow = schedule_options(8.0), schedule_options(EMBODIED_STEP_RATE_HZ)
+    # at 8 Hz the seconds-based schedule is exactly the controller's step-based defaults
+    defaults = Algorithm1Controller(GradientPSR(n_actions=2, n_observations=2, max_length=2))
+    assert fast["exploration_decay"] == pytest.approx(defaults.exploration_decay)
+    assert (fast["error_window"], fast["min_steps_before_discovery"]) == (defaults.error_window, defaults.min_steps_before_discovery)
+    assert fast["discovery_tolerance"] == pytest.approx(defaults.discovery_tolerance)
+    # alpha after one minute of moves is the same at both rates
+    assert fast["exploration_decay"] ** (60 * 8.0) == pytest.approx(slow["exploration_decay"] ** (60 * EMBODIED_STEP_RATE_HZ))
+    assert slow["error_window"] / EMBODIED_STEP_RATE_HZ == fast["error_window"] / 8.0
+    arm.set_phase("non-imitate")  # the factory builds the next phase's controller with the same schedule
+    assert arm.controller.exploration_decay == pytest.approx(slow["exploration_decay"])
 
 
 def test_emergency_stop_from_another_thread_ends_a_running_loop() -> None:
