@@ -9,7 +9,12 @@ Prints, per person and pooled: the per-frame confusion matrix over frames whose 
 window shows one gesture, the accuracy, the same without frames where the camera hid the hand,
 and the delay from a gesture change to its recognition (frames, median and 95th percentile).
 
-    python benchmarks/perception_accuracy.py [--frames 1800] [--group A|B|all]
+With ``--through-video`` (or ``--codec avi|mp4|mkv|jpeg[:Q]``) each person's calibration and
+test clips are also written through the writer ``shadowpsr render`` uses (AtomicVideoWriter)
+and read back with the file source ``shadowpsr calibrate/perceive`` use, and both figures are
+printed: in memory and through the file.
+
+    python benchmarks/perception_accuracy.py [--frames 1800] [--group A|B|all] [--through-video | --codec C]
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import numpy as np
 from perception.evaluation import PREDICTED, evaluate_person
 from perception.labels import GESTURES
 from perception.person import PersonAppearance, SKIN_TONES_BGR, hsv_to_bgr
+from perception.roundtrip import ClipTransform, parse_codec
 from perception.scene import Nuisances
 
 # (seed, hand size px, skin tone index or blend, marker hue, saturation, lighting amplitude, noise sigma)
@@ -59,41 +65,60 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=1800, help="test frames per person (default 1800 = 60 s)")
     parser.add_argument("--group", choices=["A", "B", "all"], default="all", help="which held-out people (default all)")
+    parser.add_argument("--through-video", action="store_true", help="also through an .avi file (same as --codec avi)")
+    parser.add_argument("--codec", default=None,
+                        help="also through a file: avi, mp4, mkv (AtomicVideoWriter + file source) or jpeg[:QUALITY]")
     args = parser.parse_args()
     cv2.setNumThreads(1)
+    codec = args.codec or ("avi" if args.through_video else None)
+    people = HELD_OUT + HELD_OUT_B if args.group == "all" else GROUPS[args.group]
+    runs: list[tuple[str, ClipTransform | None]] = [("in memory", None)]
+    if codec is not None:
+        runs.append((f"through {codec}", parse_codec(codec)))
+    summaries = [(name, evaluate_people(people, args.frames, name, through)) for name, through in runs]
+    for name, lines in summaries:
+        print()
+        print(f"=== {name} ===")
+        for line in lines:
+            print(line)
+
+
+def evaluate_people(people: tuple, frames: int, name: str, through: ClipTransform | None) -> list[str]:
+    """Evaluate each person (printing a line each as it goes); returns the pooled summary lines."""
     pooled = np.zeros((3, 4), int)
     pooled_visible = np.zeros((3, 4), int)
     all_delays: list[int] = []
     all_missed = 0
-    people = HELD_OUT + HELD_OUT_B if args.group == "all" else GROUPS[args.group]
     for seed, size, tone, hue, saturation, light, noise in people:
         person = held_out_person(seed, size, tone, hue, saturation)
         nuisances = Nuisances(noise_sigma=noise, lighting_amplitude=light, lighting_period_s=7.0 + seed % 5)
-        result = evaluate_person(person, seed, test_frames=args.frames, nuisances=nuisances)
+        result = evaluate_person(person, seed, test_frames=frames, nuisances=nuisances, through=through)
         matrix, visible = result.confusion(), result.confusion(exclude_hidden=True)
         delays, missed = result.delays()
         pooled += matrix
         pooled_visible += visible
         all_delays += delays
         all_missed += missed
-        print(f"person {seed}: hand {size:.0f} px, skin {person.skin_bgr}, marker hue {hue:.0f}, light +-{light:.2f}, "
-              f"noise {noise:.0f} | accuracy {result.accuracy():.3f} (hand in view {result.accuracy(True):.3f}) | "
-              f"delay median {np.median(delays):.0f} p95 {np.percentile(delays, 95):.0f} frames, missed {missed} "
-              f"| examples {result.calibration.examples}")
-    print()
-    print("pooled per-frame confusion (rows truth, columns predicted), frames >= 6 after a change:")
-    _print_matrix(pooled)
-    print(f"accuracy {np.trace(pooled[:, :3]) / pooled.sum():.4f} over {pooled.sum()} frames")
-    print(f"accuracy without frames where the camera hid the hand: "
-          f"{np.trace(pooled_visible[:, :3]) / pooled_visible.sum():.4f} over {pooled_visible.sum()} frames")
-    print(f"delay from a gesture change to its recognition: median {np.median(all_delays):.1f} frames, "
-          f"p95 {np.percentile(all_delays, 95):.1f} frames ({len(all_delays)} changes, {all_missed} never recognised)")
+        print(f"[{name}] person {seed}: hand {size:.0f} px, skin {person.skin_bgr}, marker hue {hue:.0f}, "
+              f"light +-{light:.2f}, noise {noise:.0f} | accuracy {result.accuracy():.3f} "
+              f"(hand in view {result.accuracy(True):.3f}) | delay median {np.median(delays):.0f} "
+              f"p95 {np.percentile(delays, 95):.0f} frames, missed {missed} | examples {result.calibration.examples}",
+              flush=True)
+    lines = ["pooled per-frame confusion (rows truth, columns predicted), frames >= 6 after a change:"]
+    lines += _matrix_lines(pooled)
+    lines.append(f"accuracy {np.trace(pooled[:, :3]) / pooled.sum():.4f} over {pooled.sum()} frames")
+    lines.append(f"accuracy without frames where the camera hid the hand: "
+                 f"{np.trace(pooled_visible[:, :3]) / pooled_visible.sum():.4f} over {pooled_visible.sum()} frames")
+    lines.append(f"delay from a gesture change to its recognition: median {np.median(all_delays):.1f} frames, "
+                 f"p95 {np.percentile(all_delays, 95):.1f} frames ({len(all_delays)} changes, {all_missed} never recognised)")
+    return lines
 
 
-def _print_matrix(matrix: np.ndarray) -> None:
-    print(f"{'':>8}" + "".join(f"{name:>9}" for name in PREDICTED))
+def _matrix_lines(matrix: np.ndarray) -> list[str]:
+    lines = [f"{'':>8}" + "".join(f"{name:>9}" for name in PREDICTED)]
     for row, gesture in enumerate(GESTURES):
-        print(f"{gesture:>8}" + "".join(f"{count:>9d}" for count in matrix[row]))
+        lines.append(f"{gesture:>8}" + "".join(f"{count:>9d}" for count in matrix[row]))
+    return lines
 
 
 if __name__ == "__main__":

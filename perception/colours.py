@@ -21,6 +21,7 @@ from perception.hand import (
 
 AUTO_SATURATION_MIN = 170  # a marker is more saturated than skin (<= about 0.6 * 255) and most backgrounds
 AUTO_VALUE_MIN = 60
+SKIN_SPREAD_CELLS = 0.8  # std [table cells] of the blur of the hand's chroma histogram
 LOOSE_SKIN = SkinColour(low=(25.0, 134.0, 70.0), high=(255.0, 190.0, 135.0))
 
 
@@ -96,6 +97,12 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour) -> SkinCol
     cells = CHROMA_BINS * CHROMA_BINS
     p_hand = np.bincount(chroma_cells(hand), minlength=cells) / len(hand)
     p_other = np.bincount(chroma_cells(other), minlength=cells) / max(1, len(other))
+    # A compressed recording (4:2:0 chroma, DCT) averages away the sensor's chroma noise, so the
+    # calibration hand covers fewer cells than the same hand will under a later light or tint:
+    # spread each cell's share to its neighbours (about one cell) before thresholding.
+    spread = cv2.GaussianBlur(p_hand.reshape(CHROMA_BINS, CHROMA_BINS), (5, 5), SKIN_SPREAD_CELLS,
+                              borderType=cv2.BORDER_CONSTANT).ravel()
+    p_hand = np.maximum(p_hand, spread)
     skin = (p_hand >= 0.001) & (p_hand > 2.0 * p_other)
     grid = skin.reshape(CHROMA_BINS, CHROMA_BINS).astype(np.uint8)
     grown = cv2.dilate(grid, np.ones((3, 3), np.uint8)).astype(bool)  # room for the light changing later

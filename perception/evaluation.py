@@ -6,7 +6,7 @@ its recognition, for one simulated person calibrated from their own short clip (
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,6 +15,7 @@ from perception.calibration import Calibration, fit_calibration
 from perception.labels import GESTURES, WINDOW_FRAMES
 from perception.person import PersonAppearance
 from perception.pipeline import GesturePipeline
+from perception.roundtrip import ClipTransform
 from perception.scene import Nuisances
 from perception.synthetic import SyntheticCamera
 from perception.timeline import Segment, Timeline
@@ -108,29 +109,43 @@ def evaluate_person(
     frames_per_gesture: int = 60,
     nuisances: Nuisances | None = None,
     segment_frames: tuple[int, int] = (30, 120),
+    through: ClipTransform | None = None,
 ) -> PersonEvaluation:
-    """Calibrate ``person`` from their own clip, then label a random-timeline test clip."""
+    """Calibrate ``person`` from their own clip, then label a random-timeline test clip.
+
+    ``through`` (e.g. a video-file round trip) maps each whole clip, calibration and test, to
+    the frames the pipeline sees instead of the rendered ones.
+    """
     import time
 
     timeline = calibration_timeline(calibration_repeats, frames_per_gesture)
     camera = SyntheticCamera(person, seed=seed, timeline=timeline, nuisances=nuisances, n_frames=timeline.n_frames)
-    calibration = fit_calibration([packet.image for packet in camera], timeline.labels())
+    if through is None:
+        calibration = fit_calibration([packet.image for packet in camera], timeline.labels())
+    else:
+        calibration = fit_calibration(through(packet.image for packet in camera), timeline.labels())
     test = Timeline.random(np.random.default_rng([seed, 9]), test_frames, *segment_frames)
     camera = SyntheticCamera(person, seed=seed + 1, timeline=test, nuisances=nuisances, n_frames=test_frames)
+    truth, hidden = [], []
+
+    def rendered() -> Iterator[np.ndarray]:
+        for packet in camera:
+            pose = camera.last_pose
+            truth.append(str(packet.truth))
+            hidden.append(pose is not None and (not pose.visible or pose.occluded))
+            yield packet.image
+
+    images = iter(rendered()) if through is None else through(rendered())()  # through: the file is written here
     pipeline = GesturePipeline(calibration)
-    truth, predicted, hidden = [], [], []
+    predicted: list[str | None] = []
     render_s = process_s = 0.0
     while True:
         started = time.perf_counter()
-        packet = camera.read()
-        render_s += time.perf_counter() - started
-        if packet is None:
+        image = next(images, None)
+        render_s += time.perf_counter() - started  # rendering, or reading the file back
+        if image is None:
             break
         started = time.perf_counter()
-        result = pipeline.process(packet.image)
+        predicted.append(pipeline.process(image).label)
         process_s += time.perf_counter() - started
-        pose = camera.last_pose
-        truth.append(str(packet.truth))
-        predicted.append(result.label)
-        hidden.append(pose is not None and (not pose.visible or pose.occluded))
     return PersonEvaluation(person, calibration, truth, predicted, np.array(hidden), render_s, process_s)

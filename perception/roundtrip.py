@@ -1,0 +1,89 @@
+"""Clips as a camera file gives them back: through a video file or JPEG images (for evaluation).
+
+Researchers calibrate and perceive from recordings; the codec changes the pixels (chroma
+subsampling, block edges, ringing). These helpers pass a rendered clip through the same
+writer ``shadowpsr render`` uses (``AtomicVideoWriter``) and the same reader ``shadowpsr
+calibrate/perceive`` use (``open_source``), so accuracy can be measured on what they see.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from perception.exceptions import PerceptionError
+
+Replay = Callable[[], Iterator[np.ndarray]]  # a fresh pass over the clip's frames on each call
+ClipTransform = Callable[[Iterable[np.ndarray]], Replay]
+
+
+def in_memory(frames: Iterable[np.ndarray]) -> Replay:
+    """The frames as rendered (no file): the reference."""
+    clip = list(frames)
+    return lambda: iter(clip)
+
+
+def video_round_trip(suffix: str = ".avi", fps: float = 30.0) -> ClipTransform:
+    """Write a clip with ``AtomicVideoWriter`` (``suffix`` picks the codec) and replay it from the file."""
+    from perception.video import AtomicVideoWriter
+
+    def transform(frames: Iterable[np.ndarray]) -> Replay:
+        folder = tempfile.TemporaryDirectory(prefix="shadowpsr-clip-")
+        path = Path(folder.name) / f"clip{suffix}"
+        writer: AtomicVideoWriter | None = None
+        for image in frames:
+            if writer is None:
+                writer = AtomicVideoWriter(path, fps, (image.shape[1], image.shape[0]))
+            writer.write(image)
+        if writer is None:
+            raise PerceptionError("video_round_trip: the clip has no frames")
+        writer.commit()
+
+        def replay() -> Iterator[np.ndarray]:
+            from perception.sources import open_source
+
+            source = open_source(str(path))
+            try:
+                while (packet := source.read()) is not None:
+                    yield packet.image
+            finally:
+                source.close()
+
+        replay.folder = folder  # type: ignore[attr-defined]  # the file lives as long as the replay
+        return replay
+
+    return transform
+
+
+def jpeg_round_trip(quality: int = 95) -> ClipTransform:
+    """Encode each frame as JPEG at ``quality`` (as an image-folder recording would) and decode it."""
+    if not 1 <= quality <= 100:
+        raise PerceptionError(f"jpeg_round_trip: quality {quality} outside 1..100")
+
+    def transform(frames: Iterable[np.ndarray]) -> Replay:
+        encoded = []
+        for image in frames:
+            ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
+            if not ok:
+                raise PerceptionError("jpeg_round_trip: cannot encode a frame")
+            encoded.append(data)
+        return lambda: (cv2.imdecode(data, cv2.IMREAD_COLOR) for data in encoded)
+
+    return transform
+
+
+def parse_codec(spec: str) -> ClipTransform:
+    """``"avi"``, ``"mp4"``, ``"mkv"`` (a video file) or ``"jpeg"`` / ``"jpeg:Q"`` (JPEG images)."""
+    spec = spec.strip().lower()
+    if spec in ("avi", "mp4", "mkv"):
+        return video_round_trip("." + spec)
+    if spec == "jpeg" or spec.startswith("jpeg:"):
+        text = spec.partition(":")[2] or "95"
+        if not text.isdigit():
+            raise PerceptionError(f"codec {spec!r}: JPEG quality {text!r} is not an integer")
+        return jpeg_round_trip(int(text))
+    raise PerceptionError(f"codec {spec!r}: expected avi, mp4, mkv, jpeg or jpeg:QUALITY")
