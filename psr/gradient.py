@@ -37,6 +37,7 @@ import numpy as np
 from psr.discovery import DiscoveryResult
 from psr.exceptions import PSRError
 from psr.gradient_discovery import DiscoveryMixin
+from psr.gradient_fast import FAST_SIZE_LIMIT, unweighted_steps
 from psr.learner import OnlineLearner
 from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN, LinearPSR
 from psr.tests import Test, enumerate_tests
@@ -151,6 +152,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self._lags = max(len(x) for x in self.extension_tests_)  # L: longest extension test
         self._ring = self._store[n_ext:]  # (L, k): p(Q | h) of the last L histories
         self._completion_cache: dict = {}
+        self._fast = None  # buffers of psr.gradient_fast for this Q
         # per action sequence: the extension rows with it and their observation codes, and
         # the core tests with it (so a completed window's entry is a few array operations)
         grouped: dict[tuple[int, ...], tuple[list[int], list[int]]] = {}
@@ -283,7 +285,10 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
             if not 0.0 < behaviour_probability <= 1.0:
                 raise PSRError(f"behaviour probability must be in (0, 1], got {behaviour_probability}")
             weight = 1.0 / (self.n_actions * behaviour_probability)
-        self._step(int(action), int(observation), weight)
+        if weight == 1.0 and self._fast_ready():
+            unweighted_steps(self, (int(action) * self.n_observations + int(observation),))
+        else:
+            self._step(int(action), int(observation), weight)
 
     def advance(self, action: int, observation: int) -> None:
         """Advance the state by (a, o) without learning (evaluation on held-out data)."""
@@ -319,58 +324,30 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
                 raise PSRError("gradient PSR: behaviour probabilities must be in (0, 1], one per step")
             weights = (1.0 / (self.n_actions * probabilities)).tolist()
         if behaviour_probabilities is None:
-            self._fit_unweighted(actions.tolist(), observations.tolist())
+            self._fit_unweighted((actions * self.n_observations + observations).tolist())
             return self
         step = self._step
         for a, o, w in zip(actions.tolist(), observations.tolist(), weights):
             step(a, o, w)
         return self
 
-    def _fit_unweighted(self, actions: list[int], observations: list[int]) -> None:
-        """:meth:`_step` with weight 1, inlined with local names (the speed path; same arithmetic)."""
-        if any(w != 1.0 for w in self._weights):  # weighted steps of update() still in the window
-            head = min(self._lags, len(actions))
-            for a, o in zip(actions[:head], observations[:head]):
-                self._step(a, o, 1.0)
-            actions, observations = actions[head:], observations[head:]
-        lags, cache, completions = self._lags, self._completion_cache, self._completions
-        ring, params, history, limit = self._ring, self.extension_parameters_, self._history, self.history_limit
-        store = self._store
-        scale, offset = self.learning_rate_scale, self.learning_rate_offset
-        multiply, minimum, maximum, vecdot = np.multiply, np.minimum, np.maximum, _vecdot
-        window, pos, t = self._window, self._pos, self.n_steps_
-        history_pos, history_rows = self._history_pos, self._history_rows
-        state = self.state_
-        small, einsum = len(state) <= _BLAS_SIZE, np.einsum
-        for a, o in zip(actions, observations):
-            window = window + ((a, o),)
-            if len(window) > lags:
-                window = window[1:]
-            entry = cache.get((window, pos)) or completions(window, pos)
-            entry[6] += 1
-            rows = entry[0]
-            both = store.take(entry[8], 0)  # completed tests' parameters, then their start states
-            current, features = both[: rows.size], both[rows.size :]
-            error = entry[3] - vecdot(current, features)
-            error *= scale / (offset + t)
-            multiply(features, error[:, None], out=features)
-            current += features
-            params[rows] = current
-            values = entry[7].dot(state) if small else einsum("ij,j->i", entry[7], state)  # rows [ao, a o q_i ..]
-            denominator = values[0] if values[0] > _P_MIN else _P_MIN
-            state = values[1:]
-            state /= denominator
-            minimum(state, _P_MAX, out=state)
-            maximum(state, _P_MIN, out=state)
-            ring[pos] = state
-            pos = (pos + 1) % lags
-            history[history_pos] = state
-            history_pos = (history_pos + 1) % limit
-            t += 1
-            if history_rows < limit:
-                history_rows += 1
-        self._window, self._weights, self._pos, self.n_steps_ = window, (1.0,) * len(window), pos, t
-        self.state_, self._history_pos, self._history_rows = state, history_pos, history_rows
+    def _fast_ready(self) -> bool:
+        """Whether the next unit-weight step can take the fast path (:mod:`psr.gradient_fast`):
+        parameters small enough and the lag window (after this step) full of unit weights."""
+        if self.extension_parameters_.size > FAST_SIZE_LIMIT:
+            return False
+        keep = self._lags - 1
+        weights = self._weights
+        return len(weights) >= keep and all(w == 1.0 for w in weights[len(weights) - keep :])
+
+    def _fit_unweighted(self, pairs: list[int]) -> None:
+        """:meth:`_step` with weight 1 over codes a * |O| + o (fast path once the window allows)."""
+        n_o, done = self.n_observations, 0
+        while done < len(pairs) and not self._fast_ready():
+            self._step(*divmod(pairs[done], n_o), 1.0)
+            done += 1
+        if done < len(pairs):
+            unweighted_steps(self, pairs[done:])
 
     def _step(self, a: int, o: int, weight: float) -> None:
         lags = self._lags

@@ -217,3 +217,29 @@ def test_naive_predictions_are_distributions(pairs: list[tuple[int, int]], actio
     assert probabilities.sum() == pytest.approx(1.0) and np.all((probabilities > 0) & (probabilities < 1))
     if pairs:
         assert probabilities.argmax() == pairs[-1][1]
+
+
+@pytest.mark.parametrize("alphabet", [(2, 2, 2), (3, 2, 2), (2, 2, 1)])
+def test_fast_unweighted_path_equals_the_general_step(alphabet: tuple[int, int, int]) -> None:
+    """psr.gradient_fast (fit and unit-weight update) reproduces the general step to 1e-12."""
+    n_a, n_o, length = alphabet
+    rng = np.random.default_rng(12)
+    actions, observations = rng.integers(0, n_a, 1_500), rng.integers(0, n_o, 1_500)
+    fast, general = GradientPSR(n_a, n_o, length), GradientPSR(n_a, n_o, length)
+    fast.fit(actions[:700], observations[:700])
+    fast.advance(int(actions[700]), int(observations[700]))
+    for a, o in zip(actions[701:800], observations[701:800]):
+        fast.update(int(a), int(o))
+    fast.reset_history()
+    fast.fit(actions[800:], observations[800:])
+    for t, (a, o) in enumerate(zip(actions.tolist(), observations.tolist())):
+        if t == 700:
+            general.advance(a, o)
+            continue
+        if t == 800:
+            general.reset_history()
+        general._step(a, o, 1.0)  # the reference arithmetic of III-C
+    assert np.allclose(fast.extension_parameters_, general.extension_parameters_, rtol=0, atol=1e-12)
+    assert np.allclose(fast.state_, general.state_, rtol=0, atol=1e-12)
+    assert np.allclose(fast.prediction_history, general.prediction_history, rtol=0, atol=1e-12)
+    assert np.array_equal(fast.executions_, general.executions_) and fast.n_steps_ == general.n_steps_
