@@ -37,7 +37,7 @@ import numpy as np
 from psr.discovery import DiscoveryResult
 from psr.exceptions import PSRError
 from psr.gradient_discovery import DiscoveryMixin
-from psr.gradient_fast import FAST_SIZE_LIMIT, unweighted_steps
+from psr.gradient_fast import FAST_SIZE_LIMIT, unit_step, unweighted_steps
 from psr.learner import OnlineLearner
 from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN, LinearPSR
 from psr.tests import Test, enumerate_tests
@@ -153,6 +153,8 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self._ring = self._store[n_ext:]  # (L, k): p(Q | h) of the last L histories
         self._completion_cache: dict = {}
         self._fast = None  # buffers of psr.gradient_fast for this Q
+        self._fast_size = n_ext * k <= FAST_SIZE_LIMIT
+        self._unit_weights = (1.0,) * (lags - 1)
         # per action sequence: the extension rows with it and their observation codes, and
         # the core tests with it (so a completed window's entry is a few array operations)
         grouped: dict[tuple[int, ...], tuple[list[int], list[int]]] = {}
@@ -286,7 +288,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
                 raise PSRError(f"behaviour probability must be in (0, 1], got {behaviour_probability}")
             weight = 1.0 / (self.n_actions * behaviour_probability)
         if weight == 1.0 and self._fast_ready():
-            unweighted_steps(self, (int(action) * self.n_observations + int(observation),))
+            unit_step(self, int(action), int(observation))
         else:
             self._step(int(action), int(observation), weight)
 
@@ -334,11 +336,8 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
     def _fast_ready(self) -> bool:
         """Whether the next unit-weight step can take the fast path (:mod:`psr.gradient_fast`):
         parameters small enough and the lag window (after this step) full of unit weights."""
-        if self.extension_parameters_.size > FAST_SIZE_LIMIT:
-            return False
-        keep = self._lags - 1
-        weights = self._weights
-        return len(weights) >= keep and all(w == 1.0 for w in weights[len(weights) - keep :])
+        weights, keep = self._weights, self._lags - 1
+        return self._fast_size and len(weights) >= keep and weights[len(weights) - keep :] == self._unit_weights
 
     def _fit_unweighted(self, pairs: list[int]) -> None:
         """:meth:`_step` with weight 1 over codes a * |O| + o (fast path once the window allows)."""

@@ -39,6 +39,7 @@ class _Shared:
     def __init__(self, learner: GradientPSR) -> None:
         k = len(learner.core_tests_)
         self.k = k
+        self.learner = learner
         self.flat = learner._store.reshape(-1)  # parameters then the lag ring, flat view
         self.ring_rows = list(learner._ring)  # (k,) views, one per ring slot
         self.values = np.empty(k + 1)  # [p^T m_ao, p^T M_ao]
@@ -47,6 +48,21 @@ class _Shared:
         self.low = np.full(k, PROBABILITY_MIN)
         self.base = learner.n_actions * learner.n_observations
         self.modulus = self.base**learner._lags
+        self.rates_start, self.rates = 0, []
+
+    def rates_for(self, t: int, count: int) -> list[np.ndarray]:
+        """alpha_t for steps t .. t + count - 1 as (k + 1, k) matrices, every column
+        [-alpha_t] * k + [alpha_t] (so one product gives alpha_t (chi - p^T m_x) k times)."""
+        offset = t - self.rates_start
+        if offset < 0 or offset + count > len(self.rates):
+            learner, k = self.learner, self.k
+            steps = np.arange(t, t + max(count, _RATE_CHUNK), dtype=float)
+            alphas = learner.learning_rate_scale / (learner.learning_rate_offset + steps)
+            rates = np.empty((steps.size, k + 1, k))
+            rates[:] = -alphas[:, None, None]
+            rates[:, k, :] = alphas[:, None]
+            self.rates_start, self.rates, offset = t, list(rates), 0
+        return self.rates[offset : offset + count]
 
 
 def _shared(learner: GradientPSR) -> _Shared:
@@ -64,32 +80,74 @@ def window_code(window: Sequence[tuple[int, int]], n_observations: int, base: in
     return code
 
 
-def _entry(learner: GradientPSR, shared: _Shared, code: int, pos: int) -> list:
-    """The general completion entry of this window, extended with the fast step's buffers."""
-    n_o, lags = learner.n_observations, learner._lags
+def _window(code: int, learner: GradientPSR, shared: _Shared) -> tuple[tuple[int, int], ...]:
     pairs = []
-    for _ in range(lags):
+    for _ in range(learner._lags):
         code, ao = divmod(code, shared.base)
-        pairs.append(divmod(ao, n_o))
-    window = tuple(reversed(pairs))
+        pairs.append(divmod(ao, learner.n_observations))
+    return tuple(reversed(pairs))
+
+
+def _entry(learner: GradientPSR, shared: _Shared, window: tuple, pos: int, key: object) -> list:
+    """The completion entry of (window, pos) under ``key``, extended with the fast step's
+    buffers (an entry the general step made is moved there with its count)."""
     cache = learner._completion_cache
-    general = cache.pop((window, pos), None)
-    if general is not None:  # the general step's entry for this window: keep its count
-        counts = learner._executions.copy()
-        np.add.at(counts, general[5], general[6])
-        learner._executions = counts
-    entry = learner._completions(window, pos)  # also keeps the cache bounded
-    del cache[(window, pos)]
-    rows, chi, k = entry[0], entry[3], shared.k
-    n = rows.size
-    both = np.empty((2 * n, k))  # gathered [m_x ; p(Q | start of x)]
-    stacked = np.empty((n, k + 1))  # [m_x * p | chi]
-    stacked[:, k] = chi
-    spread = np.empty((n, k))  # row i: alpha_t (chi_i - p^T m_x_i), k times
-    flat_rows = (rows[:, None] * k + np.arange(k)).ravel()
-    current, features = both[:n], both[n:]
-    entry.append((entry[8], both, current, features, stacked, stacked[:, :k], spread, flat_rows, current.reshape(-1), entry[7]))
+    entry = cache.pop((window, pos), None)
+    if entry is None:
+        entry = learner._completions(window, pos)  # also keeps the cache bounded
+        del cache[(window, pos)]
+    if len(entry) == 9:
+        rows, chi, k = entry[0], entry[3], shared.k
+        n = rows.size
+        both = np.empty((2 * n, k))  # gathered [m_x ; p(Q | start of x)]
+        stacked = np.empty((n, k + 1))  # [m_x * p | chi]
+        stacked[:, k] = chi
+        spread = np.empty((n, k))  # row i: alpha_t (chi_i - p^T m_x_i), k times
+        flat_rows = (rows[:, None] * k + np.arange(k)).ravel()
+        current, features = both[:n], both[n:]
+        entry.append((entry[8], both, current, features, stacked, stacked[:, :k], spread, flat_rows, current.reshape(-1), entry[7]))
+    cache[key] = entry
     return entry
+
+
+def unit_step(learner: GradientPSR, a: int, o: int) -> None:
+    """One ``_step(a, o, 1.0)`` (the per-step path of ``update``); same arithmetic as
+    :func:`unweighted_steps`."""
+    shared = _shared(learner)
+    lags = learner._lags
+    window = learner._window + ((a, o),)
+    if len(window) > lags:
+        window = window[1:]
+    pos, t = learner._pos, learner.n_steps_
+    key = (window, pos)
+    entry = learner._completion_cache.get(key)
+    if entry is None or len(entry) == 9:
+        entry = _entry(learner, shared, window, pos, key)
+    entry[6] += 1
+    index, both, current, features, stacked, products, spread, flat_rows, current_flat, block = entry[9]
+    learner._store.take(index, 0, out=both, mode="clip")
+    np.multiply(current, features, out=products)
+    np.dot(stacked, shared.rates_for(t, 1)[0], out=spread)
+    np.multiply(features, spread, out=features)
+    np.add(current, features, out=current)
+    shared.flat[flat_rows] = current_flat
+    values = shared.values
+    np.dot(block, learner.state_, out=values)
+    if values[0] < PROBABILITY_MIN:
+        values[0] = PROBABILITY_MIN
+    state = np.divide(shared.tail, shared.head)
+    np.minimum(state, shared.high, out=state)
+    np.maximum(state, shared.low, out=state)
+    shared.ring_rows[pos][:] = state
+    learner.state_ = state
+    learner._window, learner._weights = window, (1.0,) * len(window)
+    learner._pos = pos + 1 if pos + 1 < lags else 0
+    learner.n_steps_ = t + 1
+    history_pos = learner._history_pos
+    learner._history[history_pos] = state
+    learner._history_pos = history_pos + 1 if history_pos + 1 < learner.history_limit else 0
+    if learner._history_rows < learner.history_limit:
+        learner._history_rows += 1
 
 
 def unweighted_steps(learner: GradientPSR, pairs: Sequence[int]) -> None:
@@ -105,20 +163,15 @@ def unweighted_steps(learner: GradientPSR, pairs: Sequence[int]) -> None:
     code = window_code(learner._window, learner.n_observations, base)
     pos, t, state = learner._pos, learner.n_steps_, learner.state_
     history_pos, history_rows = learner._history_pos, learner._history_rows
-    scale, offset, k = learner.learning_rate_scale, learner.learning_rate_offset, shared.k
     take, scatter, record = store.take, flat.__setitem__, history.__setitem__
     for start in range(0, len(pairs), _RATE_CHUNK):
         chunk = pairs[start : start + _RATE_CHUNK]
-        alphas = scale / (offset + np.arange(t, t + len(chunk), dtype=float))  # alpha_t
-        rates = np.empty((len(chunk), k + 1, k))  # [-alpha_t] * k + [alpha_t] in every column
-        rates[:] = -alphas[:, None, None]
-        rates[:, k, :] = alphas[:, None]
-        for ao, rate in zip(chunk, list(rates)):
+        for ao, rate in zip(chunk, shared.rates_for(t, len(chunk))):
             code = (code * base + ao) % modulus
             key = code * lags + pos
             entry = cache.get(key)
             if entry is None:
-                entry = cache[key] = _entry(learner, shared, code, pos)
+                entry = _entry(learner, shared, _window(code, learner, shared), pos, key)
             entry[6] += 1
             index, both, current, features, stacked, products, spread, flat_rows, current_flat, block = entry[9]
             take(index, 0, out=both, mode="clip")  # [m_x ; p(Q | start of x)] of each completed x
@@ -140,11 +193,6 @@ def unweighted_steps(learner: GradientPSR, pairs: Sequence[int]) -> None:
             if history_rows < limit:
                 history_rows += 1
         t += len(chunk)
-    n_o = learner.n_observations
-    window = []
-    for _ in range(lags):
-        code, ao = divmod(code, base)
-        window.append(divmod(ao, n_o))
-    learner._window, learner._weights = tuple(reversed(window)), (1.0,) * lags
+    learner._window, learner._weights = _window(code, learner, shared), (1.0,) * lags
     learner._pos, learner.n_steps_, learner.state_ = pos, t, state.copy()
     learner._history_pos, learner._history_rows = history_pos, history_rows
