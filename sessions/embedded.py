@@ -42,6 +42,7 @@ EXPLORATION_DECAY_PER_S = 0.995**8  # alpha multiplier per second of moves
 ERROR_WINDOW_S = 25.0  # [s] window of the one-step prediction error
 MIN_EXPLORATION_S = 25.0  # [s] before discovery may run
 DISCOVERY_TOLERANCE_AT_8HZ = 0.02  # change of the windowed error that counts as settled (200 steps)
+MIN_WINDOW_STEPS = 25  # below this the windowed error is too coarse and discovery may see a constant history
 
 
 def schedule_options(step_rate_hz: float) -> dict[str, Any]:
@@ -49,16 +50,17 @@ def schedule_options(step_rate_hz: float) -> dict[str, Any]:
 
     The decay is per move, converted from EXPLORATION_DECAY_PER_S at one move per step (moves
     of length 2 make alpha fall a little slower); the settling tolerance grows as 1 / sqrt of
-    the window's step count, so discovery waits for the same statistical change. At 8 Hz
-    these are exactly the controller's defaults.
+    the window's step count, so discovery waits for the same statistical change. Windows and
+    the wait before discovery are at least MIN_WINDOW_STEPS steps (this binds below 1 Hz).
+    At 8 Hz these are exactly the controller's defaults.
     """
     if not step_rate_hz > 0:
         raise SessionError(f"step_rate_hz must be positive, got {step_rate_hz}")
-    window = max(1, int(round(ERROR_WINDOW_S * step_rate_hz)))
+    window = max(MIN_WINDOW_STEPS, int(round(ERROR_WINDOW_S * step_rate_hz)))
     return {
         "exploration_decay": float(EXPLORATION_DECAY_PER_S ** (1.0 / step_rate_hz)),
         "error_window": window,
-        "min_steps_before_discovery": int(round(MIN_EXPLORATION_S * step_rate_hz)),
+        "min_steps_before_discovery": max(MIN_WINDOW_STEPS, int(round(MIN_EXPLORATION_S * step_rate_hz))),
         "discovery_tolerance": DISCOVERY_TOLERANCE_AT_8HZ * float(np.sqrt(200.0 / window)),
     }
 

@@ -70,6 +70,21 @@ def test_every_switch_is_c1(wam4: RobotModel, first: str, second: str) -> None:
     assert np.abs(np.diff(velocity, axis=0)).max() <= DEFAULT_LIMITS.acceleration * dt
 
 
+@pytest.mark.parametrize("first, second", [("None", "Nod"), ("Nod", "Talk"), ("Talk", "None")])
+def test_a_switch_lands_on_the_new_behaviour_within_one_and_a_half_seconds(wam4: RobotModel, first: str, second: str) -> None:
+    dt = 0.01
+    player = GesturePlayer(wam4)
+    play(player, [(first, 3.0)], dt)
+    player.set_behaviour(second)
+    play(player, [(second, 1.5)], dt)
+    expected = {name: 1.0 if name == second else 0.0 for name in ("Nod", "Talk")}
+    assert player.envelopes == expected  # settled: the new gesture alone, at full amplitude
+    fresh = GesturePlayer(wam4)
+    fresh.set_behaviour(second)
+    play(fresh, [(second, 1.0)], dt)
+    assert fresh.envelopes != expected or second == "None"  # and not much sooner: the blend is time-limited
+
+
 def test_emergency_stop_comes_smoothly_to_rest(wam4: RobotModel) -> None:
     dt = 0.01
     player = GesturePlayer(wam4)
