@@ -1,8 +1,9 @@
 """Speed of the loop and of `shadowpsr reproduce` (figures printed; not a timed test).
 
 - the whole reproduce run (6 pairs x 1000 steps, tests of length <= 2, 3, 4);
-- a headless two-phase run of 2 x 5 minutes of simulated interaction at 8 Hz (4800 steps,
-  18000 camera frames), behaviour level (goal < 30 s each);
+- a headless two-phase run of 2 x 5 minutes of simulated interaction (18000 camera frames),
+  behaviour level, with the quick arm at 8 Hz (4800 steps) and with the simulated WAM at
+  its embodied rate (sessions.embedded.EMBODIED_STEP_RATE_HZ; goal < 30 s each);
 - the embedded loop with real pixels (synthetic camera + GesturePipeline + simulated WAM):
   frames per second, over a short run (set --pixel-seconds).
 
@@ -19,15 +20,15 @@ from sessions.embedded import build_behaviour_loop, build_embedded_loop
 from sessions.reproduce import ReproduceConfig, run_reproduce
 
 
-def two_phase_behaviour_run(seed: int = 0, minutes: float = 5.0, robot: str | None = None) -> tuple[float, float]:
-    """(wall, CPU) seconds of imitate + non-imitate phases of ``minutes`` each."""
+def two_phase_behaviour_run(seed: int = 0, minutes: float = 5.0, robot: str | None = None) -> tuple[float, float, float, int]:
+    """(wall, CPU) seconds, step rate [Hz] and steps of imitate + non-imitate phases of ``minutes`` each."""
     loop = build_behaviour_loop(seed=seed, intent="imitate", robot=robot)
     steps = int(minutes * 60 * loop.config.step_rate_hz)
     started, cpu = time.perf_counter(), time.process_time()
     loop.run_steps(steps)
     loop.set_phase("non-imitate")
     loop.run_steps(steps)
-    return time.perf_counter() - started, time.process_time() - cpu
+    return time.perf_counter() - started, time.process_time() - cpu, loop.config.step_rate_hz, 2 * steps
 
 
 def pixel_run(seconds: float, seed: int = 0) -> tuple[float, float, int]:
@@ -54,10 +55,10 @@ def main() -> None:
             f"{time.process_time() - cpu:.1f} s CPU (goal < 30 s)"
         )
     for robot, label in ((None, "quick behaviour-level arm"), ("wam4", "simulated WAM (player, driver, recognition)")):
-        wall, cpu = two_phase_behaviour_run(robot=robot)
+        wall, cpu, rate, steps = two_phase_behaviour_run(robot=robot)
         print(
-            f"headless two-phase 2 x 5 min at 8 Hz, behaviour-level perception, {label} "
-            f"(4800 steps, 18000 frames): {wall:.1f} s wall, {cpu:.1f} s CPU (goal < 30 s)"
+            f"headless two-phase 2 x 5 min at {rate:g} Hz, behaviour-level perception, {label} "
+            f"({steps} steps, 18000 frames): {wall:.1f} s wall, {cpu:.1f} s CPU (goal < 30 s)"
         )
     if args.pixel_seconds > 0:
         build_seconds, elapsed, frames = pixel_run(args.pixel_seconds)
