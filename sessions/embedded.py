@@ -5,7 +5,9 @@ participant with an intent is rendered live by perception's synthetic camera, re
 the real GesturePipeline (calibrated automatically from a short synthetic calibration clip
 of the same person, as each participant is calibrated in IV-B), the robot's gestures play on
 the simulated WAM, and the participant reacts to the robot behaviour recognised from the
-arm's *measured* joints.
+arm's *measured* joints. Loops with an arm step at EMBODIED_STEP_RATE_HZ (1 Hz, measured:
+docs/sessions-loop.md), with Algorithm 1's exploration schedule in seconds; the paper's
+8 Hz human-human rate stays for reproduce and the behaviour-level quick arm.
 
 ``build_behaviour_loop`` is the same loop without pixels or kinematics (sessions.sensing.
 ConfusionSensor, sessions.rig.BehaviourRig), for sweeps over many participants.
