@@ -50,8 +50,7 @@ _BLAS_SIZE = 64  # above this many core tests, matrix-vector products avoid BLAS
 
 
 def _matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:
-    """matrix @ vector; large ones through einsum (single-threaded, no BLAS thread start-up,
-    which costs more than the product on a busy machine)."""
+    """matrix @ vector; large ones through einsum (single-threaded: no BLAS thread start-up)."""
     if matrix.shape[-1] > _BLAS_SIZE:
         return np.einsum("ij,j->i", matrix, vector)
     return matrix.dot(vector)
@@ -153,6 +152,8 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self._ring = self._store[n_ext:]  # (L, k): p(Q | h) of the last L histories
         self._completion_cache: dict = {}
         self._fast = None  # buffers of psr.gradient_fast for this Q
+        self._observation_rows = [self._block[a, :, 0, :] for a in range(self.n_actions)]  # (n_o, k) m_ao views
+        self._observation_bounds = [np.full(self.n_observations, bound) for bound in (_P_MAX, _P_MIN, 1.0)]
         self._fast_size = n_ext * k <= FAST_SIZE_LIMIT
         self._unit_weights = (1.0,) * (lags - 1)
         # per action sequence: the extension rows with it and their observation codes, and
@@ -192,10 +193,11 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         """Pr(o | h, a) = clip(p^T m_ao), normalised over o.  # (n_observations,)"""
         if not 0 <= action < self.n_actions:
             self._check_action(action)
-        values = _matvec(self._block[action, :, 0, :], self.state_)
-        np.minimum(values, _P_MAX, out=values)
-        np.maximum(values, _P_MIN, out=values)
-        values /= values.sum()
+        values = _matvec(self._observation_rows[action], self.state_)
+        bounds = self._observation_bounds  # arrays, not Python floats: no scalar conversion per call
+        np.minimum(values, bounds[0], out=values)
+        np.maximum(values, bounds[1], out=values)
+        np.divide(values, values.dot(bounds[2]), out=values)
         return values
 
     def predict_test(self, test: Test) -> float:

@@ -31,6 +31,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 FAST_SIZE_LIMIT = 250_000  # n_ext * k above this: per-window buffers too large, use the general step
 _RATE_CHUNK = 256  # learning-rate matrices made at once (steps)
+_multiply, _add, _dot, _divide, _minimum, _maximum = np.multiply, np.add, np.dot, np.divide, np.minimum, np.maximum
 
 
 class _Shared:
@@ -49,6 +50,7 @@ class _Shared:
         self.base = learner.n_actions * learner.n_observations
         self.modulus = self.base**learner._lags
         self.rates_start, self.rates = 0, []
+        self.buffers: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # n rows -> (both, spread), shared so they stay in cache
 
     def rates_for(self, t: int, count: int) -> list[np.ndarray]:
         """alpha_t for steps t .. t + count - 1 as (k + 1, k) matrices, every column
@@ -99,10 +101,11 @@ def _entry(learner: GradientPSR, shared: _Shared, window: tuple, pos: int, key: 
     if len(entry) == 9:
         rows, chi, k = entry[0], entry[3], shared.k
         n = rows.size
-        both = np.empty((2 * n, k))  # gathered [m_x ; p(Q | start of x)]
+        if n not in shared.buffers:  # gathered [m_x ; p(Q | start of x)]; row i: alpha_t (chi_i - p^T m_x_i), k times
+            shared.buffers[n] = (np.empty((2 * n, k)), np.empty((n, k)))
+        both, spread = shared.buffers[n]
         stacked = np.empty((n, k + 1))  # [m_x * p | chi]
         stacked[:, k] = chi
-        spread = np.empty((n, k))  # row i: alpha_t (chi_i - p^T m_x_i), k times
         flat_rows = (rows[:, None] * k + np.arange(k)).ravel()
         current, features = both[:n], both[n:]
         entry.append((entry[8], both, current, features, stacked, stacked[:, :k], spread, flat_rows, current.reshape(-1), entry[7]))
@@ -113,10 +116,11 @@ def _entry(learner: GradientPSR, shared: _Shared, window: tuple, pos: int, key: 
 def unit_step(learner: GradientPSR, a: int, o: int) -> None:
     """One ``_step(a, o, 1.0)`` (the per-step path of ``update``); same arithmetic as
     :func:`unweighted_steps`."""
-    shared = _shared(learner)
-    lags = learner._lags
+    shared = learner._fast
+    if shared is None or shared.flat.base is not learner._store:
+        shared = _shared(learner)
     window = learner._window + ((a, o),)
-    if len(window) > lags:
+    if len(window) > learner._lags:
         window = window[1:]
     pos, t = learner._pos, learner.n_steps_
     key = (window, pos)
@@ -125,28 +129,30 @@ def unit_step(learner: GradientPSR, a: int, o: int) -> None:
         entry = _entry(learner, shared, window, pos, key)
     entry[6] += 1
     index, both, current, features, stacked, products, spread, flat_rows, current_flat, block = entry[9]
+    offset = t - shared.rates_start
+    rate = shared.rates[offset] if 0 <= offset < len(shared.rates) else shared.rates_for(t, 1)[0]
     learner._store.take(index, 0, out=both, mode="clip")
-    np.multiply(current, features, out=products)
-    np.dot(stacked, shared.rates_for(t, 1)[0], out=spread)
-    np.multiply(features, spread, out=features)
-    np.add(current, features, out=current)
+    _multiply(current, features, out=products)
+    _dot(stacked, rate, out=spread)
+    _multiply(features, spread, out=features)
+    _add(current, features, out=current)
     shared.flat[flat_rows] = current_flat
     values = shared.values
-    np.dot(block, learner.state_, out=values)
+    _dot(block, learner.state_, out=values)
     if values[0] < PROBABILITY_MIN:
         values[0] = PROBABILITY_MIN
-    state = np.divide(shared.tail, shared.head)
-    np.minimum(state, shared.high, out=state)
-    np.maximum(state, shared.low, out=state)
+    state = _divide(shared.tail, shared.head)
+    _minimum(state, shared.high, out=state)
+    _maximum(state, shared.low, out=state)
     shared.ring_rows[pos][:] = state
     learner.state_ = state
     learner._window, learner._weights = window, (1.0,) * len(window)
-    learner._pos = pos + 1 if pos + 1 < lags else 0
+    learner._pos = pos + 1 if pos + 1 < learner._lags else 0
     learner.n_steps_ = t + 1
-    history_pos = learner._history_pos
+    history_pos, limit = learner._history_pos, learner.history_limit
     learner._history[history_pos] = state
-    learner._history_pos = history_pos + 1 if history_pos + 1 < learner.history_limit else 0
-    if learner._history_rows < learner.history_limit:
+    learner._history_pos = history_pos + 1 if history_pos + 1 < limit else 0
+    if learner._history_rows < limit:
         learner._history_rows += 1
 
 
