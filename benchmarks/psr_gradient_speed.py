@@ -6,13 +6,17 @@ entry point; same result as calling ``update`` step by step) and for the per-ste
 (``time.process_time``, less sensitive to other processes than wall time) and by wall
 time. Figures taken on a shared or loaded machine are indicative; rerun on a quiet one.
 
-    python benchmarks/psr_gradient_speed.py [--steps 200000] [--max-length 2]
+    python benchmarks/psr_gradient_speed.py [--steps 200000] [--max-length 2] [--repeat 1]
+
+With ``--repeat N`` each figure is measured N times and the best and the median are printed
+(the best is the least disturbed by other processes).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core, as the goal is stated
@@ -36,7 +40,25 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=200_000)
     parser.add_argument("--max-length", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeat", type=int, default=1, help="measure each figure this many times")
     args = parser.parse_args()
+    runs = [measure(args) for _ in range(max(1, args.repeat))]
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"gradient PSR, {runs[0][0]} tests (max length {args.max_length}), {args.steps} steps, load average {load:.2f}")
+    columns = "CPU best   CPU median  wall best  wall median" if len(runs) > 1 else "CPU time      wall time"
+    print(f"  {'':34} {columns}")
+    for i, label in enumerate(("fit (uniform policy)", "fit (behaviour probabilities)", "predict + update per step")):
+        cpu = [run[1][i][0] for run in runs]
+        wall = [run[1][i][1] for run in runs]
+        if len(runs) > 1:
+            print(f"  {label:34} {max(cpu):8,.0f} /s {statistics.median(cpu):8,.0f} /s {max(wall):8,.0f} /s {statistics.median(wall):8,.0f} /s")
+        else:
+            print(f"  {label:34} {cpu[0]:10,.0f} /s {wall[0]:10,.0f} /s")
+    print(f"  final Pr(o = a | a) = {runs[0][2][0]:.3f}, {runs[0][2][1]:.3f} (truth 0.9)")
+
+
+def measure(args: argparse.Namespace) -> tuple[int, list[tuple[float, float]], tuple[float, float]]:
+    """One measurement: (n tests, [(CPU steps/s, wall steps/s)] per figure, final predictions)."""
     rng = np.random.default_rng(args.seed)
     actions = rng.integers(0, 2, args.steps)
     observations = np.where(rng.random(args.steps) < 0.9, actions, 1 - actions)
@@ -53,16 +75,8 @@ def main() -> None:
             loop.update(a, o)
 
     stepped = timed(per_step)
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"gradient PSR, {len(learner.tests_)} tests (max length {args.max_length}), {args.steps} steps, load average {load:.2f}")
-    print(f"  {'':34} {'CPU time':>14} {'wall time':>14}")
-    for label, (cpu, wall), n in (
-        ("fit (uniform policy)", fit, args.steps),
-        ("fit (behaviour probabilities)", fit_weighted, args.steps),
-        ("predict + update per step", stepped, n_loop),
-    ):
-        print(f"  {label:34} {n / cpu:10,.0f} /s {n / wall:10,.0f} /s")
-    print(f"  final Pr(o = a | a) = {learner.predict(0)[0]:.3f}, {learner.predict(1)[1]:.3f} (truth 0.9)")
+    rates = [(n / cpu, n / wall) for (cpu, wall), n in ((fit, args.steps), (fit_weighted, args.steps), (stepped, n_loop))]
+    return len(learner.tests_), rates, (float(learner.predict(0)[0]), float(learner.predict(1)[1]))
 
 
 if __name__ == "__main__":
