@@ -49,7 +49,10 @@ HELD_OUT_B = (
     (6005, 50.0, 6.0, 60.0, 0.9, 0.20, 3.0),
     (6006, 28.0, 2.0, 120.0, 0.85, 0.25, 5.0),
 )
-GROUPS = {"A": HELD_OUT, "B": HELD_OUT_B}
+# Group R: people exactly as ``shadowpsr render --seed S`` makes them (PersonAppearance.random,
+# default nuisances). Seeds 11 and 21 are the ones whose .avi / JPEG-95 recordings once fell to 74-75 %.
+RENDER_SEEDS = (11, 21, 31, 41, 51, 61)
+GROUPS = {"A": HELD_OUT, "B": HELD_OUT_B, "R": tuple((seed,) for seed in RENDER_SEEDS)}
 
 
 def held_out_person(seed: int, size: float, tone: float, hue: float, saturation: float) -> PersonAppearance:
@@ -64,7 +67,8 @@ def held_out_person(seed: int, size: float, tone: float, hue: float, saturation:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=1800, help="test frames per person (default 1800 = 60 s)")
-    parser.add_argument("--group", choices=["A", "B", "all"], default="all", help="which held-out people (default all)")
+    parser.add_argument("--group", choices=["A", "B", "R", "all"], default="all",
+                        help="which held-out people (default all = A and B; R = render's own people)")
     parser.add_argument("--through-video", action="store_true", help="also through an .avi file (same as --codec avi)")
     parser.add_argument("--codec", default=None,
                         help="also through a file: avi, mp4, mkv (AtomicVideoWriter + file source) or jpeg[:QUALITY]")
@@ -89,9 +93,16 @@ def evaluate_people(people: tuple, frames: int, name: str, through: ClipTransfor
     pooled_visible = np.zeros((3, 4), int)
     all_delays: list[int] = []
     all_missed = 0
-    for seed, size, tone, hue, saturation, light, noise in people:
-        person = held_out_person(seed, size, tone, hue, saturation)
-        nuisances = Nuisances(noise_sigma=noise, lighting_amplitude=light, lighting_period_s=7.0 + seed % 5)
+    for row in people:
+        seed = row[0]
+        if len(row) == 1:  # as ``shadowpsr render --seed`` makes them
+            person, nuisances = PersonAppearance.random(np.random.default_rng(seed)), Nuisances()
+            size, hue = person.hand_size_px, float("nan")
+            light, noise = nuisances.lighting_amplitude, nuisances.noise_sigma
+        else:
+            _, size, tone, hue, saturation, light, noise = row
+            person = held_out_person(seed, size, tone, hue, saturation)
+            nuisances = Nuisances(noise_sigma=noise, lighting_amplitude=light, lighting_period_s=7.0 + seed % 5)
         result = evaluate_person(person, seed, test_frames=frames, nuisances=nuisances, through=through)
         matrix, visible = result.confusion(), result.confusion(exclude_hidden=True)
         delays, missed = result.delays()
