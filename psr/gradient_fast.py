@@ -196,9 +196,8 @@ def unweighted_steps(learner: GradientPSR, pairs: Sequence[int]) -> None:
             pos = pos + 1 if pos + 1 < lags else 0
             record(history_pos, state)
             history_pos = history_pos + 1 if history_pos + 1 < limit else 0
-            if history_rows < limit:
-                history_rows += 1
         t += len(chunk)
+    history_rows = min(limit, history_rows + len(pairs))
     learner._window, learner._weights = _window(code, learner, shared), (1.0,) * lags
     learner._pos, learner.n_steps_, learner.state_ = pos, t, state.copy()
     learner._history_pos, learner._history_rows = history_pos, history_rows
