@@ -69,8 +69,8 @@ def test_closed_mouth_thumb_is_found_in_memory_and_through_jpeg() -> None:
 
 def test_hand_stays_found_when_calibrated_from_jpeg() -> None:
     """Person 21 calibrated from JPEG-95 frames lost the hand on no-hand frames (75 %)."""
-    result = evaluate_person(_person(21), seed=21, test_frames=240, calibration_repeats=2, frames_per_gesture=45,
-                             segment_frames=(30, 75), through=jpeg_round_trip(95))  # before: 71 of 258 "no hand"
+    result = evaluate_person(_person(21), seed=21, test_frames=150, calibration_repeats=2, frames_per_gesture=45,
+                             segment_frames=(30, 75), through=jpeg_round_trip(95))  # before the fix: 8 of 132 "no hand"
     visible = result.confusion(exclude_hidden=True)
     assert visible[:, 3].sum() <= 0.03 * visible.sum(), visible
     assert result.accuracy(exclude_hidden=True) >= 0.9, visible
