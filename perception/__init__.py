@@ -7,5 +7,6 @@ Import from the submodules:
   ``perception.scene``: ``Nuisances``; ``perception.timeline``: ``Timeline``, ``Segment``.
 - ``perception.calibration``: ``Calibration``, ``fit_calibration``;
   ``perception.pipeline``: ``GesturePipeline``, ``PerceptionResult``;
-  ``perception.overlay``: ``draw_overlay``; ``perception.evaluation``: accuracy against ground truth.
+  ``perception.overlay``: ``draw_overlay``; ``perception.evaluation``: accuracy against ground truth;
+  ``perception.roundtrip``: clips through a video file or JPEG and back (``video_round_trip``).
 """
