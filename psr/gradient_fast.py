@@ -31,7 +31,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 FAST_SIZE_LIMIT = 250_000  # n_ext * k above this: per-window buffers too large, use the general step
 _RATE_CHUNK = 256  # learning-rate matrices made at once (steps)
-_multiply, _add, _dot, _divide, _minimum, _maximum = np.multiply, np.add, np.dot, np.divide, np.minimum, np.maximum
+_multiply, _add, _divide, _minimum, _maximum = np.multiply, np.add, np.divide, np.minimum, np.maximum
 
 
 class _Shared:
@@ -133,12 +133,12 @@ def unit_step(learner: GradientPSR, a: int, o: int) -> None:
     rate = shared.rates[offset] if 0 <= offset < len(shared.rates) else shared.rates_for(t, 1)[0]
     learner._store.take(index, 0, out=both, mode="clip")
     _multiply(current, features, out=products)
-    _dot(stacked, rate, out=spread)
+    stacked.dot(rate, out=spread)
     _multiply(features, spread, out=features)
     _add(current, features, out=current)
     shared.flat[flat_rows] = current_flat
     values = shared.values
-    _dot(block, learner.state_, out=values)
+    block.dot(learner.state_, out=values)
     if values[0] < PROBABILITY_MIN:
         values[0] = PROBABILITY_MIN
     state = _divide(shared.tail, shared.head)
@@ -165,7 +165,7 @@ def unweighted_steps(learner: GradientPSR, pairs: Sequence[int]) -> None:
     values, head, tail, high, low = shared.values, shared.head, shared.tail, shared.high, shared.low
     history, limit = learner._history, learner.history_limit
     base, modulus = shared.base, shared.modulus
-    multiply, add, dot, divide, minimum, maximum = np.multiply, np.add, np.dot, np.divide, np.minimum, np.maximum
+    multiply, add, divide, minimum, maximum = np.multiply, np.add, np.divide, np.minimum, np.maximum
     code = window_code(learner._window, learner.n_observations, base)
     pos, t, state = learner._pos, learner.n_steps_, learner.state_
     history_pos, history_rows = learner._history_pos, learner._history_rows
@@ -182,11 +182,11 @@ def unweighted_steps(learner: GradientPSR, pairs: Sequence[int]) -> None:
             index, both, current, features, stacked, products, spread, flat_rows, current_flat, block = entry[9]
             take(index, 0, out=both, mode="clip")  # [m_x ; p(Q | start of x)] of each completed x
             multiply(current, features, out=products)
-            dot(stacked, rate, out=spread)  # alpha_t (chi - p^T m_x), spread over the k columns
+            stacked.dot(rate, out=spread)  # alpha_t (chi - p^T m_x), spread over the k columns
             multiply(features, spread, out=features)  # same shapes: no broadcasting
             add(current, features, out=current)
             scatter(flat_rows, current_flat)
-            dot(block, state, out=values)  # rows [ao, a o q_1 .. a o q_k] of the new parameters
+            block.dot(state, out=values)  # rows [ao, a o q_1 .. a o q_k] of the new parameters
             if values[0] < PROBABILITY_MIN:
                 values[0] = PROBABILITY_MIN
             state = ring_rows[pos]
