@@ -37,7 +37,7 @@ import numpy as np
 from psr.discovery import DiscoveryResult
 from psr.exceptions import PSRError
 from psr.gradient_discovery import DiscoveryMixin
-from psr.gradient_fast import FAST_SIZE_LIMIT, unit_step, unweighted_steps
+from psr.gradient_fast import fast_path_fits, unit_step, unweighted_steps
 from psr.learner import OnlineLearner
 from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN, LinearPSR
 from psr.tests import Test, enumerate_tests
@@ -154,7 +154,6 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self._fast = None  # buffers of psr.gradient_fast for this Q
         self._observation_rows = [self._block[a, :, 0, :] for a in range(self.n_actions)]  # (n_o, k) m_ao views
         self._observation_bounds = [np.full(self.n_observations, bound) for bound in (_P_MAX, _P_MIN, 1.0)]
-        self._fast_size = n_ext * k <= FAST_SIZE_LIMIT
         self._unit_weights = (1.0,) * (lags - 1)
         # per action sequence: the extension rows with it and their observation codes, and
         # the core tests with it (so a completed window's entry is a few array operations)
@@ -168,6 +167,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         for i, q in enumerate(core):
             core_grouped.setdefault(tuple(a for a, _ in q), []).append(i)
         self._core_by_actions = {key: np.array(v, dtype=np.intp) for key, v in core_grouped.items()}
+        self._fast_size = fast_path_fits(self)  # psr.gradient_fast's buffers fit in memory
         self._history = np.empty((self.history_limit, k))
         self._history_rows = 0
         self._history_pos = 0

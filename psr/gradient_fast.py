@@ -29,7 +29,7 @@ from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN
 if TYPE_CHECKING:  # pragma: no cover
     from psr.gradient import GradientPSR
 
-FAST_SIZE_LIMIT = 250_000  # n_ext * k above this: per-window buffers too large, use the general step
+FAST_MEMORY_LIMIT = 64 * 2**20  # [bytes] of per-window buffers; above it the general step runs
 _RATE_CHUNK = 256  # learning-rate matrices made at once (steps)
 _multiply, _add, _divide, _minimum, _maximum = np.multiply, np.add, np.divide, np.minimum, np.maximum
 
@@ -65,6 +65,19 @@ class _Shared:
             rates[:, k, :] = alphas[:, None]
             self.rates_start, self.rates, offset = t, list(rates), 0
         return self.rates[offset : offset + count]
+
+
+def fast_path_fits(learner: GradientPSR) -> bool:
+    """Whether the per-window buffers of every reachable (window, ring position) fit in
+    FAST_MEMORY_LIMIT (true for the paper's 20 tests; large alphabets use the general step)."""
+    from psr.gradient import _CACHE_LIMIT
+
+    k, lags = len(learner.core_tests_), learner._lags
+    group_rows = [0] * lags  # most extension rows completed at each lag
+    for actions, (rows, _) in learner._by_actions.items():
+        group_rows[len(actions) - 1] = max(group_rows[len(actions) - 1], rows.size)
+    windows = min(_CACHE_LIMIT, (learner.n_actions * learner.n_observations) ** lags * lags)
+    return windows * sum(group_rows) * (2 * k + 3) * 8 <= FAST_MEMORY_LIMIT
 
 
 def _shared(learner: GradientPSR) -> _Shared:
