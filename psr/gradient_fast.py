@@ -70,13 +70,11 @@ class _Shared:
 def fast_path_fits(learner: GradientPSR) -> bool:
     """Whether the per-window buffers of every reachable (window, ring position) fit in
     FAST_MEMORY_LIMIT (true for the paper's 20 tests; large alphabets use the general step)."""
-    from psr.gradient import _CACHE_LIMIT
-
     k, lags = len(learner.core_tests_), learner._lags
     group_rows = [0] * lags  # most extension rows completed at each lag
     for actions, (rows, _) in learner._by_actions.items():
         group_rows[len(actions) - 1] = max(group_rows[len(actions) - 1], rows.size)
-    windows = min(_CACHE_LIMIT, (learner.n_actions * learner.n_observations) ** lags * lags)
+    windows = min(4096, (learner.n_actions * learner.n_observations) ** lags * lags)  # psr.gradient's default cache bound
     return windows * sum(group_rows) * (2 * k + 3) * 8 <= FAST_MEMORY_LIMIT
 
 
