@@ -103,7 +103,12 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour) -> SkinCol
     spread = cv2.GaussianBlur(p_hand.reshape(CHROMA_BINS, CHROMA_BINS), (5, 5), SKIN_SPREAD_CELLS,
                               borderType=cv2.BORDER_CONSTANT).ravel()
     skin = (p_hand >= 0.001) & (p_hand > 2.0 * p_other)
-    skin |= (spread >= 0.002) & (spread > 20.0 * p_other)  # a spread cell must be all but absent elsewhere
+    # spread only away from grey (brighter light pushes chroma out; towards grey lie walls and shadows)
+    centre = (CHROMA_BINS - 1) / 2.0
+    rows, columns = np.divmod(np.arange(cells), CHROMA_BINS)
+    radius = np.hypot(rows - centre, columns - centre)  # (cells,) [cells] from neutral chroma
+    typical = float(np.median(radius[chroma_cells(hand)]))
+    skin |= (spread >= 0.002) & (spread > 20.0 * p_other) & (radius >= typical)  # and all but absent elsewhere
     grid = skin.reshape(CHROMA_BINS, CHROMA_BINS).astype(np.uint8)
     grown = cv2.dilate(grid, np.ones((3, 3), np.uint8)).astype(bool)  # room for the light changing later
     # grow only into cells far from the background's colours (the wall drifts with the light)
