@@ -28,8 +28,8 @@ from robot.shadow import render_shadow  # noqa: E402
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 SCREENSHOT_NOTES = {
-    "Nod": "bottom of the dip: head 4 cm down, beak pitched down",
-    "Talk": "head jutted 2.5 cm forward, beak tilted up",
+    "Nod": "bottom of the dip: head 3 cm down, beak pitched down",
+    "Talk": "head jutted 1.9 cm forward, beak tilted up",
     "None": "rest pose, still",
 }
 PEAK_PHASE = np.pi / 2  # the first extreme of each stroke (head down for Nod, forward for Talk)
