@@ -6,7 +6,21 @@ from pathlib import Path
 
 import pytest
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+import os
+
+
+def _shared_folder() -> Path:
+    """The workplace's shared facts: $SHADOWPSR_SHARED, else ../shared beside the checkout,
+    else /work/shared (where a clone elsewhere finds them)."""
+    candidates = [os.environ.get("SHADOWPSR_SHARED"), Path(__file__).resolve().parents[1].parent / "shared",
+                  "/work/shared"]
+    for candidate in candidates:
+        if candidate and (Path(candidate) / "data" / "pomdp").is_dir():
+            return Path(candidate)
+    return Path(__file__).resolve().parents[1].parent / "shared"
+
+
+SHARED = _shared_folder()
 POMDP_DIR = SHARED / "data" / "pomdp"
 
 
@@ -24,7 +38,7 @@ def _isolated_home(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest
 
 @pytest.fixture
 def pomdp_dir() -> Path:
-    """The standard POMDP benchmark files in ../shared/data/pomdp (skips when absent)."""
+    """The standard POMDP benchmark files in shared/data/pomdp (skips when absent)."""
     if not POMDP_DIR.is_dir():
         pytest.skip(f"{POMDP_DIR} is not present")
     return POMDP_DIR
