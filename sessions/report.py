@@ -5,8 +5,6 @@ folder and moved into place at the end, so a failed run leaves no half-written r
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -16,27 +14,12 @@ from sessions.analysis import (
     Reanalysis, copy_rate, match_rate, naive_errors, phases_of, recorded_errors, running_average, second_half,
     table1, table2_for,
 )
+from sessions.files import save_figure, write_atomically
 from sessions.storage import Store, ensure_writable_dir
 
 PAPER_TABLE1 = {"imitate": {"q1": (4.57, 0.67, 0.82), "q2": (4.86, 0.40, 0.63)},
                 "non-imitate": {"q1": (4.43, 3.29, 1.81), "q2": (3.86, 3.48, 1.86)}}
 """Paper Table I (7 real subjects): mean, variance, standard deviation."""
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", delete=False, encoding="utf-8") as f:
-        f.write(text)
-    os.chmod(f.name, 0o644)
-    os.replace(f.name, path)
-
-
-def _save_figure(figure: object, path: Path) -> None:
-    import matplotlib.pyplot as plt
-
-    temporary = path.with_name(f".{path.stem}.tmp.png")
-    figure.savefig(temporary, dpi=80)  # type: ignore[attr-defined]
-    plt.close(figure)  # type: ignore[arg-type]
-    os.replace(temporary, path)
 
 
 def _plt():  # matplotlib without a display
@@ -165,14 +148,14 @@ def write_report(store: Store, out_dir: Path) -> Path:
             table2_lines.append(f"| {row.participant_id} | {phase} | " + _table2_cells(phase_steps, ideal) + " |")
         if panels:
             name = f"errors-{row.session_id}.png"
-            _save_figure(error_figure(f"{row.participant_id}: online prediction error (Fig. 3 style)", panels), out_dir / name)
+            save_figure(error_figure(f"{row.participant_id}: online prediction error (Fig. 3 style)", panels), out_dir / name, dpi=80)
             figures.append(name)
     lines.append("")
     for (simulated, phase), values in sorted(by_phase.items(), key=lambda kv: (kv[0][0], kv[0][1] != "imitate")):
         lines.append(f"- {'simulated' if simulated else 'real'} participants, {phase}: mean match rate "
                      f"{np.mean(values):.3f} (sd {np.std(values):.3f}, n={len(values)})")
     if rates:
-        _save_figure(rates_figure(rates), out_dir / "match-rates.png")
+        save_figure(rates_figure(rates), out_dir / "match-rates.png", dpi=80)
         lines += ["", "![match rates](match-rates.png)"]
     table2_lines += ["", f"Ideal (most likely sequence all [0 0] in the imitate phase, all [1 1] in the non-imitate "
                          f"phase; the paper: subjects 1, 2, 4, 5 in both phases): {sum(ideal)} of {len(ideal)} phases."]
@@ -181,7 +164,7 @@ def write_report(store: Store, out_dir: Path) -> Path:
               "predictor (O_t = O_{t-1}); the vertical line marks the half-way point.", ""]
     lines += [f"![{name}]({name})" for name in figures]
     report = out_dir / "report.md"
-    _atomic_write_text(report, "\n".join(lines) + "\n")
+    write_atomically(report, ("\n".join(lines) + "\n").encode("utf-8"))
     return report
 
 
@@ -190,11 +173,11 @@ def write_reanalysis(out_dir: Path, session_id: str, learner: str, results: Sequ
     out_dir = ensure_writable_dir(Path(out_dir))
     name = f"reanalysis-{session_id}-{learner}.png"
     panels = [(r.phase, {"PSR (online)": r.recorded, f"{learner} (re-run)": r.rerun, "naive": r.naive}) for r in results]
-    _save_figure(error_figure(f"{session_id}: {learner} over the recorded a/o stream", panels), out_dir / name)
+    save_figure(error_figure(f"{session_id}: {learner} over the recorded a/o stream", panels), out_dir / name, dpi=80)
     lines = [f"# Counterfactual: {learner} over session {session_id}", "",
              "| phase | steps | recorded PSR | re-run | naive |", "|---|---|---|---|---|"]
     lines += [f"| {r.phase} | {r.n_steps} | {r.recorded_error:.3f} | {r.rerun_error:.3f} | {r.naive_error:.3f} |" for r in results]
     lines += ["", "Second-half mean 0/1 errors.", "", f"![errors]({name})"]
     path = out_dir / f"reanalysis-{session_id}-{learner}.md"
-    _atomic_write_text(path, "\n".join(lines) + "\n")
+    write_atomically(path, ("\n".join(lines) + "\n").encode("utf-8"))
     return path

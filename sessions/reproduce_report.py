@@ -6,13 +6,12 @@ end, so an interrupted run leaves no half-written file.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from psr.exact import linear_dimension
+from sessions.files import save_figure, write_atomically
 from sessions.pair_model import bayes_error_rate
 from sessions.reproduce import ReproduceResult, running_average, summary_rows
 
@@ -21,24 +20,8 @@ PAPER_IN_ALL = ("[0 0][1 0]", "[0 0][0 1]")
 PAPER_IN_ALL_BUT_ONE = ("[1 0][0 0]", "[1 1][1 0]", "[1 1][0 0]")
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file ordinary permissions
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def plot_fig3(result: ReproduceResult, max_length: int, path: Path) -> None:
     """One panel per pair: running-average error of PSR (solid), naive (dashed), floor (dotted)."""
-    import io
-
     import matplotlib
 
     matplotlib.use("Agg")
@@ -73,10 +56,7 @@ def plot_fig3(result: ReproduceResult, max_length: int, path: Path) -> None:
         fontsize=9,
     )
     fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=90)
-    plt.close(fig)
-    _atomic_write_bytes(path, buffer.getvalue())
+    save_figure(fig, path, dpi=90)
 
 
 def _number(value: float, spec: str) -> str:
@@ -192,5 +172,5 @@ def write_report(result: ReproduceResult, out_dir: Path) -> Path:
     for max_length, name in names.items():
         plot_fig3(result, max_length, out_dir / name)
     report = out_dir / "report.md"
-    _atomic_write_bytes(report, report_markdown(result, names).encode("utf-8"))
+    write_atomically(report, report_markdown(result, names).encode("utf-8"))
     return report
