@@ -1,15 +1,19 @@
 """Online gradient PSR speed: update steps per second with the paper's 20 tests, one core.
 
-Goal (issue 2): >= 100,000 steps/s. Prints steps/s for ``GradientPSR.fit`` (the batch
-entry point; same result as calling ``update`` step by step) and for the per-step
-``predict`` + ``update`` pair the interaction loop calls, by CPU time of this process
-(``time.process_time``, less sensitive to other processes than wall time) and by wall
-time. Figures taken on a shared or loaded machine are indicative; rerun on a quiet one.
+Goal (issue 2): >= 100,000 steps/s. Measures three ways of learning the same sequence:
 
-    python benchmarks/psr_gradient_speed.py [--steps 200000] [--max-length 2] [--repeat 1]
+- ``fit`` (the batch entry point; same result as calling ``update`` step by step),
+- ``fit`` with behaviour probabilities (the importance-weighted general step),
+- the per-step ``predict`` + ``update`` pair the interaction loop calls.
 
-With ``--repeat N`` each figure is measured N times and the best and the median are printed
-(the best is the least disturbed by other processes).
+Each run learns one long sequence in consecutive segments (``fit`` on slices continues where
+the last slice ended, so the result equals one call over the whole sequence; checked here)
+and times every segment by this process's CPU time. Printed per way: the whole-run rate,
+and the best, median and 10th-percentile segment. On a shared machine other tenants slow
+whole seconds at a time; the best segment is the code's undisturbed speed (the figure
+``timeit`` recommends), the median and 10th percentile show how much interference there was.
+
+    python benchmarks/psr_gradient_speed.py [--steps 200000] [--segment 10000] [--repeat 3] [--max-length 2]
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import sys
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core, as the goal is stated
@@ -27,56 +32,81 @@ import numpy as np  # noqa: E402
 
 from psr.gradient import GradientPSR  # noqa: E402
 
+GOAL = 100_000  # [steps/s]
 
-def timed(fn) -> tuple[float, float]:
-    """(CPU seconds, wall seconds) of one call."""
-    cpu, wall = time.process_time(), time.perf_counter()
-    fn()
-    return time.process_time() - cpu, time.perf_counter() - wall
+
+def segment_rates(learn, n_steps: int, segment: int) -> tuple[float, list[float]]:
+    """Call ``learn(start, stop)`` over consecutive segments: (whole-run steps/s, per-segment steps/s)."""
+    rates, total = [], 0.0
+    for start in range(0, n_steps, segment):
+        stop = min(n_steps, start + segment)
+        cpu = time.process_time()
+        learn(start, stop)
+        elapsed = max(time.process_time() - cpu, 1e-9)
+        total += elapsed
+        rates.append((stop - start) / elapsed)
+    return n_steps / total, rates
+
+
+def measure(actions: np.ndarray, observations: np.ndarray, args: argparse.Namespace) -> dict[str, tuple[float, list[float]]]:
+    """One run of each way of learning: name -> (whole-run steps/s, per-segment steps/s)."""
+    n = actions.size
+    fitted = GradientPSR(max_length=args.max_length)
+    results = {"fit (uniform policy)": segment_rates(lambda i, j: fitted.fit(actions[i:j], observations[i:j]), n, args.segment)}
+    reference = GradientPSR(max_length=args.max_length).fit(actions, observations)
+    if not np.array_equal(reference.extension_parameters_, fitted.extension_parameters_):
+        sys.exit("psr_gradient_speed: fitting in segments differs from one fit (the learner is not online)")
+    weighted = GradientPSR(max_length=args.max_length)
+    probabilities = np.full(n, 0.5 + 1e-9)  # weight just below 1: the general, importance-weighted step
+    n_weighted = min(n, args.steps_slow)
+    results["fit (behaviour probabilities)"] = segment_rates(
+        lambda i, j: weighted.fit(actions[i:j], observations[i:j], probabilities[i:j]), n_weighted, args.segment
+    )
+    stepped = GradientPSR(max_length=args.max_length)
+    pairs = list(zip(actions.tolist(), observations.tolist()))
+
+    def per_step(i: int, j: int) -> None:
+        predict, update = stepped.predict, stepped.update
+        for a, o in pairs[i:j]:
+            predict(a)
+            update(a, o)
+
+    results["predict + update per step"] = segment_rates(per_step, min(n, args.steps_slow), args.segment)
+    return results
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=200_000)
-    parser.add_argument("--max-length", type=int, default=2)
+    parser.add_argument("--steps", type=int, default=200_000, help="steps learned by fit per run")
+    parser.add_argument("--steps-slow", type=int, default=50_000, help="steps for the weighted fit and the per-step pair")
+    parser.add_argument("--segment", type=int, default=10_000, help="steps timed together")
+    parser.add_argument("--max-length", type=int, default=2, help="core tests: all tests up to this length (2: the paper's 20)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--repeat", type=int, default=1, help="measure each figure this many times")
+    parser.add_argument("--repeat", type=int, default=3, help="runs of each way of learning")
     args = parser.parse_args()
-    runs = [measure(args) for _ in range(max(1, args.repeat))]
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"gradient PSR, {runs[0][0]} tests (max length {args.max_length}), {args.steps} steps, load average {load:.2f}")
-    columns = "CPU best   CPU median  wall best  wall median" if len(runs) > 1 else "CPU time      wall time"
-    print(f"  {'':34} {columns}")
-    for i, label in enumerate(("fit (uniform policy)", "fit (behaviour probabilities)", "predict + update per step")):
-        cpu = [run[1][i][0] for run in runs]
-        wall = [run[1][i][1] for run in runs]
-        if len(runs) > 1:
-            print(f"  {label:34} {max(cpu):8,.0f} /s {statistics.median(cpu):8,.0f} /s {max(wall):8,.0f} /s {statistics.median(wall):8,.0f} /s")
-        else:
-            print(f"  {label:34} {cpu[0]:10,.0f} /s {wall[0]:10,.0f} /s")
-    print(f"  final Pr(o = a | a) = {runs[0][2][0]:.3f}, {runs[0][2][1]:.3f} (truth 0.9)")
-
-
-def measure(args: argparse.Namespace) -> tuple[int, list[tuple[float, float]], tuple[float, float]]:
-    """One measurement: (n tests, [(CPU steps/s, wall steps/s)] per figure, final predictions)."""
+    for name in ("steps", "steps_slow", "segment", "repeat"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be at least 1")
     rng = np.random.default_rng(args.seed)
     actions = rng.integers(0, 2, args.steps)
-    observations = np.where(rng.random(args.steps) < 0.9, actions, 1 - actions)
-    learner = GradientPSR(max_length=args.max_length)
-    fit = timed(lambda: learner.fit(actions, observations))
-    weighted = GradientPSR(max_length=args.max_length)
-    fit_weighted = timed(lambda: weighted.fit(actions, observations, np.full(args.steps, 0.5 + 1e-9)))
-    loop = GradientPSR(max_length=args.max_length)
-    n_loop = min(args.steps, 50_000)
-
-    def per_step() -> None:
-        for a, o in zip(actions[:n_loop].tolist(), observations[:n_loop].tolist()):
-            loop.predict(a)
-            loop.update(a, o)
-
-    stepped = timed(per_step)
-    rates = [(n / cpu, n / wall) for (cpu, wall), n in ((fit, args.steps), (fit_weighted, args.steps), (stepped, n_loop))]
-    return len(learner.tests_), rates, (float(learner.predict(0)[0]), float(learner.predict(1)[1]))
+    observations = np.where(rng.random(args.steps) < 0.9, actions, 1 - actions)  # Pr(o = a | a) = 0.9
+    runs = []
+    for run in range(args.repeat):
+        print(f"run {run + 1}/{args.repeat} ...", file=sys.stderr, flush=True)
+        runs.append(measure(actions, observations, args))
+    learner = GradientPSR(max_length=args.max_length).fit(actions, observations)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"gradient PSR, {len(learner.tests_)} tests (max length {args.max_length}), one core, CPU time, "
+          f"{args.repeat} run(s) in {args.segment:,}-step segments, load average {load:.2f}")
+    print(f"  {'':32} {'whole run':>10} {'best seg':>10} {'median seg':>11} {'10th pct':>10}")
+    for name in runs[0]:
+        whole = max(run[name][0] for run in runs)
+        segments = sorted(rate for run in runs for rate in run[name][1])
+        tenth = segments[len(segments) // 10]
+        print(f"  {name:32} {whole:10,.0f} {segments[-1]:10,.0f} {statistics.median(segments):11,.0f} {tenth:10,.0f}")
+    fit_whole = max(run["fit (uniform policy)"][0] for run in runs)
+    print(f"  goal {GOAL:,} steps/s for fit: {'met' if fit_whole >= GOAL else 'NOT met'} by the best whole run")
+    print(f"  final Pr(o = a | a) = {learner.predict(0)[0]:.3f}, {learner.predict(1)[1]:.3f} (truth 0.9)")
 
 
 if __name__ == "__main__":

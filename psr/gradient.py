@@ -74,8 +74,9 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
     predictions over time).
 
     Cost: k = |Q| tests give |A| |O| (k + 1) parameter vectors of length k and a
-    (k + 1) x k product per step. The paper's binary case (k = 20) runs tens of thousands of
-    steps per second; large alphabets at length 2 are heavy (cheese.95: k = 812, about
+    (k + 1) x k product per step. The paper's binary case (k = 20) runs about 150,000 unit-weight
+    steps per second on one core through :mod:`psr.gradient_fast` (``fit``; see
+    benchmarks/psr_gradient_speed.py); large alphabets at length 2 are heavy (cheese.95: k = 812, about
     150 MB of parameters, a few hundred steps per second), where ``max_length=1`` is the
     practical choice.
     """
@@ -142,14 +143,20 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self.extension_tests_: list[Test] = self._extension_tests(core)
         n_ext = len(self.extension_tests_)
         lags = max(len(x) for x in self.extension_tests_)
-        # parameters and the ring of recent states share one array, so one gather fetches both
-        self._store = np.zeros((n_ext + lags, k))
-        self._store[:n_ext] = parameters
-        self.extension_parameters_ = self._store[:n_ext]  # (n_ext, k)
-        self._block = self.extension_parameters_.reshape(self.n_actions, self.n_observations, k + 1, k)
+        # parameters and the ring of recent states share one array, so one gather fetches both.
+        # Column k is a marker: 1 in every parameter row; each ring slot holds the state twice,
+        # with marker 0 and 1, so a gathered (m_x, p) pair carries the outcome chi of x in the
+        # product of its markers (psr.gradient_fast uses this; everything else reads [:, :k]).
+        self._store = np.zeros((n_ext + 2 * lags, k + 1))
+        self._store[:n_ext, :k] = parameters
+        self._store[:n_ext, k] = 1.0
+        self.extension_parameters_ = self._store[:n_ext, :k]  # (n_ext, k) view
+        self._block = self._store[:n_ext].reshape(self.n_actions, self.n_observations, k + 1, k + 1)[..., :k]
         self.initial_state_ = np.array(state, dtype=float)
         self._lags = max(len(x) for x in self.extension_tests_)  # L: longest extension test
-        self._ring = self._store[n_ext:]  # (L, k): p(Q | h) of the last L histories
+        self._ring_pairs = self._store[n_ext:].reshape(lags, 2, k + 1)  # (L, 2, k + 1): slot, marker copy
+        self._ring_pairs[:, 1, k] = 1.0
+        self._ring = self._ring_pairs[:, 0, :k]  # (L, k) view: p(Q | h) of the last L histories; write with _set_ring
         self._completion_cache: dict = {}
         self._fast = None  # buffers of psr.gradient_fast for this Q
         self._observation_rows = [self._block[a, :, 0, :] for a in range(self.n_actions)]  # (n_o, k) m_ao views
@@ -180,9 +187,13 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         if not keep_state:
             self.state_ = self.initial_state_.copy()
         self._pos = 1 % self._lags
-        self._ring[0] = self.state_
+        self._set_ring(0, self.state_)
         self._window: tuple[tuple[int, int], ...] = ()
         self._weights: tuple[float, ...] = ()
+
+    def _set_ring(self, slot: int, state: np.ndarray) -> None:
+        """Store p(Q | h) in ring slot ``slot`` (both marker copies)."""
+        self._ring_pairs[slot, :, :-1] = state
 
     # ------------------------------------------------------------------------- prediction
     def learning_rate(self, t: int) -> float:
@@ -268,7 +279,10 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
             0,  # how many steps used this entry (for the execution counts)
             self.extension_parameters_[first : first + k + 1],  # view for the state update
         ]
-        entry.append(np.concatenate([entry[0], entry[1] + len(self.extension_tests_)]))  # rows, then ring rows
+        # the gather of psr.gradient_fast: rows, then the ring copy of each start state whose
+        # marker is the row's outcome chi (store row n_ext + 2 slot + chi)
+        ring_rows = len(self.extension_tests_) + 2 * entry[1] + entry[3].astype(np.intp)
+        entry.append(np.concatenate([entry[0], ring_rows]))
         self._completion_cache[(window, pos)] = entry
         return entry
 
@@ -303,7 +317,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self.state_ = np.clip(_matvec(block[action, observation, 1:, :], state) / denominator, _P_MIN, _P_MAX)
         self._window, self._weights = (), ()  # no test spans unlearned steps
         self._pos = (self._pos + 1) % self._lags
-        self._ring[self._pos - 1] = self.state_
+        self._set_ring(self._pos - 1, self.state_)
 
     def fit(
         self,
@@ -391,7 +405,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         np.minimum(state, _P_MAX, out=state)
         np.maximum(state, _P_MIN, out=state)
         self.state_ = state
-        ring[pos] = state
+        self._set_ring(pos, state)
         self._pos = (pos + 1) % lags
         history_pos = self._history_pos
         self._history[history_pos] = state

@@ -76,10 +76,11 @@ class DiscoveryMixin:
         self._install(new_core, new_parameters, self.initial_state_[keep])
         self.state_ = state
         if ring.shape[0] == self._lags:  # tests in progress carry over
-            self._ring[:] = ring
+            for slot, slot_state in enumerate(ring):
+                self._set_ring(slot, slot_state)
             self._window, self._weights, self._pos = window, weights, pos
         else:  # longest extension test changed length: restart the lag window here
-            self._ring[0] = state
+            self._set_ring(0, state)
         rows = min(history.shape[0], self.history_limit)
         self._history[:rows] = history[-rows:]
         self._history_rows = rows

@@ -243,3 +243,30 @@ def test_fast_unweighted_path_equals_the_general_step(alphabet: tuple[int, int, 
     assert np.allclose(fast.state_, general.state_, rtol=0, atol=1e-12)
     assert np.allclose(fast.prediction_history, general.prediction_history, rtol=0, atol=1e-12)
     assert np.array_equal(fast.executions_, general.executions_) and fast.n_steps_ == general.n_steps_
+
+
+def test_fast_path_keeps_its_store_invariants_and_matches_after_discovery() -> None:
+    """The marker column of psr.gradient_fast stays exactly 1 on parameters, both ring copies
+    hold the same state, and a fast fit continued after discovery still equals the general step."""
+    rng = np.random.default_rng(5)
+    actions = rng.integers(0, 2, 3_000)
+    observations = np.where(rng.random(3_000) < 0.85, actions, 1 - actions)
+    fast, general = GradientPSR(), GradientPSR()
+    fast.fit(actions[:1_500], observations[:1_500])
+    for a, o in zip(actions[:1_500].tolist(), observations[:1_500].tolist()):
+        general._step(a, o, 1.0)
+    fast.discover()
+    general.discover()
+    assert fast.core_tests_ == general.core_tests_ and len(fast.core_tests_) < 20
+    fast.fit(actions[1_500:], observations[1_500:])
+    for a, o in zip(actions[1_500:].tolist(), observations[1_500:].tolist()):
+        general._step(a, o, 1.0)
+    k, n_ext = len(fast.core_tests_), len(fast.extension_tests_)
+    assert np.array_equal(fast._store[:n_ext, k], np.ones(n_ext))
+    pairs = fast._store[n_ext:].reshape(-1, 2, k + 1)
+    assert np.array_equal(pairs[:, 0, :k], pairs[:, 1, :k])
+    assert np.array_equal(pairs[:, :, k], np.tile([0.0, 1.0], (pairs.shape[0], 1)))
+    assert np.array_equal(fast.state_, fast._ring[fast._pos - 1])
+    assert np.allclose(fast.extension_parameters_, general.extension_parameters_, rtol=0, atol=1e-12)
+    assert np.allclose(fast.prediction_history, general.prediction_history, rtol=0, atol=1e-12)
+    assert np.array_equal(fast.executions_, general.executions_)
