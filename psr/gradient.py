@@ -150,16 +150,10 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self._store = np.zeros((n_ext + 2 * lags, k + 1))
         self._store[:n_ext, :k] = parameters
         self._store[:n_ext, k] = 1.0
-        self.extension_parameters_ = self._store[:n_ext, :k]  # (n_ext, k) view
-        self._block = self._store[:n_ext].reshape(self.n_actions, self.n_observations, k + 1, k + 1)[..., :k]
+        self._store[n_ext + 1 :: 2, k] = 1.0  # the marker-1 copy of every ring slot
         self.initial_state_ = np.array(state, dtype=float)
-        self._lags = max(len(x) for x in self.extension_tests_)  # L: longest extension test
-        self._ring_pairs = self._store[n_ext:].reshape(lags, 2, k + 1)  # (L, 2, k + 1): slot, marker copy
-        self._ring_pairs[:, 1, k] = 1.0
-        self._ring = self._ring_pairs[:, 0, :k]  # (L, k) view: p(Q | h) of the last L histories; write with _set_ring
-        self._completion_cache: dict = {}
-        self._fast = None  # buffers of psr.gradient_fast for this Q
-        self._observation_rows = [self._block[a, :, 0, :] for a in range(self.n_actions)]  # (n_o, k) m_ao views
+        self._lags = lags  # L: longest extension test
+        self._make_views()
         self._observation_bounds = [np.full(self.n_observations, bound) for bound in (_P_MAX, _P_MIN, 1.0)]
         self._unit_weights = (1.0,) * (lags - 1)
         # per action sequence: the extension rows with it and their observation codes, and
@@ -181,6 +175,29 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self._executions = np.zeros(k)
         self.state_ = np.array(state, dtype=float)
         self.reset_history(keep_state=True)
+
+    def _make_views(self) -> None:
+        """The views of ``_store`` and empty caches (after _install and after unpickling)."""
+        k, n_ext, lags = len(self.core_tests_), len(self.extension_tests_), self._lags
+        self.extension_parameters_ = self._store[:n_ext, :k]  # (n_ext, k) view
+        self._block = self._store[:n_ext].reshape(self.n_actions, self.n_observations, k + 1, k + 1)[..., :k]
+        self._ring_pairs = self._store[n_ext:].reshape(lags, 2, k + 1)  # (L, 2, k + 1): slot, marker copy
+        self._ring = self._ring_pairs[:, 0, :k]  # (L, k) view: p(Q | h) of the last L histories; write with _set_ring
+        self._observation_rows = [self._block[a, :, 0, :] for a in range(self.n_actions)]  # (n_o, k) m_ao views
+        self._completion_cache: dict = {}
+        self._fast = None  # tables of psr.gradient_fast for this Q
+
+    def __getstate__(self) -> dict:
+        """Copies and pickles hold the store, not its views or caches (rebuilt on load)."""
+        state = self.__dict__.copy()
+        state["_executions"] = self.executions_  # counts kept in the cache entries
+        for name in ("extension_parameters_", "_block", "_ring_pairs", "_ring", "_observation_rows", "_completion_cache", "_fast"):
+            del state[name]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._make_views()
 
     def reset_history(self, keep_state: bool = False) -> None:
         """Back to the empty history (initial state); no test spans the reset."""

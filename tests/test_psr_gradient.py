@@ -270,3 +270,20 @@ def test_fast_path_keeps_its_store_invariants_and_matches_after_discovery() -> N
     assert np.allclose(fast.extension_parameters_, general.extension_parameters_, rtol=0, atol=1e-12)
     assert np.allclose(fast.prediction_history, general.prediction_history, rtol=0, atol=1e-12)
     assert np.array_equal(fast.executions_, general.executions_)
+
+
+def test_copies_and_pickles_learn_on_their_own_store() -> None:
+    import copy
+    import pickle
+
+    rng = np.random.default_rng(8)
+    actions, observations = rng.integers(0, 2, 800), rng.integers(0, 2, 800)
+    original = GradientPSR().fit(actions[:400], observations[:400])
+    for clone in (copy.deepcopy(original), pickle.loads(pickle.dumps(original))):
+        assert clone.extension_parameters_.base is clone._store and clone._ring.base is clone._store
+        assert np.array_equal(clone.executions_, original.executions_)
+        clone.fit(actions[400:], observations[400:])
+        reference = GradientPSR().fit(actions, observations)
+        assert np.array_equal(clone.extension_parameters_, reference.extension_parameters_)
+        assert np.array_equal(clone.executions_, reference.executions_)
+    assert np.array_equal(original.extension_parameters_, GradientPSR().fit(actions[:400], observations[:400]).extension_parameters_)
