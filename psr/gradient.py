@@ -38,6 +38,7 @@ from psr.discovery import DiscoveryResult
 from psr.exceptions import PSRError
 from psr.gradient_discovery import DiscoveryMixin
 from psr.gradient_fast import fast_path_fits, unit_step, unweighted_steps
+from psr.gradient_tables import action_groups, completion_entry
 from psr.learner import OnlineLearner
 from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN, LinearPSR
 from psr.tests import Test, enumerate_tests
@@ -45,7 +46,6 @@ from psr.tests import Test, enumerate_tests
 _P_MIN = PROBABILITY_MIN
 _P_MAX = PROBABILITY_MAX
 _vecdot = getattr(np, "vecdot", None) or (lambda x, y: np.einsum("ij,ij->i", x, y))
-_CACHE_LIMIT = 4096  # completion entries kept (windows x ring positions)
 _BLAS_SIZE = 64  # above this many core tests, matrix-vector products avoid BLAS threads
 
 
@@ -54,14 +54,6 @@ def _matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:
     if matrix.shape[-1] > _BLAS_SIZE:
         return np.einsum("ij,j->i", matrix, vector)
     return matrix.dot(vector)
-
-
-def _code(symbols: Sequence[int], base: int) -> int:
-    """A symbol sequence as one base-``base`` integer."""
-    code = 0
-    for symbol in symbols:
-        code = code * base + int(symbol)
-    return code
 
 
 class GradientPSR(DiscoveryMixin, OnlineLearner):
@@ -156,18 +148,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self._make_views()
         self._observation_bounds = [np.full(self.n_observations, bound) for bound in (_P_MAX, _P_MIN, 1.0)]
         self._unit_weights = (1.0,) * (lags - 1)
-        # per action sequence: the extension rows with it and their observation codes, and
-        # the core tests with it (so a completed window's entry is a few array operations)
-        grouped: dict[tuple[int, ...], tuple[list[int], list[int]]] = {}
-        for row, x in enumerate(self.extension_tests_):
-            rows, codes = grouped.setdefault(tuple(a for a, _ in x), ([], []))
-            rows.append(row)
-            codes.append(_code([o for _, o in x], self.n_observations))
-        self._by_actions = {key: (np.array(r, dtype=np.intp), np.array(c)) for key, (r, c) in grouped.items()}
-        core_grouped: dict[tuple[int, ...], list[int]] = {}
-        for i, q in enumerate(core):
-            core_grouped.setdefault(tuple(a for a, _ in q), []).append(i)
-        self._core_by_actions = {key: np.array(v, dtype=np.intp) for key, v in core_grouped.items()}
+        self._by_actions, self._core_by_actions = action_groups(self.extension_tests_, core, self.n_observations)
         self._fast_size = fast_path_fits(self)  # psr.gradient_fast's buffers fit in memory
         self._history = np.empty((self.history_limit, k))
         self._history_rows = 0
@@ -260,48 +241,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         return np.roll(self._history, -self._history_pos, axis=0)
 
     # --------------------------------------------------------------------------- learning
-    def _completions(self, window: tuple[tuple[int, int], ...], pos: int) -> list:
-        """Rows of every extension test completed by ``window`` (newest last), their ring slots,
-        lags and outcomes, the first row of the state update and the core tests whose action
-        sequence was just executed; cached per (window, ring position) with a use count."""
-        if len(self._completion_cache) >= _CACHE_LIMIT:  # large alphabets: keep memory bounded
-            self._executions = self.executions_
-            self._completion_cache.clear()
-        n = len(window)
-        actions = tuple(a for a, _ in window)
-        observations = [o for _, o in window]
-        rows, slots, lags, chi, core_hits = [], [], [], [], []
-        for lag in range(n):
-            found = self._by_actions.get(actions[n - 1 - lag :])
-            if found is not None:
-                group, codes = found
-                rows.append(group)
-                slots.append(np.full(group.size, (pos - 1 - lag) % self._lags, dtype=np.intp))
-                lags.append(np.full(group.size, lag, dtype=np.intp))
-                chi.append((codes == _code(observations[n - 1 - lag :], self.n_observations)).astype(float))
-            hits = self._core_by_actions.get(actions[n - 1 - lag :])
-            if hits is not None:
-                core_hits.append(hits)
-        a, o = window[-1]
-        k = len(self.core_tests_)
-        first = (a * self.n_observations + o) * (k + 1)
-        empty = np.zeros(0, dtype=np.intp)
-        entry = [
-            np.concatenate(rows) if rows else empty,
-            np.concatenate(slots) if slots else empty,
-            np.concatenate(lags) if lags else empty,
-            np.concatenate(chi) if chi else np.zeros(0),
-            first,
-            np.concatenate(core_hits) if core_hits else empty,
-            0,  # how many steps used this entry (for the execution counts)
-            self.extension_parameters_[first : first + k + 1],  # view for the state update
-        ]
-        # the gather of psr.gradient_fast: rows, then the ring copy of each start state whose
-        # marker is the row's outcome chi (store row n_ext + 2 slot + chi)
-        ring_rows = len(self.extension_tests_) + 2 * entry[1] + entry[3].astype(np.intp)
-        entry.append(np.concatenate([entry[0], ring_rows]))
-        self._completion_cache[(window, pos)] = entry
-        return entry
+    _completions = completion_entry  # (window, pos) -> cached entry (psr.gradient_tables)
 
     @property
     def executions_(self) -> np.ndarray:
