@@ -195,14 +195,16 @@ def test_fit_after_weighted_updates_equals_the_update_loop() -> None:
 
 
 def test_bounded_cache_gives_the_same_learning(monkeypatch: pytest.MonkeyPatch) -> None:
+    import psr.gradient_fast as gradient_fast
     import psr.gradient_tables as gradient_tables
 
     rng = np.random.default_rng(11)
     actions, observations = rng.integers(0, 3, 400), rng.integers(0, 3, 400)
     reference = GradientPSR(n_actions=3, n_observations=3).fit(actions, observations)
     monkeypatch.setattr(gradient_tables, "CACHE_LIMIT", 8)
+    monkeypatch.setattr(gradient_fast, "NODE_LIMIT", 8)
     bounded = GradientPSR(n_actions=3, n_observations=3).fit(actions, observations)
-    assert len(bounded._completion_cache) <= 8
+    assert len(bounded._completion_cache) <= 8 and len(bounded._fast.nodes) <= 8
     assert np.array_equal(reference.extension_parameters_, bounded.extension_parameters_)
     assert np.array_equal(reference.executions_, bounded.executions_)
 
