@@ -48,12 +48,13 @@ def segment_rates(learn, n_steps: int, segment: int) -> tuple[float, list[float]
     return n_steps / total, rates
 
 
-def measure(actions: np.ndarray, observations: np.ndarray, args: argparse.Namespace) -> dict[str, tuple[float, list[float]]]:
-    """One run of each way of learning: name -> (whole-run steps/s, per-segment steps/s)."""
+def measure(actions: np.ndarray, observations: np.ndarray, args: argparse.Namespace,
+            reference: GradientPSR) -> dict[str, tuple[float, list[float]]]:
+    """One run of each way of learning: name -> (whole-run steps/s, per-segment steps/s);
+    the segmented fit must end where ``reference`` (one fit of the whole sequence) did."""
     n = actions.size
     fitted = GradientPSR(max_length=args.max_length)
     results = {"fit (uniform policy)": segment_rates(lambda i, j: fitted.fit(actions[i:j], observations[i:j]), n, args.segment)}
-    reference = GradientPSR(max_length=args.max_length).fit(actions, observations)
     if not np.array_equal(reference.extension_parameters_, fitted.extension_parameters_):
         sys.exit("psr_gradient_speed: fitting in segments differs from one fit (the learner is not online)")
     weighted = GradientPSR(max_length=args.max_length)
@@ -90,11 +91,11 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     actions = rng.integers(0, 2, args.steps)
     observations = np.where(rng.random(args.steps) < 0.9, actions, 1 - actions)  # Pr(o = a | a) = 0.9
+    learner = GradientPSR(max_length=args.max_length).fit(actions, observations)
     runs = []
     for run in range(args.repeat):
         print(f"run {run + 1}/{args.repeat} ...", file=sys.stderr, flush=True)
-        runs.append(measure(actions, observations, args))
-    learner = GradientPSR(max_length=args.max_length).fit(actions, observations)
+        runs.append(measure(actions, observations, args, learner))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"gradient PSR, {len(learner.tests_)} tests (max length {args.max_length}), one core, CPU time, "
           f"{args.repeat} run(s) in {args.segment:,}-step segments, load average {load:.2f}")

@@ -157,6 +157,9 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self.state_ = np.array(state, dtype=float)
         self.reset_history(keep_state=True)
 
+    # attributes _make_views derives from _store: not copied or pickled
+    _DERIVED = ("extension_parameters_", "_block", "_ring_pairs", "_ring", "_observation_rows", "_completion_cache", "_fast")
+
     def _make_views(self) -> None:
         """The views of ``_store`` and empty caches (after _install and after unpickling)."""
         k, n_ext, lags = len(self.core_tests_), len(self.extension_tests_), self._lags
@@ -172,7 +175,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         """Copies and pickles hold the store, not its views or caches (rebuilt on load)."""
         state = self.__dict__.copy()
         state["_executions"] = self.executions_  # counts kept in the cache entries
-        for name in ("extension_parameters_", "_block", "_ring_pairs", "_ring", "_observation_rows", "_completion_cache", "_fast"):
+        for name in self._DERIVED:
             del state[name]
         return state
 
@@ -331,7 +334,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self._window = window
         self._weights = weights
         pos = self._pos
-        entry = self._completion_cache.get((window, pos)) or self._completions(window, pos)
+        entry = self._completions(window, pos)
         entry[6] += 1
         rows, slots, row_lags, chi, first = entry[0], entry[1], entry[2], entry[3], entry[4]
         ring = self._ring

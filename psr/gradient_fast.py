@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from psr.gradient_tables import symbol_code
 from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -102,8 +103,8 @@ class _Shared:
                 old[_NEXT][:] = [None] * self.base
             self.nodes.clear()
         learner, k = self.learner, self.k
-        entry = learner._completion_cache.get(key) or learner._completions(window, pos)
-        rows, first, index = entry[0], entry[4], entry[8]
+        entry = learner._completions(window, pos)
+        rows, first, index = entry[0], entry[4], entry[7]
         n, width = rows.size, k + 1
         if n not in self.buffers:
             self.buffers[n] = (np.empty((2 * n, width)), np.empty((n, width)), np.empty((n, width)))
@@ -147,10 +148,7 @@ def _shared(learner: GradientPSR) -> _Shared:
 
 def window_code(window: Sequence[tuple[int, int]], n_observations: int, base: int) -> int:
     """The window (oldest first) as one base-|A||O| integer."""
-    code = 0
-    for a, o in window:
-        code = code * base + a * n_observations + o
-    return code
+    return symbol_code([a * n_observations + o for a, o in window], base)
 
 
 def _window(code: int, learner: GradientPSR, shared: _Shared) -> tuple[tuple[int, int], ...]:
@@ -182,8 +180,7 @@ def unit_step(learner: GradientPSR, a: int, o: int) -> None:
         window = window[1:]
     pos, t = learner._pos, learner.n_steps_
     node = _step_node(learner, shared, window, pos, a * learner.n_observations + o)
-    entry = learner._completion_cache.get((window, pos)) or learner._completions(window, pos)
-    entry[6] += 1
+    learner._completions(window, pos)[6] += 1
     index, both, current, features, products, spread, flat_rows, current_flat, block, previous, state, copy = node[:12]
     offset = t - shared.rates_start
     rate = shared.rates[offset] if 0 <= offset < len(shared.rates) else shared.rates_for(t, 1)[0]
@@ -274,8 +271,6 @@ def _tally(learner: GradientPSR, shared: _Shared, start_code: int, start_pos: in
         window_codes += extended[lags - j : lags - j + n] * base**j
     positions = (start_pos + np.arange(n)) % lags
     counts = np.bincount(window_codes * lags + positions)
-    cache = learner._completion_cache
     for key in np.flatnonzero(counts).tolist():
         window, pos = _window(key // lags, learner, shared), key % lags
-        entry = cache.get((window, pos)) or learner._completions(window, pos)
-        entry[6] += int(counts[key])
+        learner._completions(window, pos)[6] += int(counts[key])

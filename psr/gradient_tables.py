@@ -47,9 +47,13 @@ def action_groups(
 
 
 def completion_entry(learner: GradientPSR, window: tuple[tuple[int, int], ...], pos: int) -> list:
-    """Rows of every extension test completed by ``window`` (newest last), their ring slots,
-    lags and outcomes, the first row of the state update and the core tests whose action
-    sequence was just executed; cached per (window, ring position) with a use count."""
+    """The cached entry of (window, ring position), made on first use: [rows of every extension
+    test completed by ``window`` (newest last), their ring slots, lags, outcomes chi, the first
+    row of the state update, the core tests whose action sequence was just executed, a use
+    count, the fast path's gather index]."""
+    entry = learner._completion_cache.get((window, pos))
+    if entry is not None:
+        return entry
     if len(learner._completion_cache) >= CACHE_LIMIT:  # large alphabets: keep memory bounded
         learner._executions = learner.executions_
         learner._completion_cache.clear()
@@ -80,7 +84,6 @@ def completion_entry(learner: GradientPSR, window: tuple[tuple[int, int], ...], 
         first,
         np.concatenate(core_hits) if core_hits else empty,
         0,  # how many steps used this entry (for the execution counts)
-        learner.extension_parameters_[first : first + k + 1],  # view for the state update
     ]
     # the gather of psr.gradient_fast: rows, then the ring copy of each start state whose
     # marker is the row's outcome chi (store row n_ext + 2 slot + chi)
