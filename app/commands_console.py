@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import signal
+import sys
 import threading
 from pathlib import Path
 
 from app.errors import CommandError
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add this capability's subcommands to the ``shadowpsr`` parser."""
     parser = subparsers.add_parser(
         "console",
@@ -34,20 +34,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run_console)
 
 
-def data_dir_from(arg: Path | None) -> Path:
-    """--data-dir, else $SHADOWPSR_DATA, else ~/.local/share/shadowpsr."""
-    if arg is not None:
-        return arg
-    env = os.environ.get("SHADOWPSR_DATA")
-    return Path(env) if env else Path.home() / ".local" / "share" / "shadowpsr"
-
-
 def run_console(args: argparse.Namespace, ready: threading.Event | None = None,
                 stop: threading.Event | None = None) -> int:
-    """Serve until Ctrl-C (or ``stop`` is set); returns 0 after a clean shutdown."""
+    """Serve until Ctrl-C (or ``stop`` is set); returns 0 after a clean shutdown.
+
+    The study data folder is opened first and sessions a killed console (or command) left
+    running are recovered (sessions.recovery), as every command does."""
     from app.console.access import resolve_token
-    from app.console.server import ConsoleConfig, ConsoleServer
-    from app.console.session_backend import make_backend
+    from app.console.config import ConsoleConfig
+    from app.console.controller import ConsoleController
+    from app.console.server import ConsoleServer
+    from sessions.files import data_dir
 
     if not 0 < args.port < 65536:
         raise CommandError(f"--port: {args.port} is not a port number (1-65535)")
@@ -56,12 +53,15 @@ def run_console(args: argparse.Namespace, ready: threading.Event | None = None,
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     token = resolve_token(args.host, args.token)
     config = ConsoleConfig(host=args.host, port=args.port, token=token, camera=args.camera, robot=args.robot)
-    backend = make_backend(data_dir_from(args.data_dir), camera=args.camera, robot=args.robot, seed=args.seed,
-                           phase_seconds=args.phase_seconds)
+    controller = ConsoleController(data_dir(args.data_dir), camera=args.camera, robot=args.robot, seed=args.seed,
+                                   phase_seconds=args.phase_seconds)
+    for item in controller.recovered:
+        print(f"recovered session {item.session_id}: interrupted, {item.steps_kept} steps kept, {item.message}",
+              file=sys.stderr, flush=True)
     try:
-        console = ConsoleServer(config, backend)
+        console = ConsoleServer(config, controller)
     except OSError as error:
-        backend.close()
+        controller.close()
         raise CommandError(f"--port {args.port}: cannot listen on {args.host} ({error})") from error
     console.start()
     print(f"shadowpsr console: open {console.url}", flush=True)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -11,9 +10,10 @@ from app.errors import CommandError
 
 
 def default_reproduce_dir() -> Path:
-    """``$SHADOWPSR_DATA/reproduce`` (default data dir ``~/.local/share/shadowpsr``)."""
-    base = os.environ.get("SHADOWPSR_DATA") or str(Path.home() / ".local" / "share" / "shadowpsr")
-    return Path(base) / "reproduce"
+    """``$SHADOWPSR_DATA/reproduce`` (the data folder of sessions.files.data_dir)."""
+    from sessions.files import data_dir
+
+    return data_dir() / "reproduce"
 
 
 def _lengths(text: str) -> tuple[int, ...]:
@@ -43,7 +43,7 @@ def _run_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add this capability's subcommands to the ``shadowpsr`` parser."""
     parser = subparsers.add_parser(
         "reproduce",

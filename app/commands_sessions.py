@@ -13,16 +13,22 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from app.errors import CommandError
+
+if TYPE_CHECKING:
+    from sessions.events import Event
+    from sessions.loop import InteractionLoop
+    from sessions.protocol import PhaseSpec
+    from sessions.storage import Store
 
 
 def _data_dir_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-dir", default=None, help="study data folder (default: $SHADOWPSR_DATA or ~/.local/share/shadowpsr)")
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add this capability's subcommands to the ``shadowpsr`` parser."""
     run = subparsers.add_parser("session", help="run the study protocol (IV-B) with one participant")
     run_sub = run.add_subparsers(dest="session_command", metavar="SUBCOMMAND")
@@ -89,34 +95,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 # ---- shared -------------------------------------------------------------------------------
 
-def _open_store(args: argparse.Namespace) -> Any:
+def _open_store(args: argparse.Namespace) -> Store:
     """The store in the chosen data folder, after recovering sessions killed mid-run."""
+    from sessions.files import data_dir
     from sessions.recovery import recover_interrupted
-    from sessions.session import data_dir_from
     from sessions.storage import Store
 
-    store = Store(data_dir_from(args.data_dir))
+    store = Store(data_dir(args.data_dir))
     for item in recover_interrupted(store):
         print(f"recovered session {item.session_id}: interrupted, {item.steps_kept} steps kept, {item.message}", file=sys.stderr)
     return store
 
 
-def _build_loop(sensing: str, seed: int, mimic: float) -> tuple[Any, str]:
-    from sessions.embedded import build_behaviour_loop
+def _build_loop(sensing: str, seed: int, mimic: float) -> tuple[InteractionLoop, str]:
+    from sessions.embedded import build_behaviour_loop, build_embedded_loop
 
     if sensing in ("auto", "pixels"):
-        try:
-            from sessions.embedded import build_embedded_loop
-
-            return build_embedded_loop(seed=seed, intent="imitate", tendency_to_mimic=mimic), "pixels"
-        except ImportError as error:  # an installation without the perception / robot parts
-            if sensing == "pixels":
-                raise CommandError(f"--sensing pixels: the embedded loop is not available ({error})") from None
-            print(f"embedded loop not available ({error}); using behaviour-level sensing", file=sys.stderr)
+        return build_embedded_loop(seed=seed, intent="imitate", tendency_to_mimic=mimic), "pixels"
     return build_behaviour_loop(seed=seed, tendency_to_mimic=mimic), "behaviour"
 
 
-def _build_live_loop(camera: str, calibration_path: str, seed: int) -> Any:
+def _build_live_loop(camera: str, calibration_path: str, seed: int) -> InteractionLoop:
     """A real person in front of ``camera``, classified with their calibration (IV-B)."""
     from perception.calibration import Calibration
     from sessions.embedded import build_live_loop
@@ -124,11 +123,11 @@ def _build_live_loop(camera: str, calibration_path: str, seed: int) -> Any:
     return build_live_loop(camera, Calibration.load(calibration_path), seed=seed)
 
 
-def _ask_survey(phase: str) -> dict[str, Any]:
+def _ask_survey(phase: str) -> dict[str, object]:
     from sessions.protocol import SURVEY_QUESTIONS
 
     print(f"Survey after phase {phase} (1 = not true .. 6 = very true)")
-    answers: dict[str, Any] = {}
+    answers: dict[str, object] = {}
     for key, question in SURVEY_QUESTIONS.items():
         answers[key] = input(f"  {key.upper()}. {question}: ").strip()
     return answers
@@ -137,7 +136,7 @@ def _ask_survey(phase: str) -> dict[str, Any]:
 # ---- session run ---------------------------------------------------------------------------
 
 def _session_run(args: argparse.Namespace) -> int:
-    from sessions.protocol import Protocol, ProtocolConfig
+    from sessions.protocol import ProtocolConfig, StudyProtocol
     from sessions.session import Session, open_participant
 
     if args.count < 1:
@@ -156,7 +155,7 @@ def _session_run(args: argparse.Namespace) -> int:
     for _ in range(args.count):
         participant = open_participant(store, args.participant, args.consent)
         config = ProtocolConfig(phases=phases, counterbalance=not args.no_counterbalance)
-        protocol = Protocol(participant, config)
+        protocol = StudyProtocol(participant, config)
         seed = participant.ordinal if args.seed is None else args.seed
         if args.camera is not None:
             loop, sensing = _build_live_loop(args.camera, args.calibration, seed), "camera"
@@ -166,7 +165,7 @@ def _session_run(args: argparse.Namespace) -> int:
         print(f"session {session.session_id}: participant {participant.participant_id} (ordinal {participant.ordinal}), "
               f"phases {' then '.join(p.name for p in protocol.phase_order)}, {sensing} sensing, speed {speed}", flush=True)
         if not args.headless:
-            session.add_listener(_progress_printer(session))
+            session.events.subscribe(_print_progress)
         answer = None if participant.simulated else _ask_survey
         try:
             state = session.run_protocol(speed=speed, answer=answer)
@@ -177,7 +176,7 @@ def _session_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _phases(order: str, seconds: float) -> tuple:
+def _phases(order: str, seconds: float) -> tuple[PhaseSpec, ...]:
     """--phase-order "imitate,non-imitate" -> PhaseSpecs named after their intent."""
     from sessions.protocol import PhaseSpec
 
@@ -185,13 +184,18 @@ def _phases(order: str, seconds: float) -> tuple:
     return tuple(PhaseSpec(name, name, seconds) for name in names)
 
 
-def _progress_printer(session: Any) -> Any:
-    def listener(kind: str, payload: Any) -> None:
-        if kind == "transition":
-            print(f"  {payload.time_s:7.1f} s  {payload.event} -> {payload.to_state}", flush=True)
-        elif kind == "step" and payload.step % 80 == 0:
-            print(f"  {payload.time_s:7.1f} s  {payload.phase} step {payload.step}: stage {payload.stage}", flush=True)
-    return listener
+def _print_progress(event: Event) -> None:
+    """The command line's subscription to the session's events: transitions, every 80th step, alerts."""
+    from sessions.events import Alert
+    from sessions.protocol import Transition
+    from sessions.records import StepRecord
+
+    if isinstance(event, Transition):
+        print(f"  {event.time_s:7.1f} s  {event.event} -> {event.to_state}", flush=True)
+    elif isinstance(event, StepRecord) and event.step % 80 == 0:
+        print(f"  {event.time_s:7.1f} s  {event.phase} step {event.step}: stage {event.stage}", flush=True)
+    elif isinstance(event, Alert):
+        print(f"  {event.time_s:7.1f} s  {event.kind}: {event.message}", flush=True)
 
 
 # ---- sessions list / show / export ----------------------------------------------------------

@@ -1,11 +1,9 @@
 """File I/O for the psr commands: reading .POMDP files and action-observation CSVs, and
-writing CSVs all-or-nothing (a temporary file in the same folder, then ``os.replace``)."""
+writing CSVs all-or-nothing (sessions.files.atomic_file)."""
 
 from __future__ import annotations
 
 import csv
-import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -14,6 +12,7 @@ import numpy as np
 from app.errors import CommandError
 from psr.pomdp import POMDP, parse_pomdp
 from psr.tests import Alphabet
+from sessions.files import atomic_file
 
 SEQUENCE_HEADER = ("action", "observation")
 
@@ -89,16 +88,9 @@ def check_writable(path: str | Path) -> Path:
 
 
 def write_csv(path: str | Path, header: Sequence[str], rows: Iterable[Sequence[object]]) -> None:
-    """Write a CSV all-or-nothing: a temporary file in the same folder, then os.replace."""
+    """Write a CSV all-or-nothing, as an ordinary file (sessions.files.atomic_file)."""
     path = check_writable(path)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(handle, "w", newline="", encoding="utf-8") as stream:
-            writer = csv.writer(stream, lineterminator="\n")
-            writer.writerow(header)
-            writer.writerows(rows)
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
+    with atomic_file(path, text=True) as stream:
+        writer = csv.writer(stream, lineterminator="\n")
+        writer.writerow(header)
+        writer.writerows(rows)

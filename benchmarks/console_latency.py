@@ -30,8 +30,16 @@ from pathlib import Path
 
 import numpy as np
 
-from app.console.server import ConsoleConfig, ConsoleServer
-from app.console.session_backend import SessionBackend
+from app.console.config import ConsoleConfig
+from app.console.controller import ConsoleController
+from app.console.server import ConsoleServer
+from perception.frames import FramePacket
+from robot.model import RobotModel
+from perception.pipeline import GesturePipeline
+from sessions.embedded import CONSOLE_READ_TIMEOUT_S, build_embedded_loop, default_controller_factory
+from sessions.loop import InteractionLoop
+from sessions.rig import RobotRig
+from sessions.sensing import Camera, PersonCamera, PixelSensor
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -40,44 +48,68 @@ BENCH_CLIENT = -1  # the benchmark itself acts as the experimenter
 
 
 class Timed:
-    """Wraps the loop's camera and rig to time stamp frame in and commands out (benchmark only).
+    """Time stamps frame in and commands out (benchmark only), through a loop built with a
+    timing camera and a timing rig around the embedded default's own (``loop_factory``).
 
     "Frame in" is the moment the camera hands the frame to the loop (the synthetic camera's
     own rendering of the person is the camera's time, not the loop's).
     """
 
-    def __init__(self, loop) -> None:
+    def __init__(self) -> None:
         self.frame_to_joint: list[float] = []
         self.frame_to_behaviour: list[float] = []
         self._frame_start = 0.0
-        pixel_sensor = loop.sensor.inner  # app.console.session_backend.WatchedSensor -> PixelSensor
-        camera, rig = pixel_sensor.camera, loop.rig
+        self.loop: InteractionLoop | None = None
+
+    def loop_factory(self, seed: int, intent: str, robot: str, camera: str) -> InteractionLoop:
+        """The console's default loop (synthetic camera) with the timing parts."""
+        inner = build_embedded_loop(seed=seed, intent=intent, robot=robot, read_timeout_s=CONSOLE_READ_TIMEOUT_S)
+        pixels = inner.pixel_sensor
+        assert pixels is not None
         timed = self
 
-        class Camera:
-            def read(self, timeout_s):
-                packet = camera.read(timeout_s)
+        class TimedCamera:
+            name = pixels.camera.name
+
+            def read(self, timeout_s: float = 2.0) -> FramePacket | None:
+                packet = pixels.camera.read(timeout_s)
                 timed._frame_start = time.perf_counter()
                 return packet
 
-            def __getattr__(self, name):
-                return getattr(camera, name)
+            def set_gesture(self, label: str) -> None:
+                camera = pixels.camera
+                assert isinstance(camera, PersonCamera)
+                camera.set_gesture(label)
 
-        class Rig:
-            def advance(self, dt_s, time_s):
-                out = rig.advance(dt_s, time_s)
+        class TimedRig:
+            def __init__(self, rig: RobotRig) -> None:
+                self.rig = rig
+
+            @property
+            def robot_model(self) -> RobotModel | None:
+                return self.rig.robot_model
+
+            def advance(self, dt_s: float, time_s: float) -> tuple[np.ndarray, np.ndarray]:
+                out = self.rig.advance(dt_s, time_s)
                 timed.frame_to_joint.append(time.perf_counter() - timed._frame_start)
                 return out
 
-            def set_behaviour(self, name):
-                rig.set_behaviour(name)
+            def set_behaviour(self, name: str) -> None:
+                self.rig.set_behaviour(name)
                 if timed._frame_start:
                     timed.frame_to_behaviour.append(time.perf_counter() - timed._frame_start)
 
-            def __getattr__(self, name):
-                return getattr(rig, name)
+            def measured_behaviour(self) -> str | None:
+                return self.rig.measured_behaviour()
 
-        pixel_sensor.camera, loop.rig = Camera(), Rig()
+            def emergency_stop(self) -> None:
+                self.rig.emergency_stop()
+
+        camera_: Camera = TimedCamera()
+        sensor = PixelSensor(camera_, GesturePipeline(pixels.calibration), read_timeout_s=CONSOLE_READ_TIMEOUT_S)
+        self.loop = InteractionLoop(inner.config, inner.person, default_controller_factory(seed, step_rate_hz=inner.config.step_rate_hz),
+                                    sensor, TimedRig(inner.rig))
+        return self.loop
 
 
 def raw_observer(port: int, stop: threading.Event, received: list[int]) -> None:
@@ -114,8 +146,9 @@ def main() -> int:
     args = parser.parse_args()
 
     data = Path(tempfile.mkdtemp(prefix="shadowpsr-bench-"))
-    backend = SessionBackend(data, phase_seconds=3600.0)
-    console = ConsoleServer(ConsoleConfig(port=0), backend)
+    timed = Timed()
+    controller_ = ConsoleController(data, phase_seconds=3600.0, loop_factory=timed.loop_factory)
+    console = ConsoleServer(ConsoleConfig(port=0), controller_)
     console.controller.claim_experimenter(BENCH_CLIENT)
     console.start()
     stop = threading.Event()
@@ -139,17 +172,17 @@ def main() -> int:
             thread = threading.Thread(target=raw_observer, args=(console.port, stop, received), daemon=True)
             thread.start()
             threads.append(thread)
-        timed = Timed(backend.session.loop)
         controller.start_phase(BENCH_CLIENT)
         time.sleep(2.0)  # warm up, then measure
         for series in (timed.frame_to_joint, timed.frame_to_behaviour):
             series.clear()
         console.tick_durations_s.clear()
-        frames_before = backend.session.loop.frame_index
+        assert timed.loop is not None
+        frames_before = timed.loop.frame_index
         cpu_before, wall_before = time.process_time(), time.perf_counter()
         time.sleep(args.seconds)
         cpu, wall = time.process_time() - cpu_before, time.perf_counter() - wall_before
-        frames = backend.session.loop.frame_index - frames_before
+        frames = timed.loop.frame_index - frames_before
         ticks = list(console.tick_durations_s)
         clients = len(console.verified_clients())
         print(f"clients: {clients} verified ({'1 chromium' if browser else 'no chromium'} + {len(threads)} raw observers)")

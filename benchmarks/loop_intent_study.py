@@ -83,10 +83,10 @@ def run_participant(index: int, seed: int, minutes: float, pixels: bool, arm: st
     loop_seed = 1000 * seed + index
     if pixels:
         config = LoopConfig(step_rate_hz=step_rate_hz, seed=loop_seed, phase="imitate")
-        loop = build_embedded_loop(seed=loop_seed, intent="imitate", participant=participant, config=config, robot=arm or "wam4")
+        loop = build_embedded_loop(seed=loop_seed, intent="imitate", person=participant, config=config, robot=arm or "wam4")
     else:
         config = LoopConfig(step_rate_hz=step_rate_hz, seed=loop_seed, phase="imitate", keep_images=False)
-        loop = build_behaviour_loop(seed=loop_seed, intent="imitate", participant=participant, robot=arm, config=config)
+        loop = build_behaviour_loop(seed=loop_seed, intent="imitate", person=participant, robot=arm, config=config)
     n_steps = int(minutes * 60 * loop.config.step_rate_hz)
     rows = []
     for phase in PHASES:

@@ -1,6 +1,7 @@
 """Ready-made loops: the embedded default (pixels + simulated WAM) and the behaviour-level sweep loop.
 
-``build_embedded_loop`` is what the console and ``shadowpsr session run`` drive: a simulated
+``build_embedded_loop`` is what ``shadowpsr session run`` drives (and the console, through
+``build_console_loop``): a simulated
 participant with an intent is rendered live by perception's synthetic camera, recognised by
 the real GesturePipeline (calibrated automatically from a short synthetic calibration clip
 of the same person, as each participant is calibrated in IV-B), the robot's gestures play on
@@ -15,16 +16,20 @@ ConfusionSensor, sessions.rig.BehaviourRig), for sweeps over many participants.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import replace
-from typing import Any
+from typing import TypedDict
 
 import numpy as np
 
+from perception.calibration import Calibration
+from perception.frames import FrameSource
+from perception.person import PersonAppearance
 from psr.controller import Algorithm1Controller
 from psr.gradient import GradientPSR
+from robot.drivers import RobotDriver
+from robot.model import RobotModel
 from sessions.exceptions import SessionError
-from sessions.loop import InteractionLoop, LoopConfig
+from sessions.loop import ControllerFactory, InteractionLoop, LoopConfig, SimulatedPerson
 from sessions.participants import IntentParticipant
 from sessions.rig import ArmRig, BehaviourRig
 from sessions.sensing import ConfusionSensor, PixelSensor
@@ -47,7 +52,16 @@ DISCOVERY_TOLERANCE_AT_8HZ = 0.02  # change of the windowed error that counts as
 MIN_WINDOW_STEPS = 25  # below this the windowed error is too coarse and discovery may see a constant history
 
 
-def schedule_options(step_rate_hz: float) -> dict[str, Any]:
+class ScheduleOptions(TypedDict):
+    """Algorithm1Controller's schedule options (psr.controller)."""
+
+    exploration_decay: float
+    error_window: int
+    min_steps_before_discovery: int
+    discovery_tolerance: float
+
+
+def schedule_options(step_rate_hz: float) -> ScheduleOptions:
     """Algorithm1Controller options that explore and then exploit on the same time scale at any step rate.
 
     The decay is per move, converted from EXPLORATION_DECAY_PER_S at one move per step (moves
@@ -67,35 +81,37 @@ def schedule_options(step_rate_hz: float) -> dict[str, Any]:
     }
 
 
-def default_controller_factory(
-    seed: int, max_length: int = 2, step_rate_hz: float | None = None, **controller_options: Any,
-) -> Callable[[], Algorithm1Controller]:
+def default_controller_factory(seed: int, max_length: int = 2, step_rate_hz: float | None = None) -> ControllerFactory:
     """A fresh Algorithm 1 controller over the paper's PSR (all tests of length <= 2) per phase.
 
     ``step_rate_hz`` given: the exploration schedule is the seconds-based one of
-    :func:`schedule_options` (explicit ``controller_options`` win).
+    :func:`schedule_options`; else the controller's step-based defaults.
     """
-    options = {**(schedule_options(step_rate_hz) if step_rate_hz is not None else {}), **controller_options}
 
     def make() -> Algorithm1Controller:
-        return Algorithm1Controller(GradientPSR(n_actions=2, n_observations=2, max_length=max_length), seed=seed, **options)
+        learner = GradientPSR(n_actions=2, n_observations=2, max_length=max_length)
+        if step_rate_hz is None:
+            return Algorithm1Controller(learner, seed=seed)
+        return Algorithm1Controller(learner, seed=seed, **schedule_options(step_rate_hz))
 
     return make
 
 
-def embodied_config(seed: int = 0, phase: str = "imitate", **options: Any) -> LoopConfig:
+def embodied_config(seed: int = 0, phase: str = "imitate", step_rate_hz: float = EMBODIED_STEP_RATE_HZ,
+                    frame_rate_hz: float = 30.0, keep_images: bool = True) -> LoopConfig:
     """LoopConfig for a loop with an arm: EMBODIED_STEP_RATE_HZ unless ``step_rate_hz`` is given."""
-    options.setdefault("step_rate_hz", EMBODIED_STEP_RATE_HZ)
-    return LoopConfig(seed=seed, phase=phase, **options)
+    return LoopConfig(step_rate_hz=step_rate_hz, frame_rate_hz=frame_rate_hz, seed=seed, phase=phase, keep_images=keep_images)
 
 
-def _participant(seed: int, intent: str, tendency_to_mimic: float, config: LoopConfig, participant: Any) -> Any:
-    if participant is not None:
-        return participant
+def _person(seed: int, intent: str, tendency_to_mimic: float, config: LoopConfig,
+            person: SimulatedPerson | None) -> SimulatedPerson:
+    if person is not None:
+        return person
     return IntentParticipant(intent=intent, tendency_to_mimic=tendency_to_mimic, seed=seed, step_rate_hz=config.step_rate_hz)
 
 
-def calibrate_synthetic_person(person: Any, seed: int, frame_rate_hz: float, size: tuple[int, int], seconds: float = CALIBRATION_SECONDS) -> Any:
+def calibrate_synthetic_person(person: PersonAppearance, seed: int, frame_rate_hz: float, size: tuple[int, int],
+                               seconds: float = CALIBRATION_SECONDS) -> Calibration:
     """perception.Calibration fitted on a synthetic clip of ``person`` doing each gesture in turn."""
     from perception.calibration import fit_calibration
     from perception.synthetic import SyntheticCamera
@@ -108,13 +124,13 @@ def calibrate_synthetic_person(person: Any, seed: int, frame_rate_hz: float, siz
     return fit_calibration([p.image for p in packets], [p.truth for p in packets])
 
 
-def build_arm_rig(robot: str, seed: int = 0, window_s: float | None = None, driver: Any = None) -> tuple[ArmRig, Any]:
+def build_arm_rig(robot: str, seed: int = 0, window_s: float | None = None,
+                  driver: RobotDriver | None = None) -> tuple[ArmRig, RobotModel]:
     """robot.GesturePlayer -> ``driver`` (default a connected robot.SimulatedDriver) for ``robot``,
     recognised by robot.recognise_behaviour over the last ``window_s`` seconds (default
     robot.recognition.RECOMMENDED_WINDOW_S)."""
     from robot.drivers import SimulatedDriver
     from robot.gestures import GesturePlayer
-    from robot.model import RobotModel
     from robot.recognition import RECOMMENDED_WINDOW_S, recognise_behaviour
 
     model = RobotModel.load(robot)
@@ -135,39 +151,36 @@ def build_embedded_loop(
     *,
     config: LoopConfig | None = None,
     tendency_to_mimic: float = 0.0,
-    participant: Any = None,
-    controller: Any = None,
+    person: SimulatedPerson | None = None,
+    controller_factory: ControllerFactory | None = None,
     camera_size: tuple[int, int] = (640, 480),
     calibration_seconds: float = CALIBRATION_SECONDS,
+    read_timeout_s: float = 2.0,
 ) -> InteractionLoop:
-    """The embedded default loop (see the module docstring); ``loop.components`` holds its parts.
+    """The embedded default loop (see the module docstring).
 
-    ``config`` defaults to embodied_config(seed, intent) (EMBODIED_STEP_RATE_HZ); ``controller``
-    to a fresh Algorithm 1 controller over GradientPSR(max_length=2) each phase, scheduled in
-    seconds at the config's step rate; ``participant`` to an
+    ``config`` defaults to embodied_config(seed, intent) (EMBODIED_STEP_RATE_HZ);
+    ``controller_factory`` to a fresh Algorithm 1 controller over GradientPSR(max_length=2)
+    each phase, scheduled in seconds at the config's step rate; ``person`` to an
     IntentParticipant(intent, tendency_to_mimic, seed).
     """
-    from perception.person import PersonAppearance
     from perception.pipeline import GesturePipeline
     from perception.synthetic import SyntheticCamera
 
     config = config or embodied_config(seed, intent)
     if config.seed != seed:
         config = replace(config, seed=seed)
-    person = PersonAppearance.random(np.random.default_rng([seed, 21]))
-    calibration = calibrate_synthetic_person(person, seed, config.frame_rate_hz, camera_size, calibration_seconds)
-    camera = SyntheticCamera(person, seed=seed * 7919 + 2, width=camera_size[0], height=camera_size[1], fps=config.frame_rate_hz)
-    pipeline = GesturePipeline(calibration)
-    rig, model = build_arm_rig(robot, seed=seed)
-    loop = InteractionLoop(
+    appearance = PersonAppearance.random(np.random.default_rng([seed, 21]))
+    calibration = calibrate_synthetic_person(appearance, seed, config.frame_rate_hz, camera_size, calibration_seconds)
+    camera = SyntheticCamera(appearance, seed=seed * 7919 + 2, width=camera_size[0], height=camera_size[1], fps=config.frame_rate_hz)
+    rig, _ = build_arm_rig(robot, seed=seed)
+    return InteractionLoop(
         config,
-        _participant(seed, intent, tendency_to_mimic, config, participant),
-        controller if controller is not None else default_controller_factory(seed, step_rate_hz=config.step_rate_hz),
-        PixelSensor(camera, pipeline),
+        _person(seed, intent, tendency_to_mimic, config, person),
+        controller_factory or default_controller_factory(seed, step_rate_hz=config.step_rate_hz),
+        PixelSensor(camera, GesturePipeline(calibration), read_timeout_s=read_timeout_s),
         rig,
     )
-    loop.components.update(person=person, calibration=calibration, camera=camera, pipeline=pipeline, robot_model=model, rig=rig)
-    return loop
 
 
 def build_behaviour_loop(
@@ -176,8 +189,8 @@ def build_behaviour_loop(
     *,
     config: LoopConfig | None = None,
     tendency_to_mimic: float = 0.0,
-    participant: Any = None,
-    controller: Any = None,
+    person: SimulatedPerson | None = None,
+    controller_factory: ControllerFactory | None = None,
     perception_accuracy: float = 0.9,
     robot_latency_frames: int = 4,
     robot: str | None = None,
@@ -197,22 +210,23 @@ def build_behaviour_loop(
         raise SessionError(f"perception_accuracy must be in [0, 1], got {perception_accuracy}")
     return InteractionLoop(
         config,
-        _participant(seed, intent, tendency_to_mimic, config, participant),
-        controller if controller is not None else default_controller_factory(seed, step_rate_hz=config.step_rate_hz),
+        _person(seed, intent, tendency_to_mimic, config, person),
+        controller_factory or default_controller_factory(seed, step_rate_hz=config.step_rate_hz),
         ConfusionSensor(accuracy=perception_accuracy, seed=seed),  # lag and no-hand rate: defaults
         BehaviourRig(latency_frames=robot_latency_frames) if robot is None else build_arm_rig(robot, seed=seed)[0],
     )
 
 
 def build_live_loop(
-    source: Any,
-    calibration: Any,
+    source: FrameSource | str,
+    calibration: Calibration,
     robot: str = "wam4",
     *,
     seed: int = 0,
     config: LoopConfig | None = None,
-    controller: Any = None,
-    driver: Any = None,
+    controller_factory: ControllerFactory | None = None,
+    driver: RobotDriver | None = None,
+    read_timeout_s: float = 2.0,
 ) -> InteractionLoop:
     """A loop for a real person: frames from ``source`` (a perception FrameSource, or a spec
     for perception.sources.open_source such as "0" or "video.mp4"), classified with the
@@ -223,15 +237,29 @@ def build_live_loop(
     from perception.sources import open_source
 
     camera = open_source(source) if isinstance(source, str) else source
-    rig, model = build_arm_rig(robot, seed=seed, driver=driver)
-    pipeline = GesturePipeline(calibration)
+    rig, _ = build_arm_rig(robot, seed=seed, driver=driver)
     config = config or embodied_config(seed)
-    loop = InteractionLoop(
+    return InteractionLoop(
         config,
         None,
-        controller if controller is not None else default_controller_factory(seed, step_rate_hz=config.step_rate_hz),
-        PixelSensor(camera, pipeline),
+        controller_factory or default_controller_factory(seed, step_rate_hz=config.step_rate_hz),
+        PixelSensor(camera, GesturePipeline(calibration), read_timeout_s=read_timeout_s),
         rig,
     )
-    loop.components.update(calibration=calibration, camera=camera, pipeline=pipeline, robot_model=model, rig=rig)
-    return loop
+
+
+CONSOLE_READ_TIMEOUT_S = 0.25
+"""[s] the console's camera wait: a lost camera must not hold the loop (and the controls) long."""
+
+
+def build_console_loop(seed: int, intent: str, robot: str, camera: str) -> InteractionLoop:
+    """The console's loop for one participant: the embedded default on ``robot`` with the
+    synthetic camera ("synthetic"), else a real person in front of ``camera`` (a webcam index
+    or a video file), classified first with the embedded default's calibration until the
+    calibration wizard installs the person's own."""
+    if camera == "synthetic":
+        return build_embedded_loop(seed=seed, intent=intent, robot=robot, read_timeout_s=CONSOLE_READ_TIMEOUT_S)
+    config = embodied_config(seed, intent)
+    appearance = PersonAppearance.random(np.random.default_rng([seed, 21]))
+    calibration = calibrate_synthetic_person(appearance, seed, config.frame_rate_hz, (640, 480))
+    return build_live_loop(camera, calibration, robot, seed=seed, config=config, read_timeout_s=CONSOLE_READ_TIMEOUT_S)

@@ -6,7 +6,8 @@ per camera frame: GESTURE_PROBABILITIES, GESTURE_LABEL, ROBOT_Q_COMMANDED, ROBOT
 and OVERLAY_POINTS where consent allows landmarks and the hand was found;
 per step: every path in STEP_ENTITIES (CORE_TESTS holds Pr(q | h) of every core test as one
 vector, NaN for a test no longer in the core set after discovery);
-per survey: SURVEY and SURVEY_RATINGS; per protocol transition: PROTOCOL; once (static): ROBOT_MODEL.
+per survey: SURVEY and SURVEY_RATINGS; per protocol transition: PROTOCOL; per alert: ALERTS;
+once (static): ROBOT_MODEL.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ ROBOT_Q_MEASURED = "robot/q_measured"  # rr.Scalars (n_joints,) [rad]
 SURVEY = "survey/answers"  # rr.TextLog, one per survey
 SURVEY_RATINGS = "survey/ratings"  # rr.Scalars (2,): q1, q2
 PROTOCOL = "protocol/transitions"  # rr.TextLog, one per transition
+ALERTS = "alerts"  # rr.TextLog, one per alert (camera lost / back, loop error)
 
 FRAME_ENTITIES: tuple[str, ...] = (GESTURE_PROBABILITIES, GESTURE_LABEL, ROBOT_Q_COMMANDED, ROBOT_Q_MEASURED)
 STEP_ENTITIES: tuple[str, ...] = (

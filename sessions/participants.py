@@ -16,6 +16,7 @@ from sessions.coding import INITIAL_BEHAVIOUR, check_behaviour, code_sequence
 from sessions.exceptions import SessionError
 from sessions.pair_model import PairFilter, PairParameters, bayes_error_rate, sample_coded
 from sessions.pair_noise import NoisyPairFilter, sample_noisy
+from sessions.protocol import SurveyAnswers
 from sessions.records import BEHAVIOURS
 
 INTENTS: tuple[str, ...] = ("imitate", "non-imitate")
@@ -142,17 +143,6 @@ def load_behaviour_csv(path: str | Path) -> BehaviourStream:
         raise SessionError(f"{path}: no steps after the header")
     actions, observations = code_sequence(xs, ys)
     return BehaviourStream(tuple(xs), tuple(ys), actions, observations, None, source=str(path))
-
-
-@dataclass(frozen=True)
-class SurveyAnswers:
-    """The IV-B survey: Q1 "the robot could recognise my actions", Q2 "... understand my intent"
-    (1 = not true .. 6 = very true), Q3 the strategy in words. Always marked simulated here."""
-
-    q1: int
-    q2: int
-    q3: str
-    simulated: bool = True
 
 
 class IntentParticipant:

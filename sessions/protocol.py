@@ -5,7 +5,8 @@ One participant (pseudonymous ID, consent tier) goes through
     created -> calibration -> ready -> running <-> paused -> survey -> ready -> ... -> completed
 
 with ``abort`` allowed from every state that is not terminal. Every transition is kept
-with its session time and wall-clock time, so storage and the recording can replay it.
+with its session time (given by the caller: the session's clock, sessions.clock) and
+wall-clock time, and returned to the caller (sessions.session.Session publishes it).
 
 Counterbalancing rule (documented, deterministic): participants with an odd ordinal
 (1, 3, 5, ...) get the phases in the configured order (the paper's: imitate, then
@@ -18,7 +19,7 @@ from __future__ import annotations
 import math
 import re
 import time
-from collections.abc import Callable
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from sessions.exceptions import SessionError
@@ -36,6 +37,8 @@ CONSENT_TIERS: tuple[str, ...] = ("full-video", "landmarks", "no-video")
 PARTICIPANT_ID_MAX = 32
 _PARTICIPANT_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 SIMULATED_PREFIX = "sim-"
+NEW_SIMULATED = "simulated"
+"""Not an ID: asks for a new simulated participant (``sim-NNN``, sessions.session.open_participant)."""
 
 
 def validate_participant_id(participant_id: str) -> str:
@@ -43,6 +46,10 @@ def validate_participant_id(participant_id: str) -> str:
     whitespace or control characters, so it is safe in file names and never needs a real name."""
     if not isinstance(participant_id, str):
         raise ProtocolError(f"participant ID must be text, got {type(participant_id).__name__}")
+    if not participant_id:
+        raise ProtocolError("participant ID is required (a pseudonym such as P07)")
+    if participant_id == NEW_SIMULATED:
+        raise ProtocolError(f"participant ID {NEW_SIMULATED!r} is reserved (it asks for a new simulated participant)")
     shown = participant_id.encode("unicode_escape").decode("ascii")[:40]
     if not 1 <= len(participant_id) <= PARTICIPANT_ID_MAX:
         raise ProtocolError(f"participant ID {shown!r} must be 1 to {PARTICIPANT_ID_MAX} characters long")
@@ -103,6 +110,15 @@ class SurveyAnswers:
     q2: int  # "The robot could understand my intent", 1-6
     q3: str = ""  # strategy, free text
     simulated: bool = False
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, object], simulated: bool = False) -> SurveyAnswers:
+        """Answers from a form or a prompt: keys q1, q2 and optionally q3, simulated."""
+        q3 = values.get("q3", "")
+        if not isinstance(q3, str):
+            raise ProtocolError(f"survey q3: expected text, got {type(q3).__name__}")
+        return cls(q1=_rating("q1", values.get("q1")), q2=_rating("q2", values.get("q2")), q3=q3,
+                   simulated=bool(values.get("simulated", simulated)))
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "q1", _rating("q1", self.q1))
@@ -182,27 +198,22 @@ class Transition:
     detail: str = ""
 
 
-class Protocol:
-    """The IV-B protocol for one participant; invalid transitions raise :class:`ProtocolError`."""
+class StudyProtocol:
+    """The IV-B protocol for one participant; invalid transitions raise :class:`ProtocolError`.
 
-    def __init__(
-        self,
-        participant: Participant,
-        config: ProtocolConfig | None = None,
-        clock: Callable[[], float] | None = None,
-    ) -> None:
+    Each event takes the session time ``time_s`` [s] it happens at and returns the
+    :class:`Transition` made."""
+
+    def __init__(self, participant: Participant, config: ProtocolConfig | None = None) -> None:
         if not isinstance(participant, Participant):
-            raise ProtocolError("Protocol needs a Participant")
+            raise ProtocolError("StudyProtocol needs a Participant")
         self.participant = participant
         self.config = config or ProtocolConfig()
         self.phase_order: tuple[PhaseSpec, ...] = self.config.order_for(participant)
-        start = time.monotonic()
-        self._clock = clock or (lambda: time.monotonic() - start)
         self.state = CREATED
         self.phase_index = 0  # index into phase_order of the current / next phase
         self.transitions: list[Transition] = []
         self.answers: dict[str, SurveyAnswers] = {}
-        self._listeners: list[Callable[[Transition], None]] = []
 
     # -- queries
     @property
@@ -229,35 +240,27 @@ class Protocol:
         events = table.get(self.state, ())
         return events + (("abort",) if not self.is_terminal else ())
 
-    def set_clock(self, clock: Callable[[], float]) -> None:
-        """Where transition times come from when none is given (a Session passes the loop's clock)."""
-        self._clock = clock
-
-    def add_listener(self, listener: Callable[[Transition], None]) -> None:
-        """Call ``listener(transition)`` after every transition."""
-        self._listeners.append(listener)
-
     # -- events
-    def begin_calibration(self, time_s: float | None = None) -> Transition:
+    def begin_calibration(self, time_s: float) -> Transition:
         return self._go("begin_calibration", CALIBRATION, time_s)
 
-    def finish_calibration(self, time_s: float | None = None) -> Transition:
+    def finish_calibration(self, time_s: float) -> Transition:
         return self._go("finish_calibration", READY, time_s)
 
-    def start_phase(self, time_s: float | None = None) -> Transition:
+    def start_phase(self, time_s: float) -> Transition:
         return self._go("start_phase", RUNNING, time_s)
 
-    def pause(self, time_s: float | None = None) -> Transition:
+    def pause(self, time_s: float) -> Transition:
         return self._go("pause", PAUSED, time_s)
 
-    def resume(self, time_s: float | None = None) -> Transition:
+    def resume(self, time_s: float) -> Transition:
         return self._go("resume", RUNNING, time_s)
 
-    def stop_phase(self, time_s: float | None = None, reason: str = "stopped") -> Transition:
+    def stop_phase(self, time_s: float, reason: str = "stopped") -> Transition:
         """End the current phase (``reason`` "elapsed" when its time is up) and open its survey."""
         return self._go("stop_phase", SURVEY, time_s, detail=reason)
 
-    def submit_survey(self, answers: SurveyAnswers, time_s: float | None = None) -> Transition:
+    def submit_survey(self, answers: SurveyAnswers, time_s: float) -> Transition:
         """Keep the answers of the current phase; go to the next phase or complete."""
         if not isinstance(answers, SurveyAnswers):
             raise ProtocolError("submit_survey needs SurveyAnswers")
@@ -270,7 +273,7 @@ class Protocol:
             self.phase_index += 1
         return transition
 
-    def abort(self, time_s: float | None = None, reason: str = "aborted by the experimenter") -> Transition:
+    def abort(self, time_s: float, reason: str = "aborted by the experimenter") -> Transition:
         return self._go("abort", ABORTED, time_s, detail=reason)
 
     # -- internals
@@ -279,7 +282,7 @@ class Protocol:
             allowed = ", ".join(self.allowed_events()) or "nothing (the protocol has ended)"
             raise ProtocolError(f"cannot {event.replace('_', ' ')} while the protocol is {self.state}; allowed: {allowed}")
 
-    def _go(self, event: str, to_state: str, time_s: float | None, detail: str = "", phase: str | None = None) -> Transition:
+    def _go(self, event: str, to_state: str, time_s: float, detail: str = "", phase: str | None = None) -> Transition:
         self._check(event)
         if phase is None:
             current = self.current_phase  # the phase of the state being left
@@ -290,12 +293,10 @@ class Protocol:
             from_state=self.state,
             to_state=to_state,
             phase=phase,
-            time_s=float(self._clock() if time_s is None else time_s),
+            time_s=float(time_s),
             wall_time=time.time(),
             detail=detail,
         )
         self.state = to_state
         self.transitions.append(transition)
-        for listener in list(self._listeners):
-            listener(transition)
         return transition

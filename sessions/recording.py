@@ -3,7 +3,8 @@
 What is kept of the camera follows the consent tier (``sessions.protocol.CONSENT_TIERS``):
 full-video keeps JPEG frames (at most ``video_fps``) and the overlay points, landmarks keeps
 only the overlay points, no-video keeps neither (labels and probabilities are always kept).
-Entity paths are in :mod:`sessions.entities`. The stream is flushed to disk every
+Entity paths are in :mod:`sessions.entities`. The recording subscribes to the session's
+event stream (:meth:`SessionRecording.on_event`). The stream is flushed to disk every
 ``flush_interval_s`` (0.2 s) so a killed process loses little (see sessions.recovery); each
 flush starts new chunks, so a finished recording is compacted once (``rerun rrd optimize``,
 sessions.recovery.optimize_recording) when the session closes.
@@ -15,7 +16,6 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import cv2
 import numpy as np
@@ -23,6 +23,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from sessions import entities as E
+from sessions.events import Alert, Event, SessionClosed, SurveySubmitted
 from sessions.exceptions import SessionError
 from sessions.protocol import CONSENT_TIERS, SurveyAnswers, Transition
 from sessions.records import BEHAVIOURS, FrameRecord, StepRecord
@@ -41,7 +42,8 @@ def review_blueprint() -> rrb.Blueprint:
             rrb.Vertical(
                 rrb.Spatial2DView(origin=E.CAMERA, name="camera"),
                 rrb.TextLogView(origin=E.LOOP_STEP_LOG, name="steps"),
-                rrb.TextLogView(origin="survey", contents=["/survey/**", f"/{E.PROTOCOL}"], name="protocol and survey"),
+                rrb.TextLogView(origin="survey", contents=["/survey/**", f"/{E.PROTOCOL}", f"/{E.ALERTS}"],
+                                name="protocol, survey, alerts"),
             ),
             rrb.Vertical(
                 rrb.TimeSeriesView(origin=E.PERCEPTION, name="gesture probabilities"),
@@ -56,7 +58,7 @@ def review_blueprint() -> rrb.Blueprint:
     )
 
 
-def _point(value: Any) -> list[float] | None:
+def _point(value: object) -> list[float] | None:
     if value is None:
         return None
     array = np.asarray(value, dtype=float).reshape(-1)
@@ -109,6 +111,21 @@ class SessionRecording:
         self.stream.log(E.SURVEY_RATINGS, rr.SeriesLines(names=["q1", "q2"]), static=True)
 
     # -- what is logged
+    def on_event(self, event: Event) -> None:
+        """The session's event stream: every frame, step, transition, survey and alert."""
+        if isinstance(event, FrameRecord):
+            self.log_frame(event)
+        elif isinstance(event, StepRecord):
+            self.log_step(event)
+        elif isinstance(event, Transition):
+            self.log_transition(event)
+        elif isinstance(event, SurveySubmitted):
+            self.log_survey(event.phase, event.answers, event.time_s)
+        elif isinstance(event, Alert):
+            self.log_alert(event)
+        elif isinstance(event, SessionClosed):
+            self.flush()
+
     def log_model(self, joint_names: list[str], urdf_xml: str | None = None, name: str = "") -> None:
         """The robot model, once, as static data: its joint names and (if given) its URDF."""
         text = f"# robot {name}\n\njoints (order of the q series): {', '.join(joint_names)}\n"
@@ -125,7 +142,7 @@ class SessionRecording:
         if frame_index is not None:
             self.stream.set_time(E.TIMELINE_FRAME, sequence=int(frame_index))
 
-    def _log(self, path: str, value: Any) -> None:
+    def _log(self, path: str, value: rr.AsComponents) -> None:
         self.stream.log(path, value)
         self.counts[path] += 1
 
@@ -140,16 +157,14 @@ class SessionRecording:
                 if ok:
                     self._log(E.CAMERA_IMAGE, rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
         if result is not None and self.consent in ("full-video", "landmarks"):
-            names = ("wrist", "hand_centre", "fingertip1", "fingertip2")
-            points = [(n, _point(getattr(result, n, None))) for n in names]
+            points = [("wrist", _point(result.wrist)), ("hand_centre", _point(result.hand_centre)),
+                      ("fingertip1", _point(result.fingertip1)), ("fingertip2", _point(result.fingertip2))]
             found = [(n, p) for n, p in points if p is not None]
             if found:
                 self._log(E.OVERLAY_POINTS, rr.Points2D([p for _, p in found], labels=[n for n, _ in found], radii=4.0))
         if result is not None:  # behaviour-level sensing has no perception result
-            probabilities = getattr(result, "probabilities", None)
-            if probabilities is not None:
-                self._log(E.GESTURE_PROBABILITIES, rr.Scalars(np.asarray(probabilities, dtype=float).reshape(-1)))
-            self._log(E.GESTURE_LABEL, rr.TextLog(str(getattr(result, "label", None)), level="INFO"))
+            self._log(E.GESTURE_PROBABILITIES, rr.Scalars(np.asarray(result.probabilities, dtype=float).reshape(-1)))
+            self._log(E.GESTURE_LABEL, rr.TextLog(str(result.label), level="INFO"))
         for path, q in ((E.ROBOT_Q_COMMANDED, frame.robot_q_commanded), (E.ROBOT_Q_MEASURED, frame.robot_q_measured)):
             joints = np.asarray(q, dtype=float).reshape(-1)  # (n_joints,) [rad]; empty for a behaviour-level rig
             if joints.size:
@@ -166,7 +181,7 @@ class SessionRecording:
                                                  float(index.get(step.person_behaviour, -1))]))
         self._log(E.LOOP_STEP_LOG, rr.TextLog(
             f"{step.phase} step {step.step}: X={step.robot_behaviour} Y={step.person_behaviour} "
-            f"A={step.action} O={step.observation} {step.origin} {getattr(step, 'test', '')}".rstrip(), level="INFO"))
+            f"A={step.action} O={step.observation} {step.origin} {step.test}".rstrip(), level="INFO"))
         self._log(E.CONTROLLER_STAGE, rr.TextLog(step.stage, level="WARN" if step.stage != self._last_stage else "DEBUG"))
         self._last_stage = step.stage
         self._log(E.CONTROLLER_EXPLORATION, rr.Scalars(float(step.exploration_probability)))
@@ -196,6 +211,11 @@ class SessionRecording:
             text += f" ({transition.detail})"
         self._log(E.PROTOCOL, rr.TextLog(text, level="INFO"))
         self.maybe_flush()
+
+    def log_alert(self, alert: Alert) -> None:
+        self._time(alert.time_s)
+        self._log(E.ALERTS, rr.TextLog(f"{alert.kind}: {alert.message}", level="ERROR" if alert.kind == "loop error" else "WARN"))
+        self.flush()
 
     def log_survey(self, phase: str, answers: SurveyAnswers, time_s: float) -> None:
         self._time(time_s)

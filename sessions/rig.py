@@ -13,18 +13,31 @@ time, and tells what behaviour the arm was *measured* doing (what the person see
 from __future__ import annotations
 
 from collections import deque
-from typing import Any, Protocol
+from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
 
+from robot.drivers import DriverStateError, RobotDriver
+from robot.gestures import GesturePlayer
+from robot.model import RobotModel
 from sessions.coding import check_behaviour
 from sessions.exceptions import SessionError
 
 _NO_JOINTS = np.zeros(0)
 
 
+Recogniser = Callable[[np.ndarray, float], str]
+"""(measured q (k, n_joints) [rad] sampled every dt [s], dt) -> the behaviour the arm showed."""
+
+
 class RobotRig(Protocol):
-    """The loop's view of the robot."""
+    """The loop's view of the robot. ``emergency_stop`` may be called from any thread."""
+
+    @property
+    def robot_model(self) -> RobotModel | None:
+        """The kinematic model behind the rig (None for a behaviour-level stand-in)."""
+        ...
 
     def set_behaviour(self, name: str) -> None: ...
 
@@ -47,6 +60,10 @@ class BehaviourRig:
         self._history: deque[str] = deque(["None"] * (latency_frames + 1), maxlen=latency_frames + 1)
         self.stopped = False
 
+    @property
+    def robot_model(self) -> RobotModel | None:
+        return None
+
     def set_behaviour(self, name: str) -> None:
         self._commanded = check_behaviour(name, "robot behaviour")
 
@@ -64,13 +81,12 @@ class BehaviourRig:
 class ArmRig:
     """A kinematic arm: gesture player -> driver; the measured joints are recognised back.
 
-    ``player``: robot.GesturePlayer; ``driver``: a connected robot.RobotDriver; ``recognise``:
-    a callable taking (measured q (k, n_joints) [rad] sampled every ``dt`` [s], dt) and
-    returning a behaviour name (robot.recognise_behaviour bound to the model), applied to the
-    last ``window_s`` seconds of measurements.
+    ``player`` plays the gestures of ``player.model``; ``driver`` is a connected
+    robot.RobotDriver; ``recognise`` (robot.recognise_behaviour bound to the model) is applied
+    to the last ``window_s`` seconds of measurements.
     """
 
-    def __init__(self, player: Any, driver: Any, recognise: Any, window_s: float = 2.0) -> None:
+    def __init__(self, player: GesturePlayer, driver: RobotDriver, recognise: Recogniser, window_s: float = 2.0) -> None:
         if not window_s > 0:
             raise SessionError(f"window_s must be positive, got {window_s}")
         self.player = player
@@ -82,6 +98,10 @@ class ArmRig:
         self.stopped = False
         self._q_commanded: np.ndarray | None = None
 
+    @property
+    def robot_model(self) -> RobotModel:
+        return self.player.model
+
     def set_behaviour(self, name: str) -> None:
         self.player.set_behaviour(check_behaviour(name, "robot behaviour"))
 
@@ -91,7 +111,7 @@ class ArmRig:
         q_commanded = np.asarray(self.player.step(dt_s), dtype=float)
         try:
             self.driver.command(q_commanded, time_s + dt_s)
-        except Exception:
+        except DriverStateError:
             if not self.stopped:  # an emergency stop from another thread may halt the driver mid-frame
                 raise
         self._q_commanded = q_commanded

@@ -21,12 +21,22 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from perception.calibration import Calibration
+from perception.exceptions import SourceError
+from perception.frames import FramePacket
+from perception.pipeline import GesturePipeline, PerceptionResult
 from sessions.exceptions import SessionError
 from sessions.records import BEHAVIOURS
+
+
+class CameraLost(SessionError):
+    """The camera delivered no frame (unplugged, ended, timed out): not a perception bug.
+
+    Anything else raised while sensing (the pipeline, the classifier) propagates as itself."""
 
 
 @dataclass(frozen=True)
@@ -34,7 +44,7 @@ class SensedFrame:
     """What one camera frame told the loop about the person."""
 
     image: np.ndarray | None  # (H, W, 3) uint8 BGR, None for behaviour-level sensing
-    perception: Any  # perception.PerceptionResult, None for behaviour-level sensing
+    perception: PerceptionResult | None  # None for behaviour-level sensing
     label: str | None  # the frame's gesture label, None when no hand was found
     truth: str | None  # the gesture the person really showed, where known
 
@@ -42,7 +52,29 @@ class SensedFrame:
 class PersonSensor(Protocol):
     """One frame of the person; ``truth`` is what a simulated person shows (None for a real one)."""
 
-    def sense(self, truth: str | None) -> SensedFrame: ...
+    def sense(self, truth: str | None) -> SensedFrame:
+        """The next frame; :class:`CameraLost` when the camera delivers none."""
+        ...
+
+    def probe(self) -> bool:
+        """Camera health: does a frame arrive now? (True where there is no camera.)"""
+        ...
+
+
+class Camera(Protocol):
+    """What the loop needs of a frame source (perception.frames.FrameSource has it)."""
+
+    name: str
+
+    def read(self, timeout_s: float = 2.0) -> FramePacket | None: ...
+
+
+@runtime_checkable
+class PersonCamera(Camera, Protocol):
+    """A camera that renders a simulated person (perception.synthetic.SyntheticCamera):
+    told the gesture to show before each frame."""
+
+    def set_gesture(self, label: str) -> None: ...
 
 
 class ConfusionSensor:
@@ -65,6 +97,7 @@ class ConfusionSensor:
         self._shown.append(truth)
         seen = self._shown[0]
         u = self._rng.random(2)
+        label: str | None
         if u[0] < self.no_hand_probability:
             label = None
         elif u[1] < self.accuracy:
@@ -74,26 +107,58 @@ class ConfusionSensor:
             label = others[int(self._rng.integers(len(others)))]
         return SensedFrame(image=None, perception=None, label=label, truth=truth)
 
+    def probe(self) -> bool:
+        return True
+
 
 class PixelSensor:
     """Real pixels: a frame source (live-driven synthetic camera or a real camera) and the pipeline.
 
-    ``camera`` needs ``read(timeout_s) -> FramePacket``; if it has ``set_gesture`` (the
-    synthetic camera) the simulated person's gesture is passed to it before every frame.
+    A :class:`PersonCamera` (perception.synthetic.SyntheticCamera) is told the simulated
+    person's gesture before every frame. A camera that fails or delivers nothing raises :class:`CameraLost`;
+    a failure of the pipeline is not a lost camera and propagates as itself.
     """
 
-    def __init__(self, camera: Any, pipeline: Any, read_timeout_s: float = 2.0) -> None:
+    def __init__(self, camera: Camera, pipeline: GesturePipeline, read_timeout_s: float = 2.0) -> None:
+        if not read_timeout_s > 0:
+            raise SessionError(f"read_timeout_s must be positive, got {read_timeout_s}")
         self.camera = camera
-        self.pipeline = pipeline
+        self._pipeline = pipeline
         self.read_timeout_s = float(read_timeout_s)
-        self._drives_camera = hasattr(camera, "set_gesture")
+
+    @property
+    def calibration(self) -> Calibration:
+        """The person's calibration the pipeline classifies with."""
+        return self._pipeline.calibration
+
+    def install_calibration(self, calibration: Calibration) -> None:
+        """Classify with ``calibration`` from the next frame on (a fresh dispersion window)."""
+        self._pipeline = GesturePipeline(calibration)
+
+    def read(self, gesture: str | None = None) -> FramePacket:
+        """One camera frame (a simulated person is shown ``gesture`` first); CameraLost if none comes."""
+        if gesture is not None and isinstance(self.camera, PersonCamera):
+            self.camera.set_gesture(gesture)
+        try:
+            packet = self.camera.read(self.read_timeout_s)
+        except SourceError as error:
+            raise CameraLost(str(error)) from error
+        if packet is None:
+            raise CameraLost(f"camera {self.camera.name!r} ended")
+        return packet
+
+    def classify(self, image: np.ndarray) -> PerceptionResult:
+        return self._pipeline.process(image)
 
     def sense(self, truth: str | None) -> SensedFrame:
-        if truth is not None and self._drives_camera:
-            self.camera.set_gesture(truth)
-        packet = self.camera.read(self.read_timeout_s)
-        if packet is None:
-            raise SessionError(f"camera {getattr(self.camera, 'name', 'source')!r} ended")
-        result = self.pipeline.process(packet.image)
-        label = getattr(result, "label", None)
-        return SensedFrame(image=packet.image, perception=result, label=label, truth=packet.truth if packet.truth is not None else truth)
+        packet = self.read(truth)
+        result = self._pipeline.process(packet.image)
+        return SensedFrame(image=packet.image, perception=result, label=result.label,
+                           truth=packet.truth if packet.truth is not None else truth)
+
+    def probe(self) -> bool:
+        try:
+            self.read()
+        except CameraLost:
+            return False
+        return True

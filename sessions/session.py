@@ -1,11 +1,24 @@
-"""A study session: the IV-B protocol driving the interaction loop, stored and recorded.
+"""A study session: the one typed boundary between a study and any user interface.
 
-``Session`` is what ``shadowpsr session run`` and the console drive. Every camera frame and
-step of the loop goes to the recording (Rerun) and every step to the database (SQLite);
-every protocol transition and survey to both. The session clock is the loop's clock
-(``FrameRecord.time_s``), so a headless run at ``speed="max"`` records the same times a
-live run would. A phase ends by itself, on a step boundary, once its planned length of
-loop time has run (paused time does not count).
+``Session`` is what ``shadowpsr session run`` and the console drive: the IV-B protocol
+(:class:`~sessions.protocol.StudyProtocol`) around the interaction loop
+(:class:`~sessions.loop.InteractionLoop`), stored (SQLite, :mod:`sessions.storage`) and
+recorded (Rerun, :mod:`sessions.recording`). A screen calls its operations (calibrate,
+start a phase, pause, survey, abort, emergency stop, install a calibration, preview the
+camera) and reads its read models (:meth:`Session.status`, :meth:`Session.psr_snapshot`,
+the robot model, the calibration); it never reaches into the loop.
+
+Everything that happens is published once on :attr:`Session.events`
+(:mod:`sessions.events`); the database and the recording are subscribers like any screen.
+Time is the session's one clock (:class:`sessions.clock.SessionClock`, camera frames /
+camera rate), so a headless run at ``speed="max"`` records the same times a live run would.
+A phase ends by itself, on a step boundary, once its planned length has run (paused time
+does not count).
+
+Locks: every operation holds the session's lock (an ``RLock``), which guards the protocol,
+the loop (camera, perception, learner, robot rig) and the recording; the store has its own
+lock (sessions.storage), taken after this one, never before. ``emergency_stop`` stops the
+robot before waiting for the lock.
 """
 
 from __future__ import annotations
@@ -14,21 +27,25 @@ import os
 import secrets
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
 
+import numpy as np
+
+from perception.calibration import Calibration
+from robot.model import RobotModel
+from sessions.clock import Pacer, SessionClock, check_speed
+from sessions.events import Alert, Event, EventStream, SessionClosed, SurveySubmitted
+from sessions.loop import InteractionLoop
 from sessions.protocol import (
-    COMPLETED, RUNNING, SIMULATED_PREFIX, Participant, Protocol, ProtocolError,
-    SurveyAnswers, Transition,
+    COMPLETED, NEW_SIMULATED, PAUSED, RUNNING, SIMULATED_PREFIX, SURVEY, Participant, ProtocolError,
+    StudyProtocol, SurveyAnswers, Transition,
 )
 from sessions.recording import SessionRecording
 from sessions.records import FrameRecord, StepRecord
+from sessions.sensing import CameraLost
 from sessions.storage import Store
-
-Listener = Callable[[str, Any], None]
-"""``listener(kind, payload)``: kind "frame" (FrameRecord), "step" (StepRecord), "transition"
-(Transition), "survey" ((phase, SurveyAnswers)), "closed" (final status)."""
+from sessions.views import PsrSnapshot, SessionStatus, psr_snapshot
 
 HEARTBEAT_INTERVAL_S = 0.5
 
@@ -38,77 +55,62 @@ def new_session_id(participant_id: str) -> str:
     return f"{participant_id}-{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}-{secrets.token_hex(2)}"
 
 
-def robot_description(robot_model: Any) -> tuple[list[str], str | None, str]:
-    """Joint names, URDF text and a name of a robot.RobotModel (or anything alike)."""
-    if robot_model is None:
-        return [], None, ""
-    names = getattr(robot_model, "joint_names", None)
-    if names is None:
-        model = getattr(robot_model, "model", None)
-        names = list(getattr(model, "names", []))[1:] if model is not None else []
-    return list(names), getattr(robot_model, "urdf_xml", None), str(getattr(robot_model, "name", ""))
+class _StoreWriter:
+    """The database's subscription: steps, transitions (and the phase marks they imply),
+    surveys and the final status, written once each."""
 
+    def __init__(self, store: Store, session_id: str) -> None:
+        self.store = store
+        self.session_id = session_id
 
-def find_robot_model(loop: Any) -> Any:
-    """The robot.RobotModel behind a loop, where its rig exposes one (None for a behaviour rig)."""
-    components = getattr(loop, "components", None)
-    if isinstance(components, dict) and hasattr(components.get("robot_model"), "urdf_xml"):
-        return components["robot_model"]
-    for path in ("robot_model", "rig.model", "rig.player.model", "rig.driver.model"):
-        value: Any = loop
-        for part in path.split("."):
-            value = getattr(value, part, None)
-        if value is not None and hasattr(value, "urdf_xml"):
-            return value
-    return None
-
-
-def answers_from(value: Any, simulated: bool = False) -> SurveyAnswers:
-    """Validated answers from SurveyAnswers, a participant's own answers object, or a dict."""
-    if isinstance(value, SurveyAnswers):
-        return value
-    if isinstance(value, dict):
-        return SurveyAnswers(q1=value.get("q1"), q2=value.get("q2"), q3=value.get("q3", ""),
-                             simulated=bool(value.get("simulated", simulated)))
-    return SurveyAnswers(q1=value.q1, q2=value.q2, q3=value.q3, simulated=bool(getattr(value, "simulated", simulated)))
+    def __call__(self, event: Event) -> None:
+        store, sid = self.store, self.session_id
+        if isinstance(event, StepRecord):
+            store.add_step(sid, event)
+        elif isinstance(event, Transition):
+            store.add_transition(sid, event)
+            if event.event == "start_phase" and event.phase is not None:
+                store.mark_phase(sid, event.phase, started_s=event.time_s)
+            elif event.event == "stop_phase" and event.phase is not None:
+                store.mark_phase(sid, event.phase, ended_s=event.time_s, end_reason=event.detail)
+            elif event.event == "abort" and event.from_state in (RUNNING, PAUSED) and event.phase is not None:
+                store.mark_phase(sid, event.phase, ended_s=event.time_s, end_reason="aborted")
+        elif isinstance(event, SurveySubmitted):
+            store.add_survey(sid, event.phase, event.answers)
+        elif isinstance(event, SessionClosed):
+            store.set_status(sid, event.status)
 
 
 class Session:
-    """Protocol + InteractionLoop + Store + SessionRecording for one participant."""
+    """StudyProtocol + InteractionLoop + Store + SessionRecording for one participant."""
 
     def __init__(
         self,
         store: Store,
-        protocol: Protocol,
-        loop: Any,
+        protocol: StudyProtocol,
+        loop: InteractionLoop,
         session_id: str | None = None,
-        robot_model: Any = None,
         video_fps: float = 15.0,
         jpeg_quality: int = 75,
-        extra_config: dict[str, Any] | None = None,
+        extra_config: Mapping[str, object] | None = None,
     ) -> None:
         self.store = store
         self.protocol = protocol
-        self.loop = loop
+        self._loop = loop
         self.participant: Participant = protocol.participant
         self.session_id = session_id or new_session_id(self.participant.participant_id)
         self.recording_path = store.data_dir / "recordings" / f"{self.session_id}.rrd"
+        self.events = EventStream()
         self._lock = threading.RLock()
-        self._listeners: list[Listener] = []
-        self.now_s = 0.0  # [s] session clock: time of the last frame seen
-        self._phase_elapsed_s = 0.0  # [s] loop time run in the current phase
-        self._last_frame_time: float | None = None
-        self._last_dt = 0.0
         self._last_heartbeat = 0.0
-        rate = getattr(getattr(loop, "config", None), "frame_rate_hz", None)
-        self._frame_period_s: float | None = 1.0 / float(rate) if rate else None  # [s]
+        self._camera_lost = False
+        self._suggested: SurveyAnswers | None = None
         config = {
             "participant": self.participant.participant_id, "consent": self.participant.consent,
             "ordinal": self.participant.ordinal, "simulated": self.participant.simulated,
             "phases": [{"name": p.name, "intent": p.intent, "seconds": p.seconds} for p in protocol.phase_order],
             "counterbalance": protocol.config.counterbalance, "video_fps": video_fps, "pid": os.getpid(),
-            "frame_rate_hz": getattr(getattr(loop, "config", None), "frame_rate_hz", None),
-            "step_rate_hz": getattr(getattr(loop, "config", None), "step_rate_hz", None),
+            "frame_rate_hz": loop.config.frame_rate_hz, "step_rate_hz": loop.config.step_rate_hz,
             **(extra_config or {}),
         }
         self.recording = SessionRecording(self.recording_path, self.session_id, self.participant.consent,
@@ -116,95 +118,212 @@ class Session:
         store.create_session(self.session_id, self.participant, config, str(self.recording_path))
         for ordinal, phase in enumerate(protocol.phase_order):
             store.add_phase(self.session_id, phase.name, ordinal, phase.intent, phase.seconds)
-        names, urdf, name = robot_description(robot_model if robot_model is not None else find_robot_model(loop))
-        if names or urdf:
-            self.recording.log_model(names, urdf, name)
-        protocol.set_clock(lambda: self.now_s)  # transitions carry the loop's session time
-        protocol.add_listener(self._on_transition)
+        model = loop.robot_model
+        if model is not None:
+            self.recording.log_model(list(model.joint_names), model.urdf_xml, model.name)
+        self.events.subscribe(_StoreWriter(store, self.session_id))
+        self.events.subscribe(self.recording.on_event)
         for transition in protocol.transitions:  # anything that happened before the session
-            self._on_transition(transition)
+            self.events.publish(transition)
+        self._status = self._make_status()
 
-    # -- observers
-    def add_listener(self, listener: Listener) -> None:
-        """Call ``listener(kind, payload)`` for every frame, step, transition, survey and on close."""
-        self._listeners.append(listener)
+    # -- read models ------------------------------------------------------------------------
+    @property
+    def clock(self) -> SessionClock:
+        """The session's one clock."""
+        return self._loop.clock
 
-    def _emit(self, kind: str, payload: Any) -> None:
-        for listener in list(self._listeners):
-            listener(kind, payload)
+    @property
+    def now_s(self) -> float:
+        """[s] the session clock."""
+        return self._loop.clock.now_s
 
-    def _on_transition(self, transition: Transition) -> None:
-        self.store.add_transition(self.session_id, transition)
-        self.recording.log_transition(transition, self.now_s)
-        self._emit("transition", transition)
-
-    # -- state
     @property
     def state(self) -> str:
         return self.protocol.state
 
     @property
     def phase_elapsed_s(self) -> float:
-        return self._phase_elapsed_s
+        return self._loop.clock.phase_elapsed_s
 
     @property
     def phase_remaining_s(self) -> float | None:
         phase = self.protocol.current_phase
-        return None if phase is None else max(0.0, phase.seconds - self._phase_elapsed_s)
+        return None if phase is None else max(0.0, phase.seconds - self.phase_elapsed_s)
 
-    # -- protocol commands (thread-safe; the console calls them from its callbacks)
-    def calibrate(self, procedure: Callable[[], Any] | None = None) -> None:
+    @property
+    def frame_rate_hz(self) -> float:
+        return self._loop.config.frame_rate_hz
+
+    @property
+    def simulated_person(self) -> bool:
+        """Whether the loop plays a simulated participant (else a real person is on camera)."""
+        return self._loop.simulated_participant
+
+    @property
+    def robot_model(self) -> RobotModel | None:
+        """The arm's kinematic model (None for a behaviour-level rig). Read-only; its
+        Pinocchio data is guarded by the model's own lock (robot.model)."""
+        return self._loop.robot_model
+
+    @property
+    def robot_stopped(self) -> bool:
+        """The emergency stop halted the robot (the loop refuses further frames)."""
+        return self._loop.stopped
+
+    @property
+    def has_camera(self) -> bool:
+        return self._loop.pixel_sensor is not None
+
+    @property
+    def calibration(self) -> Calibration | None:
+        """The person's gesture calibration in use (None without a camera)."""
+        with self._lock:
+            return self._loop.calibration
+
+    def allowed_events(self) -> tuple[str, ...]:
+        """The protocol events valid now (what a screen may offer)."""
+        with self._lock:
+            return self.protocol.allowed_events()
+
+    def status(self) -> SessionStatus:
+        """The latest status snapshot; safe from any thread without waiting."""
+        return self._status
+
+    def psr_snapshot(self) -> PsrSnapshot:
+        """The current phase's PSR: stage, alpha, core-test predictions, Table II."""
+        with self._lock:
+            return psr_snapshot(self._loop.controller)
+
+    def _make_status(self) -> SessionStatus:
+        phase = self.protocol.current_phase
+        return SessionStatus(
+            session_id=self.session_id, participant_id=self.participant.participant_id,
+            simulated=self._loop.simulated_participant, state=self.protocol.state,
+            allowed_events=self.protocol.allowed_events(),
+            phase_order=tuple(p.name for p in self.protocol.phase_order),
+            current_phase=None if phase is None else phase.name,
+            phase_length_s=None if phase is None else float(phase.seconds),
+            phase_elapsed_s=self.phase_elapsed_s, now_s=self.now_s, steps_in_phase=self._loop.step_index,
+            camera_lost=self._camera_lost, suggested_answers=self._suggested if self.state == SURVEY else None,
+        )
+
+    def _changed(self) -> None:
+        self._status = self._make_status()
+
+    # -- the camera ---------------------------------------------------------------------------
+    def camera_preview(self) -> FrameRecord | None:
+        """One live frame through the pipeline (not recorded): what the camera sees before any
+        phase runs. None without a camera or when no frame comes."""
+        with self._lock:
+            pixels = self._loop.pixel_sensor
+            if pixels is None:
+                return None
+            try:
+                packet = pixels.read()
+            except CameraLost:
+                return None
+            model = self._loop.robot_model
+            rest = np.zeros(0) if model is None else np.asarray(model.rest, dtype=float)
+            return FrameRecord(frame_index=-1, time_s=self.now_s, step=0, image=packet.image,
+                               perception=pixels.classify(packet.image), truth_label=packet.truth,
+                               robot_q_commanded=rest, robot_q_measured=rest)
+
+    def probe_camera(self) -> bool:
+        """Camera health: does a frame arrive now? Publishes "camera back" when it returns."""
+        with self._lock:
+            healthy = self._loop.sensor.probe()
+            if healthy and self._camera_lost:
+                self._set_camera_lost(False, "frames arrive again")
+            return healthy
+
+    @property
+    def camera_lost(self) -> bool:
+        return self._camera_lost
+
+    def capture_frames(self, n: int, gesture: str | None = None) -> list[np.ndarray]:
+        """``n`` camera images (BGR) for a calibration; a simulated person shows ``gesture``.
+        Empty without a camera; CameraLost when frames stop coming."""
+        with self._lock:
+            pixels = self._loop.pixel_sensor
+            if pixels is None:
+                return []
+            return [pixels.read(gesture).image for _ in range(n)]
+
+    def install_calibration(self, calibration: Calibration) -> None:
+        """Classify the person with ``calibration`` from the next frame on (the calibration wizard)."""
+        with self._lock:
+            pixels = self._loop.pixel_sensor
+            if pixels is None:
+                raise ProtocolError("this session has no camera: there is no calibration to install")
+            pixels.install_calibration(calibration)
+
+    def _set_camera_lost(self, lost: bool, message: str) -> None:
+        self._camera_lost = lost
+        self.events.publish(Alert("camera lost" if lost else "camera back", message, self.now_s))
+        self._changed()
+
+    # -- protocol commands (thread-safe) -----------------------------------------------------
+    def _publish(self, transition: Transition) -> None:
+        self.events.publish(transition)
+        self._changed()
+
+    def begin_calibration(self) -> None:
+        with self._lock:
+            self._publish(self.protocol.begin_calibration(self.now_s))
+
+    def finish_calibration(self) -> None:
+        with self._lock:
+            self._publish(self.protocol.finish_calibration(self.now_s))
+
+    def calibrate(self, procedure: Callable[[], object] | None = None) -> None:
         """Calibration as a protocol stage; ``procedure`` (e.g. the perception calibration) runs inside."""
         with self._lock:
-            self.protocol.begin_calibration()
+            self.begin_calibration()
             if procedure is not None:
                 procedure()
-            self.protocol.finish_calibration()
+            self.finish_calibration()
 
     def start_phase(self) -> None:
         with self._lock:
             phase = self.protocol.phase_order[self.protocol.phase_index]
-            self.protocol.start_phase()
-            self._phase_elapsed_s = 0.0
-            self._last_frame_time = None
-            if hasattr(self.loop, "set_phase"):
-                self.loop.set_phase(phase.name)
-            self.store.mark_phase(self.session_id, phase.name, started_s=self.now_s)
+            transition = self.protocol.start_phase(self.now_s)
+            self._suggested = None
+            self._loop.set_phase(phase.name)
+            self._publish(transition)
 
     def pause(self) -> None:
         with self._lock:
-            self.protocol.pause()
-            self._last_frame_time = None  # paused time does not count
+            self._publish(self.protocol.pause(self.now_s))
 
     def resume(self) -> None:
         with self._lock:
-            self.protocol.resume()
+            self._publish(self.protocol.resume(self.now_s))
 
     def stop_phase(self, reason: str = "stopped") -> None:
+        """End the phase (``reason`` "elapsed" when its time is up) and open its survey."""
         with self._lock:
-            phase = self.protocol.current_phase
-            self.protocol.stop_phase(reason=reason)
-            self.store.mark_phase(self.session_id, phase.name, ended_s=self.now_s, end_reason=reason)
+            transition = self.protocol.stop_phase(self.now_s, reason=reason)
+            person = self._loop.person
+            if person is not None:  # asked once per phase: each answer draws its own noise
+                self._suggested = person.survey()
+            self._publish(transition)
             self.flush()
 
     def simulated_answers(self) -> SurveyAnswers | None:
         """The simulated participant's own answers for the phase just run (None for a person)."""
-        participant = getattr(self.loop, "participant", None)
-        if participant is None or not getattr(participant, "simulated", False) or not hasattr(participant, "survey"):
-            return None
-        return answers_from(participant.survey(), simulated=True)
+        with self._lock:
+            return self._suggested
 
-    def submit_survey(self, answers: SurveyAnswers | dict[str, Any] | Any) -> None:
+    def submit_survey(self, answers: SurveyAnswers | Mapping[str, object]) -> None:
         """Validate and keep the answers of the phase just ended (out-of-range -> ProtocolError)."""
         with self._lock:
-            validated = answers_from(answers)
+            validated = answers if isinstance(answers, SurveyAnswers) else SurveyAnswers.from_mapping(answers)
             phase = self.protocol.current_phase
-            if phase is None or self.protocol.state != "survey":
-                self.protocol.submit_survey(validated)  # raises the clear ProtocolError
-            self.store.add_survey(self.session_id, phase.name, validated)
-            self.recording.log_survey(phase.name, validated, self.now_s)
-            self.protocol.submit_survey(validated)
-            self._emit("survey", (phase.name, validated))
+            transition = self.protocol.submit_survey(validated, self.now_s)  # raises the clear ProtocolError
+            assert phase is not None  # a survey is always of a phase
+            self.events.publish(SurveySubmitted(phase.name, validated, self.now_s))
+            self._publish(transition)
             if self.protocol.state == COMPLETED:
                 self._finish("completed")
 
@@ -214,51 +333,45 @@ class Session:
         with self._lock:
             if self.protocol.is_terminal:
                 return
-            phase = self.protocol.current_phase
-            if self.protocol.state in (RUNNING, "paused") and phase is not None:
-                self.store.mark_phase(self.session_id, phase.name, ended_s=self.now_s, end_reason="aborted")
-            self.protocol.abort(reason=reason)
+            self._publish(self.protocol.abort(self.now_s, reason=reason))
             self._finish("aborted")
 
     def emergency_stop(self) -> None:
-        """Stop the robot at once, then abort the session (kept, marked aborted)."""
-        if hasattr(self.loop, "emergency_stop"):
-            self.loop.emergency_stop()
+        """Stop the robot at once (before taking the lock: the loop may be mid-tick), then
+        abort the session (kept, marked aborted)."""
+        self._loop.emergency_stop()
         self.abort(reason="emergency stop")
 
-    # -- running
-    def tick(self) -> tuple[FrameRecord, StepRecord | None] | None:
-        """One camera frame of the loop while a phase runs (None otherwise; keeps the heartbeat)."""
-        with self._lock:
-            result = None
-            if self.protocol.state == RUNNING:
-                frame, step = self.loop.tick()
-                self._record(frame, step)
-                result = (frame, step)
-                phase = self.protocol.current_phase
-                if step is not None and phase is not None and self._phase_elapsed_s >= phase.seconds - 1e-9:
-                    self.stop_phase(reason="elapsed")
-            self._heartbeat()
-            return result
+    # -- running -------------------------------------------------------------------------------
+    def tick(self) -> bool:
+        """One camera frame of the loop while a phase runs; True if a frame ran (keeps the heartbeat).
 
-    def _record(self, frame: FrameRecord, step: StepRecord | None) -> None:
-        # each frame counts one camera period of phase time; paused time never reaches here
-        if self._frame_period_s is not None:
-            dt = self._frame_period_s
-        elif self._last_frame_time is None:
-            dt = self._last_dt
-        else:
-            dt = frame.time_s - self._last_frame_time
-        self._last_dt = max(dt, 0.0)
-        self._phase_elapsed_s += self._last_dt
-        self._last_frame_time = frame.time_s
-        self.now_s = frame.time_s
-        self.recording.log_frame(frame)
-        self._emit("frame", frame)
-        if step is not None:
-            self.store.add_step(self.session_id, step)
-            self.recording.log_step(step)
-            self._emit("step", step)
+        A lost camera publishes an alert and raises :class:`~sessions.sensing.CameraLost`; any
+        other failure inside the loop publishes a "loop error" alert and propagates."""
+        with self._lock:
+            ran = False
+            if self.protocol.state == RUNNING:
+                try:
+                    frame, step = self._loop.tick()
+                except CameraLost as error:
+                    if not self._camera_lost:
+                        self._set_camera_lost(True, str(error))
+                    raise
+                except Exception as error:
+                    self.events.publish(Alert("loop error", f"{type(error).__name__}: {error}", self.now_s))
+                    raise
+                ran = True
+                if self._camera_lost:
+                    self._set_camera_lost(False, "frames arrive again")
+                self.events.publish(frame)
+                if step is not None:
+                    self.events.publish(step)
+                phase = self.protocol.current_phase
+                if step is not None and phase is not None and self.phase_elapsed_s >= phase.seconds - 1e-9:
+                    self.stop_phase(reason="elapsed")
+                self._changed()
+            self._heartbeat()
+            return ran
 
     def _heartbeat(self) -> None:
         now = time.monotonic()
@@ -268,20 +381,19 @@ class Session:
             self.store.commit()
 
     def run_phase(self, speed: str = "max") -> None:
-        """Start the next phase and tick until it ends (``speed`` "realtime" paces to the loop clock)."""
+        """Start the next phase and tick until it ends (``speed`` "realtime" paces to the camera rate)."""
         if speed not in ("max", "realtime"):
             raise ProtocolError(f"speed must be 'max' or 'realtime', got {speed!r}")
+        check_speed(speed)
         self.start_phase()
-        wall_start, loop_start = time.monotonic(), self.now_s
+        pacer = Pacer(self.clock.frame_period_s) if speed == "realtime" else None
         while self.protocol.state == RUNNING:
             self.tick()
-            if speed == "realtime":
-                ahead = (self.now_s - loop_start) - (time.monotonic() - wall_start)
-                if ahead > 0:
-                    time.sleep(ahead)
+            if pacer is not None:
+                pacer.wait()
 
-    def run_protocol(self, speed: str = "max", answer: Callable[[str], Any] | None = None,
-                     calibration: Callable[[], Any] | None = None) -> str:
+    def run_protocol(self, speed: str = "max", answer: Callable[[str], SurveyAnswers | Mapping[str, object]] | None = None,
+                     calibration: Callable[[], object] | None = None) -> str:
         """The whole protocol headless: calibration, each phase, its survey (``answer(phase)`` or the
         simulated participant's own). Returns the final state."""
         if self.protocol.state == "created":
@@ -291,21 +403,23 @@ class Session:
             if self.protocol.is_terminal:
                 break
             phase = self.protocol.current_phase
+            assert phase is not None
             answers = answer(phase.name) if answer is not None else self.simulated_answers()
             if answers is None:
                 raise ProtocolError(f"phase {phase.name}: no survey answers (a real participant must answer)")
             self.submit_survey(answers)
         return self.protocol.state
 
-    # -- durability and the end
+    # -- durability and the end ------------------------------------------------------------------
     def flush(self) -> None:
-        self.store.commit()
-        self.recording.flush()
+        with self._lock:
+            self.store.commit()
+            self.recording.flush()
 
     def _finish(self, status: str) -> None:
-        self.store.set_status(self.session_id, status)
+        self.events.publish(SessionClosed(status, self.now_s))
         self.flush()
-        self._emit("closed", status)
+        self._changed()
 
     def close(self, compact: bool = True) -> None:
         """Finish the files; a session closed before its end is kept and marked aborted.
@@ -327,25 +441,24 @@ class Session:
                     pass  # the uncompacted recording is complete and valid
 
 
-def open_participant(store: Store, participant_id: str, consent: str = "full-video") -> Participant:
-    """A participant by ID ("simulated" makes a new ``sim-NNN``); ordinals are kept across sessions."""
-    if participant_id == "simulated":
-        ordinal = store.next_ordinal()
-        participant_id = f"{SIMULATED_PREFIX}{ordinal:03d}"
-        while store.participant_ordinal(participant_id) is not None:  # never reuse an ID
-            ordinal += 1
-            participant_id = f"{SIMULATED_PREFIX}{ordinal:03d}"
+def open_participant(store: Store, participant_id: str, consent: str = "full-video",
+                     simulated: bool | None = None) -> Participant:
+    """A participant by ID ("simulated" makes a new ``sim-NNN``); ordinals are kept across sessions.
+
+    ``simulated`` None: an ID starting ``sim-`` is a simulated participant."""
+    if participant_id == NEW_SIMULATED:
+        participant_id, ordinal = next_simulated(store)
         return Participant(participant_id, consent, ordinal, simulated=True)
     existing = store.participant_ordinal(participant_id)
     ordinal = existing if existing is not None else store.next_ordinal()
-    return Participant(participant_id, consent, ordinal, simulated=participant_id.startswith(SIMULATED_PREFIX))
+    if simulated is None:
+        simulated = participant_id.startswith(SIMULATED_PREFIX)
+    return Participant(participant_id, consent, ordinal, simulated=simulated)
 
 
-def data_dir_from(value: str | Path | None) -> Path:
-    """``--data-dir``, else $SHADOWPSR_DATA, else ~/.local/share/shadowpsr."""
-    if value:
-        return Path(value).expanduser()
-    env = os.environ.get("SHADOWPSR_DATA")
-    return Path(env).expanduser() if env else Path.home() / ".local" / "share" / "shadowpsr"
-
-
+def next_simulated(store: Store) -> tuple[str, int]:
+    """The next free ``sim-NNN`` and its ordinal (the next participant ordinal, or the first free after)."""
+    ordinal = store.next_ordinal()
+    while store.participant_ordinal(f"{SIMULATED_PREFIX}{ordinal:03d}") is not None:  # never reuse an ID
+        ordinal += 1
+    return f"{SIMULATED_PREFIX}{ordinal:03d}", ordinal

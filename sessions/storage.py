@@ -6,19 +6,25 @@ ordered ``MIGRATIONS``; a database written by a newer shadowpsr is refused untou
 (it is inspected read-only before anything is written). Step rows are buffered and
 committed at least every ``commit_interval_s`` (0.25 s; the goal is 0.5 s) so a killed process
 loses little.
+
+A Store may be shared by threads (the console's loop thread writes steps while a browser's
+callback registers the next participant): every public method holds the store's lock, and
+the SQLite connection is used only under it.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import sqlite3
+import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Concatenate, ParamSpec, TypeVar
 
 from sessions.exceptions import SessionError
 from sessions.protocol import Participant, SurveyAnswers, Transition
@@ -152,6 +158,21 @@ def _schema_version(db_path: Path) -> int:
         raise StorageError(f"{db_path}: not a shadowpsr database ({error})") from None
 
 
+P = ParamSpec("P")
+R = TypeVar("R")
+
+
+def _locked(method: Callable[Concatenate[Store, P], R]) -> Callable[Concatenate[Store, P], R]:
+    """Run a Store method holding the store's lock (the connection's one owner at a time)."""
+
+    @functools.wraps(method)
+    def wrapper(self: Store, *args: P.args, **kwargs: P.kwargs) -> R:
+        with self._lock:
+            return method(self, *args, **kwargs)
+
+    return wrapper
+
+
 class Store:
     """The study database in ``data_dir`` (created, and migrated, on first use)."""
 
@@ -159,6 +180,7 @@ class Store:
         self.data_dir = Path(data_dir).expanduser().resolve()  # absolute: recording paths are stored
         self.db_path = self.data_dir / DB_NAME
         self.commit_interval_s = float(commit_interval_s)
+        self._lock = threading.RLock()
         if self.db_path.exists():
             version = _schema_version(self.db_path)
             if version > SCHEMA_VERSION:
@@ -198,12 +220,13 @@ class Store:
         return int(self._db.execute("PRAGMA user_version").fetchone()[0])
 
     # -- transactions: writes are batched and committed at least every commit_interval_s
-    def _write(self, sql: str, params: tuple | list = ()) -> None:
+    def _write(self, sql: str, params: tuple[object, ...] = ()) -> None:
         if not self._in_transaction:
             self._db.execute("BEGIN")
             self._in_transaction = True
         self._db.execute(sql, params)
 
+    @_locked
     def maybe_commit(self) -> bool:
         """Commit when the last commit is older than ``commit_interval_s``; True if it did."""
         if self._in_transaction and time.monotonic() - self._last_commit >= self.commit_interval_s:
@@ -211,12 +234,14 @@ class Store:
             return True
         return False
 
+    @_locked
     def commit(self) -> None:
         if self._in_transaction:
             self._db.execute("COMMIT")
             self._in_transaction = False
         self._last_commit = time.monotonic()
 
+    @_locked
     def close(self) -> None:
         self.commit()
         self._db.close()
@@ -227,14 +252,17 @@ class Store:
         self.commit()
 
     # -- participants and sessions
+    @_locked
     def next_ordinal(self) -> int:
         """1 + the number of participants stored (the counterbalancing ordinal of a new one)."""
         return int(self._db.execute("SELECT COUNT(*) FROM participants").fetchone()[0]) + 1
 
+    @_locked
     def participant_ordinal(self, participant_id: str) -> int | None:
         row = self._db.execute("SELECT ordinal FROM participants WHERE participant_id=?", (participant_id,)).fetchone()
         return None if row is None else int(row[0])
 
+    @_locked
     def add_participant(self, participant: Participant) -> None:
         """Insert or update a participant (consent may change between sessions)."""
         with self._committed():
@@ -244,6 +272,7 @@ class Store:
                 (participant.participant_id, participant.ordinal, participant.consent, int(participant.simulated), time.time()),
             )
 
+    @_locked
     def create_session(self, session_id: str, participant: Participant, config: dict[str, Any], recording_path: str | None) -> None:
         self.add_participant(participant)
         with self._committed():
@@ -254,9 +283,11 @@ class Store:
                  json.dumps(config, sort_keys=True), recording_path, time.time()),
             )
 
+    @_locked
     def heartbeat(self, session_id: str) -> None:
         self._write("UPDATE sessions SET heartbeat_wall=? WHERE session_id=?", (time.time(), session_id))
 
+    @_locked
     def set_status(self, session_id: str, status: str) -> None:
         if status not in SESSION_STATUSES:
             raise StorageError(f"session status {status!r} unknown")
@@ -264,6 +295,7 @@ class Store:
             ended = None if status == "running" else time.time()
             self._write("UPDATE sessions SET status=?, ended_wall=? WHERE session_id=?", (status, ended, session_id))
 
+    @_locked
     def session(self, session_id: str) -> SessionRow:
         """The session's row; :class:`UnknownSessionError` names the ID when there is none."""
         rows = self._sessions("WHERE s.session_id=?", (session_id,))
@@ -271,12 +303,13 @@ class Store:
             raise UnknownSessionError(f"unknown session ID {session_id!r} in {self.db_path} (see `shadowpsr sessions list`)")
         return rows[0]
 
+    @_locked
     def sessions(self, status: str | None = None) -> list[SessionRow]:
         if status is None:
             return self._sessions("", ())
         return self._sessions("WHERE s.status=?", (status,))
 
-    def _sessions(self, where: str, params: tuple) -> list[SessionRow]:
+    def _sessions(self, where: str, params: tuple[object, ...]) -> list[SessionRow]:
         rows = self._db.execute(
             "SELECT s.session_id, s.participant_id, s.status, s.started_wall, s.ended_wall, s.pid, s.hostname,"
             " s.config_json, s.recording_path, s.heartbeat_wall, p.consent, p.ordinal, p.simulated"
@@ -289,6 +322,7 @@ class Store:
         ]
 
     # -- phases, transitions, surveys
+    @_locked
     def add_phase(self, session_id: str, name: str, ordinal: int, intent: str, planned_seconds: float) -> None:
         with self._committed():
             self._write(
@@ -296,6 +330,7 @@ class Store:
                 (session_id, name, ordinal, intent, planned_seconds),
             )
 
+    @_locked
     def mark_phase(self, session_id: str, name: str, started_s: float | None = None, ended_s: float | None = None,
                    end_reason: str | None = None) -> None:
         if started_s is not None:
@@ -305,9 +340,11 @@ class Store:
                         (ended_s, end_reason, session_id, name))
         self.commit()
 
+    @_locked
     def phases(self, session_id: str) -> list[dict[str, Any]]:
         return self._dicts("SELECT * FROM phases WHERE session_id=? ORDER BY ordinal", (session_id,))
 
+    @_locked
     def add_transition(self, session_id: str, transition: Transition) -> None:
         self._write(
             "INSERT INTO transitions VALUES (?,?,?,?,?,?,?,?,?)",
@@ -316,14 +353,17 @@ class Store:
         )
         self.commit()
 
+    @_locked
     def transitions(self, session_id: str) -> list[dict[str, Any]]:
         return self._dicts("SELECT * FROM transitions WHERE session_id=? ORDER BY seq", (session_id,))
 
+    @_locked
     def add_survey(self, session_id: str, phase: str, answers: SurveyAnswers) -> None:
         with self._committed():
             self._write("INSERT OR REPLACE INTO survey_answers VALUES (?,?,?,?,?,?)",
                         (session_id, phase, answers.q1, answers.q2, answers.q3, int(answers.simulated)))
 
+    @_locked
     def surveys(self, session_id: str | None = None) -> list[dict[str, Any]]:
         """Survey answers with the participant's ID and whether they were simulated."""
         sql = ("SELECT a.*, s.participant_id FROM survey_answers a JOIN sessions s USING (session_id)"
@@ -331,6 +371,7 @@ class Store:
         return self._dicts(sql, (session_id,) if session_id else ())
 
     # -- steps
+    @_locked
     def add_step(self, session_id: str, record: StepRecord) -> None:
         """Buffer one step; committed with the next commit (at most ``commit_interval_s`` later)."""
         self._write(
@@ -342,10 +383,11 @@ class Store:
              record.measured_robot_behaviour, record.action, record.observation, record.origin, record.stage,
              record.exploration_probability, json.dumps([float(p) for p in record.predicted_observation]),
              record.naive_observation, json.dumps({k: float(v) for k, v in record.core_test_predictions.items()}),
-             int(record.simulated_participant), json.dumps(list(record.frame_labels)), getattr(record, "test", "")),
+             int(record.simulated_participant), json.dumps(list(record.frame_labels)), record.test),
         )
         self.maybe_commit()
 
+    @_locked
     def steps(self, session_id: str, phase: str | None = None) -> list[StepRecord]:
         """The stored steps as :class:`StepRecord` (in phase then step order)."""
         sql = ("SELECT s.step, s.time_s, s.phase, s.robot_behaviour, s.person_behaviour, s.measured_robot_behaviour,"
@@ -363,14 +405,16 @@ class Store:
             for r in rows
         ]
 
+    @_locked
     def step_count(self, session_id: str) -> int:
         return int(self._db.execute("SELECT COUNT(*) FROM steps WHERE session_id=?", (session_id,)).fetchone()[0])
 
+    @_locked
     def last_step_time(self, session_id: str) -> float | None:
         row = self._db.execute("SELECT MAX(time_s) FROM steps WHERE session_id=?", (session_id,)).fetchone()
         return None if row[0] is None else float(row[0])
 
-    def _dicts(self, sql: str, params: tuple) -> list[dict[str, Any]]:
+    def _dicts(self, sql: str, params: tuple[object, ...]) -> list[dict[str, Any]]:
         cursor = self._db.execute(sql, params)
         names = [d[0] for d in cursor.description]
         return [dict(zip(names, row, strict=True)) for row in cursor.fetchall()]

@@ -2,7 +2,8 @@
 
 The session behind it is the real one (sessions.session.Session with its SQLite store and
 Rerun recording) around the behaviour-level loop, so these tests stay fast; the pixel loop
-is exercised by the browser test.
+is exercised by the browser test. The console reaches the session only through its typed
+operations and read models.
 """
 
 from __future__ import annotations
@@ -19,15 +20,17 @@ from viser import _messages
 from websockets.sync.client import connect
 
 from app.console.access import resolve_token, token_matches
-from app.console.backend import ConsoleState
-from app.console.controller import (
-    ControlError, InvalidField, NotExperimenter, SessionController, allowed_actions,
-)
-from app.console.server import ConsoleConfig, ConsoleServer
-from app.console.session_backend import SessionBackend
+from app.console.config import ConsoleConfig
+from app.console.controller import SETUP, ConsoleController, ControlError, InvalidField, NotExperimenter
+from app.console.panels import robot_scene
+from app.console.server import ConsoleServer
 from app.errors import CommandError
-from sessions.embedded import build_behaviour_loop
-from sessions.exceptions import SessionError
+from sessions.embedded import build_behaviour_loop, default_controller_factory
+from sessions.loop import InteractionLoop, LoopConfig
+from sessions.participants import IntentParticipant
+from sessions.protocol import ABORTED, CALIBRATION, COMPLETED, PAUSED, READY, RUNNING, SURVEY
+from sessions.rig import BehaviourRig
+from sessions.sensing import CameraLost, ConfusionSensor, SensedFrame
 
 ORDER = ("imitate", "non-imitate")
 
@@ -112,31 +115,35 @@ def behaviour_loop(seed: int, intent: str, robot: str, camera: str):
 
 
 class PluggableSensor:
-    """The loop's sensor with a cable that can be pulled: sensing fails while unplugged."""
+    """A behaviour-level sensor with a cable that can be pulled: no frame while unplugged."""
 
-    def __init__(self, inner) -> None:
-        self.inner = inner
+    def __init__(self, seed: int) -> None:
+        self.inner = ConfusionSensor(seed=seed)
         self.plugged = True
-        self.camera = self
 
-    def sense(self, truth):
+    def sense(self, truth: str | None) -> SensedFrame:
         if not self.plugged:
-            raise SessionError("camera 'test' delivered no frame")
+            raise CameraLost("camera 'test' delivered no frame")
         return self.inner.sense(truth)
 
-    def read(self, timeout_s: float):
-        return object() if self.plugged else None
+    def probe(self) -> bool:
+        return self.plugged
 
 
-def pluggable_loop(seed: int, intent: str, robot: str, camera: str):
-    loop = build_behaviour_loop(seed=seed, intent=intent)
-    loop.sensor = PluggableSensor(loop.sensor)
-    return loop
+PLUGGED: list[PluggableSensor] = []  # the sensors of the loops pluggable_loop built
+
+
+def pluggable_loop(seed: int, intent: str, robot: str, camera: str) -> InteractionLoop:
+    config = LoopConfig(seed=seed, phase=intent, keep_images=False)
+    sensor = PluggableSensor(seed)
+    PLUGGED.append(sensor)
+    return InteractionLoop(config, IntentParticipant(intent, seed=seed), default_controller_factory(seed, step_rate_hz=8.0),
+                           sensor, BehaviourRig())
 
 
 @pytest.fixture
-def backend(tmp_path: Path):
-    made = SessionBackend(tmp_path / "data", loop_factory=behaviour_loop, phase_seconds=60.0)
+def controller(tmp_path: Path):
+    made = ConsoleController(tmp_path / "data", loop_factory=behaviour_loop, phase_seconds=60.0)
     yield made
     made.close()
 
@@ -148,7 +155,7 @@ def make_console(tmp_path: Path):
     def make(token: str | None = None, loop_factory=behaviour_loop, phase_seconds: float = 60.0) -> ConsoleServer:
         data = tmp_path / f"data{len(consoles)}"
         console = ConsoleServer(ConsoleConfig(port=0, token=token),
-                                SessionBackend(data, loop_factory=loop_factory, phase_seconds=phase_seconds))
+                                ConsoleController(data, loop_factory=loop_factory, phase_seconds=phase_seconds))
         console.start()
         consoles.append(console)
         return console
@@ -172,7 +179,7 @@ def run_first_phase(console: ConsoleServer, participant: str, steps: int, consen
     controller.new_participant(cid, participant, consent, ORDER)
     controller.finish_calibration(cid)
     controller.start_phase(cid)
-    wait_until(lambda: console.live.snapshot()[4].steps >= steps)
+    wait_until(lambda: console.controller.live.snapshot()[4].steps >= steps)
     return controller, cid
 
 
@@ -188,7 +195,7 @@ def test_a_client_without_the_token_gets_nothing_of_the_session(make_console) ->
     experimenter.wait_for(lambda m: (m.get("props") or {}).get("label") == "Register participant")
     experimenter.set_value("Participant ID", "P-secret-01")
     experimenter.click("Register participant")
-    wait_until(lambda: console.controller.state is ConsoleState.CALIBRATION)
+    wait_until(lambda: console.controller.state == CALIBRATION)
 
     stranger = WireClient(console.port)
     stranger.receive_for(1.5)
@@ -236,7 +243,7 @@ def test_only_the_experimenter_changes_the_session(make_console) -> None:
     experimenter.set_value("Participant ID", "P02")
     observer.send(_messages.GuiUpdateMessage(uuid, {"value": True}))
     observer.receive_for(0.5)
-    assert console.controller.state is ConsoleState.SETUP
+    assert console.controller.state == SETUP
     observer_id = next(c for c in console.verified_clients() if not console.controller.is_experimenter(c.client.client_id))
     with pytest.raises(NotExperimenter):
         console.controller.new_participant(observer_id.client.client_id, "P02", "full-video", ORDER)
@@ -249,11 +256,11 @@ def test_only_the_experimenter_changes_the_session(make_console) -> None:
     observer.wait_for(lambda m: (m.get("props") or {}).get("label") == "Register participant")
     observer.set_value("Participant ID", "P02")
     observer.click("Register participant")
-    wait_until(lambda: console.controller.state is ConsoleState.CALIBRATION)
+    wait_until(lambda: console.controller.state == CALIBRATION)
     observer.close()
 
 
-def _try_all(controller: SessionController, client: int) -> None:
+def _try_all(controller: ConsoleController, client: int) -> None:
     """Every action the current state does not allow is refused with a reason."""
     probes = {
         "pause": lambda: controller.pause(client),
@@ -266,17 +273,16 @@ def _try_all(controller: SessionController, client: int) -> None:
         "submit_survey": lambda: controller.submit_survey(client, 4, 4, "a strategy"),
         "new_participant": lambda: controller.new_participant(client, "P99", "full-video", ORDER),
     }
-    allowed = allowed_actions(controller.state)
+    allowed = controller.status().allowed
     for name, probe in probes.items():
         if name not in allowed:
             with pytest.raises(ControlError, match="cannot"):
                 probe()
 
 
-def test_every_transition_of_the_session_controls(backend: SessionBackend) -> None:
-    controller = SessionController(backend)
+def test_every_transition_of_the_session_controls(controller: ConsoleController) -> None:
     assert controller.claim_experimenter(1) and not controller.claim_experimenter(2)
-    assert controller.state is ConsoleState.SETUP
+    assert controller.state == SETUP
     _try_all(controller, 1)
     with pytest.raises(InvalidField, match="Participant ID"):
         controller.new_participant(1, "../etc", "full-video", ORDER)
@@ -285,24 +291,24 @@ def test_every_transition_of_the_session_controls(backend: SessionBackend) -> No
     with pytest.raises(NotExperimenter):
         controller.new_participant(2, "P01", "full-video", ORDER)
     controller.new_participant(1, "P01", "full-video", ORDER)
-    assert controller.state is ConsoleState.CALIBRATION
+    assert controller.state == CALIBRATION
     _try_all(controller, 1)
     assert "no camera" in controller.record_gesture(1, "Nod")  # behaviour-level sensing
     controller.finish_calibration(1)
-    assert controller.state is ConsoleState.READY
+    assert controller.state == READY
     _try_all(controller, 1)
     controller.start_phase(1)
-    assert controller.state is ConsoleState.RUNNING and backend.current_phase() == "imitate"
+    assert controller.state == RUNNING and controller.status().current_phase == "imitate"
     _try_all(controller, 1)
     for _ in range(40):
         controller.tick()
     controller.pause(1)
-    assert controller.state is ConsoleState.PAUSED and controller.status().paused_by == "experimenter"
-    assert controller.tick() is None  # a paused phase does not advance
+    assert controller.state == PAUSED and controller.status().paused_by == "experimenter"
+    assert not controller.tick().ran  # a paused phase does not advance
     _try_all(controller, 1)
     controller.resume(1)
     controller.stop_phase(1)
-    assert controller.state is ConsoleState.SURVEY
+    assert controller.state == SURVEY
     _try_all(controller, 1)
     with pytest.raises(InvalidField, match="Q1"):
         controller.submit_survey(1, 7, 3, "copied it")
@@ -310,31 +316,31 @@ def test_every_transition_of_the_session_controls(backend: SessionBackend) -> No
         controller.submit_survey(1, 5, 3, "  ")
     assert controller.status().suggested_survey is not None  # the simulated participant's own answers
     controller.submit_survey(1, 5, 4, "I led and it followed")
-    assert controller.state is ConsoleState.READY and backend.current_phase() == "non-imitate"
+    assert controller.state == READY and controller.status().current_phase == "non-imitate"
     # The second phase ends by itself when its time is up.
     controller.start_phase(1)
-    while controller.state is ConsoleState.RUNNING:
+    while controller.state == RUNNING:
         controller.tick()
-    assert controller.state is ConsoleState.SURVEY
-    assert backend.phase_elapsed_s() >= 60.0 - 1e-6
+    assert controller.state == SURVEY
+    assert controller.status().phase_elapsed_s >= 60.0 - 1e-6
     controller.submit_survey(1, 3, 2, "did the opposite")
-    assert controller.state is ConsoleState.FINISHED
-    session_id = backend.session.session_id
-    events = [t["event"] for t in backend.store.transitions(session_id)]
+    assert controller.state == COMPLETED
+    assert controller.session is not None
+    session_id = controller.session.session_id
+    events = [t["event"] for t in controller.store.transitions(session_id)]
     assert events == ["begin_calibration", "finish_calibration", "start_phase", "pause", "resume", "stop_phase",
                       "submit_survey", "start_phase", "stop_phase", "submit_survey"]
-    assert backend.store.session(session_id).status == "completed"
-    assert [s["q1"] for s in backend.store.surveys(session_id)] == [5, 3]
+    assert controller.store.session(session_id).status == "completed"
+    assert [s["q1"] for s in controller.store.surveys(session_id)] == [5, 3]
     # A next participant, then an abort.
     controller.new_participant(1, "P02", "no-video", ORDER[::-1])
-    assert backend.current_phase() is None and backend.phase_order() == ORDER[::-1]
+    assert controller.status().current_phase is None and controller.status().phase_order == ORDER[::-1]
     controller.abort(1)
-    assert controller.state is ConsoleState.FINISHED
-    assert backend.store.session(backend.session.session_id).status == "aborted"
+    assert controller.state == ABORTED
+    assert controller.store.session(controller.session.session_id).status == "aborted"
 
 
-def test_emergency_stop_stops_the_robot_and_ends_the_session(backend: SessionBackend) -> None:
-    controller = SessionController(backend)
+def test_emergency_stop_stops_the_robot_and_ends_the_session(controller: ConsoleController) -> None:
     controller.claim_experimenter(1)
     controller.new_participant(1, "P03", "full-video", ORDER)
     controller.finish_calibration(1)
@@ -344,14 +350,15 @@ def test_emergency_stop_stops_the_robot_and_ends_the_session(backend: SessionBac
     with pytest.raises(NotExperimenter):
         controller.emergency_stop(2)
     controller.emergency_stop(1)
-    assert backend.session.loop.rig.stopped
-    assert controller.state is ConsoleState.FINISHED and controller.status().emergency_stopped
-    assert backend.store.session(backend.session.session_id).status == "aborted"
+    session = controller.session
+    assert session is not None and session.robot_stopped
+    assert controller.state == ABORTED and controller.status().emergency_stopped
+    assert controller.store.session(session.session_id).status == "aborted"
     with pytest.raises(ControlError, match="emergency stop"):
         controller.new_participant(1, "P04", "full-video", ORDER)
     controller.release_emergency_stop(1)
     controller.new_participant(1, "P04", "full-video", ORDER)
-    assert controller.state is ConsoleState.CALIBRATION
+    assert controller.state == CALIBRATION
 
 
 def test_camera_lost_pauses_the_phase_and_frames_resume_it(make_console) -> None:
@@ -359,17 +366,17 @@ def test_camera_lost_pauses_the_phase_and_frames_resume_it(make_console) -> None
     client = WireClient(console.port)
     client.wait_for(lambda m: (m.get("props") or {}).get("label") == "Register participant")
     controller, cid = run_first_phase(console, "P05", steps=3)
-    sensor = console.backend.session.loop.sensor.inner
+    sensor = PLUGGED[-1]
     sensor.plugged = False
     wait_until(lambda: controller.status().paused_by == "camera")
     assert controller.status().camera_lost
     client.wait_for(lambda m: "Camera lost" in str(m.get("updates", "")))
-    steps_when_lost = console.live.snapshot()[4].steps
+    steps_when_lost = console.controller.live.snapshot()[4].steps
     time.sleep(0.3)
-    assert console.live.snapshot()[4].steps == steps_when_lost  # nothing advances while lost
+    assert console.controller.live.snapshot()[4].steps == steps_when_lost  # nothing advances while lost
     sensor.plugged = True
-    wait_until(lambda: controller.state is ConsoleState.RUNNING)
-    wait_until(lambda: console.live.snapshot()[4].steps > steps_when_lost)
+    wait_until(lambda: controller.state == RUNNING)
+    wait_until(lambda: console.controller.live.snapshot()[4].steps > steps_when_lost)
     assert not controller.status().camera_lost
     client.close()
 
@@ -380,22 +387,23 @@ def test_invalid_input_and_callback_errors_are_shown_not_fatal(make_console, mon
     client.wait_for(lambda m: (m.get("props") or {}).get("label") == "Register participant")
     client.set_value("Participant ID", "Jane Doe/1")
     client.click("Register participant")
-    client.wait_for(lambda m: "no spaces or slashes" in str(m.get("updates", "")))
-    assert console.controller.state is ConsoleState.SETUP
+    client.wait_for(lambda m: "no spaces, slashes" in str(m.get("updates", "")))
+    assert console.controller.state == SETUP
 
     client.set_value("Participant ID", "P06")
     client.click("Register participant")
-    wait_until(lambda: console.controller.state is ConsoleState.CALIBRATION)
+    wait_until(lambda: console.controller.state == CALIBRATION)
 
     def broken(gesture: str) -> str:
         raise RuntimeError("recorder exploded")
 
-    monkeypatch.setattr(console.backend, "record_gesture", broken)
+    assert console.controller.wizard is not None
+    monkeypatch.setattr(console.controller.wizard, "record", broken)
     client.click("2. Record Nod")
     client.wait_for(lambda m: m["type"] == "NotificationShowMessage" and "recorder exploded" in str(m.get("props")))
     assert "recorder exploded" in (console.controller.status().last_error or "")
     client.click("3. Finish calibration")  # the server still serves
-    wait_until(lambda: console.controller.state is ConsoleState.READY)
+    wait_until(lambda: console.controller.state == READY)
     client.close()
 
 
@@ -417,21 +425,22 @@ def test_a_second_browser_answers_the_survey_for_the_participant(make_console) -
     participant.set_value("Q1 The robot could recognize my actions", 5.0)
     participant.set_value("Q3 Briefly describe your strategy for this phase", "I nodded and it nodded back")
     participant.click("Submit survey")
-    wait_until(lambda: controller.state is ConsoleState.READY)
-    answers = console.backend.store.surveys(console.backend.session.session_id)
+    wait_until(lambda: controller.state == READY)
+    assert console.controller.session is not None
+    answers = console.controller.store.surveys(console.controller.session.session_id)
     assert answers[0]["q1"] == 5 and answers[0]["q3"] == "I nodded and it nodded back"
     for client in (experimenter, participant):
         client.close()
 
 
-def test_camera_and_robot_choice(backend: SessionBackend) -> None:
-    controller = SessionController(backend)
+def test_camera_and_robot_choice(controller: ConsoleController) -> None:
     controller.claim_experimenter(1)
     with pytest.raises(InvalidField, match="unknown robot"):
         controller.choose_sources(1, "synthetic", "no-such-arm")
-    assert backend.robot == "wam4"
+    assert controller.robot == "wam4"
     controller.choose_sources(1, "synthetic", "ur5")
-    assert backend.robot == "ur5" and backend.robot_scene().model.nq == 6
+    scene = robot_scene(controller.robot)
+    assert controller.robot == "ur5" and scene is not None and scene.model.nq == 6
     controller.new_participant(1, "P08", "full-video", ORDER)
     with pytest.raises(ControlError, match="cannot choose sources"):
         controller.choose_sources(1, "0", "wam4")  # not while a participant's session is open

@@ -18,9 +18,10 @@ from pathlib import Path
 
 import pytest
 
-from app.console.backend import ConsoleState
-from app.console.server import ConsoleConfig, ConsoleServer
-from app.console.session_backend import SessionBackend, embedded_loop
+from app.console.config import ConsoleConfig
+from app.console.controller import ConsoleController
+from app.console.server import ConsoleServer
+from sessions.protocol import READY
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -44,10 +45,12 @@ def _require_browser() -> None:
 
 
 def _quick_embedded_loop(seed: int, intent: str, robot: str, camera: str):
-    """The embedded default with a shorter synthetic calibration clip, to keep the test short."""
-    from sessions.embedded import build_embedded_loop
+    """The console's default loop (sessions.embedded.build_console_loop on the synthetic camera)
+    with a shorter synthetic calibration clip, to keep the test short."""
+    from sessions.embedded import CONSOLE_READ_TIMEOUT_S, build_embedded_loop
 
-    return build_embedded_loop(seed=seed, intent=intent, robot=robot, calibration_seconds=9.0)
+    return build_embedded_loop(seed=seed, intent=intent, robot=robot, calibration_seconds=9.0,
+                               read_timeout_s=CONSOLE_READ_TIMEOUT_S)
 
 
 def _changes(read, timeout_s: float) -> tuple[str, str]:
@@ -66,9 +69,8 @@ def test_a_session_in_the_browser(tmp_path: Path) -> None:
     _require_browser()
     from playwright.sync_api import sync_playwright
 
-    assert embedded_loop  # the console's default loop factory; this test shortens its calibration only
-    backend = SessionBackend(tmp_path / "data", phase_seconds=300.0, loop_factory=_quick_embedded_loop)
-    console = ConsoleServer(ConsoleConfig(port=0), backend)
+    controller = ConsoleController(tmp_path / "data", phase_seconds=300.0, loop_factory=_quick_embedded_loop)
+    console = ConsoleServer(ConsoleConfig(port=0), controller)
     console.start()
     try:
         with sync_playwright() as playwright:
@@ -107,11 +109,11 @@ def test_a_session_in_the_browser(tmp_path: Path) -> None:
             page.get_by_text("READY", exact=True).wait_for()
             page.get_by_text("non-imitate", exact=True).first.wait_for()  # the next phase is up
             browser.close()
-        assert console.controller.state is ConsoleState.READY
-        session_id = backend.session.session_id
-        surveys = backend.store.surveys(session_id)
+        assert controller.state == READY and controller.session is not None
+        session_id = controller.session.session_id
+        surveys = controller.store.surveys(session_id)
         assert len(surveys) == 1 and "waited for the robot" in surveys[0]["q3"]
-        assert backend.store.step_count(session_id) > 0
+        assert controller.store.step_count(session_id) > 0
         assert (tmp_path / "console-running.png").stat().st_size > 10_000
     finally:
         console.stop()

@@ -19,13 +19,21 @@ from sessions.rig import BehaviourRig
 from sessions.sensing import PixelSensor
 
 
-def test_step_cadence_and_coding_of_every_step() -> None:
-    loop = build_behaviour_loop(seed=3, intent="imitate")
+def _run_frames(loop: InteractionLoop, n: int) -> tuple[list[FrameRecord], list[StepRecord]]:
+    """Tick ``n`` frames; every FrameRecord and StepRecord the loop made, in order."""
     frames: list[FrameRecord] = []
     steps: list[StepRecord] = []
-    loop.add_listener(lambda r: (frames if isinstance(r, FrameRecord) else steps).append(r))
-    for _ in range(300):
-        loop.tick()
+    for _ in range(n):
+        frame, step = loop.tick()
+        frames.append(frame)
+        if step is not None:
+            steps.append(step)
+    return frames, steps
+
+
+def test_step_cadence_and_coding_of_every_step() -> None:
+    loop = build_behaviour_loop(seed=3, intent="imitate")
+    frames, steps = _run_frames(loop, 300)
     # 30 fps and 8 Hz: exactly 8 steps per 30 frames, every frame in exactly one step
     assert len(frames) == 300 and len(steps) == 80
     assert sum(len(s.frame_labels) for s in steps) == 300
@@ -48,7 +56,7 @@ def test_phases_restart_with_a_fresh_controller_and_emergency_stop() -> None:
     assert first.n_steps_ == 50
     loop.set_phase("non-imitate")
     assert loop.controller is not first and loop.controller.n_steps_ == 0
-    assert loop.participant.intent == "non-imitate"
+    assert loop.person is not None and loop.person.intent == "non-imitate"
     steps = loop.run_steps(5)
     assert [s.step for s in steps] == [0, 1, 2, 3, 4] and steps[0].phase == "non-imitate"
     loop.emergency_stop()
@@ -102,9 +110,7 @@ def test_short_closed_loop_with_real_pixels(synthetic_person) -> None:  # type: 
     loop = InteractionLoop(
         LoopConfig(seed=8, phase="imitate"), participant, default_controller_factory(8), PixelSensor(camera, GesturePipeline(calibration)), BehaviourRig()
     )
-    frames: list[FrameRecord] = []
-    loop.add_listener(lambda r: frames.append(r) if isinstance(r, FrameRecord) else None)
-    steps = loop.run_steps(80)  # 300 frames, 10 s
+    frames, steps = _run_frames(loop, 300)  # 80 steps, 10 s
     assert len(frames) == 300 and frames[0].image.shape == (240, 320, 3)
     labelled = [f for f in frames[10:] if f.perception.label is not None]
     accuracy = np.mean([f.perception.label == f.truth_label for f in labelled])
@@ -133,15 +139,14 @@ def test_embedded_default_loop_runs_pixels_perception_and_the_wam() -> None:
     from sessions.embedded import build_embedded_loop
 
     loop = build_embedded_loop(seed=2, intent="imitate", camera_size=(320, 240), calibration_seconds=16.0)
-    frames: list[FrameRecord] = []
-    loop.add_listener(lambda r: frames.append(r) if isinstance(r, FrameRecord) else None)
     assert loop.config.step_rate_hz == EMBODIED_STEP_RATE_HZ  # the arm's rate, not the human-human 8 Hz
-    steps = loop.run_steps(int(5 * EMBODIED_STEP_RATE_HZ))  # 150 frames, 5 s
+    frames, steps = _run_frames(loop, 150)  # 5 s
+    assert len(steps) == int(5 * EMBODIED_STEP_RATE_HZ)
     assert len(frames) == 150 and frames[-1].image.shape == (240, 320, 3)
-    assert frames[-1].robot_q_measured.shape == (loop.components["robot_model"].nq,)
+    assert loop.robot_model is not None and frames[-1].robot_q_measured.shape == (loop.robot_model.nq,)
     assert all(s.measured_robot_behaviour in ("Nod", "Talk", "None") for s in steps)
     assert {s.person_behaviour for s in steps} - {"None"}  # the participant's gestures were recognised
-    assert loop.components["calibration"].examples["Nod"] >= 10
+    assert loop.calibration is not None and loop.calibration.examples["Nod"] >= 10
     loop.emergency_stop()
     assert loop.stopped
 

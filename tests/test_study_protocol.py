@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from sessions.exceptions import SessionError
 from sessions.protocol import (
-    ABORTED, CALIBRATION, COMPLETED, CREATED, PAUSED, READY, RUNNING, SURVEY, Participant, PhaseSpec, Protocol,
+    ABORTED, CALIBRATION, COMPLETED, CREATED, PAUSED, READY, RUNNING, SURVEY, Participant, PhaseSpec, StudyProtocol,
     ProtocolConfig, ProtocolError, SurveyAnswers, validate_participant_id,
 )
 
@@ -16,15 +16,15 @@ EVENTS = ("begin_calibration", "finish_calibration", "start_phase", "pause", "re
           "submit_survey", "abort")
 
 
-def _fire(protocol: Protocol, event: str, time_s: float = 0.0) -> None:
+def _fire(protocol: StudyProtocol, event: str, time_s: float = 0.0) -> None:
     if event == "submit_survey":
         protocol.submit_survey(SurveyAnswers(3, 4, "strategy"), time_s=time_s)
     else:
         getattr(protocol, event)(time_s=time_s)
 
 
-def _walk_to(state: str) -> Protocol:
-    protocol = Protocol(Participant("P01"))
+def _walk_to(state: str) -> StudyProtocol:
+    protocol = StudyProtocol(Participant("P01"))
     path = {CREATED: [], CALIBRATION: ["begin_calibration"],
             READY: ["begin_calibration", "finish_calibration"],
             RUNNING: ["begin_calibration", "finish_calibration", "start_phase"],
@@ -37,7 +37,7 @@ def _walk_to(state: str) -> Protocol:
 
 
 def test_full_protocol_records_every_transition_with_its_time() -> None:
-    protocol = Protocol(Participant("P01", "landmarks", ordinal=1))
+    protocol = StudyProtocol(Participant("P01", "landmarks", ordinal=1))
     events = ["begin_calibration", "finish_calibration", "start_phase", "pause", "resume", "stop_phase",
               "submit_survey", "start_phase", "stop_phase", "submit_survey"]
     for i, event in enumerate(events):
@@ -70,7 +70,7 @@ def test_invalid_events_raise_and_change_nothing(state: str) -> None:
 def test_terminal_states_allow_nothing(state: str) -> None:
     protocol = _walk_to(CREATED)
     if state == ABORTED:
-        protocol.abort()
+        protocol.abort(0.0)
     else:
         for event in ["begin_calibration", "finish_calibration", "start_phase", "stop_phase", "submit_survey",
                       "start_phase", "stop_phase", "submit_survey"]:
@@ -83,18 +83,18 @@ def test_terminal_states_allow_nothing(state: str) -> None:
 
 
 def test_counterbalancing_by_ordinal_parity() -> None:
-    odd = Protocol(Participant("A", ordinal=3)).phase_order
-    even = Protocol(Participant("B", ordinal=4)).phase_order
+    odd = StudyProtocol(Participant("A", ordinal=3)).phase_order
+    even = StudyProtocol(Participant("B", ordinal=4)).phase_order
     assert [p.name for p in odd] == ["imitate", "non-imitate"]
     assert [p.name for p in even] == ["non-imitate", "imitate"]
     fixed = ProtocolConfig(counterbalance=False)
-    assert [p.name for p in Protocol(Participant("C", ordinal=2), fixed).phase_order] == ["imitate", "non-imitate"]
+    assert [p.name for p in StudyProtocol(Participant("C", ordinal=2), fixed).phase_order] == ["imitate", "non-imitate"]
 
 
 def test_phase_lengths_and_order_are_configurable() -> None:
     config = ProtocolConfig(phases=(PhaseSpec("non-imitate", "non-imitate", 12.0), PhaseSpec("imitate", "imitate", 7.5)),
                             counterbalance=False)
-    protocol = Protocol(Participant("X9"), config)
+    protocol = StudyProtocol(Participant("X9"), config)
     assert [(p.name, p.seconds) for p in protocol.phase_order] == [("non-imitate", 12.0), ("imitate", 7.5)]
     with pytest.raises(ProtocolError, match="positive number"):
         PhaseSpec("imitate", "imitate", 0.0)
@@ -128,7 +128,7 @@ def test_survey_accepts_the_scale_and_integral_text() -> None:
 
 @given(st.lists(st.sampled_from(EVENTS), max_size=30))
 def test_any_event_sequence_keeps_the_machine_consistent(events: list[str]) -> None:
-    protocol = Protocol(Participant("P02", ordinal=2))
+    protocol = StudyProtocol(Participant("P02", ordinal=2))
     for i, event in enumerate(events):
         allowed, state, count = protocol.allowed_events(), protocol.state, len(protocol.transitions)
         if event in allowed:

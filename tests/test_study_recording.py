@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from sessions import entities as E
-from sessions.protocol import Participant, Protocol, SurveyAnswers
+from sessions.events import SurveySubmitted
+from sessions.protocol import Participant, StudyProtocol, SurveyAnswers
 from sessions.records import FrameRecord, StepRecord
 from sessions.recording import RecordingError, SessionRecording
 from sessions.recovery import RecoveryError, entity_row_counts, max_time_s, scalar_rows, verify_recording
@@ -54,18 +55,16 @@ def test_every_stream_is_read_back_with_its_count(tmp_path: Path, consent: str) 
     path = tmp_path / "session.rrd"
     recording = SessionRecording(path, "S-test", consent, video_fps=15.0)
     recording.log_model(["j1", "j2", "j3", "j4"], "<robot name='wam4'/>", "wam4")
-    protocol = Protocol(Participant("P1", consent))
-    protocol.add_listener(recording.log_transition)
-    protocol.begin_calibration(0.0)
-    protocol.finish_calibration(0.0)
-    protocol.start_phase(0.0)
+    protocol = StudyProtocol(Participant("P1", consent))
+    for event in (protocol.begin_calibration, protocol.finish_calibration, protocol.start_phase):
+        recording.on_event(event(0.0))
     n_frames = 60
     for frame, step in _records(n_frames):
-        recording.log_frame(frame)
+        recording.on_event(frame)
         if step is not None:
-            recording.log_step(step)
-    protocol.stop_phase(2.0)
-    recording.log_survey("imitate", SurveyAnswers(5, 4, "led"), 2.0)
+            recording.on_event(step)
+    recording.on_event(protocol.stop_phase(2.0))
+    recording.on_event(SurveySubmitted("imitate", SurveyAnswers(5, 4, "led"), 2.0))
     recording.close()
 
     counts = entity_row_counts(path)

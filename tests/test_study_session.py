@@ -14,7 +14,9 @@ from pathlib import Path
 import pytest
 
 from sessions import entities as E
-from sessions.protocol import PAUSED, Protocol, ProtocolConfig, ProtocolError, paper_phases
+from sessions.events import SessionClosed
+from sessions.protocol import PAUSED, ProtocolConfig, ProtocolError, StudyProtocol, Transition, paper_phases
+from sessions.records import StepRecord
 from sessions.recovery import entity_row_counts, max_time_s, recover_interrupted, verify_recording
 from sessions.embedded import build_behaviour_loop
 from sessions.session import Session, open_participant
@@ -26,14 +28,14 @@ STEP_RATE = 8.0
 def _session(data_dir: Path, seconds: float, participant: str = "simulated") -> Session:
     store = Store(data_dir)
     person = open_participant(store, participant, "landmarks")
-    protocol = Protocol(person, ProtocolConfig(phases=paper_phases(seconds)))
+    protocol = StudyProtocol(person, ProtocolConfig(phases=paper_phases(seconds)))
     return Session(store, protocol, build_behaviour_loop(seed=person.ordinal))
 
 
 def test_full_protocol_headless_stores_and_records_every_step(tmp_path: Path) -> None:
     session = _session(tmp_path, seconds=15.0)
-    seen: list[str] = []
-    session.add_listener(lambda kind, payload: seen.append(kind))
+    seen: list[object] = []
+    session.events.subscribe(seen.append)
     assert session.run_protocol(speed="max") == "completed"
     session.emergency_stop()  # after the end: the robot stops, the session stays completed
     session.close()
@@ -47,7 +49,8 @@ def test_full_protocol_headless_stores_and_records_every_step(tmp_path: Path) ->
         assert counts[entity] == 2 * per_phase, entity
     assert counts[E.PROTOCOL] == len(store.transitions(session.session_id)) == 8
     assert counts[E.SURVEY] == 2 and counts[E.CAMERA_IMAGE] == 0  # landmarks consent: no frames kept
-    assert seen.count("step") == 2 * per_phase and seen.count("transition") == 8 and seen[-1] == "closed"
+    kinds = [type(event) for event in seen]
+    assert kinds.count(StepRecord) == 2 * per_phase and kinds.count(Transition) == 8 and kinds[-1] is SessionClosed
     assert verify_recording(session.recording_path)[0]
     times = [t["time_s"] for t in store.transitions(session.session_id)]
     assert times == sorted(times) and times[-1] == pytest.approx(30.0, abs=0.2)
@@ -62,7 +65,7 @@ def test_pause_resume_does_not_count_paused_time_and_abort_keeps_data(tmp_path: 
     session.pause()
     assert session.state == PAUSED
     elapsed = session.phase_elapsed_s
-    assert session.tick() is None and session.phase_elapsed_s == elapsed
+    assert session.tick() is False and session.phase_elapsed_s == elapsed
     with pytest.raises(ProtocolError, match="cannot start phase while the protocol is paused"):
         session.start_phase()
     with pytest.raises(ProtocolError, match="survey q1"):
@@ -142,7 +145,7 @@ def test_embedded_pixels_session_records_video_and_model_per_consent(tmp_path: P
 
     store = Store(tmp_path)
     person = open_participant(store, "simulated", "full-video")
-    protocol = Protocol(person, ProtocolConfig(phases=paper_phases(2.0)))
+    protocol = StudyProtocol(person, ProtocolConfig(phases=paper_phases(2.0)))
     session = Session(store, protocol, build_embedded_loop(seed=1))
     assert session.run_protocol(speed="max") == "completed"
     session.close()

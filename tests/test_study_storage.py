@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sessions.protocol import Participant, Protocol, SurveyAnswers
+from sessions.protocol import Participant, StudyProtocol, SurveyAnswers
 from sessions.records import StepRecord
 from sessions.storage import DB_NAME, MIGRATIONS, SCHEMA_VERSION, StorageError, Store, UnknownSessionError
 
@@ -33,9 +33,8 @@ def test_round_trip_of_every_table(tmp_path: Path) -> None:
     store.create_session("S1", participant, {"phases": 2}, str(tmp_path / "S1.rrd"))
     store.add_phase("S1", "imitate", 0, "imitate", 300.0)
     store.add_phase("S1", "non-imitate", 1, "non-imitate", 300.0)
-    protocol = Protocol(participant)
-    protocol.add_listener(lambda t: store.add_transition("S1", t))
-    protocol.begin_calibration(time_s=0.0)
+    protocol = StudyProtocol(participant)
+    store.add_transition("S1", protocol.begin_calibration(time_s=0.0))
     steps = [_step(i) for i in range(5)] + [_step(i, "non-imitate") for i in range(3)]
     for record in steps:
         store.add_step("S1", record)

@@ -4,52 +4,41 @@ The person performs each gesture for a moment in front of the camera (a simulate
 is told which gesture to show); the frames are kept with their label. Once every class is
 recorded, perception's ``fit_calibration`` fits the per-person Gaussians and the wizard
 says, class by class, how many of the recorded frames the fitted classifier recognises.
-Finishing installs the fitted calibration in the loop's pipeline (and saves it).
+Finishing installs the fitted calibration in the session (``Session.install_calibration``)
+and saves it. Every camera read goes through the session's operations.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from perception.calibration import fit_calibration
-from perception.colours import marker_from_pixel
+from perception.calibration import Calibration, fit_calibration
+from perception.colours import MarkerColour, marker_from_pixel
 from perception.exceptions import PerceptionError
-from perception.hand import locate_hand
+from perception.hand import SegmentationParams, locate_hand
 from perception.pipeline import GesturePipeline
 from sessions.records import BEHAVIOURS
+from sessions.session import Session
 
 RECORD_SECONDS = 1.5  # [s] of each gesture per recording
 MARKER_CHECK_FRAMES = 10
 
 
 class CalibrationWizard:
-    """Records labelled frames from a PixelSensor's camera and fits the person's calibration."""
+    """Records labelled frames from the session's camera and fits the person's calibration."""
 
-    def __init__(self, sensor: Any, frame_rate_hz: float) -> None:
-        self.sensor = sensor  # sessions.sensing.PixelSensor (camera, pipeline)
-        self.frame_rate_hz = frame_rate_hz
+    def __init__(self, session: Session) -> None:
+        self.session = session
+        self.frame_rate_hz = session.frame_rate_hz
         self.frames: dict[str, list[np.ndarray]] = {}
-        self.marker = None
-        self.fitted = None
+        self.marker: MarkerColour | None = None
+        self.fitted: Calibration | None = None
 
     @property
     def available(self) -> bool:
-        return hasattr(self.sensor, "camera") and hasattr(self.sensor, "pipeline")
-
-    def _read(self, n: int, gesture: str | None) -> list[np.ndarray]:
-        camera = self.sensor.camera
-        frames = []
-        for _ in range(n):
-            if gesture is not None and hasattr(camera, "set_gesture"):
-                camera.set_gesture(gesture)
-            packet = camera.read(1.0)
-            if packet is None:
-                raise PerceptionError("calibration: the camera delivered no frame")
-            frames.append(packet.image)
-        return frames
+        return self.session.has_camera
 
     def set_marker_colour(self, rgb: tuple[int, int, int]) -> str:
         """Use the picked colour as the wrist marker and say in how many frames it is found."""
@@ -58,9 +47,11 @@ class CalibrationWizard:
         patch = np.empty((7, 7, 3), np.uint8)
         patch[:] = (rgb[2], rgb[1], rgb[0])  # BGR
         self.marker = marker_from_pixel(patch, 3, 3)
-        params = self.sensor.pipeline.calibration.segmentation
-        params = type(params)(marker=self.marker, skin=params.skin, downscale=params.downscale)
-        frames = self._read(MARKER_CHECK_FRAMES, "None")
+        calibration = self.session.calibration
+        assert calibration is not None  # a session with a camera has one
+        current = calibration.segmentation
+        params = SegmentationParams(marker=self.marker, skin=current.skin, downscale=current.downscale)
+        frames = self.session.capture_frames(MARKER_CHECK_FRAMES, "None")
         found = sum(locate_hand(image, params).state != "no marker" for image in frames)
         return f"marker: found in {found}/{len(frames)} frames" + ("" if found else " - pick the band's colour")
 
@@ -68,7 +59,7 @@ class CalibrationWizard:
         """Record the gesture; per-class feedback once every class has frames."""
         if not self.available:
             return "behaviour-level sensing: no camera to calibrate"
-        self.frames[gesture] = self._read(int(RECORD_SECONDS * self.frame_rate_hz), gesture)
+        self.frames[gesture] = self.session.capture_frames(int(RECORD_SECONDS * self.frame_rate_hz), gesture)
         missing = [g for g in BEHAVIOURS if g not in self.frames]
         if missing:
             return f"{gesture}: {len(self.frames[gesture])} frames recorded; still to record: {', '.join(missing)}"
@@ -94,12 +85,12 @@ class CalibrationWizard:
         return "; ".join(lines)
 
     def finish(self, save_to: Path | None) -> str:
-        """Install the fitted calibration in the loop's pipeline (kept as it was if none was fitted)."""
+        """Install the fitted calibration in the session (kept as it was if none was fitted)."""
         if not self.available:
             return "behaviour-level sensing: nothing to calibrate"
         if self.fitted is None:
             return "no new calibration fitted: the loop keeps its current one"
-        self.sensor.pipeline = GesturePipeline(self.fitted)
+        self.session.install_calibration(self.fitted)
         if save_to is not None:
             save_to.parent.mkdir(parents=True, exist_ok=True)
             self.fitted.save(save_to)

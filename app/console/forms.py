@@ -1,7 +1,7 @@
 """The experimenter's controls, built only in the experimenter's browser.
 
 Each callback is thin: it reads the form values and hands them, with the acting client's
-id, to the ``SessionController``; ``guarded`` turns whatever goes wrong into a message next
+id, to the ``ConsoleController``; ``guarded`` turns whatever goes wrong into a message next
 to the field or a notification, so a bad value or a bug never kills the server.
 """
 
@@ -10,10 +10,11 @@ from __future__ import annotations
 import functools
 import logging
 from collections.abc import Callable
+from typing import ParamSpec
 
 import viser
 
-from app.console.controller import ControllerStatus, ControlError, InvalidField, SessionController
+from app.console.controller import ConsoleController, ControllerStatus, ControlError, InvalidField
 from sessions.protocol import CONSENT_TIERS
 from sessions.records import BEHAVIOURS
 
@@ -25,13 +26,17 @@ CAMERA_KINDS = ("synthetic", "webcam index", "video file")
 ROBOTS = ("wam4", "wam7", "panda", "ur5")
 
 
-def guarded(controller: SessionController, client: viser.ClientHandle,
-            field_errors: dict[str, viser.GuiMarkdownHandle] | None = None) -> Callable:
+P = ParamSpec("P")
+
+
+def guarded(controller: ConsoleController, client: viser.ClientHandle,
+            field_errors: dict[str, viser.GuiMarkdownHandle] | None = None
+            ) -> Callable[[Callable[P, None]], Callable[P, None]]:
     """Decorator for a GUI callback: show what went wrong, log bugs, never raise into viser."""
 
-    def decorate(fn: Callable[..., None]) -> Callable[..., None]:
+    def decorate(fn: Callable[P, None]) -> Callable[P, None]:
         @functools.wraps(fn)
-        def wrapper(*args, **kwargs) -> None:
+        def wrapper(*args: P.args, **kwargs: P.kwargs) -> None:
             for handle in (field_errors or {}).values():
                 handle.content = ""
             try:
@@ -60,7 +65,7 @@ def guarded(controller: SessionController, client: viser.ClientHandle,
 class ExperimenterForms:
     """Safety, session setup, participant, calibration, phase and survey controls for one client."""
 
-    def __init__(self, client: viser.ClientHandle, controller: SessionController, default_camera: str,
+    def __init__(self, client: viser.ClientHandle, controller: ConsoleController, default_camera: str,
                  default_robot: str) -> None:
         self.client = client
         self.controller = controller
@@ -181,10 +186,9 @@ class ExperimenterForms:
         self.sources_folder.visible = "choose_sources" in allowed
         if "new_participant" in opening:
             if not self.pid.value:
-                self.pid.value = self.controller.backend.suggested_participant_id()
-            order = self.controller.backend.next_phase_order()
+                self.pid.value = status.next_participant_id
             for label, phases in PHASE_ORDERS.items():
-                if phases == order:
+                if phases == status.next_phase_order:
                     self.order.value = label  # the counterbalancing rule's order for the next ordinal
 
 
@@ -192,7 +196,7 @@ class SurveyForm:
     """The survey after each phase (paper IV-B): in the experimenter's browser, and in a
     second browser for the participant if one was opened."""
 
-    def __init__(self, client: viser.ClientHandle, controller: SessionController, order: float) -> None:
+    def __init__(self, client: viser.ClientHandle, controller: ConsoleController, order: float) -> None:
         gui = client.gui
         self.controller = controller
         with gui.add_folder("Survey", order=order, visible=False) as self.folder:

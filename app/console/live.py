@@ -1,7 +1,9 @@
-"""The live state of the running session, gathered from the loop's records for the panels.
+"""The live state of the running session, gathered from the session's events for the panels.
 
-The loop thread writes (cheap: a few attribute assignments per frame); the publisher
-reads snapshots at its own rate, so the number of browsers never slows the loop.
+The view subscribes to the session's event stream (sessions.events): the loop thread
+writes (cheap: a few attribute assignments per frame); the publisher reads snapshots at
+its own rate, so the number of browsers never slows the loop. Its lock is a leaf: taken
+for a few assignments, with no other lock taken inside it.
 """
 
 from __future__ import annotations
@@ -10,6 +12,8 @@ import threading
 from collections import deque
 from dataclasses import dataclass
 
+from sessions.events import Event
+from sessions.protocol import Transition
 from sessions.records import FrameRecord, StepRecord
 
 STRIP_STEPS = 40  # steps in the behaviour strip: 5 s at the paper's ~8 Hz step rate
@@ -53,7 +57,17 @@ class LiveView:
             self.matches = 0
             self.step_version += 1
 
+    def on_event(self, event: Event) -> None:
+        """The console's subscription to the session's events: frames, steps, phase starts."""
+        if isinstance(event, FrameRecord):
+            self.record(event, None)
+        elif isinstance(event, StepRecord):
+            self.record(None, event)
+        elif isinstance(event, Transition) and event.event == "start_phase":
+            self.reset_phase()
+
     def record(self, frame: FrameRecord | None, step: StepRecord | None) -> None:
+        """Keep the latest frame (a phase's, or a calibration preview) and add a step."""
         with self._lock:
             if frame is not None:
                 self.frame = frame

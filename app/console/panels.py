@@ -8,12 +8,18 @@ calls the ``show_*`` methods of every client's ``SessionPanels`` with the same b
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import viser
 
-from app.console.backend import RobotScene
 from app.console.render import camera_placeholder, encode_jpeg
+from robot.model import RobotModel
+
+if TYPE_CHECKING:
+    import pinocchio
+    from pinocchio.visualize import ViserVisualizer
 
 log = logging.getLogger(__name__)
 
@@ -21,6 +27,26 @@ log = logging.getLogger(__name__)
 # wall: normal +x, right = (-normal) x up): the rotation taking the image plane's x, y, z to
 # world y, z, x.
 WALL_WXYZ = (0.5, 0.5, 0.5, 0.5)
+
+
+@dataclass(frozen=True)
+class RobotScene:
+    """The robot's Pinocchio models for the 3D view (pinocchio.visualize.ViserVisualizer)."""
+
+    model: pinocchio.Model
+    collision_model: pinocchio.GeometryModel | None
+    visual_model: pinocchio.GeometryModel
+    rest: np.ndarray  # (nq,) [rad] the pose shown before the arm moves
+
+
+def robot_scene(robot: str) -> RobotScene | None:
+    """The 3D view's models of ``robot`` (None, logged, if they cannot be built)."""
+    try:
+        model = RobotModel.load(robot)
+    except Exception:  # the 3D view is not worth losing the console over
+        log.exception("no robot model for the 3D view")
+        return None
+    return RobotScene(model.model, model.collision_model, model.visual_model, np.asarray(model.rest, dtype=float))
 
 
 class _ClientViewer:
@@ -66,12 +92,13 @@ class SessionPanels:
         client.camera.look_at = (-0.2, 0.2, 0.6)
 
         self.server = server
-        self.visualizer = None
+        self.visualizer: ViserVisualizer | None = None
         self.set_robot(robot)
         self.wall: viser.ImageHandle | None = None
         client.scene.add_grid("/floor", width=3.0, height=3.0, cell_size=0.25)
 
-    def _add_robot(self, server: viser.ViserServer, client: viser.ClientHandle, robot: RobotScene | None):
+    def _add_robot(self, server: viser.ViserServer, client: viser.ClientHandle,
+                   robot: RobotScene | None) -> ViserVisualizer | None:
         if robot is None:
             return None
         from pinocchio.visualize import ViserVisualizer

@@ -3,6 +3,11 @@
 Each piece (camera JPEG, behaviour strip, PSR tables, status) is rendered once per
 update and the same bytes go to every client, inside ``client.atomic()`` so a browser
 applies one update as a whole. The loop never waits for this thread.
+
+This thread reads the console's status (controller lock, briefly), the live view (its own
+lock) and the PSR snapshot (the session's lock, for the time of one read); it renders the
+overlay (perception) and the shadow (robot: Pinocchio through the model's own lock), and it
+alone drives the browsers' 3D visualizers after they are built.
 """
 
 from __future__ import annotations
@@ -10,11 +15,14 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import TYPE_CHECKING
+from collections.abc import Callable
 
 import numpy as np
 
-from app.console.panels import set_jpeg
+from app.console.browser import ROLES, Browser
+from app.console.config import ConsoleConfig
+from app.console.controller import ConsoleController
+from app.console.panels import RobotScene, robot_scene, set_jpeg
 from app.console.render import (
     banner_markdown,
     behaviour_strip,
@@ -25,27 +33,48 @@ from app.console.render import (
     psr_markdown,
     status_markdown,
 )
-
-if TYPE_CHECKING:
-    from app.console.server import ConsoleConfig, ConsoleServer
+from perception.overlay import draw_overlay
+from robot.model import RobotModel
+from robot.shadow import DEFAULT_WALL, render_shadow
+from sessions.records import FrameRecord
 
 log = logging.getLogger(__name__)
 
 CAMERA_WIDTH = 380  # [px] the camera feed as sent: the panel's width (smaller JPEGs, less CPU)
 
 
+def overlay(frame: FrameRecord) -> np.ndarray:
+    """The camera image with what perception found drawn on it (a blank frame without pixels)."""
+    image = frame.image if frame.image is not None else np.zeros((480, 640, 3), np.uint8)
+    if frame.perception is None:
+        return image
+    return draw_overlay(image, frame.perception, frame.truth_label)
+
+
+def shadow(robot: str, q: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float], float] | None:
+    """(the shadow image, the wall's centre [m], its width [m]) of ``robot`` at joints ``q`` (paper Fig. 4)."""
+    model = RobotModel.load(robot)
+    if q.shape != (model.nq,):
+        return None
+    image = render_shadow(model, q, size=(320, 240), bgr=True)
+    centre = DEFAULT_WALL.centre
+    return image, (float(centre[0]), float(centre[1]), float(centre[2])), float(DEFAULT_WALL.width_m)
+
+
 class Publisher:
     """Renders and sends the panels; ``wake()`` makes the next update immediate."""
 
-    def __init__(self, console: ConsoleServer, config: ConsoleConfig) -> None:
-        self.console = console
+    def __init__(self, config: ConsoleConfig, controller: ConsoleController,
+                 browsers: Callable[[], list[Browser]]) -> None:
         self.config = config
+        self.controller = controller
+        self.browsers = browsers
         self._wake = threading.Event()
         self._due: dict[str, float] = {}
         self._frame_version = -1
         self._step_version = -1
         self._placeholder: str | None = None
-        self._applied: dict[int, tuple] = {}  # client id -> last (allowed, estop, free role) applied
+        self._applied: dict[int, tuple[object, ...]] = {}  # client id -> last (allowed, estop, free role) applied
         self.pushes = 0
 
     def wake(self) -> None:
@@ -73,12 +102,12 @@ class Publisher:
         return False
 
     def publish_once(self, force_tables: bool = False) -> None:
-        clients = self.console.verified_clients()
+        clients = self.browsers()
         if not clients:
             return
-        console, config, now = self.console, self.config, time.monotonic()
-        status = console.controller.status()
-        frame, frame_version, steps, step_version, tally, matches = console.live.snapshot()
+        controller, config, now = self.controller, self.config, time.monotonic()
+        status = controller.status()
+        frame, frame_version, steps, step_version, tally, matches = controller.live.snapshot()
 
         camera_jpeg = label_md = None
         if status.camera_lost or frame is None:
@@ -87,16 +116,16 @@ class Publisher:
                 camera_jpeg, self._placeholder = encode_jpeg(camera_placeholder(text)), text
         elif frame_version != self._frame_version and self._is_due("camera", config.camera_fps, now):
             self._frame_version, self._placeholder = frame_version, None
-            camera_jpeg = encode_jpeg(fit_width(console.backend.overlay(frame), CAMERA_WIDTH))
+            camera_jpeg = encode_jpeg(fit_width(overlay(frame), CAMERA_WIDTH))
             perception = frame.perception
-            label_md = label_markdown(getattr(perception, "label", None),
-                                      getattr(perception, "probabilities", None), frame.truth_label)
+            label_md = label_markdown(None if perception is None else perception.label,
+                                      None if perception is None else perception.probabilities, frame.truth_label)
 
         q = shadow = None
         if frame is not None and self._is_due("robot", config.robot_hz, now):
             q = np.asarray(frame.robot_q_measured, dtype=float)
         if frame is not None and self._is_due("shadow", config.shadow_hz, now):
-            wall = console.backend.shadow(np.asarray(frame.robot_q_measured, dtype=float))
+            wall = shadow(status.robot, np.asarray(frame.robot_q_measured, dtype=float))
             if wall is not None:
                 image, centre, width_m = wall
                 # viser lays an image's first row along the plane's -y: flip so the wall's up is +z.
@@ -108,26 +137,24 @@ class Publisher:
         if tables:
             if step_version != self._step_version:
                 self._step_version = step_version
-                strip_jpeg = encode_jpeg(behaviour_strip(steps, n_columns=console.live.steps.maxlen or 40))
-                snapshot = console.controller.psr_snapshot()
+                strip_jpeg = encode_jpeg(behaviour_strip(steps, n_columns=controller.live.steps.maxlen or 40))
+                snapshot = controller.psr_snapshot()
                 if snapshot is not None:
                     psr_md = psr_markdown(snapshot, tally, matches)
-            status_md = {role: status_markdown(status, tally.steps, console.session_clock_s(), role)
-                         for role in ("experimenter", "observer", "participant (survey)")}
+            status_md = {role: status_markdown(status, tally.steps, role) for role in ROLES}
             banner = banner_markdown(status)
 
         role_free = status.experimenter_id is None
-        robot = getattr(console.backend, "robot", None)
-        scene = None
-        for session in clients:
-            if session.robot_shown != robot:  # the experimenter chose another robot
-                scene = scene or console.robot_scene()
-                session.panels.set_robot(scene)
-                session.robot_shown = robot
-        for session in clients:
-            panels = session.panels
+        scene: RobotScene | None = None
+        for browser in clients:
+            if browser.robot_shown != status.robot and browser.panels is not None:  # the experimenter chose another robot
+                scene = scene or robot_scene(status.robot)
+                browser.panels.set_robot(scene)
+                browser.robot_shown = status.robot
+        for browser in clients:
+            panels = browser.panels
             assert panels is not None
-            with session.client.atomic():
+            with browser.client.atomic():
                 if camera_jpeg is not None:
                     set_jpeg(panels.camera, camera_jpeg)
                 if label_md is not None:
@@ -141,21 +168,20 @@ class Publisher:
                 if psr_md is not None:
                     panels.psr.content = psr_md
                 if status_md is not None:
-                    role = console.role_of(session)
-                    panels.status.content = status_md[role]
+                    panels.status.content = status_md[browser.role(status.experimenter_id)]
                     if panels.banner.content != banner:
                         panels.banner.content = banner
                 applied = (status.allowed, status.emergency_stopped, role_free, status.current_phase,
                            status.participant_screen_id)
-                if self._applied.get(session.client.client_id) != applied:
-                    self._applied[session.client.client_id] = applied
-                    if session.forms is not None:
-                        session.forms.refresh(status)
-                    if session.survey is not None:
-                        session.survey.refresh(status)
-                    if session.take_role is not None:
-                        session.take_role.visible = role_free and session.forms is None
-                    if session.participant_button is not None:
-                        session.participant_button.visible = (
-                            session.forms is None and session.survey is None and status.participant_screen_id is None)
+                if self._applied.get(browser.client_id) != applied:
+                    self._applied[browser.client_id] = applied
+                    if browser.forms is not None:
+                        browser.forms.refresh(status)
+                    if browser.survey is not None:
+                        browser.survey.refresh(status)
+                    if browser.take_role is not None:
+                        browser.take_role.visible = role_free and browser.forms is None
+                    if browser.participant_button is not None:
+                        browser.participant_button.visible = (
+                            browser.forms is None and browser.survey is None and status.participant_screen_id is None)
             self.pushes += 1

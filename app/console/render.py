@@ -9,10 +9,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from app.console.backend import ConsoleState, PsrSnapshot
 from app.console.controller import ControllerStatus
 from app.console.live import ErrorTally
+from sessions.protocol import PAUSED
 from sessions.records import BEHAVIOURS, StepRecord
+from sessions.views import PsrSnapshot
 
 # BGR colours of the behaviours in the strip.
 BEHAVIOUR_COLOURS: dict[str, tuple[int, int, int]] = {
@@ -123,19 +124,19 @@ def _clock(seconds: float) -> str:
     return f"{int(seconds // 60):d}:{int(seconds % 60):02d}"
 
 
-def status_markdown(status: ControllerStatus, steps: int, session_clock_s: float, role: str) -> str:
-    """Session status, clocks and the recent events, plus this browser's role."""
+def status_markdown(status: ControllerStatus, steps: int, role: str) -> str:
+    """Session status, the session's clock and the recent events, plus this browser's role."""
     phase = status.current_phase or "–"
     order = " → ".join(f"**{p}**" if p == status.current_phase else p for p in status.phase_order) or "–"
     remaining = status.phase_length_s - status.phase_elapsed_s
     lines = [
-        f"**{status.state.value.upper()}**"
-        + (f" (paused by {status.paused_by})" if status.state is ConsoleState.PAUSED else "")
+        f"**{status.state.upper()}**"
+        + (f" (paused by {status.paused_by})" if status.state == PAUSED else "")
         + f" &nbsp; participant `{status.participant_id or '–'}` &nbsp; you: *{role}*",
         "",
         f"phase `{phase}` ({order}) &nbsp; phase clock {_clock(status.phase_elapsed_s)} / "
         f"{_clock(status.phase_length_s)} (left {_clock(remaining)}) &nbsp; step {steps} &nbsp; "
-        f"session clock {_clock(session_clock_s)}",
+        f"session clock {_clock(status.session_clock_s)}",
     ]
     if status.last_error:
         lines += ["", f"⚠ last error: {status.last_error}"]

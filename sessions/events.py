@@ -1,0 +1,69 @@
+"""A session's one event stream: everything that happens, in order, to every subscriber alike.
+
+The events are the loop's records (:class:`~sessions.records.FrameRecord` per camera frame,
+:class:`~sessions.records.StepRecord` per step), protocol transitions
+(:class:`~sessions.protocol.Transition`), survey answers (:class:`SurveySubmitted`), alerts
+(:class:`Alert`: the camera lost or back, a failure inside the loop) and the end
+(:class:`SessionClosed`). Storage (SQLite), the Rerun recording, the command line's progress
+and the console each subscribe once and pick the kinds they keep; each event is made once,
+by the session, and goes forward to the subscribers in the order they subscribed.
+
+Subscribers run on the thread that holds the session's lock (the one that caused the
+event): they must be quick and take no lock other than their own.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from sessions.protocol import SurveyAnswers, Transition
+from sessions.records import FrameRecord, StepRecord
+
+ALERT_KINDS: tuple[str, ...] = ("camera lost", "camera back", "loop error")
+
+
+@dataclass(frozen=True)
+class SurveySubmitted:
+    """The answers of one phase's survey (IV-B), as stored."""
+
+    phase: str
+    answers: SurveyAnswers
+    time_s: float  # [s] session clock
+
+
+@dataclass(frozen=True)
+class Alert:
+    """Something the experimenter must know about now."""
+
+    kind: str  # one of ALERT_KINDS
+    message: str
+    time_s: float  # [s] session clock
+
+
+@dataclass(frozen=True)
+class SessionClosed:
+    """The session reached its end: "completed" or "aborted"."""
+
+    status: str
+    time_s: float  # [s] session clock
+
+
+Event = FrameRecord | StepRecord | Transition | SurveySubmitted | Alert | SessionClosed
+Subscriber = Callable[[Event], None]
+
+
+class EventStream:
+    """Publish each event once to every subscriber, in subscription order."""
+
+    def __init__(self) -> None:
+        self._subscribers: list[Subscriber] = []
+
+    def subscribe(self, subscriber: Subscriber) -> Callable[[], None]:
+        """Receive every later event; returns the function that unsubscribes."""
+        self._subscribers.append(subscriber)
+        return lambda: self._subscribers.remove(subscriber) if subscriber in self._subscribers else None
+
+    def publish(self, event: Event) -> None:
+        for subscriber in tuple(self._subscribers):
+            subscriber(event)
