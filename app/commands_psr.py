@@ -39,6 +39,8 @@ import numpy as np
 
 from app.errors import CommandError
 from app.psr_io import check_writable, read_pomdp, read_sequence, write_csv
+from psr.learner import OnlineLearner
+from psr.pomdp import POMDP
 
 LEARNERS = ("gradient", "spectral", "naive", "exact")
 
@@ -139,7 +141,7 @@ def _check_evaluate_options(args: argparse.Namespace) -> None:
 
 
 def _make_learner(name: str, n_actions: int, n_observations: int, max_length: int | None,
-                  pomdp: Any | None) -> Any:
+                  pomdp: POMDP | None) -> OnlineLearner:
     if name == "gradient":
         from psr.gradient import GradientPSR
 
@@ -157,6 +159,8 @@ def _make_learner(name: str, n_actions: int, n_observations: int, max_length: in
         return NaivePredictor(n_actions, n_observations)
     from psr.exact import ExactPSR
 
+    if pomdp is None:
+        raise CommandError("--learner exact needs --model FILE.POMDP")
     return ExactPSR(pomdp)
 
 

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import threading
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import viser
 
 ROBOT_CHOICES_HELP = "wam4, wam7, panda, ur5 or a path to a .urdf file"
 SHOW_CYCLE: tuple[tuple[str, float], ...] = (("Nod", 12.0), ("Talk", 12.0), ("None", 6.0))  # [s] per behaviour
@@ -61,7 +65,7 @@ def limit_report(spec: str, cycle_rate_hz: float | None = None) -> dict[str, Any
         margins = np.minimum(q - model.lower, model.upper - q)  # (m, nq) [rad]
         joint = int(np.unravel_index(np.argmin(margins), margins.shape)[1])
         end_speed = max(np.linalg.norm(model.jacobian(qi)[:3] @ vi) for qi, vi in zip(q[::6], velocity[::6]))
-        rows.append(_row(name, model, float(margins.min()), joint, np.abs(velocity).max(), np.abs(acceleration).max(), end_speed, limits))
+        rows.append(_row(name, model, float(margins.min()), joint, np.abs(velocity).max(), np.abs(acceleration).max(), float(end_speed), limits))
     bounds = motion_bounds(model.rest, player.gestures, player.cycle_rate_hz)
     bound_margin = np.minimum(bounds.lowest - model.lower, model.upper - bounds.highest)
     rows.append(_row("any switch", model, float(bound_margin.min()), int(np.argmin(bound_margin)),
@@ -144,11 +148,12 @@ class RobotShow:
             "/shadow_wall", self._shadow(), render_width=width, render_height=height,
             format="jpeg", jpeg_quality=80, wxyz=wxyz, position=position, cast_shadow=False, receive_shadow=False,
         )
-        self.server.scene.add_icosphere("/light", radius=0.04, color=(255, 225, 120), position=tuple(DEFAULT_LIGHT))
+        light = np.asarray(DEFAULT_LIGHT, dtype=float)  # (3,) [m]
+        self.server.scene.add_icosphere("/light", radius=0.04, color=(255, 225, 120), position=light)
         self.status = self.server.gui.add_markdown("**Behaviour:** None")
         self.held: str | None = None
         for name in ("Nod", "Talk", "None"):
-            self.server.gui.add_button(name).on_click(lambda _event, behaviour=name: self.hold(behaviour))
+            self.server.gui.add_button(name).on_click(functools.partial(self._on_hold, name))
         self.server.gui.add_button("Cycle").on_click(lambda _event: self.hold(None))
         self.server.gui.add_button("Emergency stop", color="red").on_click(lambda _event: self.player.emergency_stop())
 
@@ -182,6 +187,9 @@ class RobotShow:
         """Show the arm at ``q`` (nq,) [rad] and its shadow on the wall."""
         self.visualizer.display(q)
         self.wall_image.image = self._shadow(q)
+
+    def _on_hold(self, behaviour: str, _event: viser.GuiEvent) -> None:
+        self.hold(behaviour)
 
     def hold(self, behaviour: str | None) -> None:
         """Hold one behaviour (None: cycle through them)."""

@@ -44,8 +44,9 @@ def atomic_file(path: Path, text: bool = False) -> Iterator[IO]:
     mode and replaces ``path`` at once, on any error it is removed (``path`` untouched)."""
     descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        mode = "w" if text else "wb"
-        with os.fdopen(descriptor, mode, **({"newline": "", "encoding": "utf-8"} if text else {})) as handle:
+        handle: IO[str] | IO[bytes]
+        handle = os.fdopen(descriptor, "w", newline="", encoding="utf-8") if text else os.fdopen(descriptor, "wb")
+        with handle:
             yield handle
         os.chmod(temporary, _ordinary_mode())  # mkstemp makes 0600
         os.replace(temporary, path)

@@ -150,12 +150,12 @@ class SessionRecording:
         """One camera frame: perception output, robot joints, and what consent allows of the image."""
         self._time(frame.time_s, frame.frame_index)
         result = frame.perception
-        if self.consent == "full-video" and frame.image is not None:
-            if frame.time_s - self._last_video_time >= 1.0 / self.video_fps - 1e-6:
-                self._last_video_time = frame.time_s
-                ok, jpeg = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
-                if ok:
-                    self._log(E.CAMERA_IMAGE, rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
+        video_due = frame.time_s - self._last_video_time >= 1.0 / self.video_fps - 1e-6
+        if self.consent == "full-video" and frame.image is not None and video_due:
+            self._last_video_time = frame.time_s
+            ok, jpeg = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+            if ok:
+                self._log(E.CAMERA_IMAGE, rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
         if result is not None and self.consent in ("full-video", "landmarks"):
             points = [("wrist", _point(result.wrist)), ("hand_centre", _point(result.hand_centre)),
                       ("fingertip1", _point(result.fingertip1)), ("fingertip2", _point(result.fingertip2))]

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -16,6 +17,9 @@ from sessions.analysis import (
 )
 from sessions.files import save_figure, write_atomically
 from sessions.storage import Store, ensure_writable_dir
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 PAPER_TABLE1 = {"imitate": {"q1": (4.57, 0.67, 0.82), "q2": (4.86, 0.40, 0.63)},
                 "non-imitate": {"q1": (4.43, 3.29, 1.81), "q2": (3.86, 3.48, 1.86)}}
@@ -31,7 +35,7 @@ def _plt():  # matplotlib without a display
     return plt
 
 
-def error_figure(title: str, panels: Sequence[tuple[str, dict[str, np.ndarray]]]) -> object:
+def error_figure(title: str, panels: Sequence[tuple[str, dict[str, np.ndarray]]]) -> Figure:
     """Fig. 3 style: one panel per phase, running-average error per time-step of each predictor."""
     plt = _plt()
     figure, axes = plt.subplots(1, max(1, len(panels)), figsize=(5 * max(1, len(panels)), 3.2), squeeze=False)
@@ -52,7 +56,7 @@ def error_figure(title: str, panels: Sequence[tuple[str, dict[str, np.ndarray]]]
     return figure
 
 
-def rates_figure(rates: dict[str, dict[str, float]]) -> object:
+def rates_figure(rates: dict[str, dict[str, float]]) -> Figure:
     """Match rate (robot did what the person did) per participant and phase."""
     plt = _plt()
     participants = sorted(rates)

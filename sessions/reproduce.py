@@ -203,7 +203,7 @@ def run_reproduce(config: ReproduceConfig, progress: Progress | None = None) -> 
     return result
 
 
-def summary_rows(result: ReproduceResult, max_length: int) -> list[dict[str, object]]:
+def summary_rows(result: ReproduceResult, max_length: int) -> list[dict[str, float]]:
     """One row per pair for the report table (and for tests)."""
     rows = []
     for run in result.runs[max_length]:

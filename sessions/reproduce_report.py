@@ -111,6 +111,7 @@ def report_markdown(result: ReproduceResult, figure_names: dict[int, str]) -> st
         ]
         for index, stream_run in enumerate(result.runs[cfg.max_lengths[0]]):
             p = stream_run.parameters
+            assert p is not None  # a simulated pair knows its generating model
             rank = "-" if cfg.misread else str(linear_dimension(p.to_pomdp()).rank)  # misreads: no controlled POMDP
             expected = "-" if cfg.misread else f"{bayes_error_rate(p):.3f}"
             lines.append(

@@ -87,7 +87,7 @@ class WireClient:
             for key in ("_markdown", "label", "_html", "title", "body"):
                 if isinstance(props.get(key), str):
                     parts.append(props[key])
-            for key, value in (m.get("updates") or {}).items():
+            for value in (m.get("updates") or {}).values():
                 if isinstance(value, str):
                     parts.append(value)
         return "\n".join(parts)

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from perception.calibration import Calibration, fit_calibration
-from perception.colours import MarkerColour, marker_from_pixel
+from perception.colours import marker_from_pixel
 from perception.exceptions import PerceptionError
-from perception.hand import SegmentationParams, locate_hand
+from perception.hand import MarkerColour, SegmentationParams, locate_hand
 from perception.pipeline import GesturePipeline
 from sessions.records import BEHAVIOURS
 from sessions.session import Session

@@ -156,7 +156,7 @@ class ConsoleController:
         if status is None or status.state in TERMINAL_STATES:
             allowed = set(BETWEEN_SESSIONS)
         else:
-            allowed = PROTOCOL_ACTIONS & set(status.allowed_events)
+            allowed = set(PROTOCOL_ACTIONS & set(status.allowed_events))
             if "finish_calibration" in allowed:
                 allowed |= WIZARD_ACTIONS
         if self.emergency_stopped:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import functools
 import logging
 from collections.abc import Callable
-from typing import ParamSpec
+from typing import ParamSpec, TypeVar
 
 import viser
 
@@ -27,6 +27,12 @@ ROBOTS = ("wam4", "wam7", "panda", "ur5")
 
 
 P = ParamSpec("P")
+T = TypeVar("T")
+
+
+def set_value(handle: viser.GuiInputHandle[T], value: T) -> None:
+    """Assign a GUI input's value (viser's own setter, which mypy reads as read-only)."""
+    handle.value = value  # type: ignore[misc]
 
 
 def guarded(controller: ConsoleController, client: viser.ClientHandle,
@@ -186,10 +192,10 @@ class ExperimenterForms:
         self.sources_folder.visible = "choose_sources" in allowed
         if "new_participant" in opening:
             if not self.pid.value:
-                self.pid.value = status.next_participant_id
+                set_value(self.pid, status.next_participant_id)
             for label, phases in PHASE_ORDERS.items():
                 if phases == status.next_phase_order:
-                    self.order.value = label  # the counterbalancing rule's order for the next ordinal
+                    set_value(self.order, label)  # the counterbalancing rule's order for the next ordinal
 
 
 class SurveyForm:
@@ -220,10 +226,14 @@ class SurveyForm:
                                   "(paper IV-B)")
             if status.suggested_survey is not None:  # the simulated participant's own answers
                 q1, q2, q3 = status.suggested_survey
-                self.q1.value, self.q2.value, self.q3.value = q1, q2, q3
+                set_value(self.q1, q1)
+                set_value(self.q2, q2)
+                set_value(self.q3, q3)
                 self.title.content += " — prefilled with the simulated participant's answers"
             else:
-                self.q1.value, self.q2.value, self.q3.value = 4, 4, ""
+                set_value(self.q1, 4)
+                set_value(self.q2, 4)
+                set_value(self.q3, "")
         self._open = opened
 
 

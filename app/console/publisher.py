@@ -51,7 +51,7 @@ def overlay(frame: FrameRecord) -> np.ndarray:
     return draw_overlay(image, frame.perception, frame.truth_label)
 
 
-def shadow(robot: str, q: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float], float] | None:
+def shadow_on_wall(robot: str, q: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float], float] | None:
     """(the shadow image, the wall's centre [m], its width [m]) of ``robot`` at joints ``q`` (paper Fig. 4)."""
     model = RobotModel.load(robot)
     if q.shape != (model.nq,):
@@ -125,7 +125,7 @@ class Publisher:
         if frame is not None and self._is_due("robot", config.robot_hz, now):
             q = np.asarray(frame.robot_q_measured, dtype=float)
         if frame is not None and self._is_due("shadow", config.shadow_hz, now):
-            wall = shadow(status.robot, np.asarray(frame.robot_q_measured, dtype=float))
+            wall = shadow_on_wall(status.robot, np.asarray(frame.robot_q_measured, dtype=float))
             if wall is not None:
                 image, centre, width_m = wall
                 # viser lays an image's first row along the plane's -y: flip so the wall's up is +z.
@@ -133,7 +133,9 @@ class Publisher:
                           width_m)
 
         tables = self._is_due("tables", config.table_hz, now, force=force_tables)
-        strip_jpeg = psr_md = status_md = banner = None
+        strip_jpeg = psr_md = None
+        status_md: dict[str, str] | None = None
+        banner = ""
         if tables:
             if step_version != self._step_version:
                 self._step_version = step_version
