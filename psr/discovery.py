@@ -49,6 +49,7 @@ import numpy as np
 import scipy.linalg
 
 from psr.exceptions import PSRError
+from psr.symbols import pair_code, sequence_code, window_codes
 from psr.tests import Test
 
 METHODS = ("qr", "svd", "condition")
@@ -246,22 +247,6 @@ class DynamicsMatrix:
     counts: np.ndarray  # (n_histories, n_tests)
 
 
-def _window_codes(symbols: np.ndarray, base: int, length: int) -> np.ndarray:
-    """code[t] = symbols[t .. t+length) read as a base-``base`` number (first symbol most significant)."""
-    n = symbols.size - length + 1
-    codes = np.zeros(max(n, 0), dtype=np.int64)
-    for i in range(length):
-        codes = codes * base + symbols[i : i + n]
-    return codes
-
-
-def _code(values: Sequence[int], base: int) -> int:
-    code = 0
-    for v in values:
-        code = code * base + int(v)
-    return code
-
-
 def _count_pairs(keys: np.ndarray, wanted: np.ndarray, space: int) -> np.ndarray:
     """How often each of ``wanted`` occurs in ``keys`` (bincount when the key space is small)."""
     if space <= 4_000_000:
@@ -321,19 +306,19 @@ def dynamics_matrix_from_counts(
     test_lengths = sorted({len(q) for q in tests})
     for k in test_lengths:
         columns = [j for j, q in enumerate(tests) if len(q) == k]
-        test_codes = np.array([_code([a * n_observations + o for a, o in tests[j]], pair_base) for j in columns])
-        action_codes = np.array([_code([a for a, _ in tests[j]], n_actions) for j in columns])
-        pair_windows = _window_codes(pairs, pair_base, k)  # test occupying [t, t+k)
-        action_windows = _window_codes(actions, n_actions, k)
+        test_codes = np.array([sequence_code([pair_code(a, o, n_observations) for a, o in tests[j]], pair_base) for j in columns])
+        action_codes = np.array([sequence_code([a for a, _ in tests[j]], n_actions) for j in columns])
+        pair_windows = window_codes(pairs, k, pair_base)  # test occupying [t, t+k)
+        action_windows = window_codes(actions, k, n_actions)
         for length in history_lengths:
             rows = [i for i, h in enumerate(histories) if len(h) == length]
             n = T - length - k + 1
             if n <= 0:
                 continue
-            past = _window_codes(pairs, pair_base, length)[:n] if length else np.zeros(n, dtype=np.int64)
+            past = window_codes(pairs, length, pair_base)[:n] if length else np.zeros(n, dtype=np.int64)
             future_pairs = pair_windows[length : length + n]
             future_actions = action_windows[length : length + n]
-            history_codes = np.array([_code([a * n_observations + o for a, o in histories[i]], pair_base) for i in rows])
+            history_codes = np.array([sequence_code([pair_code(a, o, n_observations) for a, o in histories[i]], pair_base) for i in rows])
             space_pairs, space_actions = pair_base**k, n_actions**k
             wanted = (history_codes[:, None] * space_pairs + test_codes[None, :]).ravel()
             hits = _count_pairs(past * space_pairs + future_pairs, wanted, pair_base**length * space_pairs)

@@ -40,16 +40,8 @@ import scipy.sparse
 
 from psr.exceptions import PSRError
 from psr.learner import OnlineLearner
+from psr.symbols import pair_code, window_codes
 from psr.tests import Test
-
-
-def _window_codes(pairs: np.ndarray, length: int, base: int) -> np.ndarray:
-    """code[tau] of the window pairs[tau : tau + length] (first pair most significant).  # (N - length + 1,)"""
-    n = len(pairs) - length + 1
-    codes = np.zeros(max(n, 0), dtype=np.int64)
-    for i in range(length):
-        codes = codes * base + pairs[i : i + n]
-    return codes
 
 
 class SpectralPSR(OnlineLearner):
@@ -162,19 +154,19 @@ class SpectralPSR(OnlineLearner):
         history_blocks = [np.zeros(n, dtype=np.int64)]  # the constant feature, index 0
         offset = 1
         for length in range(1, lh + 1):
-            codes = _window_codes(pairs, length, base)
+            codes = window_codes(pairs, length, base)
             history_blocks.append(offset + codes[taus - length])
             offset += base**length
         if self.observation_history_length:
             length = self.observation_history_length
-            codes = _window_codes(pairs % self.n_observations, length, self.n_observations)
+            codes = window_codes(pairs % self.n_observations, length, self.n_observations)
             history_blocks.append(offset + codes[taus - length])
         log_w = np.log(weights)
         cumulative = np.concatenate([[0.0], np.cumsum(log_w)])
         tests = []
         offset = 0
         for length in range(1, lt + 1):
-            codes = _window_codes(pairs, length, base)
+            codes = window_codes(pairs, length, base)
             test_index = offset + codes[taus]
             test_weight = np.exp(cumulative[taus + length] - cumulative[taus])
             tests.append((test_index, test_weight))
@@ -269,7 +261,7 @@ class SpectralPSR(OnlineLearner):
 
     # ---- the online interface ------------------------------------------------------
     def _pair(self, action: int, observation: int) -> int:
-        return int(action) * self.n_observations + int(observation)
+        return pair_code(action, observation, self.n_observations)
 
     def predict(self, action: int) -> np.ndarray:
         self._check_action(action)

@@ -105,10 +105,8 @@ def make_learner(name: str, max_length: int = 2) -> Any:
 
         return NaivePredictor(n_actions=2, n_observations=2)
     if name == "spectral":
-        try:
-            from psr.spectral import SpectralPSR
-        except ImportError:
-            raise SessionError("learner 'spectral' is not available in this installation (psr.spectral)") from None
+        from psr.spectral import SpectralPSR
+
         return SpectralPSR(n_actions=2, n_observations=2, test_length=max_length, history_length=max_length)
     raise SessionError(f"unknown learner {name!r}; use one of {', '.join(LEARNERS)}")
 
@@ -180,10 +178,8 @@ def table2_for(pairs: Sequence[tuple[int, int]], max_length: int = 2, discovery_
     learner = make_learner("gradient", max_length)
     discover = int(discovery_at * len(pairs)) if discovery_at > 0 and len(pairs) > 20 else None
     online_errors(learner, pairs, discover)
-    try:
-        from psr.table2 import extension_table
-    except ImportError:
-        return _extension_table_from_predictions(learner, max_length)
+    from psr.table2 import extension_table
+
     return [Table2Row(_fmt(row.prefix), _fmt(row.best_test), float(row.pseudo_probability))
             for row in extension_table(learner)]
 
@@ -192,18 +188,3 @@ def _fmt(test: Any) -> str:
     from psr.tests import format_test
 
     return test if isinstance(test, str) else format_test(tuple(test))
-
-
-def _extension_table_from_predictions(learner: Any, max_length: int) -> list[Table2Row]:
-    """Pr(q | ao) = Pr(ao q) / Pr(ao) at the empty history, from the learner's test predictions."""
-    from psr.tests import enumerate_tests, format_test
-
-    learner.reset_history()
-    candidates = enumerate_tests(2, 2, max_length)
-    rows = []
-    for prefix in [((a, o),) for a in (0, 1) for o in (0, 1)]:
-        denominator = max(float(learner.predict_test(prefix)), 1e-12)
-        scores = [float(learner.predict_test(prefix + q)) / denominator for q in candidates]
-        best = int(np.argmax(scores))
-        rows.append(Table2Row(format_test(prefix), format_test(candidates[best]), scores[best]))
-    return rows

@@ -146,18 +146,8 @@ class Session:
         return self._loop.clock.phase_elapsed_s
 
     @property
-    def phase_remaining_s(self) -> float | None:
-        phase = self.protocol.current_phase
-        return None if phase is None else max(0.0, phase.seconds - self.phase_elapsed_s)
-
-    @property
     def frame_rate_hz(self) -> float:
         return self._loop.config.frame_rate_hz
-
-    @property
-    def simulated_person(self) -> bool:
-        """Whether the loop plays a simulated participant (else a real person is on camera)."""
-        return self._loop.simulated_participant
 
     @property
     def robot_model(self) -> RobotModel | None:
