@@ -12,6 +12,9 @@ from typing import Any
 import numpy as np
 
 from psr.exceptions import PSRError
+from psr.gradient import GradientPSR
+from psr.learner import OnlineLearner
+from psr.tests import format_test
 from sessions.exceptions import SessionError
 from sessions.records import StepRecord
 
@@ -94,11 +97,9 @@ def second_half(errors: np.ndarray) -> float:
 
 # ---- counterfactual re-runs -----------------------------------------------------------------
 
-def make_learner(name: str, max_length: int = 2) -> Any:
+def make_learner(name: str, max_length: int = 2) -> OnlineLearner:
     """A fresh online learner by name (psr's OnlineLearner interface)."""
     if name == "gradient":
-        from psr.gradient import GradientPSR
-
         return GradientPSR(n_actions=2, n_observations=2, max_length=max_length)
     if name == "naive":
         from psr.naive import NaivePredictor
@@ -111,11 +112,11 @@ def make_learner(name: str, max_length: int = 2) -> Any:
     raise SessionError(f"unknown learner {name!r}; use one of {', '.join(LEARNERS)}")
 
 
-def online_errors(learner: Any, pairs: Sequence[tuple[int, int]], discover_step: int | None = None) -> np.ndarray:
+def online_errors(learner: OnlineLearner, pairs: Sequence[tuple[int, int]], discover_step: int | None = None) -> np.ndarray:
     """0/1 errors of ``learner`` run online over (a, o) pairs; discovery before ``discover_step``."""
     errors = np.zeros(len(pairs))
     for t, (a, o) in enumerate(pairs):
-        if discover_step is not None and t == discover_step and hasattr(learner, "discover"):
+        if discover_step is not None and t == discover_step and isinstance(learner, GradientPSR):
             try:
                 learner.discover("qr")
             except PSRError:  # too little or too uniform data to find core tests: keep them all
@@ -180,11 +181,5 @@ def table2_for(pairs: Sequence[tuple[int, int]], max_length: int = 2, discovery_
     online_errors(learner, pairs, discover)
     from psr.table2 import extension_table
 
-    return [Table2Row(_fmt(row.prefix), _fmt(row.best_test), float(row.pseudo_probability))
+    return [Table2Row(format_test(row.prefix), format_test(row.best_test), float(row.pseudo_probability))
             for row in extension_table(learner)]
-
-
-def _fmt(test: Any) -> str:
-    from psr.tests import format_test
-
-    return test if isinstance(test, str) else format_test(tuple(test))

@@ -8,9 +8,12 @@ renamed or removed without updating every consumer.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from perception.pipeline import PerceptionResult
 
 BEHAVIOURS: tuple[str, ...] = ("Nod", "Talk", "None")
 """The shadow-puppet behaviours Sigma of paper III-A, in a fixed order."""
@@ -24,7 +27,7 @@ class FrameRecord:
     time_s: float  # [s] session clock
     step: int  # the step this frame belongs to
     image: np.ndarray | None  # (H, W, 3) uint8 BGR; None where consent forbids keeping video
-    perception: Any  # perception.PerceptionResult of this frame
+    perception: PerceptionResult | None  # None for behaviour-level sensing
     truth_label: str | None  # ground truth where the source knows it (synthetic camera)
     robot_q_commanded: np.ndarray  # (n_joints,) [rad]
     robot_q_measured: np.ndarray  # (n_joints,) [rad]

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sessions.analysis import (
-    Reanalysis, copy_rate, match_rate, naive_errors, phases_of, recorded_errors, running_average, second_half,
+    RatingStats, Reanalysis, copy_rate, match_rate, naive_errors, phases_of, recorded_errors, running_average, second_half,
     table1, table2_for,
 )
 from sessions.files import save_figure, write_atomically
@@ -75,8 +75,8 @@ def rates_figure(rates: dict[str, dict[str, float]]) -> Figure:
     return figure
 
 
-def _fmt_stats(stats: object) -> str:
-    return "-" if stats.n == 0 else f"{stats.mean:.2f} / {stats.variance:.2f} / {stats.std:.2f} (n={stats.n})"  # type: ignore[attr-defined]
+def _fmt_stats(stats: RatingStats) -> str:
+    return "-" if stats.n == 0 else f"{stats.mean:.2f} / {stats.variance:.2f} / {stats.std:.2f} (n={stats.n})"
 
 
 def _is_ideal(phase: str, prefix: str, test: str) -> bool:
