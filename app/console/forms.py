@@ -1,7 +1,7 @@
 """The experimenter's controls, built only in the experimenter's browser.
 
 Each callback is thin: it reads the form values and hands them, with the acting client's
-id, to the ``SessionController``; ``guarded`` turns whatever goes wrong into a message next
+id, to the ``ConsoleController``; ``guarded`` turns whatever goes wrong into a message next
 to the field or a notification, so a bad value or a bug never kills the server.
 """
 
@@ -10,10 +10,11 @@ from __future__ import annotations
 import functools
 import logging
 from collections.abc import Callable
+from typing import ParamSpec, TypeVar
 
 import viser
 
-from app.console.controller import ControllerStatus, ControlError, InvalidField, SessionController
+from app.console.controller import ConsoleController, ControllerStatus, ControlError, InvalidField
 from sessions.protocol import CONSENT_TIERS
 from sessions.records import BEHAVIOURS
 
@@ -25,13 +26,23 @@ CAMERA_KINDS = ("synthetic", "webcam index", "video file")
 ROBOTS = ("wam4", "wam7", "panda", "ur5")
 
 
-def guarded(controller: SessionController, client: viser.ClientHandle,
-            field_errors: dict[str, viser.GuiMarkdownHandle] | None = None) -> Callable:
+P = ParamSpec("P")
+T = TypeVar("T")
+
+
+def set_value(handle: viser.GuiInputHandle[T], value: T) -> None:
+    """Assign a GUI input's value (viser's own setter, which mypy reads as read-only)."""
+    handle.value = value  # type: ignore[misc]
+
+
+def guarded(controller: ConsoleController, client: viser.ClientHandle,
+            field_errors: dict[str, viser.GuiMarkdownHandle] | None = None
+            ) -> Callable[[Callable[P, None]], Callable[P, None]]:
     """Decorator for a GUI callback: show what went wrong, log bugs, never raise into viser."""
 
-    def decorate(fn: Callable[..., None]) -> Callable[..., None]:
+    def decorate(fn: Callable[P, None]) -> Callable[P, None]:
         @functools.wraps(fn)
-        def wrapper(*args, **kwargs) -> None:
+        def wrapper(*args: P.args, **kwargs: P.kwargs) -> None:
             for handle in (field_errors or {}).values():
                 handle.content = ""
             try:
@@ -60,7 +71,7 @@ def guarded(controller: SessionController, client: viser.ClientHandle,
 class ExperimenterForms:
     """Safety, session setup, participant, calibration, phase and survey controls for one client."""
 
-    def __init__(self, client: viser.ClientHandle, controller: SessionController, default_camera: str,
+    def __init__(self, client: viser.ClientHandle, controller: ConsoleController, default_camera: str,
                  default_robot: str) -> None:
         self.client = client
         self.controller = controller
@@ -181,18 +192,17 @@ class ExperimenterForms:
         self.sources_folder.visible = "choose_sources" in allowed
         if "new_participant" in opening:
             if not self.pid.value:
-                self.pid.value = self.controller.backend.suggested_participant_id()
-            order = self.controller.backend.next_phase_order()
+                set_value(self.pid, status.next_participant_id)
             for label, phases in PHASE_ORDERS.items():
-                if phases == order:
-                    self.order.value = label  # the counterbalancing rule's order for the next ordinal
+                if phases == status.next_phase_order:
+                    set_value(self.order, label)  # the counterbalancing rule's order for the next ordinal
 
 
 class SurveyForm:
     """The survey after each phase (paper IV-B): in the experimenter's browser, and in a
     second browser for the participant if one was opened."""
 
-    def __init__(self, client: viser.ClientHandle, controller: SessionController, order: float) -> None:
+    def __init__(self, client: viser.ClientHandle, controller: ConsoleController, order: float) -> None:
         gui = client.gui
         self.controller = controller
         with gui.add_folder("Survey", order=order, visible=False) as self.folder:
@@ -216,10 +226,14 @@ class SurveyForm:
                                   "(paper IV-B)")
             if status.suggested_survey is not None:  # the simulated participant's own answers
                 q1, q2, q3 = status.suggested_survey
-                self.q1.value, self.q2.value, self.q3.value = q1, q2, q3
+                set_value(self.q1, q1)
+                set_value(self.q2, q2)
+                set_value(self.q3, q3)
                 self.title.content += " — prefilled with the simulated participant's answers"
             else:
-                self.q1.value, self.q2.value, self.q3.value = 4, 4, ""
+                set_value(self.q1, 4)
+                set_value(self.q2, 4)
+                set_value(self.q3, "")
         self._open = opened
 
 
