@@ -33,6 +33,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     check.add_argument("--robot", action="append", help=f"{ROBOT_CHOICES_HELP}; repeat for several (default: all four)")
     check.add_argument("--cycle-rate", type=float, help="gesture cycles per second (default: each arm's default)")
     check.add_argument("--json", action="store_true", help="print the report as JSON")
+    check.add_argument("--driver", help="ros2 or ros2:/NAMESPACE: inspect a ROS 2 arm (listens only, never moves it)")
+    check.add_argument("--controller", default="joint_trajectory_controller", help="trajectory controller name (ros2)")
+    check.add_argument("--joint-map", default="", help="MODEL=CONTROLLER joint names, comma separated (ros2)")
+    check.add_argument("--timeout", type=float, default=3.0, help="seconds to listen (ros2, default 3)")
+    check.add_argument("--domain-id", type=int, help="ROS domain id (ros2, default $ROS_DOMAIN_ID or 0)")
+    check.add_argument("--discovery", choices=("localhost", "system"), default="localhost",
+                       help="localhost: DDS confined to loopback (default); system: the ROS environment as set")
     check.set_defaults(func=run_check_command)
 
 
@@ -107,7 +114,44 @@ def format_report(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def parse_joint_map(text: str) -> tuple[tuple[str, str], ...]:
+    """``"j1=wam/j1,j2=wam/j2"`` -> (("j1", "wam/j1"), ("j2", "wam/j2")); CommandError on a bad pair."""
+    from app.errors import CommandError
+
+    pairs = []
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        model_name, sep, controller_name = item.partition("=")
+        if not sep or not model_name.strip() or not controller_name.strip():
+            raise CommandError(f"--joint-map: {item!r} is not MODEL=CONTROLLER")
+        pairs.append((model_name.strip(), controller_name.strip()))
+    return tuple(pairs)
+
+
+def run_ros2_check(args: argparse.Namespace) -> int:
+    """``robot check --driver ros2[:NAMESPACE]``: what the ROS 2 graph shows of the arm, without moving it."""
+    from app.errors import CommandError
+    from robot.model import RobotModel
+    from robot.ros2_check import format_ros2_report, inspect_ros2_arm
+    from robot.ros2_driver import Ros2DriverConfig
+    from robot.ros2_runtime import import_rclpy
+
+    if args.robot and len(args.robot) > 1:
+        raise CommandError("--driver checks one robot: give --robot once")
+    if not args.timeout > 0:
+        raise CommandError(f"--timeout must be positive, got {args.timeout}")
+    model = RobotModel.load(args.robot[0] if args.robot else "wam4")
+    config = Ros2DriverConfig.from_spec(args.driver, controller=args.controller, joint_map=parse_joint_map(args.joint_map),
+                                        domain_id=args.domain_id, discovery=args.discovery)
+    config.controller_joint_names(model)  # a bad joint map is one line before anything starts
+    import_rclpy()
+    report = inspect_ros2_arm(model, config, timeout_s=args.timeout)
+    print(json.dumps(report, indent=2) if args.json else format_ros2_report(report))
+    return 0 if report["ok"] else 1
+
+
 def run_check_command(args: argparse.Namespace) -> int:
+    if args.driver:
+        return run_ros2_check(args)
     specs = args.robot or ["wam4", "wam7", "panda", "ur5"]
     reports = [limit_report(spec, args.cycle_rate) for spec in specs]
     if args.json:

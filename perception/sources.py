@@ -5,6 +5,7 @@
 - a non-negative integer (``"0"`` is valid): a camera device;
 - a folder: its images in name order (.png .jpg .jpeg .bmp .tif .tiff);
 - ``scheme://...``: a stream URL;
+- ``ros2:/TOPIC``: a ``sensor_msgs/Image`` topic (perception/ros2_source.py, the ``[ros]`` extra);
 - any other existing file: a video file.
 cv2.VideoCapture opens and reads on a worker thread, so no call waits longer than its timeout.
 """
@@ -167,6 +168,10 @@ def open_source(spec: str, *, open_timeout_s: float = 5.0) -> FrameSource:
         except ValueError:
             raise SourceError(f"{spec}: seed {seed_text!r} is not an integer") from None
         return SyntheticCamera(seed=seed)
+    if spec.startswith("ros2:"):
+        from perception.ros2_source import Ros2ImageSource
+
+        return Ros2ImageSource(spec[len("ros2:"):], open_timeout_s=open_timeout_s)
     if spec.isdigit():
         index = int(spec)
         device = Path(f"/dev/video{index}")
