@@ -112,6 +112,40 @@ def image_to_bgr(encoding: str, height: int, width: int, step: int, data: Any) -
     return np.ascontiguousarray(image[:, :, ::-1] if encoding == "rgb8" else image)
 
 
+class _NodeThread:
+    """One rclpy context and node, spun by a single-threaded executor on a daemon thread."""
+
+    def __init__(self, name: str, label: str, domain_id: int | None, discovery: str) -> None:
+        if discovery not in ("localhost", "system"):
+            raise SourceError(f"{label}: discovery must be 'localhost' or 'system', got {discovery!r}")
+        if discovery == "localhost":
+            confine_to_localhost()
+        try:
+            import rclpy
+            from rclpy.executors import SingleThreadedExecutor
+        except ImportError as error:
+            raise SourceError(f"{label}: ROS 2 is not available ({error}); {ROS_EXTRA_HINT}") from None
+        self.context = rclpy.Context()
+        rclpy.init(args=[], context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, name=f"ros2:{label}", daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # shut down under the executor (close)
+            pass
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.thread.join(timeout=2.0)
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
 class Ros2ImageSource(FrameSource):
     """Frames from a ``sensor_msgs/Image`` topic (see the module docstring).
 
@@ -123,54 +157,35 @@ class Ros2ImageSource(FrameSource):
                  domain_id: int | None = None, discovery: str = "localhost") -> None:
         if not topic.startswith("/"):
             raise SourceError(f"ros2:{topic}: the topic must start with '/' (e.g. ros2:/camera/image_raw)")
-        if discovery not in ("localhost", "system"):
-            raise SourceError(f"ros2:{topic}: discovery must be 'localhost' or 'system', got {discovery!r}")
         self.topic = topic
         self.name = f"ros2:{topic}"
         self.open_timeout_s = float(open_timeout_s)
         self.domain_id = domain_id
         self.discovery = discovery
         self._buffer = int(buffer)
-        self._node: Any = None
+        self._ros: _NodeThread | None = None
         self._open()
 
     def _open(self) -> None:
-        if self.discovery == "localhost":
-            confine_to_localhost()
-        try:
-            import rclpy
-            from rclpy.executors import SingleThreadedExecutor
-            from rclpy.qos import qos_profile_sensor_data
-            from sensor_msgs.msg import Image
-        except ImportError as error:
-            raise SourceError(f"{self.name}: ROS 2 is not available ({error}); {ROS_EXTRA_HINT}") from None
         self._frames: queue.Queue = queue.Queue(maxsize=self._buffer)
         self._index = 0
         self._had_publisher = False
         self.last_header_stamp_s: float | None = None
         self.opened_monotonic_s = time.monotonic()
-        self._context = rclpy.Context()
-        rclpy.init(args=[], context=self._context, domain_id=self.domain_id)
-        self._node = rclpy.create_node("shadowpsr_camera", context=self._context)
+        ros = _NodeThread("shadowpsr_camera", self.name, self.domain_id, self.discovery)
+        from rclpy.qos import qos_profile_sensor_data
+        from sensor_msgs.msg import Image
+
         # Best effort receives from reliable and best-effort camera drivers alike.
-        self._node.create_subscription(Image, self.topic, self._on_image, qos_profile_sensor_data)
-        self._executor = SingleThreadedExecutor(context=self._context)
-        self._executor.add_node(self._node)
-        self._thread = threading.Thread(target=self._spin, name=f"ros2:{self.topic}", daemon=True)
-        self._thread.start()
+        ros.node.create_subscription(Image, self.topic, self._on_image, qos_profile_sensor_data)
+        self._ros = ros
         deadline = time.monotonic() + self.open_timeout_s
-        while self._node.count_publishers(self.topic) == 0:
+        while ros.node.count_publishers(self.topic) == 0:
             if time.monotonic() > deadline:
                 self.close()
                 raise SourceError(f"{self.name}: no publisher on {self.topic} within {self.open_timeout_s:g} s")
             time.sleep(0.01)
         self._had_publisher = True
-
-    def _spin(self) -> None:
-        try:
-            self._executor.spin()
-        except Exception:  # shut down under the executor (close)
-            pass
 
     def _on_image(self, message: Any) -> None:
         """Executor thread: convert and queue one frame (dropping the oldest when full)."""
@@ -196,12 +211,13 @@ class Ros2ImageSource(FrameSource):
                     pass
 
     def read(self, timeout_s: float = 2.0) -> FramePacket | None:
-        if self._node is None:
+        ros = self._ros
+        if ros is None:
             raise SourceError(f"{self.name}: source is closed")
         try:
             item = self._frames.get(timeout=timeout_s)
         except queue.Empty:
-            if self._had_publisher and self._node.count_publishers(self.topic) == 0:
+            if self._had_publisher and ros.node.count_publishers(self.topic) == 0:
                 raise SourceError(f"{self.name}: the publisher left (camera lost)") from None
             raise SourceError(f"{self.name}: no frame within {timeout_s:g} s") from None
         if isinstance(item, str):
@@ -209,14 +225,65 @@ class Ros2ImageSource(FrameSource):
         return item
 
     def close(self) -> None:
-        node, self._node = self._node, None
-        if node is None:
-            return
-        self._executor.shutdown(timeout_sec=1.0)
-        self._thread.join(timeout=2.0)
-        node.destroy_node()
-        self._context.try_shutdown()
+        ros, self._ros = self._ros, None
+        if ros is not None:
+            ros.close()
 
     def reopen(self) -> None:
         self.close()
         self._open()
+
+
+def bgr_to_image_message(image: np.ndarray, encoding: str, stamp_s: float, frame_id: str = "camera") -> Any:
+    """A BGR (H, W, 3) uint8 frame as a sensor_msgs/Image in ``encoding`` (rgb8, bgr8 or mono8)."""
+    from sensor_msgs.msg import Image
+
+    if encoding not in ENCODINGS:
+        raise SourceError(f"encoding {encoding!r} is not supported ({', '.join(ENCODINGS)})")
+    if encoding == "mono8":
+        pixels = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    else:
+        pixels = image[:, :, ::-1] if encoding == "rgb8" else image
+    pixels = np.ascontiguousarray(pixels)
+    message = Image(height=pixels.shape[0], width=pixels.shape[1], encoding=encoding, is_bigendian=0,
+                    step=pixels.shape[1] * (1 if encoding == "mono8" else 3))
+    seconds = int(stamp_s // 1)
+    message.header.stamp.sec, message.header.stamp.nanosec = seconds, int((stamp_s - seconds) * 1e9) % 1_000_000_000
+    message.header.frame_id = frame_id
+    message.data = pixels.tobytes()
+    return message
+
+
+class Ros2ImagePublisher:
+    """Publishes BGR frames on a ``sensor_msgs/Image`` topic (a camera node for tests, benchmarks, dry runs)."""
+
+    def __init__(self, topic: str, encoding: str = "bgr8", *, domain_id: int | None = None,
+                 discovery: str = "localhost", reliable: bool = False) -> None:
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        self.topic = topic
+        self.encoding = encoding
+        self._ros: _NodeThread | None = _NodeThread("shadowpsr_camera_publisher", f"ros2:{topic}", domain_id, discovery)
+        from sensor_msgs.msg import Image
+
+        reliability = ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT
+        self._publisher = self._ros.node.create_publisher(Image, topic, QoSProfile(depth=2, reliability=reliability))
+
+    def subscribers(self) -> int:
+        """How many subscriptions match this publisher."""
+        return self._publisher.get_subscription_count()
+
+    def publish(self, image: np.ndarray, encoding: str | None = None, stamp_s: float | None = None) -> None:
+        """Publish one BGR frame (stamped now unless ``stamp_s`` [s, ROS time] is given)."""
+        assert self._ros is not None, "publisher is closed"
+        now = self._ros.node.get_clock().now().nanoseconds * 1e-9 if stamp_s is None else stamp_s
+        self._publisher.publish(bgr_to_image_message(image, encoding or self.encoding, now))
+
+    def publish_message(self, message: Any) -> None:
+        """Publish a prepared sensor_msgs/Image (e.g. an unsupported encoding, in tests)."""
+        self._publisher.publish(message)
+
+    def close(self) -> None:
+        ros, self._ros = self._ros, None
+        if ros is not None:
+            ros.close()

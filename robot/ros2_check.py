@@ -22,7 +22,7 @@ import numpy as np
 from robot.exceptions import RobotError
 from robot.model import RobotModel
 from robot.ros2_driver import Ros2DriverConfig, join_topic
-from robot.ros2_runtime import RosNodeThread
+from robot.ros2_runtime import RosNodeThread, import_rclpy
 from robot.safety import DEFAULT_LIMITS, SafetyLimits, SafetyMonitor
 
 
@@ -43,6 +43,7 @@ def urdf_joint_limits(urdf_xml: str) -> dict[str, dict[str, float]]:
 def inspect_ros2_arm(model: RobotModel, config: Ros2DriverConfig, timeout_s: float = 3.0,
                      limits: SafetyLimits = DEFAULT_LIMITS) -> dict[str, Any]:
     """The report of the module docstring as a JSON-ready dict (``ok``: every check passed)."""
+    import_rclpy()
     from rcl_interfaces.srv import GetParameters
     from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
     from sensor_msgs.msg import JointState

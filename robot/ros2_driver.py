@@ -37,7 +37,7 @@ import numpy as np
 from robot.drivers import DriverStateError, RobotDriver
 from robot.exceptions import LimitError, RobotConfigError
 from robot.model import RobotModel
-from robot.ros2_runtime import DISCOVERY_MODES, RosNodeThread
+from robot.ros2_runtime import DISCOVERY_MODES, RosNodeThread, import_rclpy
 from robot.safety import DEFAULT_LIMITS, SafetyLimits
 
 DEFAULT_CONTROLLER = "joint_trajectory_controller"
@@ -201,6 +201,7 @@ class Ros2TrajectoryDriver(RobotDriver):
         return f"{self.model.name}: no controller subscribes to {config.trajectory} within {config.connect_timeout_s:g} s"
 
     def _start_node(self) -> None:
+        import_rclpy()
         from rclpy.qos import QoSProfile, qos_profile_sensor_data
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import JointTrajectory

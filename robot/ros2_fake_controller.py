@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from robot.exceptions import RobotConfigError
-from robot.ros2_runtime import RosNodeThread
+from robot.ros2_runtime import RosNodeThread, import_rclpy
 
 DEFAULT_CONTROLLER = "joint_trajectory_controller"
 
@@ -55,6 +55,7 @@ class FakeTrajectoryController:
             raise RobotConfigError(f"initial positions have shape {initial.shape}, expected ({len(self.joint_names)},)")
         if rate_hz <= 0 or servo_time_constant_s <= 0:
             raise RobotConfigError("rate_hz and servo_time_constant_s must be positive")
+        import_rclpy()
         from rclpy.qos import DurabilityPolicy, QoSProfile
         from rcl_interfaces.msg import ParameterDescriptor
         from sensor_msgs.msg import JointState

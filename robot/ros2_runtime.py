@@ -192,9 +192,12 @@ def check_loopback_sockets() -> int:
 
 # ---- a node on its own thread ------------------------------------------------------------
 def import_rclpy() -> Any:
-    """``rclpy``, or Ros2UnavailableError with the install hint."""
+    """``rclpy`` (with the message packages the project uses), or Ros2UnavailableError with the install hint."""
     try:
         import rclpy
+        import sensor_msgs.msg  # noqa: F401
+        import std_msgs.msg  # noqa: F401
+        import trajectory_msgs.msg  # noqa: F401
     except ImportError as error:
         raise Ros2UnavailableError(f"ROS 2 is not available ({error}); {ROS_EXTRA_HINT}") from None
     return rclpy

@@ -25,7 +25,7 @@ import threading
 from collections.abc import Sequence
 from typing import Any
 
-from robot.ros2_runtime import RosNodeThread
+from robot.ros2_runtime import RosNodeThread, import_rclpy
 from sessions.exceptions import SessionError
 from sessions.records import BEHAVIOURS
 
@@ -43,6 +43,7 @@ class Ros2StudyPublisher:
                  discovery: str = "localhost", depth: int = 100) -> None:
         if not namespace.startswith("/"):
             raise SessionError(f"ROS namespace must start with '/', got {namespace!r}")
+        import_rclpy()
         from rclpy.qos import QoSProfile
         from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String, UInt8
 
