@@ -5,8 +5,8 @@ Like the live OpenCV sources, the newest ``buffer`` frames are kept (older ones 
 the caller sees the present), opening waits at most ``open_timeout_s`` for a publisher,
 ``read`` at most its timeout for a frame, and a camera whose publisher leaves reads as lost.
 ``timestamp_s`` is the receipt time since the source was opened (``opened_monotonic_s`` +
-``timestamp_s`` is the ``time.monotonic()`` of receipt); ``last_header_stamp_s`` is the
-publisher's stamp of the newest frame.
+``timestamp_s`` is the ``time.monotonic()`` of receipt); ``header_stamp(index)`` is the
+publisher's stamp of a recent frame (ROS time [s]).
 
 Nothing imports ``rclpy`` until a source is opened. DDS is kept on this host exactly as in
 robot/ros2_runtime.py (its docstring says why): the profile text below is a copy of that
@@ -171,6 +171,7 @@ class Ros2ImageSource(FrameSource):
         self._index = 0
         self._had_publisher = False
         self.last_header_stamp_s: float | None = None
+        self._stamps: dict[int, float] = {}
         self.opened_monotonic_s = time.monotonic()
         ros = _NodeThread("shadowpsr_camera", self.name, self.domain_id, self.discovery)
         from rclpy.qos import qos_profile_sensor_data
@@ -196,6 +197,8 @@ class Ros2ImageSource(FrameSource):
             self._put(str(error))
             return
         self.last_header_stamp_s = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+        self._stamps[self._index] = self.last_header_stamp_s
+        self._stamps.pop(self._index - 4 * self._buffer - 64, None)
         self._put(FramePacket(image=image, index=self._index, timestamp_s=received - self.opened_monotonic_s))
         self._index += 1
 
@@ -209,6 +212,10 @@ class Ros2ImageSource(FrameSource):
                     self._frames.get_nowait()  # drop the oldest
                 except queue.Empty:
                     pass
+
+    def header_stamp(self, index: int) -> float | None:
+        """The publisher's header stamp of frame ``index`` [s, ROS time], while it is recent."""
+        return self._stamps.get(index)
 
     def read(self, timeout_s: float = 2.0) -> FramePacket | None:
         ros = self._ros

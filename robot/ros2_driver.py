@@ -118,6 +118,16 @@ class Ros2DriverConfig:
 
 
 @dataclass(frozen=True)
+class StopRecord:
+    """One hold the driver sent: when (monotonic and ROS time [s]), why, and the pose held (nq,) [rad]."""
+
+    monotonic_s: float
+    stamp_s: float
+    reason: str
+    hold: np.ndarray
+
+
+@dataclass(frozen=True)
 class JointMeasurement:
     """One ``/joint_states`` message in model order: positions (nq,) [rad], velocities (nq,) [rad/s] or None."""
 
@@ -156,7 +166,7 @@ class Ros2TrajectoryDriver(RobotDriver):
         self._index_cache: dict[tuple[str, ...], np.ndarray | None] = {}
         self.measurements: deque[JointMeasurement] = deque(maxlen=30000)  # recent /joint_states, oldest first
         self.sent: deque[tuple[float, float, np.ndarray]] = deque(maxlen=30000)  # (monotonic at publish, T [s], q)
-        self.stops: list[tuple[float, str, np.ndarray]] = []  # (monotonic, reason, hold pose)
+        self.stops: list[StopRecord] = []  # every hold sent, oldest first
         self.slips = 0  # commands rescheduled later because they came late
         self._reset_stream()
 
@@ -389,7 +399,7 @@ class Ros2TrajectoryDriver(RobotDriver):
                 hold = measurement.positions
             if hold is not None:
                 self._publish([(now + self.config.stop_time_s, hold)], now, velocities=[np.zeros(self.model.nq)])
-                self.stops.append((time.monotonic(), reason, np.array(hold, dtype=float)))
+                self.stops.append(StopRecord(time.monotonic(), now, reason, np.array(hold, dtype=float)))
             self._reset_stream()
 
     def _fault(self, reason: str) -> None:

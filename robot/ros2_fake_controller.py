@@ -79,6 +79,7 @@ class FakeTrajectoryController:
         self._stalled = False
         self.received = 0
         self.rejected: list[str] = []
+        self.arrivals: list[tuple[float, float]] = []  # (ROS time at receipt, header stamp) of every message
         self.history: list[tuple[float, np.ndarray]] = []  # (ROS time [s], arm positions) at every tick
 
         self._ros = RosNodeThread(controller, namespace, domain_id=domain_id, discovery=discovery)
@@ -99,6 +100,9 @@ class FakeTrajectoryController:
         now = self._ros.now_s()
         with self._lock:
             self.received += 1
+            self.arrivals.append((now, _seconds(message.header.stamp)))
+            if len(self.arrivals) > 100_000:
+                del self.arrivals[:50_000]
             if not message.points:
                 self._trajectory, self._before = [], None
                 self._desired_velocity = np.zeros_like(self._desired)

@@ -42,6 +42,7 @@ def test_frames_round_trip_exactly(encoding: str) -> None:
         assert [p.index for p in received] == [0, 1, 2]
         assert received[0].timestamp_s <= received[1].timestamp_s <= received[2].timestamp_s
         assert camera.last_header_stamp_s is not None and abs(camera.last_header_stamp_s - time.time()) < 5
+        assert camera.header_stamp(0) <= camera.header_stamp(2) == camera.last_header_stamp_s
     finally:
         camera.close()
         publisher.close()

@@ -99,8 +99,8 @@ def test_emergency_stop_holds_the_measured_pose_and_refuses_commands(model: Robo
         player = GesturePlayer(model)
         t = stream(driver, player, [("Nod", 2.5)])
         driver.emergency_stop()
-        _, reason, hold = driver.stops[-1]
-        assert reason == "emergency stop"
+        hold = driver.stops[-1].hold
+        assert driver.stops[-1].reason == "emergency stop"
         time.sleep(0.4)
         np.testing.assert_allclose(fake.desired(), hold, atol=1e-9)  # the controller holds the pose sent
         still = fake.positions()
