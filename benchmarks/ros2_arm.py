@@ -37,6 +37,7 @@ from ros2_lab import LabProcess  # noqa: E402  (benchmarks/ros2_lab.py, beside t
 
 def tracking(model, namespace: str, domain_id: int, seconds: float, dt: float, lead_s: float) -> dict:
     """Stream Nod, Talk, None (``seconds`` each, None half) and measure commanded vs measured."""
+    from robot.drivers import DriverStateError
     from robot.gestures import GesturePlayer
     from robot.ros2_driver import Ros2DriverConfig, Ros2TrajectoryDriver
 
@@ -46,15 +47,18 @@ def tracking(model, namespace: str, domain_id: int, seconds: float, dt: float, l
     spans = []
     try:
         start, t = time.monotonic(), 0.0
-        for behaviour, length in (("Nod", seconds), ("Talk", seconds), ("None", seconds / 2)):
-            player.set_behaviour(behaviour)
-            first = len(driver.sent)
-            for _ in range(int(round(length / dt))):
-                t += dt
-                driver.command(player.step(dt), t)
-                delay = start + t - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+        try:
+            for behaviour, length in (("Nod", seconds), ("Talk", seconds), ("None", seconds / 2)):
+                player.set_behaviour(behaviour)
+                first = len(driver.sent)
+                for _ in range(int(round(length / dt))):
+                    t += dt
+                    driver.command(player.step(dt), t)
+                    delay = start + t - time.monotonic()
+                    if delay > 0:
+                        time.sleep(delay)
+                spans.append((behaviour, first, len(driver.sent)))
+        except DriverStateError:  # the watchdog stopped the arm (reported as the fault)
             spans.append((behaviour, first, len(driver.sent)))
         time.sleep(lead_s + 0.3)
         stamps = np.array([m.stamp_s for m in driver.measurements])
@@ -68,10 +72,13 @@ def tracking(model, namespace: str, domain_id: int, seconds: float, dt: float, l
         commanded = np.array([q for _, _, q in sent])
         moving = np.ptp(commanded, axis=0) > 1e-3  # joints the gestures move (WAM: joints 2 and 4)
         result["moving_joints"] = [model.joint_names[j] for j in np.flatnonzero(moving)]
+        for behaviour in ("all", "Nod", "Talk", "None"):
+            result[behaviour] = {"max": float("nan"), "p99": float("nan"), "p50": float("nan")}
         for behaviour, first, last in [("all", 0, len(sent))] + spans:
             values = errors[first:last][np.isfinite(errors[first:last]).all(axis=1)][:, moving].ravel()
-            result[behaviour] = {"max": float(values.max()), "p99": float(np.percentile(values, 99)),
-                                 "p50": float(np.percentile(values, 50))}
+            if values.size:
+                result[behaviour] = {"max": float(values.max()), "p99": float(np.percentile(values, 99)),
+                                     "p50": float(np.percentile(values, 50))}
         return result
     finally:
         driver.close()
@@ -94,6 +101,7 @@ def stopping(model, namespace: str, domain_id: int, runs: int, seed: int) -> lis
     arm needed to come to rest (measured joint speed below 1 mrad/s from then on, from
     /joint_states), and how far the measured joints moved after the call.
     """
+    from robot.drivers import DriverStateError
     from robot.gestures import GesturePlayer
     from robot.ros2_driver import Ros2DriverConfig, Ros2TrajectoryDriver
 
@@ -102,47 +110,59 @@ def stopping(model, namespace: str, domain_id: int, runs: int, seed: int) -> lis
     fast = 0.8 * peak_nod_speed(model, dt)
     driver = Ros2TrajectoryDriver(model, Ros2DriverConfig(namespace=namespace, domain_id=domain_id))
     driver.connect()
-    results = []
+    results: list[dict] = []
+    watchdog_stops = []
     try:
-        for _ in range(runs):
-            player = GesturePlayer(model)
-            player.set_behaviour("Nod")
-            start, t, previous = time.monotonic(), 0.0, player.q
-            not_before = rng.uniform(2.0, 7.0)  # a random cycle phase among the fast moments
-            stop_at = None
-            while stop_at is None or t < stop_at:
-                t += dt
-                q = player.step(dt)
-                driver.command(q, t)
-                delay = start + t - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                if stop_at is None and t > not_before and np.abs(q - previous).max() / dt >= fast:
-                    stop_at = t + driver.config.lead_s  # the arm runs lead_s behind: stop when it is there
-                previous = q
-            called = time.monotonic()
-            driver.emergency_stop()
-            published = driver.sent[-1][0]
-            time.sleep(1.0)
-            before = [m for m in driver.measurements if m.received_s < called][-1]
-            after = [m for m in driver.measurements if m.received_s >= called]
-            stamps = np.array([m.stamp_s for m in after])
-            positions = np.array([m.positions for m in after])
-            speeds = np.abs(np.diff(positions, axis=0)).max(axis=1) / np.diff(stamps)
-            moving = np.flatnonzero(speeds >= 1e-3)
-            rest_index = int(moving[-1]) + 1 if moving.size else 0
-            results.append({
-                "speed_at_call_rad_s": float(np.abs(before.velocities).max()),
-                "to_publish_ms": (published - called) * 1000,
-                "stopping_time_s": float(after[rest_index].received_s - called),
-                "travel_rad": float(np.abs(positions - before.positions).max()),
-                "hold_stamp_s": driver.stops[-1].stamp_s,
-            })
+        while len(results) < runs and len(watchdog_stops) < runs:
+            try:
+                results.append(one_stop(driver, model, rng, dt, fast, GesturePlayer))
+            except DriverStateError as error:  # the watchdog stopped the arm first (a loaded machine)
+                watchdog_stops.append(driver.fault or str(error))
+                time.sleep(0.5)
             driver.resume()
             driver.move_to(model.rest)
     finally:
         driver.close()
+    for reason in watchdog_stops:
+        print(f"  (a run was stopped by the driver's watchdog instead: {reason})")
     return results
+
+
+def one_stop(driver, model, rng: random.Random, dt: float, fast: float, player_class) -> dict:
+    """Stream a Nod until a fast moment, stop there, and measure (see ``stopping``)."""
+    player = player_class(model)
+    player.set_behaviour("Nod")
+    start, t, previous = time.monotonic(), 0.0, player.q
+    not_before = rng.uniform(2.0, 7.0)  # a random cycle phase among the fast moments
+    stop_at = None
+    while stop_at is None or t < stop_at:
+        t += dt
+        q = player.step(dt)
+        driver.command(q, t)
+        delay = start + t - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        if stop_at is None and t > not_before and np.abs(q - previous).max() / dt >= fast:
+            stop_at = t + driver.config.lead_s  # the arm runs lead_s behind: stop when it is there
+        previous = q
+    called = time.monotonic()
+    driver.emergency_stop()
+    published = driver.sent[-1][0]
+    time.sleep(1.0)
+    before = [m for m in driver.measurements if m.received_s < called][-1]
+    after = [m for m in driver.measurements if m.received_s >= called]
+    stamps = np.array([m.stamp_s for m in after])
+    positions = np.array([m.positions for m in after])
+    speeds = np.abs(np.diff(positions, axis=0)).max(axis=1) / np.diff(stamps)
+    moving = np.flatnonzero(speeds >= 1e-3)
+    rest_index = int(moving[-1]) + 1 if moving.size else 0
+    return {
+        "speed_at_call_rad_s": float(np.abs(before.velocities).max()),
+        "to_publish_ms": (published - called) * 1000,
+        "stopping_time_s": float(after[rest_index].received_s - called),
+        "travel_rad": float(np.abs(positions - before.positions).max()),
+        "hold_stamp_s": driver.stops[-1].stamp_s,
+    }
 
 
 def main() -> None:

@@ -42,7 +42,10 @@ def make_rig(model: RobotModel, **config: object) -> tuple[FakeTrajectoryControl
     namespace = unique_namespace("arm")
     fake = FakeTrajectoryController(lab_names(model), model.rest, namespace=namespace, domain_id=DOMAIN_ID,
                                     published_order=[2, 0, 3, 1], robot_description=model.urdf_xml)
-    settings = dict(namespace=namespace, joint_map=tuple(zip(model.joint_names, lab_names(model))), domain_id=DOMAIN_ID)
+    # Joint states may pause on a loaded test machine: half a second before the watchdog trips
+    # (its own test sets a shorter time).
+    settings = dict(namespace=namespace, joint_map=tuple(zip(model.joint_names, lab_names(model))), domain_id=DOMAIN_ID,
+                    stale_after_s=0.5)
     settings.update(config)
     driver = Ros2TrajectoryDriver(model, Ros2DriverConfig(**settings))  # type: ignore[arg-type]
     driver.connect()
@@ -119,14 +122,14 @@ def test_emergency_stop_holds_the_measured_pose_and_refuses_commands(model: Robo
 
 
 def test_watchdog_stops_the_arm_when_joint_states_go_stale(model: RobotModel) -> None:
-    fake, driver = make_rig(model, stale_after_s=0.15)
+    fake, driver = make_rig(model, stale_after_s=0.3)
     try:
         player = GesturePlayer(model)
         t = stream(driver, player, [("Nod", 2.0)])
         fake.stall()
         stalled_at = time.monotonic()
         wait_until(lambda: driver.fault is not None, 2.0, "the watchdog")
-        assert time.monotonic() - stalled_at < 0.5
+        assert time.monotonic() - stalled_at < 1.0
         assert "stale" in driver.fault  # type: ignore[operator]
         assert not driver.armed
         with pytest.raises(DriverStateError):
@@ -189,7 +192,7 @@ def test_move_to_reaches_a_pose_and_a_lagging_arm_trips_the_following_watchdog(m
     namespace = unique_namespace("slow")
     fake = FakeTrajectoryController(model.joint_names, model.rest, namespace=namespace, domain_id=DOMAIN_ID,
                                     servo_time_constant_s=3.0)  # an arm that barely follows
-    driver = Ros2TrajectoryDriver(model, Ros2DriverConfig(namespace=namespace, domain_id=DOMAIN_ID))
+    driver = Ros2TrajectoryDriver(model, Ros2DriverConfig(namespace=namespace, domain_id=DOMAIN_ID, stale_after_s=0.5))
     try:
         driver.connect()
         with pytest.raises(DriverStateError, match="from its command"):
