@@ -145,8 +145,10 @@ def test_robot_package_imports_only_its_own_modules_and_its_stack() -> None:
     from pathlib import Path
 
     allowed = {"robot", "numpy", "scipy", "pinocchio", "cv2", "__future__"} | set(sys.stdlib_module_names)
+    ros = {"rclpy", "rcl_interfaces", "builtin_interfaces", "sensor_msgs", "std_msgs", "trajectory_msgs"}  # the [ros] extra
     for path in (Path(__file__).resolve().parents[1] / "robot").glob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
             names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module] if isinstance(node, ast.ImportFrom) else []
             for name in names:
-                assert name.split(".")[0] in allowed, f"{path.name} imports {name}"
+                ok = allowed | ros if path.name.startswith("ros2_") else allowed
+                assert name.split(".")[0] in ok, f"{path.name} imports {name}"
