@@ -49,6 +49,7 @@ def main() -> None:
     from perception.person import PersonAppearance
     from perception.pipeline import GesturePipeline
     from perception.ros2_source import Ros2ImageSource
+    from robot.drivers import DriverStateError
     from robot.gestures import GesturePlayer
     from robot.model import RobotModel
     from robot.ros2_driver import Ros2DriverConfig, Ros2TrajectoryDriver
@@ -65,7 +66,8 @@ def main() -> None:
     camera = None
     arrival_to_sent, stamp_to_sent, pipeline_times = [], [], []
     labels: Counter = Counter()
-    indices = []
+    indices: list[int] = []
+    faults: list[str] = []
     try:
         driver.connect()
         camera = Ros2ImageSource(namespace + "/image_raw", domain_id=domain_id)
@@ -82,7 +84,12 @@ def main() -> None:
                 label, _ = max(labels.items(), key=lambda item: item[1])
                 player.set_behaviour(label or "None")
                 labels.clear()
-            driver.command(player.step(dt), (frame + 1) * dt)
+            try:
+                driver.command(player.step(dt), (frame + 1) * dt)
+            except DriverStateError:  # the watchdog stopped the arm (joint states paused): count, re-arm, go on
+                faults.append(driver.fault or "refused")
+                driver.resume()
+                continue
             sent_monotonic = driver.sent[-1][0]
             sent_wall = time.time() - (time.monotonic() - sent_monotonic)  # system (= ROS) time of the publish
             arrival = camera.opened_monotonic_s + packet.timestamp_s
@@ -102,6 +109,8 @@ def main() -> None:
     transit = [arrived - stamp for arrived, stamp in report["arrivals"]]
     print(f"{args.frames} frames at {args.fps:g} fps, 640x480 bgr8; {dropped} dropped by the source; "
           f"{report['received']} trajectories at the controller, {len(report['rejected'])} rejected")
+    for fault in faults:
+        print(f"  (the driver's watchdog stopped the arm once: {fault})")
     print(f"  arrival -> trajectory sent:      {percentiles(arrival_to_sent)}")
     print(f"  camera stamp -> trajectory sent: {percentiles(stamp_to_sent)}")
     print(f"  trajectory sent -> controller:   {percentiles(transit)}")

@@ -31,9 +31,8 @@ from typing import Any
 import numpy as np
 
 from robot.exceptions import RobotConfigError
+from robot.ros2_config import DEFAULT_CONTROLLER
 from robot.ros2_runtime import RosNodeThread, import_rclpy
-
-DEFAULT_CONTROLLER = "joint_trajectory_controller"
 
 
 def _seconds(stamp: Any) -> float:

@@ -35,19 +35,23 @@ LOOPBACK_RMW = "rmw_fastrtps_cpp"
 # The same text is in perception/ros2_source.py (perception and robot do not import each
 # other); tests/test_ros2_imports.py checks that the two copies are identical.
 LOOPBACK_PROFILE_XML = """<?xml version="1.0" encoding="UTF-8"?>
-<!-- shadowpsr: Fast DDS restricted to this host (UDP on 127.0.0.1 and shared memory). -->
+<!-- shadowpsr: Fast DDS restricted to this host (UDP on 127.0.0.1 and shared memory).
+     Shared-memory segments of 16 MB and 4 MB socket buffers carry camera frames whole. -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
     <transport_descriptors>
       <transport_descriptor>
         <transport_id>shadowpsr_loopback_udp</transport_id>
         <type>UDPv4</type>
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
         <maxInitialPeersRange>32</maxInitialPeersRange>
         <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
       </transport_descriptor>
       <transport_descriptor>
         <transport_id>shadowpsr_shm</transport_id>
         <type>SHM</type>
+        <segment_size>16777216</segment_size>
       </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="shadowpsr_loopback" is_default_profile="true">
