@@ -50,20 +50,21 @@ def tracking(model, namespace: str, domain_id: int, seconds: float, dt: float, l
         try:
             for behaviour, length in (("Nod", seconds), ("Talk", seconds), ("None", seconds / 2)):
                 player.set_behaviour(behaviour)
-                first = len(driver.sent)
+                first = len(driver.sent_history())
                 for _ in range(int(round(length / dt))):
                     t += dt
                     driver.command(player.step(dt), t)
                     delay = start + t - time.monotonic()
                     if delay > 0:
                         time.sleep(delay)
-                spans.append((behaviour, first, len(driver.sent)))
+                spans.append((behaviour, first, len(driver.sent_history())))
         except DriverStateError:  # the watchdog stopped the arm (reported as the fault)
-            spans.append((behaviour, first, len(driver.sent)))
+            spans.append((behaviour, first, len(driver.sent_history())))
         time.sleep(lead_s + 0.3)
-        stamps = np.array([m.stamp_s for m in driver.measurements])
-        measured = np.array([m.positions for m in driver.measurements])
-        sent = list(driver.sent)
+        history = driver.measurement_history()
+        stamps = np.array([m.stamp_s for m in history])
+        measured = np.array([m.positions for m in history])
+        sent = driver.sent_history()
         errors = np.full((len(sent), model.nq), np.nan)
         for k, (_, when, q) in enumerate(sent):
             if stamps[0] <= when <= stamps[-1]:
@@ -147,10 +148,11 @@ def one_stop(driver, model, rng: random.Random, dt: float, fast: float, player_c
         previous = q
     called = time.monotonic()
     driver.emergency_stop()
-    published = driver.sent[-1][0]
+    published = driver.last_sent()[0]
     time.sleep(1.0)
-    before = [m for m in driver.measurements if m.received_s < called][-1]
-    after = [m for m in driver.measurements if m.received_s >= called]
+    history = driver.measurement_history()
+    before = [m for m in history if m.received_s < called][-1]
+    after = [m for m in history if m.received_s >= called]
     stamps = np.array([m.stamp_s for m in after])
     positions = np.array([m.positions for m in after])
     speeds = np.abs(np.diff(positions, axis=0)).max(axis=1) / np.diff(stamps)

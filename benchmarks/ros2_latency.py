@@ -90,7 +90,7 @@ def main() -> None:
                 faults.append(driver.fault or "refused")
                 driver.resume()
                 continue
-            sent_monotonic = driver.sent[-1][0]
+            sent_monotonic = driver.last_sent()[0]
             sent_wall = time.time() - (time.monotonic() - sent_monotonic)  # system (= ROS) time of the publish
             arrival = camera.opened_monotonic_s + packet.timestamp_s
             arrival_to_sent.append(sent_monotonic - arrival)

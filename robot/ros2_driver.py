@@ -65,8 +65,8 @@ class Ros2TrajectoryDriver(RobotDriver):
         self._measurement: JointMeasurement | None = None
         self._measurement_problem: str | None = None
         self._index_cache: dict[tuple[str, ...], np.ndarray | None] = {}
-        self.measurements: deque[JointMeasurement] = deque(maxlen=30000)  # recent /joint_states, oldest first
-        self.sent: deque[tuple[float, float, np.ndarray]] = deque(maxlen=30000)  # (monotonic at publish, T [s], q)
+        self._measurements: deque[JointMeasurement] = deque(maxlen=30000)  # recent /joint_states, oldest first
+        self._sent: deque[tuple[float, float, np.ndarray]] = deque(maxlen=30000)  # (monotonic at publish, T [s], q)
         self.stops: list[StopRecord] = []  # every hold sent, oldest first
         self.slips = 0  # commands rescheduled later because they came late
         self._reset_stream()
@@ -152,7 +152,7 @@ class Ros2TrajectoryDriver(RobotDriver):
         stamp = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
         measurement = JointMeasurement(positions, velocities, stamp, time.monotonic())
         self._measurement = measurement
-        self.measurements.append(measurement)
+        self._measurements.append(measurement)
 
     def measurement(self) -> JointMeasurement:
         """The latest joint states (with their age); DriverStateError if none has arrived."""
@@ -160,6 +160,19 @@ class Ros2TrajectoryDriver(RobotDriver):
         if measurement is None:
             raise DriverStateError(f"{self.model.name}: no joint states received on {self.config.joint_states}")
         return measurement
+
+    def measurement_history(self) -> list[JointMeasurement]:
+        """The recent joint states (up to 30,000), oldest first: a copy, safe while messages arrive."""
+        return list(self._measurements)
+
+    def sent_history(self) -> list[tuple[float, float, np.ndarray]]:
+        """Every message sent (up to 30,000), oldest first: (time.monotonic() at publish [s], the
+        ROS time its newest point is scheduled for [s], that point's q (nq,) [rad])."""
+        return list(self._sent)
+
+    def last_sent(self) -> tuple[float, float, np.ndarray] | None:
+        """The newest entry of ``sent_history()`` (None before the first message)."""
+        return self._sent[-1] if self._sent else None
 
     def measured_positions(self) -> np.ndarray:
         """The latest measured joint positions (nq,) [rad] (``measurement().age_s()`` says how old)."""
@@ -271,7 +284,7 @@ class Ros2TrajectoryDriver(RobotDriver):
             point.time_from_start = Duration(sec=whole, nanosec=int(round((offset - whole) * 1e9)) % 1_000_000_000)
             message.points.append(point)
         self._publisher.publish(message)
-        self.sent.append((time.monotonic(), points[-1][0], points[-1][1].copy()))
+        self._sent.append((time.monotonic(), points[-1][0], points[-1][1].copy()))
 
     def commanded_at(self, when_s: float) -> np.ndarray | None:
         """The streamed path at ROS time ``when_s`` (linear between scheduled points), None outside it."""

@@ -69,10 +69,11 @@ def stream(driver: Ros2TrajectoryDriver, player: GesturePlayer, plan: list[tuple
 
 def tracking_errors(driver: Ros2TrajectoryDriver) -> np.ndarray:
     """|measured - commanded| (n_commands, nq) [rad], measured at each command's scheduled time."""
-    stamps = np.array([m.stamp_s for m in driver.measurements])
-    measured = np.array([m.positions for m in driver.measurements])
+    history = driver.measurement_history()
+    stamps = np.array([m.stamp_s for m in history])
+    measured = np.array([m.positions for m in history])
     rows = [np.abs(np.array([np.interp(when, stamps, measured[:, j]) for j in range(measured.shape[1])]) - q)
-            for _, when, q in driver.sent if stamps[0] <= when <= stamps[-1]]
+            for _, when, q in driver.sent_history() if stamps[0] <= when <= stamps[-1]]
     return np.array(rows)
 
 
@@ -83,7 +84,7 @@ def test_driver_tracks_nod_talk_none_through_mapped_joints(model: RobotModel) ->
         stream(driver, player, [("Nod", 3.0), ("Talk", 3.0), ("None", 1.6)])
         time.sleep(0.3)
         errors = tracking_errors(driver)
-        commanded = np.array([q for _, _, q in driver.sent])
+        commanded = np.array([q for _, _, q in driver.sent_history()])
         assert np.abs(commanded - model.rest).max() > 0.01  # the arm really moved
         assert len(errors) > 150
         assert errors.max() < 0.01, errors.max(axis=0)  # 0.12 rad/s at most, 20 ms servo lag
