@@ -233,10 +233,12 @@ class RosNodeThread:
             self.node = rclpy.create_node(name, namespace=namespace or "", context=self.context)
             self.executor = SingleThreadedExecutor(context=self.context)
             self.executor.add_node(self.node)
+            self.loopback_udp_sockets = check_loopback_sockets() if discovery == "localhost" else None
         except Exception:
+            if hasattr(self, "node"):
+                self.node.destroy_node()
             self.context.try_shutdown()
             raise
-        self.loopback_udp_sockets = check_loopback_sockets() if discovery == "localhost" else None
         self._closed = False
         self._thread = threading.Thread(target=self._spin, name=f"ros2:{name}", daemon=True)
         self._thread.start()

@@ -93,20 +93,15 @@ def test_timeouts_and_a_lost_camera_behave_like_the_opencv_sources() -> None:
         publisher.close()
 
 
-def test_open_source_dispatches_ros2_topics_and_keeps_the_newest_frames() -> None:
+def test_open_source_dispatches_ros2_topics_and_keeps_the_newest_frames(monkeypatch: pytest.MonkeyPatch) -> None:
     from perception.sources import open_source
 
     topic = unique_namespace("spec") + "/image"
     publisher = Ros2ImagePublisher(topic, "bgr8", domain_id=DOMAIN_ID)
     with pytest.raises(SourceError, match="must start with '/'"):
         open_source("ros2:camera")
-    import os
-
-    os.environ["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
-    try:
-        camera = open_source(f"ros2:{topic}")
-    finally:
-        del os.environ["ROS_DOMAIN_ID"]
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(DOMAIN_ID))  # open_source takes the domain from the environment
+    camera = open_source(f"ros2:{topic}")
     try:
         assert isinstance(camera, Ros2ImageSource) and camera.name == f"ros2:{topic}"
         wait_until(lambda: publisher.subscribers() > 0, 5.0, "the subscription to match")
