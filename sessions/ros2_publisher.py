@@ -77,9 +77,9 @@ class Ros2StudyPublisher:
         for label, value in (("person_behaviour", person_behaviour), ("robot_behaviour", robot_behaviour)):
             if value not in BEHAVIOURS:
                 raise SessionError(f"{label} {value!r} is not one of {', '.join(BEHAVIOURS)}")
-        for label, value in (("action", action), ("observation", observation)):
-            if value not in (0, 1):
-                raise SessionError(f"{label} must be 0 or 1, got {value!r}")
+        for name, symbol in (("action", action), ("observation", observation)):
+            if symbol not in (0, 1):
+                raise SessionError(f"{name} must be 0 or 1, got {symbol!r}")
         prediction = [float(p) for p in predicted_observation]
         if not prediction or not all(math.isfinite(p) and -1e-9 <= p <= 1 + 1e-9 for p in prediction):
             raise SessionError(f"predicted_observation must be probabilities, got {prediction}")
@@ -123,7 +123,7 @@ class Ros2StudyPublisher:
     def close(self) -> None:
         self._ros.close()
 
-    def __enter__(self) -> "Ros2StudyPublisher":
+    def __enter__(self) -> Ros2StudyPublisher:
         return self
 
     def __exit__(self, *exc_info: object) -> None:
