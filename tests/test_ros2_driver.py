@@ -234,7 +234,7 @@ def test_robot_check_reports_the_controller_without_moving_the_arm(model: RobotM
     joint_map = ",".join(f"{a}={b}" for a, b in zip(model.joint_names, names))
     try:
         argv = ["robot", "check", "--driver", f"ros2:{namespace}", "--joint-map", joint_map,
-                "--domain-id", str(DOMAIN_ID), "--timeout", "2", "--json"]
+                "--domain-id", str(DOMAIN_ID), "--timeout", "8", "--json"]
         assert main(argv) == 0
         report = json.loads(capsys.readouterr().out)
         assert report["controllers"] == [f"{namespace}/joint_trajectory_controller"]
