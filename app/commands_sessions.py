@@ -72,9 +72,17 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     _data_dir_argument(p)
     p.set_defaults(func=_sessions_export)
 
-    p = subparsers.add_parser("replay", help="open a session's recording in the Rerun viewer")
+    p = subparsers.add_parser("replay", help="open a session's recording in the Rerun viewer (the study in 3D on one timeline)",
+                              description="Open the session in the Rerun viewer with the review layout: the arm in 3D with its "
+                              "shadow, the camera with the overlay, the behaviour strip, the PSR, protocol events, surveys and "
+                              "notes on the session's clock. The viewer's server listens on 127.0.0.1 only. A running session "
+                              "is shown as a snapshot up to now.")
     p.add_argument("session_id")
-    p.add_argument("--check", action="store_true", help="verify the recording (rerun rrd verify + read back) instead")
+    p.add_argument("--check", action="store_true",
+                   help="instead: verify the recording and compare it row for row with what the database says happened")
+    p.add_argument("--web", action="store_true", help="serve the web viewer on 127.0.0.1 instead of opening the native one")
+    p.add_argument("--port", type=int, default=9876, help="the viewer's gRPC port on 127.0.0.1 (default 9876)")
+    p.add_argument("--web-port", type=int, default=9090, help="with --web: the web viewer's HTTP port on 127.0.0.1 (9090)")
     _data_dir_argument(p)
     p.set_defaults(func=_replay)
 
@@ -233,6 +241,8 @@ def _sessions_show(args: argparse.Namespace) -> int:
         print(f"  {t['time_s']:8.2f} s  {t['event']:18} {t['from_state']} -> {t['to_state']} {t['phase'] or ''} {t['detail']}")
     for survey in store.surveys(row.session_id):
         print(f"survey {survey['phase']}: Q1 {survey['q1']}  Q2 {survey['q2']}  Q3 {survey['q3']!r}")
+    for note in store.notes(row.session_id):
+        print(f"note {note['time_s']:8.2f} s  [{note['kind']}] {note['author']}: {note['text']}")
     return 0
 
 
@@ -241,8 +251,10 @@ def _sessions_export(args: argparse.Namespace) -> int:
 
     store = _open_store(args)
     out = Path(args.out) if args.out else Path.cwd() / f"{args.session_id}-export"
-    written = export_session(store, args.session_id, out, fmt=args.format, no_video=args.no_video)
-    for path in written:
+    exported = export_session(store, args.session_id, out, fmt=args.format, no_video=args.no_video)
+    if exported.message:
+        print(f"shadowpsr sessions export: {exported.message}", file=sys.stderr)
+    for path in exported.files:
         print(path)
     return 0
 
@@ -250,23 +262,63 @@ def _sessions_export(args: argparse.Namespace) -> int:
 # ---- replay ---------------------------------------------------------------------------------
 
 def _replay(args: argparse.Namespace) -> int:
-    from sessions.recovery import check_session_recording, rerun_command, verify_recording
+    import tempfile
 
+    from sessions.recording import APP_ID, review_blueprint
+    from sessions.recording_check import check_session_recording
+    from sessions.recovery import rerun_command
+    from sessions.snapshot import late_notes_layer, open_recording
+
+    for name in ("port", "web_port"):
+        if not 0 < getattr(args, name) < 65536:
+            raise CommandError(f"--{name.replace('_', '-')}: {getattr(args, name)} is not a port number (1-65535)")
     store = _open_store(args)
     row = store.session(args.session_id)
     if not row.recording_path or not Path(row.recording_path).is_file():
         raise CommandError(f"session {row.session_id}: recording {row.recording_path} is missing")
-    if args.check:
-        for line in check_session_recording(store, row.session_id):
-            print(line)
-        return 0
-    ok, message = verify_recording(row.recording_path)
-    if not ok:
-        raise CommandError(f"{row.recording_path}: not a valid recording ({message}); nothing was opened")
-    command = rerun_command() + [row.recording_path]
-    if shutil.which(command[0]) is None and command[0] != sys.executable:
-        raise CommandError("the rerun viewer is not installed (pip install rerun-sdk)")
-    return subprocess.call(command)
+    with tempfile.TemporaryDirectory(prefix="shadowpsr-replay-") as work:
+        if args.check:
+            for line in check_session_recording(store, row.session_id, workdir=Path(work)):
+                print(line)
+            return 0
+        opened = open_recording(store, row.session_id, workdir=Path(work))
+        if opened.snapshot:
+            print(f"shadowpsr replay: {opened.message}", file=sys.stderr)
+        layout = Path(work) / "review.rbl"
+        review_blueprint().save(APP_ID, layout)
+        files = [str(opened.path), str(layout)]
+        late = late_notes_layer(store, row.session_id, opened, Path(work) / "late-notes.rrd")
+        if late is not None:
+            files.append(str(late))
+        command = rerun_command()
+        if shutil.which(command[0]) is None and command[0] != sys.executable:
+            raise CommandError("the rerun viewer is not installed (pip install rerun-sdk)")
+        viewer = ["--bind", LOOPBACK, "--port", str(args.port)]
+        if args.web:
+            viewer += ["--web-viewer", "--web-viewer-port", str(args.web_port)]
+            url = f"http://{LOOPBACK}:{args.web_port}/?url=rerun%2Bhttp%3A%2F%2F{LOOPBACK}%3A{args.port}%2Fproxy"
+            print(f"shadowpsr replay: web viewer at {url} (Ctrl-C stops)", flush=True)
+        return _run_viewer(command + viewer + files)
+
+
+def _run_viewer(command: list[str]) -> int:
+    """Run the viewer until it exits; Ctrl-C or a plain ``kill`` of this command stops it too."""
+    import signal
+
+    viewer = subprocess.Popen(command)
+    previous = signal.signal(signal.SIGTERM, lambda *_: viewer.terminate())
+    try:
+        return viewer.wait()
+    except KeyboardInterrupt:
+        viewer.terminate()
+        return viewer.wait()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        if viewer.poll() is None:
+            viewer.kill()
+
+
+LOOPBACK = "127.0.0.1"  # the viewer's servers listen here only (its own default is every address)
 
 
 # ---- reanalyze and report -------------------------------------------------------------------

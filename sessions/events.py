@@ -3,8 +3,9 @@
 The events are the loop's records (:class:`~sessions.records.FrameRecord` per camera frame,
 :class:`~sessions.records.StepRecord` per step), protocol transitions
 (:class:`~sessions.protocol.Transition`), survey answers (:class:`SurveySubmitted`), alerts
-(:class:`Alert`: the camera lost or back, a failure inside the loop) and the end
-(:class:`SessionClosed`). Storage (SQLite), the Rerun recording, the command line's progress
+(:class:`Alert`: the camera lost or back, a failure inside the loop), notes on the session's
+timeline (:class:`Note`: the experimenter's, and the console's record of who held which role)
+and the end (:class:`SessionClosed`). Storage (SQLite), the Rerun recording, the command line's progress
 and the console each subscribe once and pick the kinds they keep; each event is made once,
 by the session, and goes forward to the subscribers in the order they subscribed.
 
@@ -21,6 +22,10 @@ from sessions.protocol import SurveyAnswers, Transition
 from sessions.records import FrameRecord, StepRecord
 
 ALERT_KINDS: tuple[str, ...] = ("camera lost", "camera back", "loop error")
+NOTE_KINDS: tuple[str, ...] = ("note", "role")
+"""note: the experimenter's free text ("participant laughed"); role: who took or left which role,
+who pressed the emergency stop (kept with the session, as the console saw it)."""
+NOTE_MAX_CHARS = 2000
 
 
 @dataclass(frozen=True)
@@ -42,6 +47,18 @@ class Alert:
 
 
 @dataclass(frozen=True)
+class Note:
+    """A stamp on the session's timeline: an experimenter's note or a role change."""
+
+    seq: int  # 0, 1, 2, ... within the session
+    kind: str  # one of NOTE_KINDS
+    author: str  # who wrote it, e.g. "experimenter (client 3)"
+    text: str
+    time_s: float  # [s] session clock
+    wall_time: float  # [s] UNIX time
+
+
+@dataclass(frozen=True)
 class SessionClosed:
     """The session reached its end: "completed" or "aborted"."""
 
@@ -49,7 +66,7 @@ class SessionClosed:
     time_s: float  # [s] session clock
 
 
-Event = FrameRecord | StepRecord | Transition | SurveySubmitted | Alert | SessionClosed
+Event = FrameRecord | StepRecord | Transition | SurveySubmitted | Alert | Note | SessionClosed
 Subscriber = Callable[[Event], None]
 
 

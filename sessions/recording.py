@@ -3,11 +3,17 @@
 What is kept of the camera follows the consent tier (``sessions.protocol.CONSENT_TIERS``):
 full-video keeps JPEG frames (at most ``video_fps``) and the overlay points, landmarks keeps
 only the overlay points, no-video keeps neither (labels and probabilities are always kept).
-Entity paths are in :mod:`sessions.entities`. The recording subscribes to the session's
-event stream (:meth:`SessionRecording.on_event`). The stream is flushed to disk every
-``flush_interval_s`` (0.2 s) so a killed process loses little (see sessions.recovery); each
-flush starts new chunks, so a finished recording is compacted once (``rerun rrd optimize``,
-sessions.recovery.optimize_recording) when the session closes.
+Entity paths are in :mod:`sessions.entities`; the arm in 3D and its shadow come from
+:mod:`sessions.arm_scene`. The recording subscribes to the session's event stream
+(:meth:`SessionRecording.on_event`).
+
+Frames and steps are many and small: their rows wait in memory and go out as columns
+(``send_columns``) at each flush, which costs the loop thread a fraction of one ``log`` call
+per row. Transitions, surveys, alerts and notes are logged at once and flushed. The stream is
+flushed to disk every ``flush_interval_s`` (0.2 s) so a killed process loses little (see
+sessions.recovery), and everything flushed can be read while the file is still being written
+(sessions.snapshot). Each flush starts new chunks, so a finished recording is compacted once
+(``rerun rrd optimize``, sessions.recovery.optimize_recording) when the session closes.
 """
 
 from __future__ import annotations
@@ -15,7 +21,9 @@ from __future__ import annotations
 import time
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -23,12 +31,18 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from sessions import entities as E
-from sessions.events import Alert, Event, SessionClosed, SurveySubmitted
+from sessions.events import Alert, Event, Note, SessionClosed, SurveySubmitted
 from sessions.exceptions import SessionError
 from sessions.protocol import CONSENT_TIERS, SurveyAnswers, Transition
 from sessions.records import BEHAVIOURS, FrameRecord, StepRecord
 
+if TYPE_CHECKING:
+    from robot.model import RobotModel
+    from sessions.arm_scene import ArmScene
+
 APP_ID = "shadowpsr"
+SHADOW_HZ = 2.0  # [Hz] shadow images recorded per second of running phase (drawing one costs a few ms)
+PERSON_EYE = ((1.7, -1.1, 1.25), (-0.3, 0.25, 0.55))  # [m] the 3D view from the person's side: eye, target
 
 
 class RecordingError(SessionError):
@@ -36,24 +50,36 @@ class RecordingError(SessionError):
 
 
 def review_blueprint() -> rrb.Blueprint:
-    """The layout for reviewing a session: camera and logs left, time series right."""
+    """The layout for reviewing a session on one timeline (the session clock): the arm in 3D with
+    its shadow on the wall and the camera with the overlay on the left; the behaviour strip and
+    protocol state as lanes, the PSR's predictions and core tests, and the protocol events,
+    surveys and notes on the right."""
+    eye, target = PERSON_EYE
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial2DView(origin=E.CAMERA, name="camera"),
-                rrb.TextLogView(origin=E.LOOP_STEP_LOG, name="steps"),
-                rrb.TextLogView(origin="survey", contents=["/survey/**", f"/{E.PROTOCOL}", f"/{E.ALERTS}"],
-                                name="protocol, survey, alerts"),
+                rrb.Spatial3DView(origin=E.WORLD, name="arm and its shadow (the person's side)",
+                                  eye_controls=rrb.EyeControls3D(position=eye, look_target=target, eye_up=(0, 0, 1))),
+                rrb.Spatial2DView(origin=E.CAMERA, name="camera with overlay"),
+                row_shares=[3, 2],
             ),
             rrb.Vertical(
-                rrb.TimeSeriesView(origin=E.PERCEPTION, name="gesture probabilities"),
-                rrb.TimeSeriesView(origin=E.LOOP, name="a/o stream"),
-                rrb.TimeSeriesView(origin=E.CONTROLLER, name="controller"),
-                rrb.TimeSeriesView(origin=E.PSR, name="predictions"),
-                rrb.TimeSeriesView(origin=E.ROBOT, name="robot joints [rad]"),
+                rrb.StateTimelineView(origin="/", contents=[f"/{E.STRIP}/**", f"/{E.PROTOCOL_STATE}"],
+                                      name="behaviour strip (person Y, robot X, a o) and protocol state"),
+                rrb.Tabs(
+                    rrb.TimeSeriesView(origin=E.PSR, name="PSR predictions and core tests"),
+                    rrb.TimeSeriesView(origin=E.PERCEPTION, name="gesture probabilities"),
+                    rrb.TimeSeriesView(origin=E.CONTROLLER, name="controller"),
+                    rrb.TimeSeriesView(origin=E.LOOP, name="a/o stream"),
+                    rrb.TimeSeriesView(origin=E.ROBOT, name="robot joints [rad]"),
+                ),
+                rrb.TextLogView(origin="/", contents=[f"/{E.PROTOCOL}", "/survey/**", f"/{E.NOTES}", f"/{E.ALERTS}"],
+                                name="protocol, surveys, notes, alerts"),
+                row_shares=[2, 3, 2],
             ),
-            column_shares=[2, 3],
+            column_shares=[3, 2],
         ),
+        rrb.TimePanel(timeline=E.TIMELINE_TIME),
         collapse_panels=True,
     )
 
@@ -65,8 +91,40 @@ def _point(value: object) -> list[float] | None:
     return [float(array[0]), float(array[1])] if array.size >= 2 and np.all(np.isfinite(array[:2])) else None
 
 
+@dataclass
+class _Pending:
+    """Rows of one entity waiting for the next flush: their (step, time, frame) and values of one kind."""
+
+    kind: str  # "scalars", "text", "state", "jpeg" or "points"
+    steps: list[int] = field(default_factory=list)
+    times: list[float] = field(default_factory=list)  # [s] session clock
+    frames: list[int] = field(default_factory=list)
+    numbers: list[np.ndarray] = field(default_factory=list)  # "scalars": one vector per row
+    texts: list[str] = field(default_factory=list)  # "text", "state"
+    levels: list[str] = field(default_factory=list)  # "text"
+    blobs: list[bytes] = field(default_factory=list)  # "jpeg"
+    points: list[np.ndarray] = field(default_factory=list)  # "points": (k, 2) [px] per row
+    labels: list[str] = field(default_factory=list)  # "points": one per point
+
+    def __len__(self) -> int:
+        return len(self.steps)
+
+    def columns(self) -> rr.ComponentColumnList:
+        kind = self.kind
+        if kind == "scalars":
+            return rr.Scalars.columns(scalars=np.concatenate(self.numbers)).partition([len(r) for r in self.numbers])
+        if kind == "text":
+            return rr.TextLog.columns(text=self.texts, level=self.levels)
+        if kind == "state":
+            return rr.StateChange.columns(state=self.texts)
+        if kind == "jpeg":
+            return rr.EncodedImage.columns(blob=self.blobs, media_type=["image/jpeg"] * len(self.blobs))
+        return rr.Points2D.columns(positions=np.concatenate(self.points), labels=self.labels,
+                                   radii=[4.0] * len(self.labels)).partition([len(p) for p in self.points])
+
+
 class SessionRecording:
-    """Writes a session's frames, steps, transitions and surveys to ``path`` (.rrd)."""
+    """Writes a session's frames, steps, transitions, surveys, alerts and notes to ``path`` (.rrd)."""
 
     def __init__(
         self,
@@ -77,6 +135,7 @@ class SessionRecording:
         jpeg_quality: int = 75,
         flush_interval_s: float = 0.2,
         clock: Callable[[], float] | None = None,
+        shadow_hz: float = SHADOW_HZ,
     ) -> None:
         if consent not in CONSENT_TIERS:
             raise RecordingError(f"consent tier {consent!r} unknown; use one of {', '.join(CONSENT_TIERS)}")
@@ -84,19 +143,30 @@ class SessionRecording:
             raise RecordingError(f"video_fps must be in (0, 240], got {video_fps}")
         if not 1 <= jpeg_quality <= 100:
             raise RecordingError(f"jpeg_quality must be 1-100, got {jpeg_quality}")
+        if not shadow_hz > 0:
+            raise RecordingError(f"shadow_hz must be positive, got {shadow_hz}")
         self.path = Path(path)
+        self.session_id = session_id
         self.consent = consent
         self.video_fps = float(video_fps)
         self.jpeg_quality = int(jpeg_quality)
         self.flush_interval_s = float(flush_interval_s)
+        self.shadow_hz = float(shadow_hz)
         self._clock = clock or time.monotonic  # [s] when flushes are due (a benchmark passes session time)
         self.counts: Counter[str] = Counter()  # temporal rows logged per entity path
         self.static_counts: Counter[str] = Counter()  # static rows (the model) per entity path
         self.global_step = 0  # session-wide step counter (the `step` timeline)
+        self._frame_index = 0  # the last camera frame's index (the `frame` timeline of the rows that follow)
         self._last_video_time = -np.inf
+        self._last_shadow_time = -np.inf
         self._last_flush = self._clock()
         self._last_stage: str | None = None
         self._core_order: list[str] = []  # core tests in the order of the CORE_TESTS vector
+        self._pending: dict[str, _Pending] = {}
+        self._arm_q: list[np.ndarray] = []  # measured joints of the frames waiting for the flush
+        self._arm_index: list[tuple[int, float, int]] = []
+        self.arm: ArmScene | None = None
+        self.closed = False
         batcher = rr.ChunkBatcherConfig(flush_tick=self.flush_interval_s)
         self.stream = rr.RecordingStream(APP_ID, recording_id=session_id, batcher_config=batcher)
         self.stream.set_log_time_enabled(False)  # the `time` timeline is the session clock; wall time is in the DB
@@ -112,7 +182,7 @@ class SessionRecording:
 
     # -- what is logged
     def on_event(self, event: Event) -> None:
-        """The session's event stream: every frame, step, transition, survey and alert."""
+        """The session's event stream: every frame, step, transition, survey, alert and note."""
         if isinstance(event, FrameRecord):
             self.log_frame(event)
         elif isinstance(event, StepRecord):
@@ -123,11 +193,13 @@ class SessionRecording:
             self.log_survey(event.phase, event.answers, event.time_s)
         elif isinstance(event, Alert):
             self.log_alert(event)
+        elif isinstance(event, Note):
+            self.log_note(event)
         elif isinstance(event, SessionClosed):
             self.flush()
 
     def log_model(self, joint_names: list[str], urdf_xml: str | None = None, name: str = "") -> None:
-        """The robot model, once, as static data: its joint names and (if given) its URDF."""
+        """The robot model's description, once, as static data: its joint names and (if given) its URDF."""
         text = f"# robot {name}\n\njoints (order of the q series): {', '.join(joint_names)}\n"
         if urdf_xml:
             text += "\n```xml\n" + urdf_xml + "\n```\n"
@@ -136,11 +208,42 @@ class SessionRecording:
         self.stream.log(E.ROBOT_Q_MEASURED, rr.SeriesLines(names=list(joint_names)), static=True)
         self.static_counts[E.ROBOT_MODEL] += 1
 
-    def _time(self, time_s: float, frame_index: int | None = None) -> None:
+    def log_robot(self, model: RobotModel) -> None:
+        """The arm: its description, and its geometry for the 3D view (once); from now on each frame's
+        measured joints pose it, and its shadow is drawn on the wall at ``shadow_hz``."""
+        from sessions.arm_scene import ArmScene
+
+        self.log_model(list(model.joint_names), model.urdf_xml, model.name)
+        self.arm = ArmScene(model)
+        self.arm.log_static(self.stream)
+
+    def _row(self, path: str, kind: str, time_s: float, frame_index: int | None = None) -> _Pending:
+        """A new row of ``path`` at the session time (and frame) given; the caller adds its value."""
+        pending = self._pending.get(path)
+        if pending is None:
+            pending = self._pending[path] = _Pending(kind)
+        pending.steps.append(self.global_step)
+        pending.times.append(float(time_s))
+        pending.frames.append(self._frame_index if frame_index is None else int(frame_index))
+        self.counts[path] += 1
+        return pending
+
+    def _scalars(self, path: str, values: object, time_s: float, frame_index: int | None = None) -> None:
+        self._row(path, "scalars", time_s, frame_index).numbers.append(np.asarray(values, dtype=float).reshape(-1))
+
+    def _text(self, path: str, text: str, level: str, time_s: float, frame_index: int | None = None) -> None:
+        row = self._row(path, "text", time_s, frame_index)
+        row.texts.append(text)
+        row.levels.append(level)
+
+    def _state(self, path: str, state: str, time_s: float) -> None:
+        self._row(path, "state", time_s).texts.append(state)
+
+    def _time(self, time_s: float) -> None:
+        """The stream's time cursor for a row logged at once (not through the pending columns)."""
         self.stream.set_time(E.TIMELINE_STEP, sequence=self.global_step)
         self.stream.set_time(E.TIMELINE_TIME, duration=float(time_s))
-        if frame_index is not None:
-            self.stream.set_time(E.TIMELINE_FRAME, sequence=int(frame_index))
+        self.stream.set_time(E.TIMELINE_FRAME, sequence=self._frame_index)
 
     def _log(self, path: str, value: rr.AsComponents) -> None:
         self.stream.log(path, value)
@@ -148,59 +251,74 @@ class SessionRecording:
 
     def log_frame(self, frame: FrameRecord) -> None:
         """One camera frame: perception output, robot joints, and what consent allows of the image."""
-        self._time(frame.time_s, frame.frame_index)
+        t, index = frame.time_s, frame.frame_index
+        self._frame_index = int(index)
         result = frame.perception
-        video_due = frame.time_s - self._last_video_time >= 1.0 / self.video_fps - 1e-6
+        video_due = t - self._last_video_time >= 1.0 / self.video_fps - 1e-6
         if self.consent == "full-video" and frame.image is not None and video_due:
-            self._last_video_time = frame.time_s
+            self._last_video_time = t
             ok, jpeg = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
             if ok:
-                self._log(E.CAMERA_IMAGE, rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
+                self._row(E.CAMERA_IMAGE, "jpeg", t, index).blobs.append(jpeg.tobytes())
         if result is not None and self.consent in ("full-video", "landmarks"):
             points = [("wrist", _point(result.wrist)), ("hand_centre", _point(result.hand_centre)),
                       ("fingertip1", _point(result.fingertip1)), ("fingertip2", _point(result.fingertip2))]
             found = [(n, p) for n, p in points if p is not None]
             if found:
-                self._log(E.OVERLAY_POINTS, rr.Points2D([p for _, p in found], labels=[n for n, _ in found], radii=4.0))
+                row = self._row(E.OVERLAY_POINTS, "points", t, index)
+                row.points.append(np.asarray([p for _, p in found], dtype=float))
+                row.labels.extend(n for n, _ in found)
         if result is not None:  # behaviour-level sensing has no perception result
-            self._log(E.GESTURE_PROBABILITIES, rr.Scalars(np.asarray(result.probabilities, dtype=float).reshape(-1)))
-            self._log(E.GESTURE_LABEL, rr.TextLog(str(result.label), level="INFO"))
+            self._scalars(E.GESTURE_PROBABILITIES, result.probabilities, t, index)
+            self._text(E.GESTURE_LABEL, "no hand" if result.label is None else str(result.label), "INFO", t, index)
         for path, q in ((E.ROBOT_Q_COMMANDED, frame.robot_q_commanded), (E.ROBOT_Q_MEASURED, frame.robot_q_measured)):
             joints = np.asarray(q, dtype=float).reshape(-1)  # (n_joints,) [rad]; empty for a behaviour-level rig
             if joints.size:
-                self._log(path, rr.Scalars(joints))
+                self._scalars(path, joints, t, index)
+        measured = np.asarray(frame.robot_q_measured, dtype=float).reshape(-1)
+        if self.arm is not None and measured.shape == (self.arm.model.nq,):
+            self._arm_q.append(measured)
+            self._arm_index.append((self.global_step, float(t), int(index)))
+            if t - self._last_shadow_time >= 1.0 / self.shadow_hz - 1e-6:
+                self._last_shadow_time = t
+                shadow = self.arm.shadow_jpeg(measured)
+                if shadow is not None:
+                    self._time(t)
+                    self._log(E.SHADOW_IMAGE, rr.EncodedImage(contents=shadow, media_type="image/jpeg"))
         self.maybe_flush()
 
     def log_step(self, step: StepRecord) -> None:
-        """One coded step: a/o pair, behaviours, controller stage and alpha, every prediction."""
-        self._time(step.time_s)
+        """One coded step: a/o pair, behaviours (also as the strip's lanes), controller stage and alpha,
+        every prediction."""
+        t = step.time_s
         index = {b: i for i, b in enumerate(BEHAVIOURS)}
-        self._log(E.LOOP_ACTION, rr.Scalars(float(step.action)))
-        self._log(E.LOOP_OBSERVATION, rr.Scalars(float(step.observation)))
-        self._log(E.LOOP_BEHAVIOURS, rr.Scalars([float(index.get(step.robot_behaviour, -1)),
-                                                 float(index.get(step.person_behaviour, -1))]))
-        self._log(E.LOOP_STEP_LOG, rr.TextLog(
-            f"{step.phase} step {step.step}: X={step.robot_behaviour} Y={step.person_behaviour} "
-            f"A={step.action} O={step.observation} {step.origin} {step.test}".rstrip(), level="INFO"))
-        self._log(E.CONTROLLER_STAGE, rr.TextLog(step.stage, level="WARN" if step.stage != self._last_stage else "DEBUG"))
+        self._scalars(E.LOOP_ACTION, step.action, t)
+        self._scalars(E.LOOP_OBSERVATION, step.observation, t)
+        self._scalars(E.LOOP_BEHAVIOURS, [index.get(step.robot_behaviour, -1), index.get(step.person_behaviour, -1)], t)
+        self._text(E.LOOP_STEP_LOG, f"{step.phase} step {step.step}: X={step.robot_behaviour} Y={step.person_behaviour} "
+                   f"A={step.action} O={step.observation} {step.origin} {step.test}".rstrip(), "INFO", t)
+        self._state(E.STRIP_PERSON, step.person_behaviour, t)
+        self._state(E.STRIP_ROBOT, step.robot_behaviour, t)
+        self._state(E.STRIP_PAIR, f"{step.action} {step.observation}", t)
+        self._text(E.CONTROLLER_STAGE, step.stage, "WARN" if step.stage != self._last_stage else "DEBUG", t)
         self._last_stage = step.stage
-        self._log(E.CONTROLLER_EXPLORATION, rr.Scalars(float(step.exploration_probability)))
-        self._log(E.PREDICTED_OBSERVATION, rr.Scalars([float(p) for p in step.predicted_observation]))
-        self._log(E.PREDICTION_ERROR, rr.Scalars(float(step.prediction_error)))
-        self._log_core_tests(step.core_test_predictions)
+        self._scalars(E.CONTROLLER_EXPLORATION, step.exploration_probability, t)
+        self._scalars(E.PREDICTED_OBSERVATION, step.predicted_observation, t)
+        self._scalars(E.PREDICTION_ERROR, step.prediction_error, t)
+        self._add_core_tests(step.core_test_predictions, t)
         self.global_step += 1
         self.maybe_flush()
 
-    def _log_core_tests(self, predictions: dict[str, float]) -> None:
-        """All core-test predictions as one vector (one chunk per flush, not one per test); the
-        order is fixed by the first step (the initial core set), NaN where a test was dropped."""
+    def _add_core_tests(self, predictions: dict[str, float], time_s: float) -> None:
+        """All core-test predictions as one vector (one row per step, not one per test); the order is
+        fixed by the first step (the initial core set), NaN where a test was dropped."""
         new = [test for test in predictions if test not in self._core_order]
         if new:
             self._core_order.extend(new)
             self.stream.log(E.CORE_TESTS, rr.SeriesLines(names=list(self._core_order)), static=True)
         values = [float(predictions.get(test, np.nan)) for test in self._core_order]  # (n_tests,)
         if values:
-            self._log(E.CORE_TESTS, rr.Scalars(values))
+            self._scalars(E.CORE_TESTS, values, time_s)
 
     def log_transition(self, transition: Transition, time_s: float | None = None) -> None:
         self._time(transition.time_s if time_s is None else time_s)
@@ -210,7 +328,8 @@ class SessionRecording:
         if transition.detail:
             text += f" ({transition.detail})"
         self._log(E.PROTOCOL, rr.TextLog(text, level="INFO"))
-        self.maybe_flush()
+        self._log(E.PROTOCOL_STATE, rr.StateChange(state=transition.to_state))
+        self.flush()  # at once, as the database does: a snapshot cut after it holds it (sessions.snapshot)
 
     def log_alert(self, alert: Alert) -> None:
         self._time(alert.time_s)
@@ -224,6 +343,15 @@ class SessionRecording:
         self._log(E.SURVEY_RATINGS, rr.Scalars([float(answers.q1), float(answers.q2)]))
         self.flush()
 
+    def log_note(self, note: Note) -> None:
+        """A note on the session's timeline (the experimenter's, or a role change); none once the
+        recording is finished (a note after the session's end is in the database only)."""
+        if self.closed:
+            return
+        self._time(note.time_s)
+        self._log(E.NOTES, rr.TextLog(f"{note.kind} by {note.author}: {note.text}", level="INFO" if note.kind == "note" else "WARN"))
+        self.flush()
+
     # -- durability
     def maybe_flush(self) -> bool:
         """Flush when the last flush is older than ``flush_interval_s``; True if it did."""
@@ -232,11 +360,37 @@ class SessionRecording:
             return True
         return False
 
+    def _send_pending(self) -> None:
+        """Every waiting row as columns: one ``send_columns`` per entity (and per moving link of the arm)."""
+        for path, pending in self._pending.items():
+            if not len(pending):
+                continue
+            indexes = [rr.TimeColumn(E.TIMELINE_STEP, sequence=pending.steps),
+                       rr.TimeColumn(E.TIMELINE_TIME, duration=pending.times),
+                       rr.TimeColumn(E.TIMELINE_FRAME, sequence=pending.frames)]
+            self.stream.send_columns(path, indexes=indexes, columns=pending.columns())
+            self._pending[path] = _Pending(pending.kind)
+        if self.arm is not None and self._arm_q:
+            steps, times, frames = (list(column) for column in zip(*self._arm_index))
+            indexes = [rr.TimeColumn(E.TIMELINE_STEP, sequence=steps), rr.TimeColumn(E.TIMELINE_TIME, duration=times),
+                       rr.TimeColumn(E.TIMELINE_FRAME, sequence=frames)]
+            for path, columns in self.arm.pose_columns(np.stack(self._arm_q)).items():
+                self.stream.send_columns(path, indexes=indexes, columns=columns)
+                self.counts[path] += len(self._arm_q)
+            self._arm_q, self._arm_index = [], []
+
     def flush(self) -> None:
+        """Send the waiting rows and write everything to the file."""
+        if self.closed:
+            return
+        self._send_pending()
         self.stream.flush(timeout_sec=5.0)
         self._last_flush = self._clock()
 
     def close(self) -> None:
         """Flush and finish the file (writes its footer)."""
+        if self.closed:
+            return
         self.flush()
         self.stream.disconnect()
+        self.closed = True

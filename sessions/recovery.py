@@ -111,6 +111,23 @@ def max_time_s(path: str | Path, timeline: str = "time") -> float | None:
     return latest
 
 
+RRD_FOOTER_MAGIC = b"RRF2FOOT"  # a finished .rrd ends with its footer: this, then 4 bytes of version
+
+
+def has_footer(path: str | Path) -> bool:
+    """Whether the recording was finished (its writer closed it): a cheap look at its last bytes.
+    Not a verification (``verify_recording`` is), just "closed or not"."""
+    try:
+        with open(path, "rb") as file:
+            file.seek(0, os.SEEK_END)
+            if file.tell() < 12:
+                return False
+            file.seek(-12, os.SEEK_END)
+            return file.read(8) == RRD_FOOTER_MAGIC
+    except OSError:
+        return False
+
+
 def optimize_recording(path: str | Path) -> Path:
     """Rewrite a recording with ``rerun rrd optimize`` (temp file, verified, then replace): repairs a
     footerless file of a killed process, and compacts the many small chunks of periodic flushes.
@@ -167,6 +184,16 @@ def is_dead(row: SessionRow, now: float | None = None) -> bool:
     return now - heartbeat > STALE_HEARTBEAT_S
 
 
+def is_live(store: Store, session_id: str) -> bool:
+    """The session is running in a process that is still alive (so its recording is still being
+    written). On this host from the process itself (its PID); a session of another host is live
+    while it is marked running."""
+    row = store.session(session_id)
+    if row.status != "running":
+        return False
+    return row.hostname != os.uname().nodename or _pid_alive(row.pid)
+
+
 @dataclass(frozen=True)
 class Recovered:
     """One interrupted session found and repaired at start-up."""
@@ -212,66 +239,3 @@ def recover_interrupted(store: Store) -> list[Recovered]:
         recovered.append(Recovered(row.session_id, store.step_count(row.session_id),
                                    store.last_step_time(row.session_id), repaired, verified, message))
     return recovered
-
-
-def check_session_recording(store: Store, session_id: str) -> list[str]:
-    """``replay --check``: the recording verifies and holds one row per stored step, transition
-    and survey on every stream (RecoveryError names the first mismatch). Returns report lines."""
-    from sessions import entities as E
-
-    row = store.session(session_id)
-    path = Path(row.recording_path or "")
-    ok, message = verify_recording(path)
-    if not ok:
-        raise RecoveryError(f"{path}: rerun rrd verify failed ({message})")
-    counts = entity_row_counts(path)
-    expected = {entity: store.step_count(session_id) for entity in E.STEP_ENTITIES}
-    expected[E.PROTOCOL] = len(store.transitions(session_id))
-    expected[E.SURVEY] = len(store.surveys(session_id))
-    lines = [f"{path}: {message}"]
-    for entity, n in expected.items():
-        got = counts.get(entity, 0)
-        if got != n and row.status != "interrupted":
-            raise RecoveryError(f"{path}: {entity} has {got} rows, the database {n}")
-        same = "= database" if got == n else f"database {n}: killed mid-run, each kept what it had flushed"
-        lines.append(f"  {entity:40} {got:7d} rows ({same})")
-    frame_lines = _check_frames(row, store, counts)
-    lines += frame_lines
-    recorded = int(sum(np.count_nonzero(~np.isnan(v)) for v in scalar_rows(path, E.CORE_TESTS)))
-    stored = sum(len(step.core_test_predictions) for step in store.steps(session_id))
-    if recorded != stored and row.status != "interrupted":
-        raise RecoveryError(f"{path}: {recorded} core-test predictions recorded, the database has {stored}")
-    lines.append(f"  {E.CORE_TESTS + ' (values)':40} {recorded:7d} predictions ({'=' if recorded == stored else '!='} database {stored})")
-    reported = set(expected) | {line.split()[0] for line in frame_lines}
-    for entity in sorted(set(counts) - reported):
-        if not entity.startswith("__"):
-            lines.append(f"  {entity:40} {counts[entity]:7d} rows")
-    static = entity_row_counts(path, static=True)
-    lines.append(f"  {E.ROBOT_MODEL:40} {static.get(E.ROBOT_MODEL, 0):7d} static (model logged once)")
-    return lines
-
-
-def _check_frames(row: SessionRow, store: Store, counts: Counter[str]) -> list[str]:
-    """Per-frame streams: one row per camera frame (frames = steps x frame rate / step rate in
-    each phase), JPEG frames at video_fps under full-video consent, none otherwise."""
-    import math
-
-    from sessions import entities as E
-
-    frame_rate, step_rate = row.config.get("frame_rate_hz"), row.config.get("step_rate_hz")
-    if not frame_rate or not step_rate or row.status == "interrupted":
-        return []
-    frames = sum(math.ceil(round(len(store.steps(row.session_id, p["name"])) * frame_rate / step_rate, 6))
-                 for p in store.phases(row.session_id))
-    lines = []
-    for entity in (E.ROBOT_Q_COMMANDED, E.ROBOT_Q_MEASURED, E.GESTURE_LABEL, E.GESTURE_PROBABILITIES):
-        if entity in counts and counts[entity] != frames:
-            raise RecoveryError(f"{row.recording_path}: {entity} has {counts[entity]} rows, expected {frames} frames")
-        if entity in counts:
-            lines.append(f"  {entity:40} {counts[entity]:7d} rows (= frames)")
-    video_fps = float(row.config.get("video_fps", 15.0))
-    images = math.ceil(frames * min(1.0, video_fps / frame_rate)) if row.consent == "full-video" else 0
-    if abs(counts.get(E.CAMERA_IMAGE, 0) - images) > 1 and (row.consent != "full-video" or counts.get(E.CAMERA_IMAGE, 0)):
-        raise RecoveryError(f"{row.recording_path}: {E.CAMERA_IMAGE} has {counts.get(E.CAMERA_IMAGE, 0)} rows, expected {images}")
-    lines.append(f"  {E.CAMERA_IMAGE:40} {counts.get(E.CAMERA_IMAGE, 0):7d} rows (expected {images}: {row.consent})")
-    return lines

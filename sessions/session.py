@@ -5,7 +5,7 @@
 (:class:`~sessions.loop.InteractionLoop`), stored (SQLite, :mod:`sessions.storage`) and
 recorded (Rerun, :mod:`sessions.recording`). A screen calls its operations (calibrate,
 start a phase, pause, survey, abort, emergency stop, install a calibration, preview the
-camera) and reads its read models (:meth:`Session.status`, :meth:`Session.psr_snapshot`,
+camera, add a note) and reads its read models (:meth:`Session.status`, :meth:`Session.psr_snapshot`,
 the robot model, the calibration); it never reaches into the loop.
 
 Everything that happens is published once on :attr:`Session.events`
@@ -34,7 +34,7 @@ import numpy as np
 from perception.calibration import Calibration
 from robot.model import RobotModel
 from sessions.clock import Pacer, SessionClock, check_speed
-from sessions.events import Alert, Event, EventStream, SessionClosed, SurveySubmitted
+from sessions.events import NOTE_KINDS, NOTE_MAX_CHARS, Alert, Event, EventStream, Note, SessionClosed, SurveySubmitted
 from sessions.loop import InteractionLoop
 from sessions.protocol import (
     COMPLETED, NEW_SIMULATED, PAUSED, RUNNING, SIMULATED_PREFIX, SURVEY, Participant, ProtocolError,
@@ -76,6 +76,8 @@ class _StoreWriter:
                 store.mark_phase(sid, event.phase, ended_s=event.time_s, end_reason="aborted")
         elif isinstance(event, SurveySubmitted):
             store.add_survey(sid, event.phase, event.answers)
+        elif isinstance(event, Note):
+            store.add_note(sid, event)
         elif isinstance(event, SessionClosed):
             store.set_status(sid, event.status)
 
@@ -104,6 +106,8 @@ class Session:
         self._last_heartbeat = 0.0
         self._camera_lost = False
         self._suggested: SurveyAnswers | None = None
+        self._notes = 0
+        self._closed = False
         config = {
             "participant": self.participant.participant_id, "consent": self.participant.consent,
             "ordinal": self.participant.ordinal, "simulated": self.participant.simulated,
@@ -119,7 +123,7 @@ class Session:
             store.add_phase(self.session_id, phase.name, ordinal, phase.intent, phase.seconds)
         model = loop.robot_model
         if model is not None:
-            self.recording.log_model(list(model.joint_names), model.urdf_xml, model.name)
+            self.recording.log_robot(model)
         self.events.subscribe(_StoreWriter(store, self.session_id))
         self.events.subscribe(self.recording.on_event)
         for transition in protocol.transitions:  # anything that happened before the session
@@ -186,6 +190,8 @@ class Session:
 
     def _make_status(self) -> SessionStatus:
         phase = self.protocol.current_phase
+        between_phases = self.protocol.state not in (RUNNING, PAUSED, SURVEY)  # no phase clock to show
+        last = self.protocol.transitions[-1] if self.protocol.transitions else None
         return SessionStatus(
             session_id=self.session_id, participant_id=self.participant.participant_id,
             simulated=self._loop.simulated_participant, state=self.protocol.state,
@@ -193,8 +199,11 @@ class Session:
             phase_order=tuple(p.name for p in self.protocol.phase_order),
             current_phase=None if phase is None else phase.name,
             phase_length_s=None if phase is None else float(phase.seconds),
-            phase_elapsed_s=self.phase_elapsed_s, now_s=self.now_s, steps_in_phase=self._loop.step_index,
+            phase_elapsed_s=0.0 if between_phases else self.phase_elapsed_s, now_s=self.now_s,
+            steps_in_phase=0 if between_phases else self._loop.step_index,
             camera_lost=self._camera_lost, suggested_answers=self._suggested if self.state == SURVEY else None,
+            end_detail=last.detail if last is not None and self.protocol.is_terminal else "",
+            notes=self._notes,
         )
 
     def _changed(self) -> None:
@@ -274,8 +283,16 @@ class Session:
             self.finish_calibration()
 
     def start_phase(self) -> None:
+        """Start the next phase; :class:`~sessions.sensing.CameraLost` (and nothing started) when the
+        camera delivers no frame now: a phase without frames would run no steps."""
         with self._lock:
             phase = self.protocol.phase_order[self.protocol.phase_index]
+            if "start_phase" in self.protocol.allowed_events() and not self._loop.sensor.probe():
+                if not self._camera_lost:
+                    self._set_camera_lost(True, "no frame from the camera: the phase was not started")
+                raise CameraLost("the camera delivers no frames: the phase cannot start until it does")
+            if self._camera_lost:
+                self._set_camera_lost(False, "frames arrive again")
             transition = self.protocol.start_phase(self.now_s)
             self._suggested = None
             self._loop.set_phase(phase.name)
@@ -325,11 +342,34 @@ class Session:
             self._publish(self.protocol.abort(self.now_s, reason=reason))
             self._finish("aborted")
 
-    def emergency_stop(self) -> None:
+    def emergency_stop(self, by: str = "") -> None:
         """Stop the robot at once (before taking the lock: the loop may be mid-tick), then
-        abort the session (kept, marked aborted)."""
+        abort the session (kept, marked aborted; ``by`` says who pressed it)."""
         self._loop.emergency_stop()
-        self.abort(reason="emergency stop")
+        self.abort(reason="emergency stop" + (f" ({by})" if by else ""))
+
+    def add_note(self, text: str, author: str = "experimenter", kind: str = "note") -> Note:
+        """Stamp ``text`` on the session's timeline now (stored, recorded, flushed at once).
+
+        Allowed until the session is closed, also after it ended (a note on why the emergency stop
+        was pressed): such a note is stored, but the recording was finished at the end (``replay``
+        shows it from the database). Empty or over-long text -> ProtocolError."""
+        if kind not in NOTE_KINDS:
+            raise ProtocolError(f"note kind {kind!r} unknown; use one of {', '.join(NOTE_KINDS)}")
+        text = text.strip() if isinstance(text, str) else ""
+        if not text:
+            raise ProtocolError("a note needs some text")
+        if len(text) > NOTE_MAX_CHARS:
+            raise ProtocolError(f"a note has at most {NOTE_MAX_CHARS} characters, this one {len(text)}")
+        with self._lock:
+            if self._closed:
+                raise ProtocolError(f"session {self.session_id} is closed: notes go to the next session")
+            note = Note(self._notes, kind, author, text, self.now_s, time.time())
+            self._notes += 1
+            self.events.publish(note)
+            self.flush()
+            self._changed()
+            return note
 
     # -- running -------------------------------------------------------------------------------
     def tick(self) -> bool:
@@ -406,8 +446,11 @@ class Session:
             self.recording.flush()
 
     def _finish(self, status: str) -> None:
+        """The end: stored, and the recording finished at once (a complete file from now on, even if
+        the process is killed before :meth:`close`); later notes go to the database only."""
         self.events.publish(SessionClosed(status, self.now_s))
         self.flush()
+        self.recording.close()
         self._changed()
 
     def close(self, compact: bool = True) -> None:
@@ -417,10 +460,13 @@ class Session:
         chunks of the periodic flushes; about 1 s of CPU per 2 minutes of session); if that
         fails the recording is kept as written."""
         with self._lock:
+            if self._closed:
+                return
             if not self.protocol.is_terminal:
                 self.abort(reason="closed before the end of the protocol")
             self.store.commit()
             self.recording.close()
+            self._closed = True
             if compact:
                 from sessions.recovery import RecoveryError, optimize_recording
 

@@ -1,5 +1,5 @@
 """SQLite storage of the study (standard library, WAL mode): participants, sessions, phases,
-protocol transitions, survey answers and every step of the loop (paper III-B coding, IV-A).
+protocol transitions, survey answers, notes and every step of the loop (paper III-B coding, IV-A).
 
 The schema is versioned with ``PRAGMA user_version`` and brought up to date by the
 ordered ``MIGRATIONS``; a database written by a newer shadowpsr is refused untouched
@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Concatenate, ParamSpec, TypeVar
 
+from sessions.events import Note
 from sessions.exceptions import SessionError
 from sessions.protocol import Participant, SurveyAnswers, Transition
 from sessions.records import StepRecord
@@ -123,6 +124,19 @@ MIGRATIONS: tuple[str, ...] = (
     # 3: the test (paper notation) the controller was executing at each step
     """
     ALTER TABLE steps ADD COLUMN test TEXT NOT NULL DEFAULT '';
+    """,
+    # 4: notes on a session's timeline (the experimenter's, and role changes: sessions.events.Note)
+    """
+    CREATE TABLE notes (
+        session_id TEXT NOT NULL REFERENCES sessions(session_id),
+        seq INTEGER NOT NULL,
+        time_s REAL NOT NULL,
+        wall_time REAL NOT NULL,
+        kind TEXT NOT NULL,
+        author TEXT NOT NULL,
+        text TEXT NOT NULL,
+        PRIMARY KEY (session_id, seq)
+    );
     """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
@@ -369,6 +383,17 @@ class Store:
         sql = ("SELECT a.*, s.participant_id FROM survey_answers a JOIN sessions s USING (session_id)"
                + (" WHERE a.session_id=?" if session_id else "") + " ORDER BY s.started_wall, a.phase")
         return self._dicts(sql, (session_id,) if session_id else ())
+
+    # -- notes
+    @_locked
+    def add_note(self, session_id: str, note: Note) -> None:
+        with self._committed():
+            self._write("INSERT INTO notes VALUES (?,?,?,?,?,?,?)",
+                        (session_id, note.seq, note.time_s, note.wall_time, note.kind, note.author, note.text))
+
+    @_locked
+    def notes(self, session_id: str) -> list[dict[str, Any]]:
+        return self._dicts("SELECT * FROM notes WHERE session_id=? ORDER BY seq", (session_id,))
 
     # -- steps
     @_locked

@@ -45,8 +45,10 @@ class SessionStatus:
     phase_order: tuple[str, ...]
     current_phase: str | None
     phase_length_s: float | None  # [s] planned length of the current phase
-    phase_elapsed_s: float  # [s] run in the current phase (pauses do not count)
+    phase_elapsed_s: float  # [s] run in the current phase (pauses do not count); 0 between phases
     now_s: float  # [s] the session clock
-    steps_in_phase: int
+    steps_in_phase: int  # 0 between phases
     camera_lost: bool
     suggested_answers: SurveyAnswers | None  # a simulated participant's own answers, during the survey
+    end_detail: str = ""  # once ended: why ("emergency stop (observer, client 4)", "aborted by the experimenter")
+    notes: int = 0  # notes stamped on the session so far

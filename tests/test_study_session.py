@@ -141,7 +141,7 @@ def test_a_killed_session_is_recovered_with_everything_up_to_the_kill(tmp_path: 
 @pytest.mark.slow
 def test_embedded_pixels_session_records_video_and_model_per_consent(tmp_path: Path) -> None:
     from sessions.embedded import build_embedded_loop
-    from sessions.recovery import check_session_recording
+    from sessions.recording_check import check_session_recording
 
     store = Store(tmp_path)
     person = open_participant(store, "simulated", "full-video")
@@ -158,5 +158,5 @@ def test_embedded_pixels_session_records_video_and_model_per_consent(tmp_path: P
     from sessions.export import export_session
 
     exported = export_session(store, session.session_id, tmp_path / "export", fmt="csv", no_video=True)
-    shared = entity_row_counts(next(p for p in exported if p.suffix == ".rrd"))
+    shared = entity_row_counts(next(p for p in exported.files if p.suffix == ".rrd"))
     assert shared[E.CAMERA_IMAGE] == 0 and shared[E.OVERLAY_POINTS] == counts[E.OVERLAY_POINTS]
