@@ -302,20 +302,32 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _run_viewer(command: list[str]) -> int:
-    """Run the viewer until it exits; Ctrl-C or a plain ``kill`` of this command stops it too."""
+    """Run the viewer until it exits; Ctrl-C or a plain ``kill`` of this command stops it too.
+
+    The viewer runs in its own process group (the ``rerun`` on PATH may be a wrapper that starts
+    the real binary as its child), and the whole group is stopped."""
+    import os
     import signal
 
-    viewer = subprocess.Popen(command)
-    previous = signal.signal(signal.SIGTERM, lambda *_: viewer.terminate())
+    viewer = subprocess.Popen(command, start_new_session=True)
+
+    def stop_group(sig: int = signal.SIGTERM) -> None:
+        try:
+            os.killpg(viewer.pid, sig)
+        except ProcessLookupError:
+            pass
+
+    previous = signal.signal(signal.SIGTERM, lambda *_: stop_group())
     try:
         return viewer.wait()
     except KeyboardInterrupt:
-        viewer.terminate()
+        stop_group()
         return viewer.wait()
     finally:
         signal.signal(signal.SIGTERM, previous)
         if viewer.poll() is None:
-            viewer.kill()
+            stop_group(signal.SIGKILL)
+            viewer.wait()
 
 
 LOOPBACK = "127.0.0.1"  # the viewer's servers listen here only (its own default is every address)

@@ -379,7 +379,7 @@ class Session:
         other failure inside the loop publishes a "loop error" alert and propagates."""
         with self._lock:
             ran = False
-            if self.protocol.state == RUNNING:
+            if self.protocol.state == RUNNING and not self._loop.stopped:  # stopped: the abort is on its way
                 try:
                     frame, step = self._loop.tick()
                 except CameraLost as error:
