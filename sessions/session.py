@@ -211,16 +211,21 @@ class Session:
 
     # -- the camera ---------------------------------------------------------------------------
     def camera_preview(self) -> FrameRecord | None:
-        """One live frame through the pipeline (not recorded): what the camera sees before any
-        phase runs. None without a camera or when no frame comes."""
+        """One live frame through the pipeline (not recorded): what the camera sees before a phase
+        runs. None without a camera or when no frame comes (then the camera counts as lost, with
+        its alert, until a frame comes again)."""
         with self._lock:
             pixels = self._loop.pixel_sensor
             if pixels is None:
                 return None
             try:
                 packet = pixels.read()
-            except CameraLost:
+            except CameraLost as error:
+                if not self._camera_lost:
+                    self._set_camera_lost(True, str(error))
                 return None
+            if self._camera_lost:
+                self._set_camera_lost(False, "frames arrive again")
             model = self._loop.robot_model
             rest = np.zeros(0) if model is None else np.asarray(model.rest, dtype=float)
             return FrameRecord(frame_index=-1, time_s=self.now_s, step=0, image=packet.image,

@@ -17,7 +17,7 @@ from wire_client import WireClient
 
 from app.console.access import resolve_token, token_matches
 from app.console.config import ConsoleConfig
-from app.console.controller import SETUP, ConsoleController, ControlError, InvalidField, NotExperimenter
+from app.console.controller import SETUP, ConsoleController, ControlError, InvalidField, NotConnected, NotExperimenter
 from app.console.panels import robot_scene
 from app.console.server import ConsoleServer
 from app.errors import CommandError
@@ -169,11 +169,14 @@ def test_only_the_experimenter_changes_the_session(make_console) -> None:
     with pytest.raises(NotExperimenter):
         console.controller.new_participant(observer_id.client.client_id, "P02", "full-video", ORDER)
 
-    # The experimenter leaves: the role is free and the observer can take it.
+    # The experimenter leaves: the role is free and the observer can take it, deliberately (a dialog).
     experimenter.close()
     observer.wait_for(lambda m: m.get("updates", {}).get("visible") is True and m.get("uuid") == observer.uuid_of(
-        "Take the experimenter role"))
-    observer.click("Take the experimenter role")
+        "Take the experimenter role…"))
+    observer.click("Take the experimenter role…")
+    observer.wait_for(lambda m: m["type"] == "GuiModalMessage" and "Take the experimenter role" in m.get("title", ""))
+    assert console.controller.experimenter_id is None  # nothing yet: the dialog asks first
+    observer.click("Take the role")
     observer.wait_for(lambda m: (m.get("props") or {}).get("label") == "Register participant")
     observer.set_value("Participant ID", "P02")
     observer.click("Register participant")
@@ -268,8 +271,8 @@ def test_emergency_stop_stops_the_robot_and_ends_the_session(controller: Console
     controller.start_phase(1)
     for _ in range(10):
         controller.tick()
-    with pytest.raises(NotExperimenter):
-        controller.emergency_stop(2)
+    with pytest.raises(NotConnected):
+        controller.emergency_stop(2)  # not a screen of this console
     controller.emergency_stop(1)
     session = controller.session
     assert session is not None and session.robot_stopped
@@ -280,6 +283,8 @@ def test_emergency_stop_stops_the_robot_and_ends_the_session(controller: Console
     controller.release_emergency_stop(1)
     controller.new_participant(1, "P04", "full-video", ORDER)
     assert controller.state == CALIBRATION
+    abort = next(t for t in controller.store.transitions(session.session_id) if t["event"] == "abort")
+    assert abort["detail"] == "emergency stop (experimenter (client 1))"
 
 
 def test_camera_lost_pauses_the_phase_and_frames_resume_it(make_console) -> None:
@@ -323,7 +328,7 @@ def test_invalid_input_and_callback_errors_are_shown_not_fatal(make_console, mon
     client.click("2. Record Nod")
     client.wait_for(lambda m: m["type"] == "NotificationShowMessage" and "recorder exploded" in str(m.get("props")))
     assert "recorder exploded" in (console.controller.status().last_error or "")
-    client.click("3. Finish calibration")  # the server still serves
+    client.click("5. Finish calibration")  # the server still serves
     wait_until(lambda: console.controller.state == READY)
     client.close()
 
@@ -333,16 +338,16 @@ def test_a_second_browser_answers_the_survey_for_the_participant(make_console) -
     experimenter = WireClient(console.port)
     experimenter.wait_for(lambda m: (m.get("props") or {}).get("label") == "Register participant")
     participant = WireClient(console.port)
-    participant.wait_for(lambda m: (m.get("props") or {}).get("label") == "Use this screen for the participant's survey")
+    participant.wait_for(lambda m: (m.get("props") or {}).get("label") == "Use this screen for the participant")
     controller, cid = run_first_phase(console, "P07", steps=2, consent="landmarks")
-    participant.click("Use this screen for the participant's survey")
+    participant.click("Use this screen for the participant")
     participant.wait_for(lambda m: (m.get("props") or {}).get("label") == "Submit survey")
     participant_id = controller.participant_screen_id
     assert participant_id is not None and participant_id != cid
     with pytest.raises(NotExperimenter):
         controller.stop_phase(participant_id)  # the participant's screen only answers the survey
     controller.stop_phase(cid)
-    participant.wait_for(lambda m: "After phase" in str(m.get("updates", "")))
+    participant.wait_for(lambda m: "A few questions (part 1 of 2)" in str(m.get("updates", "")))
     participant.set_value("Q1 The robot could recognize my actions", 5.0)
     participant.set_value("Q3 Briefly describe your strategy for this phase", "I nodded and it nodded back")
     participant.click("Submit survey")

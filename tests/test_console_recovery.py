@@ -71,9 +71,9 @@ def test_a_console_killed_mid_phase_is_recovered_at_the_next_start(tmp_path: Pat
         client.set_value("Participant ID", "P-killed")
         client.click("Register participant")
         client.wait_for(lambda m: "**CALIBRATION**" in str(m.get("updates", "")), timeout=60)
-        client.click("3. Finish calibration")
+        client.click("5. Finish calibration")
         client.wait_for(lambda m: "**READY**" in str(m.get("updates", "")), timeout=30)
-        client.click("Start phase")
+        client.click("Start phase (S)")
         deadline = time.monotonic() + 60
         while _steps(data) < 3:  # steps of the running phase are committed
             assert first.poll() is None and time.monotonic() < deadline, "the phase did not run"

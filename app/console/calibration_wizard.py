@@ -6,6 +6,10 @@ recorded, perception's ``fit_calibration`` fits the per-person Gaussians and the
 says, class by class, how many of the recorded frames the fitted classifier recognises.
 Finishing installs the fitted calibration in the session (``Session.install_calibration``)
 and saves it. Every camera read goes through the session's operations.
+
+``warnings`` is what the experimenter must act on before the phases (the console shows it in
+the wizard's warning slot): a marker colour found in no frame, a gesture the fitted classifier
+does not recognise. Perception's own calibration quality report belongs in this list too.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ class CalibrationWizard:
         self.frames: dict[str, list[np.ndarray]] = {}
         self.marker: MarkerColour | None = None
         self.fitted: Calibration | None = None
+        self.warnings: list[str] = []
 
     @property
     def available(self) -> bool:
@@ -53,6 +58,9 @@ class CalibrationWizard:
         params = SegmentationParams(marker=self.marker, skin=current.skin, downscale=current.downscale)
         frames = self.session.capture_frames(MARKER_CHECK_FRAMES, "None")
         found = sum(locate_hand(image, params).state != "no marker" for image in frames)
+        self.warnings = [w for w in self.warnings if not w.startswith("marker")]
+        if not found:
+            self.warnings.append(f"marker colour found in none of {len(frames)} frames: pick the band's colour")
         return f"marker: found in {found}/{len(frames)} frames" + ("" if found else " - pick the band's colour")
 
     def record(self, gesture: str) -> str:
@@ -72,8 +80,10 @@ class CalibrationWizard:
             self.fitted = fit_calibration(frames, labels, marker=self.marker, min_examples=3)
         except PerceptionError as error:
             self.fitted = None
+            self.warnings = [f"calibration could not be fitted ({error}): record the gestures again"]
             return f"calibration could not be fitted ({error}); record the gestures again"
         lines = []
+        self.warnings = [w for w in self.warnings if w.startswith("marker")]
         for gesture in BEHAVIOURS:
             pipeline = GesturePipeline(self.fitted)
             labelled = [pipeline.process(image).label for image in self.frames[gesture]]
@@ -81,6 +91,8 @@ class CalibrationWizard:
             right = sum(label == gesture for label in counted)
             share = right / len(counted) if counted else 0.0
             verdict = "good" if share >= 0.8 else "record again" if share < 0.5 else "fair"
+            if share < 0.5:
+                self.warnings.append(f"{gesture} is recognised in only {share:.0%} of its frames: record it again")
             lines.append(f"{gesture}: {right}/{len(counted)} frames recognised ({share:.0%}, {verdict})")
         return "; ".join(lines)
 

@@ -7,11 +7,13 @@ participant's :class:`sessions.session.Session`. What the session allows is the 
 (registering the next participant, choosing the camera and robot) and the calibration
 wizard's steps, which run while the protocol's calibration is open.
 
-Roles: exactly one connected client is the experimenter (the first verified client, or
-whoever takes the free role); everyone else observes read-only. A phase is paused
-automatically when the camera is lost and resumed when frames return, unless the
-experimenter paused it by hand. The emergency stop stops the robot at once and ends the
-session (kept, marked aborted); a new participant can start once it is released.
+Roles (app.console.roles): one experimenter, at most one participant's screen, observers;
+every connected screen may press the emergency stop. A running phase pauses when no
+experimenter is connected (and resumes only when an experimenter resumes it), and when the
+camera is lost (resumed when frames return, unless paused by hand). Taking the experimenter
+role during a session is deliberate and logged with the session as a note, as is who
+pressed the emergency stop. The emergency stop stops the robot at once and ends the session
+(kept, marked aborted); a new participant can start once the experimenter releases it.
 
 Locks (docs/architecture.md): this controller's lock guards the roles, the flags, the event
 log and which session is open; it is taken before the session's lock, never after it. The
@@ -24,90 +26,30 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 from app.console.calibration_wizard import CalibrationWizard
 from app.console.live import LiveView
+from app.console.roles import EXPERIMENTER, PARTICIPANT, Roles
+from app.console.state import (
+    BETWEEN_SESSIONS, PAUSED_BY_NO_EXPERIMENTER, PROTOCOL_ACTIONS, RECENT_SESSIONS, SETUP, WIZARD_ACTIONS, ControlError,
+    ControllerStatus, InvalidField, LoopFactory, NotConnected, NotExperimenter, TickOutcome, validate_survey,
+)
 from app.errors import USER_ERRORS
 from sessions.embedded import build_console_loop
 from sessions.loop import InteractionLoop
 from sessions.protocol import (
-    CALIBRATION, CONSENT_TIERS, PAUSED, PHASE_INTENTS, RUNNING, SCALE_MAX, SCALE_MIN, SURVEY, TERMINAL_STATES,
-    Participant, PhaseSpec, ProtocolConfig, ProtocolError, StudyProtocol, SurveyAnswers, validate_participant_id,
+    CALIBRATION, CONSENT_TIERS, PAUSED, PHASE_INTENTS, READY, RUNNING, SURVEY, TERMINAL_STATES,
+    Participant, PhaseSpec, ProtocolConfig, ProtocolError, StudyProtocol, validate_participant_id,
 )
 from sessions.recovery import recover_interrupted
-from sessions.records import BEHAVIOURS, FrameRecord
+from sessions.records import BEHAVIOURS
 from sessions.sensing import CameraLost
 from sessions.session import Session, next_simulated, open_participant
 from sessions.storage import Store
-from sessions.views import PsrSnapshot, SessionStatus
+from sessions.views import PsrSnapshot
 
 log = logging.getLogger(__name__)
-
-SETUP = "setup"
-"""The console's state before the first participant is registered (else: the protocol's state)."""
-PROTOCOL_ACTIONS = frozenset({"finish_calibration", "start_phase", "pause", "resume", "stop_phase", "submit_survey", "abort"})
-"""Console actions that are protocol events: allowed exactly when the protocol allows them."""
-WIZARD_ACTIONS = frozenset({"set_marker_colour", "record_gesture"})
-"""Calibration wizard steps: allowed while the protocol's calibration is open."""
-BETWEEN_SESSIONS = frozenset({"new_participant", "choose_sources"})
-"""Allowed when no session is open (before the first, or after one ended)."""
-
-LoopFactory = Callable[[int, str, str, str], InteractionLoop]
-"""(seed, first phase's intent, robot, camera) -> the participant's loop (sessions.embedded.build_console_loop)."""
-
-
-class ControlError(Exception):
-    """A change the acting client may not make now; the message says why (shown to that client)."""
-
-
-class NotExperimenter(ControlError):
-    """An observer tried to change the session."""
-
-
-class InvalidField(ControlError):
-    """A form field holds a value the session cannot use; ``field_name`` names the field."""
-
-    def __init__(self, field_name: str, message: str) -> None:
-        super().__init__(f"{field_name}: {message}")
-        self.field_name = field_name
-        self.reason = message
-
-
-@dataclass(frozen=True)
-class ControllerStatus:
-    """A consistent snapshot of the console for the panels (made under the controller's lock)."""
-
-    state: str  # SETUP or the protocol's state
-    experimenter_id: int | None
-    participant_screen_id: int | None
-    session: SessionStatus | None
-    participant_id: str | None
-    phase_order: tuple[str, ...]
-    current_phase: str | None
-    phase_elapsed_s: float  # [s] run in the phase (pauses do not count)
-    phase_length_s: float  # [s]
-    session_clock_s: float  # [s] the session's clock
-    emergency_stopped: bool
-    camera_lost: bool
-    paused_by: str | None  # "experimenter", "camera", "error"
-    allowed: frozenset[str]
-    events: tuple[tuple[float, str], ...]
-    last_error: str | None
-    suggested_survey: tuple[int, int, str] | None  # a simulated participant's own answers
-    next_participant_id: str  # the registration form's suggestion ("" for a real person)
-    next_phase_order: tuple[str, ...]  # the counterbalanced order for the next ordinal
-    robot: str  # the robot shown in the 3D view
-
-
-@dataclass(frozen=True)
-class TickOutcome:
-    """What one call of the loop thread did: a frame of the phase ran, or a preview was read."""
-
-    ran: bool
-    preview: FrameRecord | None = None
-
 
 class ConsoleController:
     """Roles, validation and the study's sessions, one participant at a time, in ``data_dir``.
@@ -130,8 +72,7 @@ class ConsoleController:
         self._lock = threading.RLock()
         self.session: Session | None = None
         self.wizard: CalibrationWizard | None = None
-        self.experimenter_id: int | None = None
-        self.participant_screen_id: int | None = None  # a browser that may answer the survey only
+        self.roles = Roles()
         self.emergency_stopped = False
         self.paused_by: str | None = None
         self.last_error: str | None = None
@@ -139,6 +80,8 @@ class ConsoleController:
         self._sessions_built = 0
         self._events: list[tuple[float, str]] = []
         self._next_setup: tuple[str, tuple[str, ...]] = ("", ())
+        self._recent: tuple[tuple[str, str], ...] = ()
+        self._closed = False
         self.recovered = recover_interrupted(self.store)  # sessions a killed process left running
         for item in self.recovered:
             self._log(f"recovered session {item.session_id} (interrupted, {item.steps_kept} steps kept)")
@@ -150,6 +93,19 @@ class ConsoleController:
         session = self.session
         return SETUP if session is None else session.status().state
 
+    @property
+    def experimenter_id(self) -> int | None:
+        return self.roles.experimenter
+
+    @property
+    def participant_screen_id(self) -> int | None:
+        return self.roles.participant
+
+    def _session_open(self) -> bool:
+        """A participant's session is open and has not ended."""
+        session = self.session
+        return session is not None and session.status().state not in TERMINAL_STATES
+
     def _allowed(self) -> frozenset[str]:
         session = self.session
         status = None if session is None else session.status()
@@ -159,6 +115,8 @@ class ConsoleController:
             allowed = set(PROTOCOL_ACTIONS & set(status.allowed_events))
             if "finish_calibration" in allowed:
                 allowed |= WIZARD_ACTIONS
+        if session is not None:
+            allowed.add("add_note")
         if self.emergency_stopped:
             allowed.add("release_emergency_stop")
         return frozenset(allowed)
@@ -169,42 +127,83 @@ class ConsoleController:
         return self.session
 
     # ----- roles -----------------------------------------------------------------
-    def claim_experimenter(self, client_id: int) -> bool:
-        """Give ``client_id`` the experimenter role if nobody holds it; True if it now holds it."""
+    def viewer_joined(self, client_id: int) -> None:
+        """A browser gave the access token (or needed none): it sees the session and may stop the robot."""
         with self._lock:
-            if self.experimenter_id is None:
-                self.experimenter_id = client_id
+            self.roles.viewers.add(client_id)
+
+    def claim_experimenter(self, client_id: int) -> bool:
+        """The role without asking, for a screen that connects while it is free and no session is
+        open (the first browser at start); True if ``client_id`` holds it now. During a session
+        the free role is only taken deliberately (:meth:`take_experimenter_role`)."""
+        with self._lock:
+            self.roles.viewers.add(client_id)
+            if self.roles.experimenter is None and not self._session_open() and client_id != self.roles.participant:
+                self.roles.experimenter = client_id
                 self._done(f"client {client_id} is the experimenter")
-            return self.experimenter_id == client_id
+            return self.roles.experimenter == client_id
+
+    def take_experimenter_role(self, client_id: int) -> None:
+        """Take the free experimenter role on purpose (the browser asked for a confirmation first);
+        logged with the session. A paused phase stays paused until the new experimenter resumes it."""
+        with self._lock:
+            if client_id not in self.roles.viewers:
+                raise NotConnected("this screen is not connected to the console")
+            if self.roles.experimenter == client_id:
+                return
+            if self.roles.experimenter is not None:
+                raise ControlError(f"the experimenter role is held by client {self.roles.experimenter}")
+            if client_id == self.roles.participant:
+                raise ControlError("the participant's screen cannot take the experimenter role")
+            self.roles.experimenter = client_id
+            self._role_note(f"client {client_id} took the experimenter role (confirmed)")
+            self._done(f"client {client_id} took the experimenter role")
 
     def release_client(self, client_id: int) -> None:
-        """A client left: free the experimenter role if it held it (the session keeps running)."""
+        """A client left. If it was the experimenter, the role is free and a running phase pauses."""
         with self._lock:
-            if self.experimenter_id == client_id:
-                self.experimenter_id = None
-                self._done(f"experimenter (client {client_id}) left; the role is free")
-            if self.participant_screen_id == client_id:
-                self.participant_screen_id = None
+            if self._closed:  # the console is stopping: its browsers go with it
+                return
+            role = self.roles.leave(client_id)
+            if role == EXPERIMENTER:
+                paused = self._pause_without_experimenter()
+                self._role_note(f"the experimenter (client {client_id}) disconnected"
+                                + ("; the phase was paused" if paused else ""))
+                self._done(f"experimenter (client {client_id}) left; the role is free" + ("; phase paused" if paused else ""))
+            elif role == PARTICIPANT:
+                self._role_note(f"the participant's screen (client {client_id}) disconnected")
                 self._done(f"the participant's screen (client {client_id}) left")
 
     def is_experimenter(self, client_id: int) -> bool:
         with self._lock:
-            return self.experimenter_id == client_id
+            return self.roles.experimenter == client_id
 
     def claim_participant_screen(self, client_id: int) -> bool:
-        """A second browser for the participant: it may answer the survey, nothing else."""
+        """A screen for the participant: it shows only the survey or a neutral wait, answers the survey."""
         with self._lock:
-            if self.participant_screen_id is None and client_id != self.experimenter_id:
-                self.participant_screen_id = client_id
+            if self.roles.participant is None and client_id != self.roles.experimenter:
+                self.roles.viewers.add(client_id)
+                self.roles.participant = client_id
+                self._role_note(f"client {client_id} is the participant's screen")
                 self._done(f"client {client_id} is the participant's screen (survey)")
-            return self.participant_screen_id == client_id
+            return self.roles.participant == client_id
 
     def _require(self, client_id: int, action: str) -> None:
-        survey_by_participant = action == "submit_survey" and client_id == self.participant_screen_id
-        if self.experimenter_id != client_id and not survey_by_participant:
+        survey_by_participant = action == "submit_survey" and client_id == self.roles.participant
+        if self.roles.experimenter != client_id and not survey_by_participant:
             raise NotExperimenter("only the experimenter's browser can change the session")
         if action not in self._allowed():
             raise ControlError(f"cannot {action.replace('_', ' ')} while the session is {self.state}")
+
+    def _role_note(self, text: str) -> None:
+        """Keep a role change with the open session (a note of kind "role")."""
+        session = self.session
+        if session is None:
+            return
+        try:
+            session.add_note(text, author="console", kind="role")
+        except ProtocolError:  # the session was closed meanwhile: the console's log has it
+            pass
 
     # ----- between sessions -------------------------------------------------------
     def choose_sources(self, client_id: int, camera: str, robot: str) -> None:
@@ -220,11 +219,14 @@ class ConsoleController:
             self.camera, self.robot = camera, robot
             self._done(f"camera {camera}, robot {robot} for the next participant")
 
-    def new_participant(self, client_id: int, participant_id: str, consent: str, phase_order: tuple[str, ...]) -> None:
+    def new_participant(self, client_id: int, participant_id: str, consent: str, phase_order: tuple[str, ...],
+                        another_session: bool = False) -> None:
         """Register a participant and open the calibration (IV-B: a calibration per person).
 
-        The loop is built (seconds: the embedded default calibrates its simulated person)
-        without holding the lock, so every browser stays live meanwhile.
+        An ID that already has a session is refused unless ``another_session`` says so (a second
+        session for the same person is a choice, never a leftover of the form). The loop is built
+        (seconds: the embedded default calibrates its simulated person) without holding the lock,
+        so every browser stays live meanwhile.
         """
 
         def check() -> str:
@@ -239,6 +241,10 @@ class ConsoleController:
                 raise InvalidField("Consent tier", f"choose one of {', '.join(CONSENT_TIERS)}")
             if sorted(phase_order) != sorted(PHASE_INTENTS):
                 raise InvalidField("Phase order", f"must contain each of {', '.join(PHASE_INTENTS)} once")
+            earlier = [row.status for row in self.store.sessions() if row.participant_id == pid]
+            if earlier and not another_session:
+                raise InvalidField("Participant ID", f"{pid} already has {len(earlier)} session(s) ({', '.join(earlier)}): "
+                                   "give a new ID, or tick 'Another session for this ID'")
             return pid
 
         with self._lock:
@@ -275,6 +281,9 @@ class ConsoleController:
         self.session = session
         self.wizard = CalibrationWizard(session)
         self.paused_by = None
+        self.live.reset_phase(clear_frame=True)
+        if self.roles.experimenter is not None:
+            session.add_note(f"the experimenter is client {self.roles.experimenter}", author="console", kind="role")
 
     # ----- the calibration wizard (III-A) -------------------------------------------
     def set_marker_colour(self, client_id: int, rgb: tuple[int, ...]) -> str:
@@ -289,7 +298,7 @@ class ConsoleController:
             return feedback
 
     def record_gesture(self, client_id: int, gesture: str) -> str:
-        """Calibration step 2: record examples of one gesture; returns the per-class feedback."""
+        """Calibration steps 2-4: record examples of one gesture; returns the per-class feedback."""
         with self._lock:
             self._require(client_id, "record_gesture")
             if gesture not in BEHAVIOURS:
@@ -308,6 +317,11 @@ class ConsoleController:
             self._done("calibration done")
             return feedback
 
+    def calibration_warnings(self) -> tuple[str, ...]:
+        """What the calibration wizard warns about now (shown in the wizard's warning slot)."""
+        wizard = self.wizard
+        return () if wizard is None else tuple(wizard.warnings)
+
     def _wizard_step(self, step: Callable[[CalibrationWizard], str]) -> str:
         if self.wizard is None:
             raise ControlError("no calibration is open")
@@ -318,10 +332,14 @@ class ConsoleController:
 
     # ----- the protocol -------------------------------------------------------------
     def start_phase(self, client_id: int) -> None:
+        """Start the next phase: only with camera frames coming in (a phase without frames runs no steps)."""
         with self._lock:
             self._require(client_id, "start_phase")
             session = self._open_session()
-            session.start_phase()
+            try:
+                session.start_phase()
+            except CameraLost as error:
+                raise ControlError(f"{error}: check the camera") from None
             self.paused_by = None
             self._done(f"phase {session.status().current_phase} started")
 
@@ -338,6 +356,7 @@ class ConsoleController:
             self._resume("resumed by the experimenter")
 
     def stop_phase(self, client_id: int) -> None:
+        """End the phase before its time (the browser asked for a confirmation first); its survey opens."""
         with self._lock:
             self._require(client_id, "stop_phase")
             session = self._open_session()
@@ -355,27 +374,44 @@ class ConsoleController:
             phase = session.status().current_phase
             session.submit_survey(answers)
             done = "; session complete" if session.state in TERMINAL_STATES else ""
-            self._done(f"survey of {phase} saved{done}")
+            by = " on the participant's screen" if client_id == self.roles.participant else ""
+            self._done(f"survey of {phase} saved{by}{done}")
 
     def abort(self, client_id: int) -> None:
+        """End the session early (the browser asked for a confirmation first); kept, marked aborted."""
         with self._lock:
             self._require(client_id, "abort")
             self._open_session().abort()
             self.paused_by = None
             self._done("session aborted by the experimenter (kept, marked aborted)")
 
+    def add_note(self, client_id: int, text: str) -> str:
+        """Stamp the experimenter's note on the session's timeline; returns how it was kept."""
+        with self._lock:
+            self._require(client_id, "add_note")
+            session = self._open_session()
+            try:
+                note = session.add_note(text, author=f"experimenter (client {client_id})")
+            except ProtocolError as error:
+                raise InvalidField("Note", str(error)) from None
+            ended = session.status().state in TERMINAL_STATES
+            self._done(f"note at {note.time_s:.1f} s: {note.text[:60]}")
+            return f"note kept at {note.time_s:.1f} s" + (" (after the end: in the database)" if ended else "")
+
     # ----- safety and the camera ---------------------------------------------------
     def emergency_stop(self, client_id: int) -> None:
-        """Stop the robot at once (before taking any lock), then end the session."""
-        if self.experimenter_id != client_id:
-            raise NotExperimenter("only the experimenter's browser can change the session")
+        """Any connected screen: stop the robot at once (before taking any lock), then end the session.
+        Who pressed it is kept with the session."""
+        if client_id not in self.roles.viewers and client_id != self.roles.experimenter:
+            raise NotConnected("only a connected screen of this console can press the emergency stop")
+        by = self.roles.label(client_id)
         session = self.session
         if session is not None:
-            session.emergency_stop()
+            session.emergency_stop(by=by)
         with self._lock:
             self.emergency_stopped = True
             self.paused_by = None
-            self._done("EMERGENCY STOP: robot stopped, session ended (kept, marked aborted)")
+            self._done(f"EMERGENCY STOP by {by}: robot stopped, session ended (kept, marked aborted)")
 
     def release_emergency_stop(self, client_id: int) -> None:
         with self._lock:
@@ -388,12 +424,18 @@ class ConsoleController:
     def tick(self) -> TickOutcome:
         """Called by the loop thread at the camera rate: one frame of the running phase.
 
-        While the phase is paused for a lost camera, it only checks whether frames came back;
-        during the calibration it reads a live preview frame (not recorded)."""
+        A running phase without an experimenter connected is paused (never run unwatched); while
+        a phase is paused for a lost camera, it only checks whether frames came back; during the
+        calibration and before each phase it reads a live preview frame (not recorded)."""
         session = self.session
         if session is None:
             return TickOutcome(False)
         state = session.status().state
+        if state == RUNNING and self.roles.experimenter is None:
+            with self._lock:
+                if self._pause_without_experimenter():
+                    self._done("no experimenter connected: phase paused")
+            return TickOutcome(False)
         if state == RUNNING:
             try:
                 ran = session.tick()
@@ -410,9 +452,17 @@ class ConsoleController:
                 if self.paused_by == "camera":
                     self._resume("frames returned: phase resumed")
                 self._done("camera back")
-        if state == CALIBRATION:
+        if state in (CALIBRATION, READY):
             return TickOutcome(False, session.camera_preview())
         return TickOutcome(False)
+
+    def _pause_without_experimenter(self) -> bool:
+        """Pause a running phase because no experimenter is connected; True if it paused now."""
+        session = self.session
+        if session is None or session.state != RUNNING or self.roles.experimenter is not None:
+            return False
+        self._pause(PAUSED_BY_NO_EXPERIMENTER)
+        return True
 
     def _camera_lost(self) -> None:
         session = self.session
@@ -445,45 +495,53 @@ class ConsoleController:
         with self._lock:
             session = self.session
             s = None if session is None else session.status()
-            allowed = self._allowed()
             answers = None if s is None else s.suggested_answers
             next_id, next_order = self._next_setup
+            phase_number = 0 if s is None or s.current_phase is None else s.phase_order.index(s.current_phase) + 1
             return ControllerStatus(
                 state=SETUP if s is None else s.state,
-                experimenter_id=self.experimenter_id,
-                participant_screen_id=self.participant_screen_id,
+                experimenter_id=self.roles.experimenter,
+                participant_screen_id=self.roles.participant,
                 session=s,
                 participant_id=None if s is None else s.participant_id,
                 phase_order=() if s is None else s.phase_order,
                 current_phase=None if s is None else s.current_phase,
+                phase_number=phase_number,
                 phase_elapsed_s=0.0 if s is None else s.phase_elapsed_s,
                 phase_length_s=self.phase_seconds if s is None or s.phase_length_s is None else s.phase_length_s,
                 session_clock_s=0.0 if s is None else s.now_s,
+                steps_in_phase=0 if s is None else s.steps_in_phase,
                 emergency_stopped=self.emergency_stopped,
                 camera_lost=False if s is None else s.camera_lost,
                 paused_by=self.paused_by if s is not None and s.state == PAUSED else None,
-                allowed=allowed,
+                end_detail="" if s is None else s.end_detail,
+                allowed=self._allowed(),
                 events=tuple(self._events[-8:]),
                 last_error=self.last_error,
                 suggested_survey=None if answers is None else (answers.q1, answers.q2, answers.q3 or "(simulated participant)"),
                 next_participant_id=next_id,
                 next_phase_order=next_order,
+                recent_sessions=self._recent,
                 robot=self.robot,
             )
 
     def _suggest_next(self) -> None:
-        """The registration form's suggestions, kept for the panels (read from the store only
-        when registration opens): a ``sim-NNN`` for a simulated person ("" for a real one, the
-        experimenter types it) and the counterbalanced order (sessions.protocol's rule) of the
-        next participant's ordinal."""
+        """The registration form's suggestions and the list of recent sessions, kept for the panels
+        (read from the store only when registration opens): a fresh ``sim-NNN`` for a simulated
+        person ("" for a real one: the experimenter types a new ID) and the counterbalanced order
+        (sessions.protocol's rule) of the next participant's ordinal."""
         if "new_participant" not in self._allowed():
             return
         probe = Participant("next", ordinal=self.store.next_ordinal())
         order = tuple(p.name for p in ProtocolConfig().order_for(probe))
         self._next_setup = (next_simulated(self.store)[0] if self.camera == "synthetic" else "", order)
+        ended = [row for row in self.store.sessions() if row.status != "running"]
+        self._recent = tuple((row.session_id, row.status) for row in reversed(ended[-RECENT_SESSIONS:]))
 
     def close(self) -> None:
         """Close the open session (flushes storage and recording), then the store."""
+        with self._lock:
+            self._closed = True
         try:
             if self.session is not None:
                 self.session.close()
@@ -511,14 +569,4 @@ class ConsoleController:
         session = self.session
         self._events.append((0.0 if session is None else session.now_s, message))
         del self._events[:-50]
-
-
-def validate_survey(q1: int | float, q2: int | float, q3: str, simulated: bool = False) -> SurveyAnswers:
-    """Q1, Q2 on the paper's 1-6 scale (IV-B), Q3 a non-empty description of the strategy."""
-    for name, value in (("Q1", q1), ("Q2", q2)):
-        if value is None or int(value) != value or not SCALE_MIN <= int(value) <= SCALE_MAX:
-            raise InvalidField(name, f"choose a whole number from {SCALE_MIN} to {SCALE_MAX}")
-    strategy = q3.strip()
-    if not strategy:
-        raise InvalidField("Q3", "please describe the strategy in a few words")
-    return SurveyAnswers(int(q1), int(q2), strategy, simulated=simulated)
+        log.info("console: %s", message)

@@ -1,8 +1,10 @@
-"""The experimenter's controls, built only in the experimenter's browser.
+"""The controls: the emergency stop on every screen, the experimenter's forms, the survey.
 
 Each callback is thin: it reads the form values and hands them, with the acting client's
 id, to the ``ConsoleController``; ``guarded`` turns whatever goes wrong into a message next
-to the field or a notification, so a bad value or a bug never kills the server.
+to the field or a notification, so a bad value or a bug never kills the server. What cannot
+be undone (stopping a phase early, aborting the session, taking the experimenter role)
+asks first in a dialog (``confirm``).
 """
 
 from __future__ import annotations
@@ -15,6 +17,10 @@ from typing import ParamSpec, TypeVar
 import viser
 
 from app.console.controller import ConsoleController, ControllerStatus, ControlError, InvalidField
+from app.console.keys import (
+    ESTOP_LABEL, NOTE_BUTTON, NOTE_FIELD, PAUSE_LABEL, RESUME_LABEL, START_LABEL, STOP_LABEL, install_shortcuts,
+)
+from app.console.render import SHORTCUTS_EXPERIMENTER, SHORTCUTS_OBSERVER, participant_markdown
 from sessions.protocol import CONSENT_TIERS
 from sessions.records import BEHAVIOURS
 
@@ -68,8 +74,51 @@ def guarded(controller: ConsoleController, client: viser.ClientHandle,
     return decorate
 
 
+def confirm(client: viser.ClientHandle, controller: ConsoleController, title: str, message: str, yes: str,
+            action: Callable[[], None]) -> None:
+    """Ask before doing something that cannot be undone: a dialog with ``yes`` and Cancel.
+
+    The action runs (guarded) only on ``yes``, and the controller checks then whether it is still
+    allowed; Cancel, or the other button, closes the dialog."""
+    gui = client.gui
+    modal = gui.add_modal(title)
+    with modal:
+        gui.add_markdown(message)
+        go = gui.add_button(yes, color="red")
+        cancel = gui.add_button("Cancel")
+
+    def close() -> None:
+        if not modal.closed:
+            modal.close()
+
+    @guarded(controller, client)
+    def on_go(_: viser.GuiEvent) -> None:
+        close()
+        action()
+
+    go.on_click(on_go)
+    cancel.on_click(lambda _: close())
+
+
+class SafetyControls:
+    """What every screen that shows the study has: the emergency stop (and its key)."""
+
+    def __init__(self, client: viser.ClientHandle, controller: ConsoleController, participant: bool = False) -> None:
+        gui = client.gui
+        cid = client.client_id
+        self.estop = gui.add_button(ESTOP_LABEL, color="red", icon=viser.Icon.HAND_STOP, order=0.5)
+        self.estop.on_click(guarded(controller, client)(lambda _: controller.emergency_stop(cid)))
+        self.keys = gui.add_markdown("" if participant else SHORTCUTS_OBSERVER, order=0.6)
+        install_shortcuts(client)
+
+    def remove(self) -> None:
+        for handle in (self.estop, self.keys):
+            handle.remove()
+
+
 class ExperimenterForms:
-    """Safety, session setup, participant, calibration, phase and survey controls for one client."""
+    """Phase, survey, notes, participant, calibration and source controls for one client
+    (its emergency stop is the screen's SafetyControls)."""
 
     def __init__(self, client: viser.ClientHandle, controller: ConsoleController, default_camera: str,
                  default_robot: str) -> None:
@@ -79,27 +128,35 @@ class ExperimenterForms:
         cid = client.client_id
         guard = functools.partial(guarded, controller, client)
 
-        self.estop = gui.add_button("EMERGENCY STOP", color="red", icon=viser.Icon.HAND_STOP, order=2)
+        self.keys = gui.add_markdown(SHORTCUTS_EXPERIMENTER, order=0.7)
         self.release = gui.add_button("Release emergency stop", order=3, visible=False)
-        self.estop.on_click(guard()(lambda _: controller.emergency_stop(cid)))
         self.release.on_click(guard()(lambda _: controller.release_emergency_stop(cid)))
 
         with gui.add_folder("Phase", order=4):
-            self.start = gui.add_button("Start phase", color="green", icon=viser.Icon.PLAYER_PLAY)
-            self.pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
-            self.resume = gui.add_button("Resume", icon=viser.Icon.PLAYER_PLAY)
-            self.stop = gui.add_button("Stop phase (go to survey)", icon=viser.Icon.PLAYER_STOP)
-            self.abort = gui.add_button("Abort session", color="gray")
+            self.start = gui.add_button(START_LABEL, color="green", icon=viser.Icon.PLAYER_PLAY)
+            self.pause = gui.add_button(PAUSE_LABEL, icon=viser.Icon.PLAYER_PAUSE)
+            self.resume = gui.add_button(RESUME_LABEL, icon=viser.Icon.PLAYER_PLAY)
+            self.stop = gui.add_button(STOP_LABEL, icon=viser.Icon.PLAYER_STOP)
+            self.abort = gui.add_button("Abort session…", color="gray")
         self.start.on_click(guard()(lambda _: controller.start_phase(cid)))
         self.pause.on_click(guard()(lambda _: controller.pause(cid)))
         self.resume.on_click(guard()(lambda _: controller.resume(cid)))
-        self.stop.on_click(guard()(lambda _: controller.stop_phase(cid)))
-        self.abort.on_click(guard()(lambda _: controller.abort(cid)))
+        self.stop.on_click(guard()(self._on_stop))
+        self.abort.on_click(guard()(self._on_abort))
 
         self.survey = SurveyForm(client, controller, order=5)
 
+        with gui.add_folder("Notes", order=5.5):
+            self.note = gui.add_text(NOTE_FIELD, "", hint="stamped on the session's timeline, e.g. 'participant laughed'")
+            self.note_errors = {"Note": gui.add_markdown("")}
+            self.add_note = gui.add_button(NOTE_BUTTON)
+            self.note_feedback = gui.add_markdown("")
+        self.add_note.on_click(guard(self.note_errors)(self._on_note))
+
         with gui.add_folder("New participant", order=6) as self.participant_folder:
-            self.pid = gui.add_text("Participant ID", "", hint="a pseudonym, e.g. P07")
+            self.pid = gui.add_text("Participant ID", "", hint="a new pseudonym for each session, e.g. P07")
+            self.again = gui.add_checkbox("Another session for this ID", False,
+                                          hint="tick only to run a second session for a participant already in the study")
             self.consent = gui.add_dropdown("Consent tier", CONSENT_TIERS, initial_value=CONSENT_TIERS[0])
             self.order = gui.add_dropdown("Phase order", tuple(PHASE_ORDERS))
             self.participant_errors = {"Participant ID": gui.add_markdown(""), "Consent tier": gui.add_markdown(""),
@@ -110,9 +167,10 @@ class ExperimenterForms:
         with gui.add_folder("Calibration", order=7) as self.calibration_folder:
             self.marker = gui.add_rgb("1. Wrist marker colour", (230, 60, 60))
             self.set_marker = gui.add_button("Use this marker colour")
-            self.record = {b: gui.add_button(f"2. Record {b}") for b in BEHAVIOURS}
+            self.record = {b: gui.add_button(f"{i}. Record {b}") for i, b in enumerate(BEHAVIOURS, start=2)}
             self.calibration_feedback = gui.add_markdown("*record each gesture; feedback per class appears here*")
-            self.finish = gui.add_button("3. Finish calibration")
+            self.calibration_warnings = gui.add_markdown("")  # what must be redone before the phases
+            self.finish = gui.add_button(f"{len(BEHAVIOURS) + 2}. Finish calibration")
         self.set_marker.on_click(guard()(self._on_marker))
         for behaviour, button in self.record.items():
             button.on_click(guard()(functools.partial(self._on_record, behaviour)))
@@ -130,12 +188,34 @@ class ExperimenterForms:
         self._allowed: set[str] = set()
 
     # ----- callbacks -----------------------------------------------------------------
+    def _on_stop(self, _: viser.GuiEvent) -> None:
+        status = self.controller.status()
+        if "stop_phase" not in status.allowed:
+            raise ControlError(f"cannot stop phase while the session is {status.state}")
+        confirm(self.client, self.controller, "Stop the phase early?",
+                f"Phase `{status.current_phase}` has run {_clock(status.phase_elapsed_s)} of "
+                f"{_clock(status.phase_length_s)}. It ends now and its survey opens; it cannot be continued.",
+                "Stop the phase", lambda: self.controller.stop_phase(self.client.client_id))
+
+    def _on_abort(self, _: viser.GuiEvent) -> None:
+        status = self.controller.status()
+        if "abort" not in status.allowed:
+            raise ControlError(f"cannot abort while the session is {status.state}")
+        confirm(self.client, self.controller, "Abort the session?",
+                f"The session of `{status.participant_id}` ends now. Everything recorded so far is kept and the "
+                "session is marked aborted; it cannot be continued.",
+                "Abort the session", lambda: self.controller.abort(self.client.client_id))
+
+    def _on_note(self, _: viser.GuiEvent) -> None:
+        self.note_feedback.content = self.controller.add_note(self.client.client_id, self.note.value)
+        set_value(self.note, "")
+
     def _on_register(self, _: viser.GuiEvent) -> None:
         notice = self.client.add_notification("Preparing the session", "building the loop and its calibration",
                                               loading=True, with_close_button=False)
         try:
             self.controller.new_participant(self.client.client_id, self.pid.value, self.consent.value,
-                                            PHASE_ORDERS[self.order.value])
+                                            PHASE_ORDERS[self.order.value], another_session=bool(self.again.value))
         finally:
             notice.remove()
 
@@ -168,10 +248,13 @@ class ExperimenterForms:
 
     def _show_feedback(self) -> None:
         self.calibration_feedback.content = "\n\n".join(f"- {text}" for text in self._feedback.values())
+        warnings = self.controller.calibration_warnings()
+        self.calibration_warnings.content = "\n\n".join(f"<span style='color:#b45309'>⚠ {w}</span>" for w in warnings)
 
     # ----- reflecting the controller ----------------------------------------------------
     def refresh(self, status: ControllerStatus) -> None:
-        """Enable exactly the controls the current state allows; prefill what the session suggests."""
+        """Enable exactly the controls the current state allows; a fresh ID and the counterbalanced
+        order each time registration opens (never the last session's ID)."""
         allowed = status.allowed
         opening = {name for name in ("new_participant",) if name in allowed} - self._allowed
         self._allowed = set(allowed)
@@ -181,8 +264,9 @@ class ExperimenterForms:
         if "record_gesture" not in allowed:
             self._feedback.clear()
             self.calibration_feedback.content = ""
+            self.calibration_warnings.content = ""
         for handle, action in ((self.start, "start_phase"), (self.pause, "pause"), (self.resume, "resume"),
-                               (self.stop, "stop_phase"), (self.abort, "abort"),
+                               (self.stop, "stop_phase"), (self.abort, "abort"), (self.add_note, "add_note"),
                                (self.apply_sources, "choose_sources")):
             handle.disabled = action not in allowed
         self.release.visible = status.emergency_stopped
@@ -191,20 +275,22 @@ class ExperimenterForms:
         self.participant_folder.visible = "new_participant" in allowed
         self.sources_folder.visible = "choose_sources" in allowed
         if "new_participant" in opening:
-            if not self.pid.value:
-                set_value(self.pid, status.next_participant_id)
+            set_value(self.pid, status.next_participant_id)
+            set_value(self.again, False)
             for label, phases in PHASE_ORDERS.items():
                 if phases == status.next_phase_order:
                     set_value(self.order, label)  # the counterbalancing rule's order for the next ordinal
 
 
 class SurveyForm:
-    """The survey after each phase (paper IV-B): in the experimenter's browser, and in a
-    second browser for the participant if one was opened."""
+    """The survey after each phase (paper IV-B): in the experimenter's browser, and on the
+    participant's screen, where it names no condition (only "part 1 of 2") and is never prefilled."""
 
-    def __init__(self, client: viser.ClientHandle, controller: ConsoleController, order: float) -> None:
+    def __init__(self, client: viser.ClientHandle, controller: ConsoleController, order: float,
+                 participant: bool = False) -> None:
         gui = client.gui
         self.controller = controller
+        self.participant = participant
         with gui.add_folder("Survey", order=order, visible=False) as self.folder:
             self.title = gui.add_markdown("")
             self.q1 = gui.add_slider("Q1 The robot could recognize my actions", 1, 6, 1, 4)
@@ -222,9 +308,12 @@ class SurveyForm:
         self.folder.visible = opened
         self.submit.disabled = not opened
         if opened and not self._open:
-            self.title.content = (f"**After phase `{status.current_phase}`**: 1 = not true, 6 = very true "
-                                  "(paper IV-B)")
-            if status.suggested_survey is not None:  # the simulated participant's own answers
+            if self.participant:
+                self.title.content = "1 = not true, 6 = very true"
+            else:
+                self.title.content = (f"**After phase `{status.current_phase}`**: 1 = not true, 6 = very true "
+                                      "(paper IV-B)")
+            if status.suggested_survey is not None and not self.participant:  # the simulated participant's own answers
                 q1, q2, q3 = status.suggested_survey
                 set_value(self.q1, q1)
                 set_value(self.q2, q2)
@@ -235,6 +324,29 @@ class SurveyForm:
                 set_value(self.q2, 4)
                 set_value(self.q3, "")
         self._open = opened
+
+
+class ParticipantView:
+    """The participant's screen: a neutral message, the survey after each phase, the emergency stop.
+    Nothing else of the session (no condition, camera, robot, PSR or status) is ever sent to it."""
+
+    def __init__(self, client: viser.ClientHandle, controller: ConsoleController) -> None:
+        gui = client.gui
+        gui.main_panel.set_width(640)
+        self.message = gui.add_markdown("", order=1)
+        self.survey = SurveyForm(client, controller, order=2, participant=True)
+        self._shown = ""
+
+    def refresh(self, status: ControllerStatus) -> None:
+        text = participant_markdown(status)
+        if text != self._shown:
+            self.message.content = self._shown = text
+        self.survey.refresh(status)
+
+
+def _clock(seconds: float) -> str:
+    seconds = max(0.0, seconds)
+    return f"{int(seconds // 60):d}:{int(seconds % 60):02d}"
 
 
 def _camera_kind(camera: str) -> str:

@@ -49,22 +49,28 @@ class LiveView:
         self._tally = ErrorTally(0, 0, 0, 0)
         self.matches = 0  # steps where the robot did what the person did (X_t == Y_t)
 
-    def reset_phase(self) -> None:
-        """A new phase starts: the strip and the tally start again."""
+    def reset_phase(self, clear_frame: bool = False) -> None:
+        """A new phase starts (or the next is waited for): the strip and the tally start again;
+        ``clear_frame`` drops the last frame too, so no screen shows the last phase's camera as now."""
         with self._lock:
             self.steps.clear()
             self._tally = ErrorTally(0, 0, 0, 0)
             self.matches = 0
             self.step_version += 1
+            if clear_frame:
+                self.frame = None
+                self.frame_version += 1
 
     def on_event(self, event: Event) -> None:
-        """The console's subscription to the session's events: frames, steps, phase starts."""
+        """The console's subscription to the session's events: frames, steps, phase starts and ends."""
         if isinstance(event, FrameRecord):
             self.record(event, None)
         elif isinstance(event, StepRecord):
             self.record(None, event)
         elif isinstance(event, Transition) and event.event == "start_phase":
             self.reset_phase()
+        elif isinstance(event, Transition) and event.event == "submit_survey":
+            self.reset_phase(clear_frame=True)  # between phases: nothing of the last phase lingers
 
     def record(self, frame: FrameRecord | None, step: StepRecord | None) -> None:
         """Keep the latest frame (a phase's, or a calibration preview) and add a step."""

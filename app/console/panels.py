@@ -95,7 +95,7 @@ class SessionPanels:
         self.visualizer: ViserVisualizer | None = None
         self.set_robot(robot)
         self.wall: viser.ImageHandle | None = None
-        client.scene.add_grid("/floor", width=3.0, height=3.0, cell_size=0.25)
+        self.floor = client.scene.add_grid("/floor", width=3.0, height=3.0, cell_size=0.25)
 
     def _add_robot(self, server: viser.ViserServer, client: viser.ClientHandle,
                    robot: RobotScene | None) -> ViserVisualizer | None:
@@ -124,6 +124,14 @@ class SessionPanels:
         self.visualizer = self._add_robot(self.server, self.client, robot)
         if robot is not None:
             self.show_robot(robot.rest)
+
+    def remove(self) -> None:
+        """Take every session panel off this client (it becomes the participant's screen)."""
+        self.set_robot(None)
+        for handle in (self.banner, self.status, self.view_panel, self.psr_panel, self.wall, self.floor):
+            if handle is not None:
+                handle.remove()
+        self.wall = None
 
     def show_robot(self, q: np.ndarray) -> None:
         if self.visualizer is not None and q.shape == (self.visualizer.model.nq,):

@@ -2,7 +2,9 @@
 
 Each piece (camera JPEG, behaviour strip, PSR tables, status) is rendered once per
 update and the same bytes go to every client, inside ``client.atomic()`` so a browser
-applies one update as a whole. The loop never waits for this thread.
+applies one update as a whole; the latest of each is kept, so a browser that joins (or
+reloads) gets the current state at once, not empty panels until the next change. The
+participant's screen gets none of it, only its own view. The loop never waits for this thread.
 
 This thread reads the console's status (controller lock, briefly), the live view (its own
 lock) and the PSR snapshot (the session's lock, for the time of one read); it renders the
@@ -19,10 +21,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from app.console.browser import ROLES, Browser
+from app.console.browser import Browser
 from app.console.config import ConsoleConfig
-from app.console.controller import ConsoleController
-from app.console.panels import RobotScene, robot_scene, set_jpeg
+from app.console.controller import ConsoleController, ControllerStatus
+from app.console.panels import RobotScene, SessionPanels, robot_scene, set_jpeg
 from app.console.render import (
     banner_markdown,
     behaviour_strip,
@@ -33,6 +35,7 @@ from app.console.render import (
     psr_markdown,
     status_markdown,
 )
+from app.console.roles import EXPERIMENTER, OBSERVER
 from perception.overlay import draw_overlay
 from robot.model import RobotModel
 from robot.shadow import DEFAULT_WALL, render_shadow
@@ -74,7 +77,8 @@ class Publisher:
         self._frame_version = -1
         self._step_version = -1
         self._placeholder: str | None = None
-        self._applied: dict[int, tuple[object, ...]] = {}  # client id -> last (allowed, estop, free role) applied
+        self._applied: dict[int, tuple[object, ...]] = {}  # client id -> last (allowed, estop, free role, ...) applied
+        self._cache: dict[str, object] = {}  # the latest of every piece, for a browser that joins late
         self.pushes = 0
 
     def wake(self) -> None:
@@ -108,82 +112,93 @@ class Publisher:
         controller, config, now = self.controller, self.config, time.monotonic()
         status = controller.status()
         frame, frame_version, steps, step_version, tally, matches = controller.live.snapshot()
+        cache = self._cache
 
-        camera_jpeg = label_md = None
+        fresh: dict[str, object] = {}  # pieces rendered in this pass (also kept in the cache for late joiners)
         if status.camera_lost or frame is None:
             text = "camera lost" if status.camera_lost else "waiting for frames"
             if text != self._placeholder:
-                camera_jpeg, self._placeholder = encode_jpeg(camera_placeholder(text)), text
+                fresh["camera"], self._placeholder = encode_jpeg(camera_placeholder(text)), text
+                fresh["label"] = "### gesture: –"
         elif frame_version != self._frame_version and self._is_due("camera", config.camera_fps, now):
             self._frame_version, self._placeholder = frame_version, None
-            camera_jpeg = encode_jpeg(fit_width(overlay(frame), CAMERA_WIDTH))
+            fresh["camera"] = encode_jpeg(fit_width(overlay(frame), CAMERA_WIDTH))
             perception = frame.perception
-            label_md = label_markdown(None if perception is None else perception.label,
-                                      None if perception is None else perception.probabilities, frame.truth_label)
+            fresh["label"] = label_markdown(None if perception is None else perception.label,
+                                            None if perception is None else perception.probabilities, frame.truth_label)
 
-        q = shadow = None
         if frame is not None and self._is_due("robot", config.robot_hz, now):
-            q = np.asarray(frame.robot_q_measured, dtype=float)
+            fresh["q"] = np.asarray(frame.robot_q_measured, dtype=float)
         if frame is not None and self._is_due("shadow", config.shadow_hz, now):
             wall = shadow_on_wall(status.robot, np.asarray(frame.robot_q_measured, dtype=float))
             if wall is not None:
                 image, centre, width_m = wall
                 # viser lays an image's first row along the plane's -y: flip so the wall's up is +z.
-                shadow = (encode_jpeg(np.ascontiguousarray(image[::-1])), image.shape[1] / image.shape[0], centre,
-                          width_m)
+                fresh["shadow"] = (encode_jpeg(np.ascontiguousarray(image[::-1])), image.shape[1] / image.shape[0],
+                                   centre, width_m)
 
-        tables = self._is_due("tables", config.table_hz, now, force=force_tables)
-        strip_jpeg = psr_md = None
-        status_md: dict[str, str] | None = None
-        banner = ""
-        if tables:
+        if self._is_due("tables", config.table_hz, now, force=force_tables):
             if step_version != self._step_version:
                 self._step_version = step_version
-                strip_jpeg = encode_jpeg(behaviour_strip(steps, n_columns=controller.live.steps.maxlen or 40))
+                fresh["strip"] = encode_jpeg(behaviour_strip(steps, n_columns=controller.live.steps.maxlen or 40))
                 snapshot = controller.psr_snapshot()
-                if snapshot is not None:
-                    psr_md = psr_markdown(snapshot, tally, matches)
-            status_md = {role: status_markdown(status, tally.steps, role) for role in ROLES}
-            banner = banner_markdown(status)
+                fresh["psr"] = (psr_markdown(snapshot, tally, matches) if snapshot is not None
+                                else "*the PSR appears when the first phase starts*")
+            fresh["status"] = {role: status_markdown(status, tally.steps, role) for role in (EXPERIMENTER, OBSERVER)}
+            fresh["banner"] = banner_markdown(status)
+        cache.update(fresh)
 
         role_free = status.experimenter_id is None
         scene: RobotScene | None = None
         for browser in clients:
-            if browser.robot_shown != status.robot and browser.panels is not None:  # the experimenter chose another robot
+            if browser.panels is not None and browser.robot_shown != status.robot:  # the experimenter chose another robot
                 scene = scene or robot_scene(status.robot)
                 browser.panels.set_robot(scene)
                 browser.robot_shown = status.robot
         for browser in clients:
-            panels = browser.panels
-            assert panels is not None
+            pieces = fresh if browser.primed else cache  # a late joiner gets the latest of everything at once
+            browser.primed = True
             with browser.client.atomic():
-                if camera_jpeg is not None:
-                    set_jpeg(panels.camera, camera_jpeg)
-                if label_md is not None:
-                    panels.label.content = label_md
-                if q is not None:
-                    panels.show_robot(q)
-                if shadow is not None:
-                    panels.show_shadow(*shadow)
-                if strip_jpeg is not None:
-                    set_jpeg(panels.strip, strip_jpeg)
-                if psr_md is not None:
-                    panels.psr.content = psr_md
-                if status_md is not None:
-                    panels.status.content = status_md[browser.role(status.experimenter_id)]
-                    if panels.banner.content != banner:
-                        panels.banner.content = banner
+                if browser.panels is not None:
+                    self._show_panels(browser.panels, pieces, controller.roles.role(browser.client_id))
                 applied = (status.allowed, status.emergency_stopped, role_free, status.current_phase,
-                           status.participant_screen_id)
+                           status.participant_screen_id, status.state)
                 if self._applied.get(browser.client_id) != applied:
                     self._applied[browser.client_id] = applied
-                    if browser.forms is not None:
-                        browser.forms.refresh(status)
-                    if browser.survey is not None:
-                        browser.survey.refresh(status)
-                    if browser.take_role is not None:
-                        browser.take_role.visible = role_free and browser.forms is None
-                    if browser.participant_button is not None:
-                        browser.participant_button.visible = (
-                            browser.forms is None and browser.survey is None and status.participant_screen_id is None)
+                    self._apply_roles(browser, status, role_free)
             self.pushes += 1
+
+    @staticmethod
+    def _show_panels(panels: SessionPanels, pieces: dict[str, object], role: str) -> None:
+        camera, label, q, shadow = pieces.get("camera"), pieces.get("label"), pieces.get("q"), pieces.get("shadow")
+        strip, psr, status, banner = pieces.get("strip"), pieces.get("psr"), pieces.get("status"), pieces.get("banner")
+        if isinstance(camera, bytes):
+            set_jpeg(panels.camera, camera)
+        if isinstance(label, str):
+            panels.label.content = label
+        if isinstance(q, np.ndarray):
+            panels.show_robot(q)
+        if isinstance(shadow, tuple):
+            panels.show_shadow(*shadow)
+        if isinstance(strip, bytes):
+            set_jpeg(panels.strip, strip)
+        if isinstance(psr, str):
+            panels.psr.content = psr
+        if isinstance(status, dict):
+            panels.status.content = status[role if role in status else OBSERVER]
+        if isinstance(banner, str) and panels.banner.content != banner:
+            panels.banner.content = banner
+
+    @staticmethod
+    def _apply_roles(browser: Browser, status: ControllerStatus, role_free: bool) -> None:
+        """The controls this browser's role has now: the experimenter's forms, the participant's view,
+        and an observer's buttons for the free role and the participant's screen."""
+        if browser.forms is not None:
+            browser.forms.refresh(status)
+        if browser.participant is not None:
+            browser.participant.refresh(status)
+        if browser.take_role is not None:
+            browser.take_role.visible = role_free and browser.forms is None and browser.participant is None
+        if browser.participant_button is not None:
+            browser.participant_button.visible = (browser.forms is None and browser.participant is None
+                                                  and status.participant_screen_id is None)

@@ -9,9 +9,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from app.console.controller import ControllerStatus
+from app.console.controller import SETUP, ControllerStatus
 from app.console.live import ErrorTally
-from sessions.protocol import PAUSED
+from sessions.protocol import ABORTED, COMPLETED, PAUSED, RUNNING, SURVEY
 from sessions.records import BEHAVIOURS, StepRecord
 from sessions.views import PsrSnapshot
 
@@ -124,35 +124,79 @@ def _clock(seconds: float) -> str:
     return f"{int(seconds // 60):d}:{int(seconds % 60):02d}"
 
 
+PAUSE_REASONS = {"experimenter": "by the experimenter", "camera": "camera lost", "error": "after an error",
+                 "no experimenter": "no experimenter connected"}
+
+
+def state_words(status: ControllerStatus) -> str:
+    """The console's state in words that cannot be mistaken: how an ended session ended, why a phase is paused."""
+    if status.state == SETUP:
+        return "**NO SESSION** (register a participant)"
+    if status.state == COMPLETED:
+        return "**COMPLETED** (every phase and survey done)"
+    if status.state == ABORTED:
+        why = status.end_detail or "aborted"
+        return f"**ABORTED** ({why}; kept, marked aborted)"
+    if status.state == PAUSED:
+        return f"**PAUSED** ({PAUSE_REASONS.get(status.paused_by or '', status.paused_by or 'paused')})"
+    return f"**{status.state.upper()}**"
+
+
 def status_markdown(status: ControllerStatus, steps: int, role: str) -> str:
-    """Session status, the session's clock and the recent events, plus this browser's role."""
+    """Session status, the phase's and session's clocks and the recent events, plus this browser's role.
+
+    Between phases the phase clock and step count are 0 (nothing of the last phase lingers)."""
     phase = status.current_phase or "–"
     order = " → ".join(f"**{p}**" if p == status.current_phase else p for p in status.phase_order) or "–"
-    remaining = status.phase_length_s - status.phase_elapsed_s
+    between = status.state not in (RUNNING, PAUSED, SURVEY)
+    elapsed = 0.0 if between else status.phase_elapsed_s
+    shown_steps = 0 if between else steps
+    remaining = status.phase_length_s - elapsed
     lines = [
-        f"**{status.state.upper()}**"
-        + (f" (paused by {status.paused_by})" if status.state == PAUSED else "")
-        + f" &nbsp; participant `{status.participant_id or '–'}` &nbsp; you: *{role}*",
+        state_words(status) + f" &nbsp; participant `{status.participant_id or '–'}` &nbsp; you: *{role}*",
         "",
-        f"phase `{phase}` ({order}) &nbsp; phase clock {_clock(status.phase_elapsed_s)} / "
-        f"{_clock(status.phase_length_s)} (left {_clock(remaining)}) &nbsp; step {steps} &nbsp; "
+        f"phase `{phase}` ({order}) &nbsp; phase clock {_clock(elapsed)} / "
+        f"{_clock(status.phase_length_s)} (left {_clock(remaining)}) &nbsp; step {shown_steps} &nbsp; "
         f"session clock {_clock(status.session_clock_s)}",
     ]
     if status.last_error:
         lines += ["", f"⚠ last error: {status.last_error}"]
     if status.events:
         lines += ["", "<small>" + "<br>".join(f"{_clock(t)} {m}" for t, m in status.events[-4:]) + "</small>"]
+    if status.recent_sessions and status.state in (SETUP, COMPLETED, ABORTED):
+        lines += ["", "<small>ended sessions: " + "; ".join(f"`{sid}` {state}" for sid, state in status.recent_sessions)
+                  + "</small>"]
     return "\n".join(lines)
 
 
 def banner_markdown(status: ControllerStatus) -> str:
-    """A prominent banner for the emergency stop and a lost camera ("" when all is well)."""
+    """A prominent banner for the emergency stop, a lost camera and a missing experimenter ("" when all is well)."""
     parts = []
     if status.emergency_stopped:
         parts.append("## ⛔ EMERGENCY STOP: the robot is stopped")
     if status.camera_lost:
-        parts.append("## ⚠ Camera lost: phase paused, resumes when frames return")
+        parts.append("## ⚠ Camera lost: " + ("phase paused, resumes when frames return" if status.state == PAUSED
+                                             else "no frames; a phase cannot start"))
+    if status.state == PAUSED and status.paused_by == "no experimenter":
+        parts.append("## ⚠ No experimenter connected: phase paused (take the role to resume)")
     return "\n\n".join(parts)
+
+
+SHORTCUTS_EXPERIMENTER = ("**Keys** &nbsp; `S` start phase · `P` pause / resume · `X` stop phase early · "
+                          "`N` note (Enter keeps it) · `Esc` EMERGENCY STOP, from anywhere on the page")
+SHORTCUTS_OBSERVER = "**Keys** &nbsp; `Esc` EMERGENCY STOP, from anywhere on the page"
+
+
+def participant_markdown(status: ControllerStatus) -> str:
+    """The participant's screen: only what the participant should see (no condition, no data)."""
+    if status.emergency_stopped:
+        return "## The robot has been stopped\n\nPlease stay where you are; the experimenter will come to you."
+    if status.state == SURVEY:
+        return (f"## A few questions (part {status.phase_number} of {len(status.phase_order)})\n\n"
+                "Please answer about the part you have just done, then press *Submit survey*.")
+    if status.state == COMPLETED:
+        return "## Thank you!\n\nThat was the last part. The experimenter will be with you in a moment."
+    return "## Please wait\n\nThe experimenter will tell you when to continue."
 
 
 def label_markdown(label: str | None, probabilities: np.ndarray | None, truth: str | None) -> str:

@@ -3,8 +3,10 @@
 Every element a browser sees is created per client (``client.gui`` / ``client.scene``),
 never through the shared ``server.gui`` / ``server.scene``: a browser that has not given
 the access token holds only the token field, and nothing of the session is ever sent to
-it. Once verified it gets the read-only panels; the first verified browser (or whoever
-takes the free role) is the experimenter and also gets the controls.
+it (wrong tokens are counted per client address: app.console.access). Once verified it gets
+the read-only panels and the emergency stop; the experimenter (app.console.roles) also gets
+the controls. A screen made the participant's loses every panel and shows only the survey
+or a neutral "please wait".
 
 Threads (docs/architecture.md has the whole lock contract): viser's own threads run the
 callbacks (``app.console.forms``) that call the controller; the loop thread ticks the
@@ -23,11 +25,11 @@ from collections import deque
 import viser
 from viser import _messages
 
-from app.console.access import MAX_TOKEN_ATTEMPTS, token_matches
+from app.console.access import TokenGate
 from app.console.browser import Browser
 from app.console.config import ConsoleConfig
-from app.console.controller import ConsoleController
-from app.console.forms import ExperimenterForms, SurveyForm, guarded
+from app.console.controller import ConsoleController, ControlError
+from app.console.forms import ExperimenterForms, ParticipantView, SafetyControls, confirm, guarded
 from app.console.panels import SessionPanels, robot_scene
 from app.console.publisher import Publisher
 from sessions.clock import Pacer
@@ -48,6 +50,7 @@ class ConsoleServer:
         self._clients: dict[int, Browser] = {}
         self._clients_lock = threading.Lock()
         self._stop = threading.Event()
+        self.gate = None if config.token is None else TokenGate(config.token)
         self.server = viser.ViserServer(host=config.host, port=config.port, label="shadowpsr console",
                                         verbose=False)
         # No share tunnel: any connected browser could otherwise ask for a public URL.
@@ -86,11 +89,11 @@ class ConsoleServer:
             self.server.stop()
 
     def verified_clients(self) -> list[Browser]:
-        """Connected clients that gave the token (or needed none) and have their panels."""
+        """Connected clients that gave the token (or needed none) and have their views."""
         connected = self.server.get_clients()
         with self._clients_lock:
             return [c for c in self._clients.values()
-                    if c.verified and c.panels is not None and c.client.client_id in connected]
+                    if c.verified and (c.panels is not None or c.participant is not None) and c.client.client_id in connected]
 
     # ----- the loop ------------------------------------------------------------------------
     def _run_loop(self) -> None:
@@ -110,12 +113,19 @@ class ConsoleServer:
             pacer.wait()
 
     # ----- browsers ------------------------------------------------------------------------
+    def _address(self, client: viser.ClientHandle) -> str:
+        """The client's IP address, as its websocket connection reports it."""
+        connection = self.server._websock_server._live_connections.get(client.client_id)
+        if connection is None or not connection.remote_address:
+            return "unknown"
+        return str(connection.remote_address[0])
+
     def _on_connect(self, client: viser.ClientHandle) -> None:
-        browser = Browser(client)
+        browser = Browser(client, self._address(client))
         with self._clients_lock:
             self._clients[client.client_id] = browser
         try:
-            if self.config.token is None:
+            if self.gate is None:
                 self._verify(browser)
             else:
                 self._show_gate(browser)
@@ -128,6 +138,8 @@ class ConsoleServer:
         self.controller.release_client(client.client_id)
 
     def _show_gate(self, browser: Browser) -> None:
+        gate = self.gate
+        assert gate is not None
         gui = browser.client.gui
         intro = gui.add_markdown("### shadowpsr console\nThis console needs its access token "
                                  "(printed where it was started).")
@@ -135,57 +147,84 @@ class ConsoleServer:
         error = gui.add_markdown("")
         button = gui.add_button("Enter")
         browser.gate = [intro, field, error, button]
+        if gate.locked(browser.address):
+            error.content = "too many wrong tokens from this address: try again later"
 
         @guarded(self.controller, browser.client)
         def check(_: viser.GuiEvent) -> None:
             with browser.lock:
                 if browser.verified:
                     return
-                if browser.attempts >= MAX_TOKEN_ATTEMPTS:
-                    error.content = "too many wrong tokens: reload the page to try again"
-                    return
-                assert self.config.token is not None
-                if not token_matches(self.config.token, field.value):
-                    browser.attempts += 1
-                    error.content = f"wrong token ({MAX_TOKEN_ATTEMPTS - browser.attempts} tries left)"
+                if not gate.check(browser.address, field.value):
+                    left = gate.attempts_left(browser.address)
+                    error.content = (f"wrong token ({left} tries left from this address)" if left
+                                     else "too many wrong tokens from this address: try again later")
                     return
                 for handle in browser.gate:
                     handle.remove()
                 browser.gate = []
+            log.info("client %s (%s) gave the access token", browser.client_id, browser.address)
             self._verify(browser)
 
         button.on_click(check)
 
     def _verify(self, browser: Browser) -> None:
-        """The client may see the session: build its panels, and the controls if it is the experimenter."""
+        """The client may see the session: its panels and emergency stop, and the controls if it is
+        the experimenter; the others can take the free role (confirmed) or become the participant's screen."""
         client = browser.client
         robot = self.controller.robot
+        self.controller.viewer_joined(client.client_id)
         with browser.lock:
             browser.verified = True
+            browser.safety = SafetyControls(client, self.controller)
             browser.panels = SessionPanels(self.server, client, robot_scene(robot))
             browser.robot_shown = robot
-            take = client.gui.add_button("Take the experimenter role", order=1.5, visible=False)
-            screen = client.gui.add_button("Use this screen for the participant's survey", order=1.6,
-                                           visible=False)
+            take = client.gui.add_button("Take the experimenter role…", order=1.5, visible=False)
+            screen = client.gui.add_button("Use this screen for the participant", order=1.6, visible=False)
             browser.take_role, browser.participant_button = take, screen
-        take.on_click(guarded(self.controller, client)(lambda _: self._claim(browser)))
+        take.on_click(guarded(self.controller, client)(lambda _: self._ask_take_role(browser)))
         screen.on_click(guarded(self.controller, client)(lambda _: self._claim_participant_screen(browser)))
         self._claim(browser)
-        if browser.forms is None:
-            screen.visible = True
         self.publisher.wake()
 
+    def _ask_take_role(self, browser: Browser) -> None:
+        state = self.controller.status()
+        during = f" The session of `{state.participant_id}` is {state.state}." if state.participant_id else ""
+        confirm(browser.client, self.controller, "Take the experimenter role?",
+                f"This screen will control the session.{during} The change is logged with the session; "
+                "a paused phase stays paused until you resume it.",
+                "Take the role", lambda: self._take_role(browser))
+
+    def _take_role(self, browser: Browser) -> None:
+        self.controller.take_experimenter_role(browser.client_id)
+        self._give_forms(browser)
+
     def _claim_participant_screen(self, browser: Browser) -> None:
-        if self.controller.claim_participant_screen(browser.client.client_id) and browser.survey is None:
-            browser.survey = SurveyForm(browser.client, self.controller, order=2)
-            browser.survey.refresh(self.controller.status())
-            if browser.participant_button is not None:
-                browser.participant_button.visible = False
+        """This screen shows only the participant's view from now on (until it reloads)."""
+        if not self.controller.claim_participant_screen(browser.client_id):
+            raise ControlError("another screen is the participant's already")
+        with browser.lock:
+            for handle in (browser.take_role, browser.participant_button):
+                if handle is not None:
+                    handle.remove()
+            browser.take_role = browser.participant_button = None
+            if browser.panels is not None:
+                browser.panels.remove()
+                browser.panels = None
+            if browser.safety is not None:
+                browser.safety.keys.content = ""
+            browser.participant = ParticipantView(browser.client, self.controller)
+            browser.participant.refresh(self.controller.status())
         self.publisher.wake()
 
     def _claim(self, browser: Browser) -> None:
-        if self.controller.claim_experimenter(browser.client.client_id) and browser.forms is None:
-            browser.forms = ExperimenterForms(browser.client, self.controller, self.config.camera,
-                                              self.config.robot)
-            browser.forms.refresh(self.controller.status())
+        if self.controller.claim_experimenter(browser.client_id):
+            self._give_forms(browser)
+        self.publisher.wake()
+
+    def _give_forms(self, browser: Browser) -> None:
+        with browser.lock:
+            if browser.forms is None and browser.participant is None:
+                browser.forms = ExperimenterForms(browser.client, self.controller, self.config.camera, self.config.robot)
+                browser.forms.refresh(self.controller.status())
         self.publisher.wake()
