@@ -14,8 +14,9 @@ that receive everything a browser would, without rendering it). Prints:
 - the loop's achieved frame rate, and the console process's CPU (% of one core, all its
   threads: loop, publisher, web server) over the measured window.
 
-Goals (issue 7): p99 <= 10 ms at 30 fps with recording on; CPU <= 50 % of one core with
-one client. Figures taken on a loaded machine are indicative only.
+Goals: p99 <= 10 ms frame -> joint command at 30 fps with recording on (the arm's 3D poses
+and its shadow included); CPU <= 50 % of one core with one client. It prints the load
+average: figures taken on a loaded machine are indicative only.
 
     python benchmarks/console_latency.py [--seconds 20] [--observers 4] [--no-browser]
 """
@@ -23,6 +24,7 @@ one client. Figures taken on a loaded machine are indicative only.
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import threading
 import time
@@ -191,6 +193,8 @@ def main() -> int:
         print(f"whole tick with recording:   {percentiles(ticks)}")
         print(f"loop rate: {frames / wall:.1f} frames/s (target 30)")
         print(f"console process CPU: {100.0 * cpu / wall:.0f}% of one core over {wall:.1f} s")
+        print(f"load average (1, 5, 15 min): {' '.join(Path('/proc/loadavg').read_text().split()[:3])} "
+              f"on {os.cpu_count()} cores (figures on a loaded machine are provisional)")
         if received:
             print(f"each raw observer received {sum(received) / max(1, len(threads)) / wall / 1000:.0f} kB/s")
     finally:

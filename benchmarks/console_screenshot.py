@@ -54,17 +54,17 @@ def main() -> int:
         button(page, "Register participant").click()
         page.get_by_text("CALIBRATION", exact=True).wait_for()
         stage("participant registered")
-        for gesture in ("Nod", "Talk", "None"):
-            button(page, f"2. Record {gesture}").click()
+        for number, gesture in ((2, "Nod"), (3, "Talk"), (4, "None")):
+            button(page, f"{number}. Record {gesture}").click()
             time.sleep(2.5)
         page.get_by_text("frames recognised").first.wait_for()
         page.evaluate(HIDE_NOTICES)
         calibration = args.out.removesuffix(".png") + "-calibration.png"
         page.screenshot(path=calibration)
         stage(f"calibration feedback shown: {calibration}")
-        button(page, "3. Finish calibration").click()
+        button(page, "5. Finish calibration").click()
         page.get_by_text("READY", exact=True).wait_for()
-        button(page, "Start phase").click()
+        button(page, "Start phase (S)").click()
         page.get_by_text("RUNNING", exact=True).wait_for()
         stage("phase running")
         time.sleep(args.seconds)

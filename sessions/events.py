@@ -52,7 +52,7 @@ class Note:
 
     seq: int  # 0, 1, 2, ... within the session
     kind: str  # one of NOTE_KINDS
-    author: str  # who wrote it, e.g. "experimenter (client 3)"
+    author: str  # who wrote it, e.g. "experimenter, client 3"
     text: str
     time_s: float  # [s] session clock
     wall_time: float  # [s] UNIX time

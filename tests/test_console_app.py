@@ -284,7 +284,7 @@ def test_emergency_stop_stops_the_robot_and_ends_the_session(controller: Console
     controller.new_participant(1, "P04", "full-video", ORDER)
     assert controller.state == CALIBRATION
     abort = next(t for t in controller.store.transitions(session.session_id) if t["event"] == "abort")
-    assert abort["detail"] == "emergency stop (experimenter (client 1))"
+    assert abort["detail"] == "emergency stop (experimenter, client 1)"
 
 
 def test_camera_lost_pauses_the_phase_and_frames_resume_it(make_console) -> None:

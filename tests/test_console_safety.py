@@ -85,7 +85,7 @@ def test_an_observer_stops_the_robot_from_its_own_screen(make_console) -> None:
     observer.wait_for(_shown("EMERGENCY STOP: the robot is stopped"))
     abort = next(t for t in controller.store.transitions(session.session_id) if t["event"] == "abort")
     observer_id = next(c for c in controller.roles.viewers if c != controller.experimenter_id)
-    assert abort["detail"] == f"emergency stop (observer (client {observer_id}))"
+    assert abort["detail"] == f"emergency stop (observer, client {observer_id})"
     for client in (experimenter, observer):
         client.close()
 
@@ -265,7 +265,7 @@ def test_notes_from_the_console(make_console) -> None:
     assert session is not None
     notes = controller.store.notes(session.session_id)
     assert [n["text"] for n in notes if n["kind"] == "note"] == ["participant laughed"]
-    assert notes[-1]["author"] == f"experimenter (client {cid})" and notes[-1]["time_s"] > 0
+    assert notes[-1]["author"] == f"experimenter, client {cid}" and notes[-1]["time_s"] > 0
     experimenter.close()
 
 

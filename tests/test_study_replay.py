@@ -78,7 +78,7 @@ def test_check_passes_when_a_phase_ends_early(tmp_path: Path, capsys: pytest.Cap
         session.abort()
         frames = 53
     else:
-        stopper = threading.Timer(0.4, lambda: session.emergency_stop(by="observer (client 2)"))
+        stopper = threading.Timer(0.4, lambda: session.emergency_stop(by="observer, client 2"))
         stopper.start()
         while session.state != ABORTED:
             session.tick()
@@ -94,7 +94,7 @@ def test_check_passes_when_a_phase_ends_early(tmp_path: Path, capsys: pytest.Cap
     assert phases[0]["end_reason"] in ("stopped by the experimenter", "aborted")
     if ending == "emergency stop":
         aborts = [t for t in session.store.transitions(session.session_id) if t["event"] == "abort"]
-        assert aborts[0]["detail"] == "emergency stop (observer (client 2))"
+        assert aborts[0]["detail"] == "emergency stop (observer, client 2)"
 
 
 def test_the_arm_is_posed_by_the_measured_joints(tmp_path: Path) -> None:
@@ -139,7 +139,7 @@ def test_notes_are_stored_recorded_listed_exported_and_replayed(tmp_path: Path, 
     session.calibrate()
     session.start_phase()
     _ticks(session, 31)
-    session.add_note("participant laughed", author="experimenter (client 0)")
+    session.add_note("participant laughed", author="experimenter, client 0")
     session.add_note("observer 3 took the experimenter role", author="console", kind="role")
     for bad in ("", "   ", "x" * 5000):
         with pytest.raises(Exception, match="note"):

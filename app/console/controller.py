@@ -391,7 +391,7 @@ class ConsoleController:
             self._require(client_id, "add_note")
             session = self._open_session()
             try:
-                note = session.add_note(text, author=f"experimenter (client {client_id})")
+                note = session.add_note(text, author=f"experimenter, client {client_id}")
             except ProtocolError as error:
                 raise InvalidField("Note", str(error)) from None
             ended = session.status().state in TERMINAL_STATES

@@ -173,7 +173,7 @@ def banner_markdown(status: ControllerStatus) -> str:
     """A prominent banner for the emergency stop, a lost camera and a missing experimenter ("" when all is well)."""
     parts = []
     if status.emergency_stopped:
-        parts.append("## ⛔ EMERGENCY STOP: the robot is stopped")
+        parts.append("## EMERGENCY STOP: the robot is stopped")
     if status.camera_lost:
         parts.append("## ⚠ Camera lost: " + ("phase paused, resumes when frames return" if status.state == PAUSED
                                              else "no frames; a phase cannot start"))

@@ -35,8 +35,8 @@ class Roles:
         return PARTICIPANT if client_id == self.participant else OBSERVER
 
     def label(self, client_id: int) -> str:
-        """How the session's record names a client: "observer (client 4)"."""
-        return f"{self.role(client_id)} (client {client_id})"
+        """How the session's record names a client: "observer, client 4"."""
+        return f"{self.role(client_id)}, client {client_id}"
 
     def leave(self, client_id: int) -> str | None:
         """Forget a client; the role it held (None if it held none but observing)."""

@@ -227,4 +227,6 @@ class ConsoleServer:
             if browser.forms is None and browser.participant is None:
                 browser.forms = ExperimenterForms(browser.client, self.controller, self.config.camera, self.config.robot)
                 browser.forms.refresh(self.controller.status())
+                if browser.safety is not None:
+                    browser.safety.keys.content = ""  # the experimenter's own list of keys replaces it
         self.publisher.wake()
