@@ -19,9 +19,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="run the experiment console in the browser (default http://127.0.0.1:8080)",
         description="Serve the experiment console. With no camera and no robot it runs on the embedded "
         "default: a simulated participant seen through the synthetic camera, and the simulated WAM. "
-        "Binding any address other than loopback requires an access token (printed, or --token).",
+        "Binding any address other than exactly 127.0.0.1, ::1 or localhost (also the rest of 127/8) requires an "
+        "access token (printed, or --token). Every screen has an emergency stop (Esc); a second screen can be made "
+        "the participant's (survey or 'please wait' only).",
     )
-    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; any other gets a token)")
     parser.add_argument("--port", type=int, default=8080, help="port (default 8080)")
     parser.add_argument("--token", default=None, help="access token browsers must give (default: generated "
                         "when --host is not loopback)")

@@ -10,7 +10,9 @@ that receive everything a browser would, without rendering it). Prints:
   of that frame (perception, gesture player, driver) [ms], p50 / p99;
 - frame -> behaviour command: on frames that end a step, from the frame's arrival to the next
   behaviour commanded to the robot (coding, PSR update, Algorithm 1) [ms], p50 / p99;
-- whole tick with recording: everything one frame costs in the loop thread [ms];
+- whole tick with recording: everything one frame costs in the loop thread [ms] (the recording
+  with the arm's poses and its shadow included);
+- the same two on the loop thread's CPU clock, which a busy machine does not inflate;
 - the loop's achieved frame rate, and the console process's CPU (% of one core, all its
   threads: loop, publisher, web server) over the measured window.
 
@@ -60,7 +62,9 @@ class Timed:
     def __init__(self) -> None:
         self.frame_to_joint: list[float] = []
         self.frame_to_behaviour: list[float] = []
+        self.frame_to_joint_cpu: list[float] = []  # the loop thread's CPU time over the same interval
         self._frame_start = 0.0
+        self._frame_cpu = 0.0
         self.loop: InteractionLoop | None = None
 
     def loop_factory(self, seed: int, intent: str, robot: str, camera: str) -> InteractionLoop:
@@ -75,7 +79,7 @@ class Timed:
 
             def read(self, timeout_s: float = 2.0) -> FramePacket | None:
                 packet = pixels.camera.read(timeout_s)
-                timed._frame_start = time.perf_counter()
+                timed._frame_start, timed._frame_cpu = time.perf_counter(), time.thread_time()
                 return packet
 
             def set_gesture(self, label: str) -> None:
@@ -94,6 +98,7 @@ class Timed:
             def advance(self, dt_s: float, time_s: float) -> tuple[np.ndarray, np.ndarray]:
                 out = self.rig.advance(dt_s, time_s)
                 timed.frame_to_joint.append(time.perf_counter() - timed._frame_start)
+                timed.frame_to_joint_cpu.append(time.thread_time() - timed._frame_cpu)
                 return out
 
             def set_behaviour(self, name: str) -> None:
@@ -176,9 +181,10 @@ def main() -> int:
             threads.append(thread)
         controller.start_phase(BENCH_CLIENT)
         time.sleep(2.0)  # warm up, then measure
-        for series in (timed.frame_to_joint, timed.frame_to_behaviour):
+        for series in (timed.frame_to_joint, timed.frame_to_behaviour, timed.frame_to_joint_cpu):
             series.clear()
         console.tick_durations_s.clear()
+        console.tick_cpu_s.clear()
         assert timed.loop is not None
         frames_before = timed.loop.frame_index
         cpu_before, wall_before = time.process_time(), time.perf_counter()
@@ -191,6 +197,9 @@ def main() -> int:
         print(f"frame -> joint command:      {percentiles(timed.frame_to_joint)}")
         print(f"frame -> behaviour command:  {percentiles(timed.frame_to_behaviour)}")
         print(f"whole tick with recording:   {percentiles(ticks)}")
+        print("  the same on the loop thread's CPU clock (what the work costs, whatever the load):")
+        print(f"  frame -> joint command CPU: {percentiles(timed.frame_to_joint_cpu)}")
+        print(f"  whole tick CPU:             {percentiles(list(console.tick_cpu_s))}")
         print(f"loop rate: {frames / wall:.1f} frames/s (target 30)")
         print(f"console process CPU: {100.0 * cpu / wall:.0f}% of one core over {wall:.1f} s")
         print(f"load average (1, 5, 15 min): {' '.join(Path('/proc/loadavg').read_text().split()[:3])} "

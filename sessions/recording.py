@@ -182,7 +182,10 @@ class SessionRecording:
 
     # -- what is logged
     def on_event(self, event: Event) -> None:
-        """The session's event stream: every frame, step, transition, survey, alert and note."""
+        """The session's event stream: every frame, step, transition, survey, alert and note (none once
+        the recording is finished: a note after the session's end is in the database only)."""
+        if self.closed:
+            return
         if isinstance(event, FrameRecord):
             self.log_frame(event)
         elif isinstance(event, StepRecord):
@@ -344,10 +347,7 @@ class SessionRecording:
         self.flush()
 
     def log_note(self, note: Note) -> None:
-        """A note on the session's timeline (the experimenter's, or a role change); none once the
-        recording is finished (a note after the session's end is in the database only)."""
-        if self.closed:
-            return
+        """A note on the session's timeline (the experimenter's, or a role change)."""
         self._time(note.time_s)
         self._log(E.NOTES, rr.TextLog(f"{note.kind} by {note.author}: {note.text}", level="INFO" if note.kind == "note" else "WARN"))
         self.flush()

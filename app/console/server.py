@@ -47,6 +47,7 @@ class ConsoleServer:
         self.config = config
         self.controller = controller
         self.tick_durations_s: deque[float] = deque(maxlen=100_000)  # wall time of each loop tick [s]
+        self.tick_cpu_s: deque[float] = deque(maxlen=100_000)  # the loop thread's CPU time of each tick [s]
         self._clients: dict[int, Browser] = {}
         self._clients_lock = threading.Lock()
         self._stop = threading.Event()
@@ -101,10 +102,11 @@ class ConsoleServer:
         pacer = Pacer(1.0 / LOOP_RATE_HZ, sleep=self._stop.wait)
         while not self._stop.is_set():
             try:
-                started = time.perf_counter()
+                started, started_cpu = time.perf_counter(), time.thread_time()
                 outcome = self.controller.tick()
                 if outcome.ran:
                     self.tick_durations_s.append(time.perf_counter() - started)
+                    self.tick_cpu_s.append(time.thread_time() - started_cpu)
                 if outcome.preview is not None:
                     self.controller.live.record(outcome.preview, None)
             except Exception as error:  # keep serving: log it with its traceback, show it, pause the phase
