@@ -171,18 +171,19 @@ def test_the_whole_protocol_with_the_experimenter_page_killed_mid_phase(tmp_path
             SCREENSHOT.field(participant, "Q3 Briefly describe").fill("I led with Nod and waited for it to follow")
             _snap(participant, shots / "console-participant-survey.png")
             assert "imitate" not in participant.inner_text("body")
+            observer = browser.new_page(viewport=VIEWPORT)  # joins between the phases
+            observer.set_default_timeout(60_000)
+            observer.goto(console.url)
+            SCREENSHOT.button(observer, "EMERGENCY STOP (Esc)").wait_for()
             SCREENSHOT.button(participant, "Submit survey").click()
             _wait(lambda: controller.state == READY)
 
             button("Start phase (S)").click()
             _wait(lambda: controller.state == RUNNING)
-            observer = browser.new_page(viewport=VIEWPORT)
-            observer.set_default_timeout(60_000)
-            observer.goto(console.url)
-            SCREENSHOT.button(observer, "EMERGENCY STOP (Esc)").wait_for()
             _wait(lambda: controller.live.snapshot()[4].steps >= 1)
             _kill_browser(marker)  # the experimenter's browser dies mid-phase
-            _wait(lambda: controller.state == PAUSED, timeout_s=30)
+            _wait(lambda: controller.experimenter_id is None, timeout_s=30)  # its websocket closed with it
+            _wait(lambda: controller.state == PAUSED, timeout_s=5)  # paused in the same step as the role was freed
             assert controller.status().paused_by == "no experimenter"
             steps_when_paused = controller.live.snapshot()[4].steps
             observer.get_by_text("No experimenter connected: phase paused").first.wait_for()
