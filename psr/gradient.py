@@ -37,8 +37,9 @@ import numpy as np
 from psr.discovery import DiscoveryResult
 from psr.exceptions import PSRError
 from psr.gradient_discovery import DiscoveryMixin
-from psr.gradient_fast import fast_path_fits, unit_step, unweighted_steps
-from psr.gradient_tables import action_groups, completion_entry
+from psr.gradient_fast import FastTables, fits, unit_step, unweighted_steps
+from psr.gradient_state import GradientState
+from psr.gradient_tables import CompletionTable, action_groups
 from psr.learner import OnlineLearner
 from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN, LinearPSR
 from psr.tests import Test, enumerate_tests
@@ -107,7 +108,6 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
                 if any(not (0 <= a < self.n_actions and 0 <= o < self.n_observations) for a, o in q):
                     raise PSRError(f"gradient PSR: test {q} uses a symbol outside the alphabet")
         self.tests_: list[Test] = list(initial)
-        self.n_steps_ = 0
         self.discovery_: DiscoveryResult | None = None
         n_o = self.n_observations
         state = np.array([float(n_o) ** -len(q) for q in self.tests_])
@@ -128,73 +128,97 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         lengths = np.array([len(x) for x in self._extension_tests(core)], dtype=float)
         return np.outer(n_o ** -lengths / state.sum(), np.ones(len(core)))
 
-    def _install(self, core: Sequence[Test], parameters: np.ndarray, state: np.ndarray) -> None:
-        """Set Q, the parameters and the precomputed index tables; clear the lag window."""
-        self.core_tests_: list[Test] = list(core)
+    def _install(self, core: Sequence[Test], parameters: np.ndarray, state: np.ndarray,
+                 steps: int = 0) -> None:
+        """Set Q, the parameters and the index tables; clear the lag window."""
+        core = list(core)
         k = len(core)
-        self.extension_tests_: list[Test] = self._extension_tests(core)
-        n_ext = len(self.extension_tests_)
-        lags = max(len(x) for x in self.extension_tests_)
-        # parameters and the ring of recent states share one array, so one gather fetches both.
-        # Column k is a marker: 1 in every parameter row; each ring slot holds the state twice,
-        # with marker 0 and 1, so a gathered (m_x, p) pair carries the outcome chi of x in the
-        # product of its markers (psr.gradient_fast uses this; everything else reads [:, :k]).
-        self._store = np.zeros((n_ext + 2 * lags, k + 1))
-        self._store[:n_ext, :k] = parameters
-        self._store[:n_ext, k] = 1.0
-        self._store[n_ext + 1 :: 2, k] = 1.0  # the marker-1 copy of every ring slot
+        extension = self._extension_tests(core)
+        n_ext = len(extension)
+        lags = max(len(x) for x in extension)
+        store = np.zeros((n_ext + 2 * lags, k + 1))
+        store[:n_ext, :k] = parameters
+        store[:n_ext, k] = 1.0
+        store[n_ext + 1 :: 2, k] = 1.0  # the marker-1 copy of every ring slot
+        by_actions, core_by_actions = action_groups(extension, core, self.n_observations)
+        self._s = GradientState(
+            n_actions=self.n_actions, n_observations=self.n_observations, core_tests=core, extension_tests=extension,
+            lags=lags, rate_scale=self.learning_rate_scale, rate_offset=self.learning_rate_offset,
+            history_limit=self.history_limit, by_actions=by_actions, core_by_actions=core_by_actions, store=store,
+            state=np.array(state, dtype=float), steps=steps, history=np.empty((self.history_limit, k)),
+        )
+        self._s.make_views()
         self.initial_state_ = np.array(state, dtype=float)
-        self._lags = lags  # L: longest extension test
-        self._make_views()
-        self._observation_bounds = [np.full(self.n_observations, bound) for bound in (_P_MAX, _P_MIN, 1.0)]
+        self._table = CompletionTable(self._s)
+        self._fast: FastTables | None = None
+        self._fast_size = fits(self._s)  # psr.gradient_fast's buffers fit in memory
         self._unit_weights = (1.0,) * (lags - 1)
-        self._by_actions, self._core_by_actions = action_groups(self.extension_tests_, core, self.n_observations)
-        self._fast_size = fast_path_fits(self)  # psr.gradient_fast's buffers fit in memory
-        self._history = np.empty((self.history_limit, k))
-        self._history_rows = 0
-        self._history_pos = 0
-        self._executions = np.zeros(k)
-        self.state_ = np.array(state, dtype=float)
+        self._observation_bounds = [np.full(self.n_observations, bound) for bound in (_P_MAX, _P_MIN, 1.0)]
         self.reset_history(keep_state=True)
 
-    # attributes _make_views derives from _store: not copied or pickled
-    _DERIVED = ("extension_parameters_", "_block", "_ring_pairs", "_ring", "_observation_rows", "_completion_cache", "_fast")
-
-    def _make_views(self) -> None:
-        """The views of ``_store`` and empty caches (after _install and after unpickling)."""
-        k, n_ext, lags = len(self.core_tests_), len(self.extension_tests_), self._lags
-        self.extension_parameters_ = self._store[:n_ext, :k]  # (n_ext, k) view
-        self._block = self._store[:n_ext].reshape(self.n_actions, self.n_observations, k + 1, k + 1)[..., :k]
-        self._ring_pairs = self._store[n_ext:].reshape(lags, 2, k + 1)  # (L, 2, k + 1): slot, marker copy
-        self._ring = self._ring_pairs[:, 0, :k]  # (L, k) view: p(Q | h) of the last L histories; write with _set_ring
-        self._observation_rows = [self._block[a, :, 0, :] for a in range(self.n_actions)]  # (n_o, k) m_ao views
-        self._completion_cache: dict = {}
-        self._fast = None  # tables of psr.gradient_fast for this Q
-
     def __getstate__(self) -> dict:
-        """Copies and pickles hold the store, not its views or caches (rebuilt on load)."""
+        """Copies and pickles hold the store and counts, not the caches (rebuilt on use)."""
         state = self.__dict__.copy()
-        state["_executions"] = self.executions_  # counts kept in the cache entries
-        for name in self._DERIVED:
-            del state[name]
+        state["_executions"] = self._table.executions()
+        del state["_table"], state["_fast"]
         return state
 
     def __setstate__(self, state: dict) -> None:
+        executions = state.pop("_executions")
         self.__dict__.update(state)
-        self._make_views()
+        self._table = CompletionTable(self._s)
+        self._table.dropped_executions = executions
+        self._fast = None
+
+    # ------------------------------------------------------------------- public state
+    @property
+    def core_tests_(self) -> list[Test]:
+        """The current core tests Q."""
+        return self._s.core_tests
+
+    @property
+    def extension_tests_(self) -> list[Test]:
+        """X = {ao} U {a o q : q in Q}, the rows of ``extension_parameters_``."""
+        return self._s.extension_tests
+
+    @property
+    def extension_parameters_(self) -> np.ndarray:
+        """m_x for every extension test x (a view of the store).  # (n_ext, k)"""
+        return self._s.parameters
+
+    @property
+    def state_(self) -> np.ndarray:
+        """p(Q | h): the predictions of the core tests at the current history.  # (k,)"""
+        return self._s.state
+
+    @state_.setter
+    def state_(self, value: np.ndarray) -> None:
+        self._s.state = np.asarray(value, dtype=float)
+
+    @property
+    def n_steps_(self) -> int:
+        """Learning steps taken (the t of the rate alpha_t)."""
+        return self._s.steps
+
+    @property
+    def executions_(self) -> np.ndarray:
+        """How many times each core test's action sequence was executed since Q was set.  # (k,)"""
+        return self._table.executions()
+
+    def _block(self, a: int, o: int) -> np.ndarray:
+        """[m_ao ; M_ao^T] rows of the pair (a view).  # (k + 1, k)"""
+        k = self._s.k
+        first = (a * self.n_observations + o) * (k + 1)
+        return self._s.parameters[first : first + k + 1]
 
     def reset_history(self, keep_state: bool = False) -> None:
         """Back to the empty history (initial state); no test spans the reset."""
+        s = self._s
         if not keep_state:
-            self.state_ = self.initial_state_.copy()
-        self._pos = 1 % self._lags
-        self._set_ring(0, self.state_)
-        self._window: tuple[tuple[int, int], ...] = ()
-        self._weights: tuple[float, ...] = ()
-
-    def _set_ring(self, slot: int, state: np.ndarray) -> None:
-        """Store p(Q | h) in ring slot ``slot`` (both marker copies)."""
-        self._ring_pairs[slot, :, :-1] = state
+            s.state = self.initial_state_.copy()
+        s.pos = 1 % s.lags
+        s.set_ring(0, s.state)
+        s.window, s.weights = (), ()
 
     # ------------------------------------------------------------------------- prediction
     def learning_rate(self, t: int) -> float:
@@ -205,7 +229,9 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         """Pr(o | h, a) = clip(p^T m_ao), normalised over o.  # (n_observations,)"""
         if not 0 <= action < self.n_actions:
             self._check_action(action)
-        values = _matvec(self._observation_rows[action], self.state_)
+        k = self._s.k
+        rows = self._s.parameters[action * self.n_observations * (k + 1) :: k + 1][: self.n_observations]
+        values = _matvec(rows, self._s.state)
         bounds = self._observation_bounds  # arrays, not Python floats: no scalar conversion per call
         np.minimum(values, bounds[0], out=values)
         np.maximum(values, bounds[1], out=values)
@@ -219,16 +245,17 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
             self._check_observation(o)
         if len(test) == 0:
             return 1.0
-        block, vector = self._block, self.state_
+        vector = self._s.state
         for a, o in test[:-1]:  # unnormalised forward chain p^T M_a1o1 ... m_anon
-            vector = _matvec(block[a, o, 1:, :], vector)
+            vector = _matvec(self._block(a, o)[1:], vector)
         a, o = test[-1]
-        return float(min(max(float(block[a, o, 0, :] @ vector), _P_MIN), _P_MAX))
+        return float(min(max(float(self._block(a, o)[0] @ vector), _P_MIN), _P_MAX))
 
     @property
     def linear_psr_(self) -> LinearPSR:
         """The current parameters as a :class:`LinearPSR` (m_ao, M_ao over Q)."""
-        block = self._block
+        k = self._s.k
+        block = self._s.parameters.reshape(self.n_actions, self.n_observations, k + 1, k)
         return LinearPSR(
             self.core_tests_,
             block[:, :, 0, :].copy(),
@@ -239,20 +266,17 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
     @property
     def prediction_history(self) -> np.ndarray:
         """Recent states p(Q | h_t), oldest first: the learner's system-dynamics matrix.  # (rows, k)"""
-        if self._history_rows < self.history_limit:
-            return self._history[: self._history_rows].copy()
-        return np.roll(self._history, -self._history_pos, axis=0)
+        s = self._s
+        if s.history_rows < s.history_limit:
+            return s.history[: s.history_rows].copy()
+        return np.roll(s.history, -s.history_pos, axis=0)
 
     # --------------------------------------------------------------------------- learning
-    _completions = completion_entry  # (window, pos) -> cached entry (psr.gradient_tables)
-
-    @property
-    def executions_(self) -> np.ndarray:
-        """How many times each core test's action sequence was executed since Q was set.  # (k,)"""
-        counts = np.zeros(len(self.core_tests_))
-        for entry in self._completion_cache.values():
-            counts[entry[5]] += entry[6]
-        return counts + self._executions
+    def _fast_tables(self) -> FastTables:
+        fast = self._fast
+        if fast is None or not fast.current_for(self._s, self._table):
+            fast = self._fast = FastTables(self._s, self._table)
+        return fast
 
     def update(self, action: int, observation: int, behaviour_probability: float | None = None) -> None:
         """Learn from (a, o) (every extension test it completes), then advance the state."""
@@ -264,7 +288,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
                 raise PSRError(f"behaviour probability must be in (0, 1], got {behaviour_probability}")
             weight = 1.0 / (self.n_actions * behaviour_probability)
         if weight == 1.0 and self._fast_ready():
-            unit_step(self, int(action), int(observation))
+            unit_step(self._fast_tables(), self._s, int(action), int(observation))
         else:
             self._step(int(action), int(observation), weight)
 
@@ -272,12 +296,13 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         """Advance the state by (a, o) without learning (evaluation on held-out data)."""
         self._check_action(action)
         self._check_observation(observation)
-        block, state = self._block, self.state_
-        denominator = max(float(block[action, observation, 0, :] @ state), _P_MIN)
-        self.state_ = np.clip(_matvec(block[action, observation, 1:, :], state) / denominator, _P_MIN, _P_MAX)
-        self._window, self._weights = (), ()  # no test spans unlearned steps
-        self._pos = (self._pos + 1) % self._lags
-        self._set_ring(self._pos - 1, self.state_)
+        s = self._s
+        block = self._block(action, observation)
+        denominator = max(float(block[0] @ s.state), _P_MIN)
+        s.state = np.clip(_matvec(block[1:], s.state) / denominator, _P_MIN, _P_MAX)
+        s.window, s.weights = (), ()  # no test spans unlearned steps
+        s.pos = (s.pos + 1) % s.lags
+        s.set_ring(s.pos - 1, s.state)
 
     def fit(
         self,
@@ -286,6 +311,18 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         behaviour_probabilities: Sequence[float] | np.ndarray | None = None,
     ) -> GradientPSR:
         """Run :meth:`update` over a whole sequence (same result, less call overhead)."""
+        self._learn(actions, observations, behaviour_probabilities, None)
+        return self
+
+    def fit_predict(self, actions: Sequence[int] | np.ndarray, observations: Sequence[int] | np.ndarray,
+                    behaviour_probabilities: Sequence[float] | np.ndarray | None = None) -> np.ndarray:
+        """:meth:`fit`, returning Pr(o | h_t, a_t) of every step as :meth:`predict` gave it just
+        before that step was learned (online predictions).  # (N, n_observations)"""
+        predictions = np.empty((len(actions), self.n_observations))
+        self._learn(actions, observations, behaviour_probabilities, predictions)
+        return predictions
+
+    def _learn(self, actions, observations, behaviour_probabilities, predictions: np.ndarray | None) -> None:
         actions = np.asarray(actions, dtype=np.intp)
         observations = np.asarray(observations, dtype=np.intp)
         if actions.shape != observations.shape or actions.ndim != 1:
@@ -295,54 +332,54 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         if observations.size and (observations.min() < 0 or observations.max() >= self.n_observations):
             raise PSRError(f"gradient PSR: observation index out of range 0..{self.n_observations - 1}")
         if behaviour_probabilities is None:
-            weights = [1.0] * actions.size
-        else:
-            probabilities = np.asarray(behaviour_probabilities, dtype=float)
-            if probabilities.shape != actions.shape or np.any(probabilities <= 0) or np.any(probabilities > 1):
-                raise PSRError("gradient PSR: behaviour probabilities must be in (0, 1], one per step")
-            weights = (1.0 / (self.n_actions * probabilities)).tolist()
-        if behaviour_probabilities is None:
-            self._fit_unweighted((actions * self.n_observations + observations).tolist())
-            return self
-        step = self._step
-        for a, o, w in zip(actions.tolist(), observations.tolist(), weights):
-            step(a, o, w)
-        return self
+            self._fit_unweighted((actions * self.n_observations + observations).tolist(), predictions)
+            return
+        probabilities = np.asarray(behaviour_probabilities, dtype=float)
+        if probabilities.shape != actions.shape or np.any(probabilities <= 0) or np.any(probabilities > 1):
+            raise PSRError("gradient PSR: behaviour probabilities must be in (0, 1], one per step")
+        weights = (1.0 / (self.n_actions * probabilities)).tolist()
+        for t, (a, o, w) in enumerate(zip(actions.tolist(), observations.tolist(), weights)):
+            if predictions is not None:
+                predictions[t] = self.predict(a)
+            self._step(a, o, w)
 
     def _fast_ready(self) -> bool:
         """Whether the next unit-weight step can take the fast path (:mod:`psr.gradient_fast`):
         parameters small enough and the lag window (after this step) full of unit weights."""
-        weights, keep = self._weights, self._lags - 1
+        weights, keep = self._s.weights, self._s.lags - 1
         return self._fast_size and len(weights) >= keep and weights[len(weights) - keep :] == self._unit_weights
 
-    def _fit_unweighted(self, pairs: list[int]) -> None:
+    def _fit_unweighted(self, pairs: list[int], predictions: np.ndarray | None = None) -> None:
         """:meth:`_step` with weight 1 over codes a * |O| + o (fast path once the window allows)."""
         n_o, done = self.n_observations, 0
         while done < len(pairs) and not self._fast_ready():
-            self._step(*divmod(pairs[done], n_o), 1.0)
+            a, o = divmod(pairs[done], n_o)
+            if predictions is not None:
+                predictions[done] = self.predict(a)
+            self._step(a, o, 1.0)
             done += 1
         if done < len(pairs):
-            unweighted_steps(self, pairs[done:])
+            unweighted_steps(self._fast_tables(), self._s, pairs[done:],
+                             None if predictions is None else predictions[done:])
 
     def _step(self, a: int, o: int, weight: float) -> None:
-        lags = self._lags
-        window = self._window + ((a, o),)
-        weights = self._weights + (weight,)
+        """The general step (any weights; the reference arithmetic of III-C)."""
+        s = self._s
+        lags = s.lags
+        window = s.window + ((a, o),)
+        weights = s.weights + (weight,)
         if len(window) > lags:
             window = window[1:]
             weights = weights[1:]
-        self._window = window
-        self._weights = weights
-        pos = self._pos
-        entry = self._completions(window, pos)
-        entry[6] += 1
-        rows, slots, row_lags, chi, first = entry[0], entry[1], entry[2], entry[3], entry[4]
-        ring = self._ring
-        params = self.extension_parameters_
-        alpha = self.learning_rate_scale / (self.learning_rate_offset + self.n_steps_)
-        features = ring.take(slots, 0)  # (n_rows, k): the state each completed test started from
-        current = params.take(rows, 0)  # (n_rows, k)
-        error = chi - _vecdot(current, features)
+        s.window, s.weights = window, weights
+        pos = s.pos
+        entry = self._table.entry(window, pos)
+        entry.uses += 1
+        ring, params = s.ring, s.parameters
+        alpha = s.rate(s.steps)
+        features = ring.take(entry.slots, 0)  # (n_rows, k): the state each completed test started from
+        current = params.take(entry.rows, 0)  # (n_rows, k)
+        error = entry.chi - _vecdot(current, features)
         if weights.count(1.0) == len(weights):
             error *= alpha
         else:
@@ -352,24 +389,19 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
             for lag in range(len(weights)):  # lag 0 is the newest step
                 product *= weights[-1 - lag]
                 rates.append(min(alpha * product, 1.0 / norms[(pos - 1 - lag) % lags]))
-            error *= np.array(rates)[row_lags]
+            error *= np.array(rates)[entry.lags]
         np.multiply(features, error[:, None], out=features)
         current += features
-        params[rows] = current
+        params[entry.rows] = current
         # state update with the new parameters: p(Q | hao) = p^T M_ao / p^T m_ao
-        state = self.state_
-        values = _matvec(params[first : first + len(state) + 1], state)
+        values = _matvec(self._block(a, o), s.state)
         denominator = values[0] if values[0] > _P_MIN else _P_MIN
         state = values[1:]
         state /= denominator
         np.minimum(state, _P_MAX, out=state)
         np.maximum(state, _P_MIN, out=state)
-        self.state_ = state
-        self._set_ring(pos, state)
-        self._pos = (pos + 1) % lags
-        history_pos = self._history_pos
-        self._history[history_pos] = state
-        self._history_pos = (history_pos + 1) % self.history_limit
-        if self._history_rows < self.history_limit:
-            self._history_rows += 1
-        self.n_steps_ += 1
+        s.state = state
+        s.set_ring(pos, state)
+        s.pos = (pos + 1) % lags
+        s.record(state)
+        s.steps += 1

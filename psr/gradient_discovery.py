@@ -2,8 +2,9 @@
 
 Half-way through a sequence the paper runs discovery on the learner's own system-dynamics
 matrix (its predictions of Q over time) and continues learning with the reduced core set.
-This mixin holds that step for :class:`psr.gradient.GradientPSR`, which provides the state,
-the parameters, the lag window and ``_install``.
+This mixin holds that step for :class:`psr.gradient.GradientPSR`, which provides
+``prediction_history``, ``executions_``, the parameters, its typed state ``_s``
+(:class:`psr.gradient_state.GradientState`) and ``_install``.
 """
 
 from __future__ import annotations
@@ -69,22 +70,23 @@ class DiscoveryMixin:
         new_core = [old_core[i] for i in keep]
         new_parameters = np.array([transfer @ self.extension_parameters_[old_rows[x]] for x in self._extension_tests(new_core)])
         state = self.state_[keep].copy()
-        ring = self._ring[:, keep].copy()
+        old_state = self._s
+        ring = old_state.ring[:, keep].copy()
         history = self.prediction_history[:, keep]
         executions = self.executions_[keep].copy()
-        window, weights, pos = self._window, self._weights, self._pos
-        self._install(new_core, new_parameters, self.initial_state_[keep])
-        self.state_ = state
-        if ring.shape[0] == self._lags:  # tests in progress carry over
+        self._install(new_core, new_parameters, self.initial_state_[keep], steps=old_state.steps)
+        new_state = self._s
+        new_state.state = state
+        if ring.shape[0] == new_state.lags:  # tests in progress carry over
             for slot, slot_state in enumerate(ring):
-                self._set_ring(slot, slot_state)
-            self._window, self._weights, self._pos = window, weights, pos
+                new_state.set_ring(slot, slot_state)
+            new_state.window, new_state.weights, new_state.pos = old_state.window, old_state.weights, old_state.pos
         else:  # longest extension test changed length: restart the lag window here
-            self._set_ring(0, state)
+            new_state.set_ring(0, state)
         rows = min(history.shape[0], self.history_limit)
-        self._history[:rows] = history[-rows:]
-        self._history_rows = rows
-        self._history_pos = rows % self.history_limit
-        self._executions = executions
+        new_state.history[:rows] = history[-rows:]
+        new_state.history_rows = rows
+        new_state.history_pos = rows % self.history_limit
+        self._table.dropped_executions = executions
         self.discovery_ = result
         return result

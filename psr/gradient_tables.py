@@ -2,21 +2,21 @@
 
 At step t every extension test x whose action sequence equals the last |x| actions is
 completed (paper III-C); its outcome chi is whether the last |x| observations match x's.
-These tables group the extension rows and the core tests by action sequence once per core
-set, and build (and cache) one *entry* per (window, ring position) for the step to use.
+:func:`action_groups` groups the extension rows and the core tests by action sequence once
+per core set; :class:`CompletionTable` builds (and caches) one :class:`CompletionEntry` per
+(window, ring position) for the step to use, and counts how often each was used (the
+execution counts of the core tests).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
 
 import numpy as np
 
+from psr.gradient_state import GradientState, Window
 from psr.tests import Test
-
-if TYPE_CHECKING:  # pragma: no cover
-    from psr.gradient import GradientPSR
 
 CACHE_LIMIT = 4096  # completion entries kept (windows x ring positions)
 
@@ -46,48 +46,73 @@ def action_groups(
     return by_actions, {key: np.array(v, dtype=np.intp) for key, v in core_grouped.items()}
 
 
-def completion_entry(learner: GradientPSR, window: tuple[tuple[int, int], ...], pos: int) -> list:
-    """The cached entry of (window, ring position), made on first use: [rows of every extension
-    test completed by ``window`` (newest last), their ring slots, lags, outcomes chi, the first
-    row of the state update, the core tests whose action sequence was just executed, a use
-    count, the fast path's gather index]."""
-    entry = learner._completion_cache.get((window, pos))
-    if entry is not None:
-        return entry
-    if len(learner._completion_cache) >= CACHE_LIMIT:  # large alphabets: keep memory bounded
-        learner._executions = learner.executions_
-        learner._completion_cache.clear()
-    n = len(window)
-    actions = tuple(a for a, _ in window)
-    observations = [o for _, o in window]
-    rows, slots, lags, chi, core_hits = [], [], [], [], []
-    for lag in range(n):
-        found = learner._by_actions.get(actions[n - 1 - lag :])
+@dataclass(slots=True, eq=False)
+class CompletionEntry:
+    """What one (window, ring position) completes; rows newest-lag first."""
+
+    rows: np.ndarray  # (n,) extension rows completed
+    slots: np.ndarray  # (n,) ring slot of each row's start state
+    lags: np.ndarray  # (n,) how many steps before the newest each row started
+    chi: np.ndarray  # (n,) outcome of each row (1.0 if its observations match)
+    first: int  # store row of m_ao for the newest pair (the state update's rows follow)
+    core_hits: np.ndarray  # core tests whose action sequence was just executed
+    gather: np.ndarray  # (2 n,) psr.gradient_fast's gather: rows, then the ring copy marked chi
+    uses: int = 0  # steps that used this entry (for the execution counts)
+
+
+class CompletionTable:
+    """The cached entries of one core set, at most ``CACHE_LIMIT`` of them (large alphabets),
+    and the execution counts of the entries dropped when the cache was cleared."""
+
+    def __init__(self, state: GradientState) -> None:
+        self.state = state
+        self.entries: dict[tuple[Window, int], CompletionEntry] = {}
+        self.dropped_executions = np.zeros(state.k)
+
+    def executions(self) -> np.ndarray:
+        """How many times each core test's action sequence was executed.  # (k,)"""
+        counts = self.dropped_executions.copy()
+        for entry in self.entries.values():
+            counts[entry.core_hits] += entry.uses
+        return counts
+
+    def entry(self, window: Window, pos: int) -> CompletionEntry:
+        """The entry of (window, ring position), made on first use."""
+        found = self.entries.get((window, pos))
         if found is not None:
-            group, codes = found
-            rows.append(group)
-            slots.append(np.full(group.size, (pos - 1 - lag) % learner._lags, dtype=np.intp))
-            lags.append(np.full(group.size, lag, dtype=np.intp))
-            chi.append((codes == symbol_code(observations[n - 1 - lag :], learner.n_observations)).astype(float))
-        hits = learner._core_by_actions.get(actions[n - 1 - lag :])
-        if hits is not None:
-            core_hits.append(hits)
-    a, o = window[-1]
-    k = len(learner.core_tests_)
-    first = (a * learner.n_observations + o) * (k + 1)
-    empty = np.zeros(0, dtype=np.intp)
-    entry = [
-        np.concatenate(rows) if rows else empty,
-        np.concatenate(slots) if slots else empty,
-        np.concatenate(lags) if lags else empty,
-        np.concatenate(chi) if chi else np.zeros(0),
-        first,
-        np.concatenate(core_hits) if core_hits else empty,
-        0,  # how many steps used this entry (for the execution counts)
-    ]
-    # the gather of psr.gradient_fast: rows, then the ring copy of each start state whose
-    # marker is the row's outcome chi (store row n_ext + 2 slot + chi)
-    ring_rows = len(learner.extension_tests_) + 2 * entry[1] + entry[3].astype(np.intp)
-    entry.append(np.concatenate([entry[0], ring_rows]))
-    learner._completion_cache[(window, pos)] = entry
-    return entry
+            return found
+        if len(self.entries) >= CACHE_LIMIT:  # keep memory bounded
+            self.dropped_executions = self.executions()
+            self.entries.clear()
+        state = self.state
+        n = len(window)
+        actions = tuple(a for a, _ in window)
+        observations = [o for _, o in window]
+        rows, slots, lags, chi, core_hits = [], [], [], [], []
+        for lag in range(n):
+            found_rows = state.by_actions.get(actions[n - 1 - lag :])
+            if found_rows is not None:
+                group, codes = found_rows
+                rows.append(group)
+                slots.append(np.full(group.size, (pos - 1 - lag) % state.lags, dtype=np.intp))
+                lags.append(np.full(group.size, lag, dtype=np.intp))
+                chi.append((codes == symbol_code(observations[n - 1 - lag :], state.n_observations)).astype(float))
+            hits = state.core_by_actions.get(actions[n - 1 - lag :])
+            if hits is not None:
+                core_hits.append(hits)
+        a, o = window[-1]
+        empty = np.zeros(0, dtype=np.intp)
+        all_rows = np.concatenate(rows) if rows else empty
+        all_slots = np.concatenate(slots) if slots else empty
+        all_chi = np.concatenate(chi) if chi else np.zeros(0)
+        # the gather of psr.gradient_fast: rows, then the ring copy of each start state whose
+        # marker is the row's outcome chi (store row n_ext + 2 slot + chi)
+        ring_rows = state.n_extension + 2 * all_slots + all_chi.astype(np.intp)
+        entry = CompletionEntry(
+            rows=all_rows, slots=all_slots, lags=np.concatenate(lags) if lags else empty, chi=all_chi,
+            first=(a * state.n_observations + o) * (state.k + 1),
+            core_hits=np.concatenate(core_hits) if core_hits else empty,
+            gather=np.concatenate([all_rows, ring_rows]),
+        )
+        self.entries[(window, pos)] = entry
+        return entry

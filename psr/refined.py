@@ -13,8 +13,9 @@ noisier than a maximum-likelihood one. This learner refines it:
 3. n ranges over ``state_factors`` times the spectral rank (aliased states make a POMDP
    need more hidden states than its linear dimension). The spectral model itself and every
    refinement are scored by the log-likelihood of the last ``validation_fraction`` of the
-   training data after fitting on the part before it (never on test data); the winner is
-   refitted on the whole sequence (EM continued from its first fit).
+   training data after fitting on the part before it (never on test data; on long sequences
+   only the last ``selection_steps`` take part); the winner is refitted on the whole
+   sequence (EM continued from its first fit, at most a quarter of ``max_iter`` iterations).
 
 ``selection_report()`` gives every candidate's held-out score and the choice.
 """
@@ -36,9 +37,10 @@ from psr.tests import Test
 class RefinedPSR(OnlineLearner):
     """Spectral PSR, then EM from it; whichever predicts held-out training data best."""
 
-    def __init__(self, n_actions: int, n_observations: int, state_factors: tuple[float, ...] = (1.0, 1.5, 2.0),
-                 n_init: int = 1, max_iter: int = 300, validation_fraction: float = 0.2,
-                 max_validation: int = 50_000, seed: int | None = 0, **spectral_options: object) -> None:
+    def __init__(self, n_actions: int, n_observations: int, state_factors: tuple[float, ...] = (1.0, 1.5),
+                 n_init: int = 0, max_iter: int = 300, validation_fraction: float = 0.2,
+                 max_validation: int = 50_000, selection_steps: int = 200_000, seed: int | None = 0,
+                 **spectral_options: object) -> None:
         if not state_factors or any(f < 1.0 for f in state_factors):
             raise PSRError(f"refined PSR: state_factors must be >= 1, got {state_factors}")
         if not 0.0 < validation_fraction < 1.0 or max_validation < 1:
@@ -47,6 +49,7 @@ class RefinedPSR(OnlineLearner):
         self.state_factors = tuple(float(f) for f in state_factors)
         self.n_init, self.max_iter, self.seed = int(n_init), int(max_iter), seed
         self.validation_fraction, self.max_validation = float(validation_fraction), int(max_validation)
+        self.selection_steps = int(selection_steps)
         self.spectral_options = dict(spectral_options)
         self.spectral_ = SpectralPSR(n_actions, n_observations, validation_fraction=validation_fraction,
                                      max_validation=max_validation, **spectral_options)  # type: ignore[arg-type]
@@ -77,8 +80,9 @@ class RefinedPSR(OnlineLearner):
         actions = np.asarray(actions, dtype=np.int64)
         observations = np.asarray(observations, dtype=np.int64)
         n = actions.size
-        held = min(int(self.validation_fraction * n), self.max_validation)
-        head = slice(0, n - held)
+        window = min(n, self.selection_steps)  # selection on the last ``selection_steps`` steps
+        held = min(int(self.validation_fraction * window), self.max_validation)
+        head = slice(n - window, n - held)
         spectral = SpectralPSR(self.n_actions, self.n_observations, validation_fraction=self.validation_fraction,
                                max_validation=self.max_validation, **self.spectral_options)  # type: ignore[arg-type]
         spectral.fit(actions[head], observations[head])

@@ -204,7 +204,7 @@ def test_bounded_cache_gives_the_same_learning(monkeypatch: pytest.MonkeyPatch) 
     monkeypatch.setattr(gradient_tables, "CACHE_LIMIT", 8)
     monkeypatch.setattr(gradient_fast, "NODE_LIMIT", 8)
     bounded = GradientPSR(n_actions=3, n_observations=3).fit(actions, observations)
-    assert len(bounded._completion_cache) <= 8 and len(bounded._fast.nodes) <= 8
+    assert len(bounded._table.entries) <= 8 and len(bounded._fast.nodes) <= 8
     assert np.array_equal(reference.extension_parameters_, bounded.extension_parameters_)
     assert np.array_equal(reference.executions_, bounded.executions_)
 
@@ -264,11 +264,12 @@ def test_fast_path_keeps_its_store_invariants_and_matches_after_discovery() -> N
     for a, o in zip(actions[1_500:].tolist(), observations[1_500:].tolist()):
         general._step(a, o, 1.0)
     k, n_ext = len(fast.core_tests_), len(fast.extension_tests_)
-    assert np.array_equal(fast._store[:n_ext, k], np.ones(n_ext))
-    pairs = fast._store[n_ext:].reshape(-1, 2, k + 1)
+    store = fast._s.store
+    assert np.array_equal(store[:n_ext, k], np.ones(n_ext))
+    pairs = store[n_ext:].reshape(-1, 2, k + 1)
     assert np.array_equal(pairs[:, 0, :k], pairs[:, 1, :k])
     assert np.array_equal(pairs[:, :, k], np.tile([0.0, 1.0], (pairs.shape[0], 1)))
-    assert np.array_equal(fast.state_, fast._ring[fast._pos - 1])
+    assert np.array_equal(fast.state_, fast._s.ring[fast._s.pos - 1])
     assert np.allclose(fast.extension_parameters_, general.extension_parameters_, rtol=0, atol=1e-12)
     assert np.allclose(fast.prediction_history, general.prediction_history, rtol=0, atol=1e-12)
     assert np.array_equal(fast.executions_, general.executions_)
@@ -282,10 +283,26 @@ def test_copies_and_pickles_learn_on_their_own_store() -> None:
     actions, observations = rng.integers(0, 2, 800), rng.integers(0, 2, 800)
     original = GradientPSR().fit(actions[:400], observations[:400])
     for clone in (copy.deepcopy(original), pickle.loads(pickle.dumps(original))):
-        assert clone.extension_parameters_.base is clone._store and clone._ring.base is clone._store
+        assert clone.extension_parameters_.base is clone._s.store and clone._s.ring.base is clone._s.store
         assert np.array_equal(clone.executions_, original.executions_)
         clone.fit(actions[400:], observations[400:])
         reference = GradientPSR().fit(actions, observations)
         assert np.array_equal(clone.extension_parameters_, reference.extension_parameters_)
         assert np.array_equal(clone.executions_, reference.executions_)
     assert np.array_equal(original.extension_parameters_, GradientPSR().fit(actions[:400], observations[:400]).extension_parameters_)
+
+
+@pytest.mark.parametrize("alphabet", [(2, 2, 2), (3, 2, 2), (2, 3, 1)])
+def test_fit_predict_gives_the_online_predictions(alphabet: tuple[int, int, int]) -> None:
+    """fit_predict's row t is what predict(a_t) said just before step t was learned."""
+    n_a, n_o, length = alphabet
+    rng = np.random.default_rng(13)
+    actions, observations = rng.integers(0, n_a, 600), rng.integers(0, n_o, 600)
+    batch, stepped = GradientPSR(n_a, n_o, length), GradientPSR(n_a, n_o, length)
+    predictions = batch.fit_predict(actions, observations)
+    expected = []
+    for a, o in zip(actions.tolist(), observations.tolist()):
+        expected.append(stepped.predict(a).copy())
+        stepped.update(a, o)
+    assert np.allclose(predictions, np.array(expected), rtol=0, atol=1e-9)
+    assert np.array_equal(batch.extension_parameters_, stepped.extension_parameters_)

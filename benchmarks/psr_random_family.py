@@ -1,0 +1,159 @@
+"""Family benchmark: PSR learners on random aliased POMDPs, against an EM-trained HMM peer.
+
+Systems come from psr.random_systems (aliased states; half deterministic, half noisy), with
+sizes drawn per system: states 3-12, actions 1-3, observations 2-4. Each system's seed fixes
+the system, the training trajectory and the test trajectory (10^4 steps from the start
+distribution, uniform random policy). Learners are trained on the first 10^4, 10^5, 10^6
+steps and measured without learning on the test trajectory: the MSE of Pr(o | h, a) against
+the exact belief filter (mean over steps and observations).
+
+Learners:
+- spectral: psr.SpectralPSR, rank and lengths chosen by held-out likelihood of its training tail;
+- refined: psr.refined.RefinedPSR, the spectral model refined by EM (states chosen likewise);
+- gradient: psr.GradientPSR (the paper's III-C learner), all tests up to length 2;
+- naive: the last observation repeats;
+- hmm (the peer): psr.iohmm.InputOutputHMM, an input-output HMM (actions are inputs, as
+  in the POMDP) with as many states as the true system, Baum-Welch from ``--hmm-starts``
+  random starts (Dirichlet rows), at most 300 iterations, the most likely kept. It is our
+  own EM: hmmlearn's CategoricalHMM would have to emit the actions, and with the true
+  number of states it cannot make transitions depend on them.
+
+Seeds: the systems numbered 0-99 (``--split tune``) are the ones the learners' settings
+were developed on; the reported figures use systems 1000 onwards (``--split report``,
+the default). Printed: per size, one row per system (MSE of each learner, chosen rank and
+lengths, true linear dimension), then the median and worst ratio of each learner's MSE to
+the peer's. Timings go to stderr.
+
+    python benchmarks/psr_random_family.py                          # 12 report systems, all sizes (hours)
+    python benchmarks/psr_random_family.py --sizes 10000 100000 --systems 6 --jobs 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from psr.evaluation import evaluate_online  # noqa: E402
+from psr.exact import belief_predictions, linear_dimension  # noqa: E402
+from psr.gradient import GradientPSR  # noqa: E402
+from psr.iohmm import InputOutputHMM  # noqa: E402
+from psr.naive import NaivePredictor  # noqa: E402
+from psr.random_systems import random_pomdp  # noqa: E402
+from psr.refined import RefinedPSR  # noqa: E402
+from psr.sampling import sample_trajectory  # noqa: E402
+from psr.spectral import SpectralPSR  # noqa: E402
+
+TUNING_SEEDS = range(0, 100)  # systems the settings were developed on
+REPORT_SEEDS = range(1000, 2000)  # systems the figures are reported on
+LEARNERS = ("spectral", "refined", "gradient", "naive", "hmm")
+TEST_STEPS = 10_000
+
+
+def system(seed: int):
+    """The system of a seed: sizes and kind from the seed, then the POMDP."""
+    rng = np.random.default_rng(seed)
+    n_states, n_actions, n_observations = int(rng.integers(3, 13)), int(rng.integers(1, 4)), int(rng.integers(2, 5))
+    kind = "deterministic" if seed % 2 == 0 else "noisy"
+    return random_pomdp(rng, n_states, n_actions, n_observations, kind, name=f"system-{seed}"), kind
+
+
+def measure(learner, test, truth) -> float:
+    learner.reset_history()
+    return float(evaluate_online(learner, test.actions, test.observations, truth, learn=False).mse)
+
+
+def run_system(seed: int, sizes: list[int], learners: list[str], hmm_starts: int) -> dict:
+    """Every learner on every size of one system: {"rows": {size: {...}}, ...}."""
+    pomdp, kind = system(seed)
+    train = sample_trajectory(pomdp, max(sizes), seed=seed + 10**6)
+    test = sample_trajectory(pomdp, TEST_STEPS, seed=seed + 2 * 10**6)
+    truth = belief_predictions(pomdp, test.actions, test.observations)
+    n_a, n_o, n_s = pomdp.n_actions, pomdp.n_observations, pomdp.n_states
+    info = {"seed": seed, "kind": kind, "states": n_s, "actions": n_a, "observations": n_o,
+            "linear_dimension": linear_dimension(pomdp).rank, "rows": {}}
+    for size in sizes:
+        a, o = train.actions[:size], train.observations[:size]
+        row: dict = {}
+        for name in learners:
+            start = time.perf_counter()
+            if name == "spectral":
+                model = SpectralPSR(n_a, n_o).fit(a, o)
+                row["spectral_choice"] = {**model.config_.as_dict(), "rank": model.rank_}
+            elif name == "refined":
+                model = RefinedPSR(n_a, n_o).fit(a, o)
+                chosen = model.report_["chosen"]
+                row["refined_choice"] = chosen.get("n_states", "spectral") if isinstance(chosen, dict) else chosen
+            elif name == "gradient":
+                model = GradientPSR(n_a, n_o, max_length=2).fit(a, o)
+            elif name == "naive":
+                model = NaivePredictor(n_a, n_o)
+            else:
+                model = InputOutputHMM(n_a, n_o, n_s, n_init=hmm_starts, seed=seed).fit(a, o)
+            row[name] = measure(model, test, truth)
+            print(f"system {seed} ({kind} {n_s}/{n_a}/{n_o}) {size}: {name} {row[name]:.2e} "
+                  f"{time.perf_counter() - start:.1f} s", file=sys.stderr, flush=True)
+        info["rows"][size] = row
+    return info
+
+
+def report(results: list[dict], sizes: list[int], learners: list[str]) -> str:
+    lines = []
+    for size in sizes:
+        lines.append(f"\n### {size:,} training steps\n")
+        lines.append("| system | kind | S/A/O | lin. dim | spectral choice (Lt, Lh, Lo, rank) | refined states | "
+                     + " | ".join(learners) + " |")
+        lines.append("|" + "---|" * (6 + len(learners)))
+        for info in results:
+            row = info["rows"][size]
+            choice = row.get("spectral_choice")
+            chosen = (f"{choice['test_length']}, {choice['history_length']}, {choice['observation_history_length']}, "
+                      f"{choice['rank']}") if choice else "-"
+            lines.append(f"| {info['seed']} | {info['kind']} | {info['states']}/{info['actions']}/{info['observations']} "
+                         f"| {info['linear_dimension']} | {chosen} | {row.get('refined_choice', '-')} | "
+                         + " | ".join(f"{row[name]:.2e}" for name in learners) + " |")
+        if "hmm" in learners:
+            lines.append("")
+            lines.append("| learner | median MSE / HMM | worst MSE / HMM | worst MSE |")
+            lines.append("|---|---|---|---|")
+            for name in learners:
+                ratios = [info["rows"][size][name] / max(info["rows"][size]["hmm"], 1e-300) for info in results]
+                worst = max(info["rows"][size][name] for info in results)
+                lines.append(f"| {name} | {np.median(ratios):.2f} | {max(ratios):.2f} | {worst:.2e} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--split", choices=("report", "tune"), default="report",
+                        help="report: systems 1000+ (the figures); tune: systems 0-99 (development)")
+    parser.add_argument("--systems", type=int, default=12, help="how many systems of the split")
+    parser.add_argument("--sizes", type=int, nargs="*", default=[10**4, 10**5, 10**6])
+    parser.add_argument("--learners", nargs="*", default=list(LEARNERS), choices=LEARNERS)
+    parser.add_argument("--hmm-starts", type=int, default=2, help="random EM starts of the HMM peer")
+    parser.add_argument("--jobs", type=int, default=1, help="systems run in parallel (processes)")
+    args = parser.parse_args(argv)
+    seeds = list(REPORT_SEEDS if args.split == "report" else TUNING_SEEDS)[: args.systems]
+    sizes = sorted(args.sizes)
+    if args.jobs > 1:
+        with ProcessPoolExecutor(args.jobs) as pool:
+            results = list(pool.map(run_system, seeds, [sizes] * len(seeds), [args.learners] * len(seeds),
+                                    [args.hmm_starts] * len(seeds)))
+    else:
+        results = [run_system(seed, sizes, args.learners, args.hmm_starts) for seed in seeds]
+    load = os.getloadavg()[0]
+    print(f"MSE of Pr(o | h, a) vs the exact filter on a separate {TEST_STEPS}-step test sequence; "
+          f"{args.split} systems {seeds[0]}..{seeds[-1]}; load average at the end {load:.2f}")
+    print(report(results, sizes, args.learners))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
