@@ -38,9 +38,10 @@ from typing import Any
 import numpy as np
 
 from app.errors import CommandError
-from app.psr_io import check_writable, read_pomdp, read_sequence, write_csv
+from app.psr_io import (check_writable, read_pomdp, read_sequence, symbol_column, write_columns, write_csv,
+                         write_sequence_chunks)
 
-LEARNERS = ("gradient", "spectral", "naive", "exact")
+LEARNERS = ("gradient", "spectral", "refined", "naive", "exact")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -71,9 +72,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                'with M = {"file", "steps", "error_rate", "log_loss", "naive_error_rate", "mse" (null without '
                '--model)}; mse is the mean over steps and observations of (p_hat - p_exact)^2.')
     evaluate.add_argument("sequence", help="CSV with header action,observation")
-    evaluate.add_argument("--learner", default="gradient", help="gradient (the paper's), spectral, naive or exact")
+    evaluate.add_argument("--learner", default="gradient",
+                          help="gradient (the paper's), spectral, refined (spectral, then EM from it), naive or exact")
     evaluate.add_argument("--model", help="the generating .POMDP file: symbols and the exact model")
-    evaluate.add_argument("--max-length", type=int, help="longest test (default 2)")
+    evaluate.add_argument("--max-length", type=int,
+                          help="longest test (gradient: default 2; spectral, refined: tests and histories, "
+                               "default chosen from the training data)")
+    evaluate.add_argument("--rank", type=int, help="spectral, refined: the PSR dimension (default chosen from the training data)")
     evaluate.add_argument("--discover-at", type=float, help="gradient: run discovery at this fraction (0..1)")
     evaluate.add_argument("--predictions", help="CSV of per-step predictions to write")
     evaluate.add_argument("--test", help="a second CSV to measure on without learning")
@@ -104,19 +109,36 @@ def run_rank(args: argparse.Namespace) -> int:
 
 
 # ---- sample -------------------------------------------------------------------------------------
-def run_sample(args: argparse.Namespace) -> int:
-    from psr.sampling import POLICIES, sample_trajectory
+MAX_SAMPLE_STEPS = 10**9
+_SAMPLE_CHUNK = 1_000_000
 
-    if args.steps < 1:
-        raise CommandError(f"--steps must be at least 1, got {args.steps}")
+
+def _check_seed(seed: int) -> None:
+    if not 0 <= seed < 2**63:
+        raise CommandError(f"--seed must be a non-negative integer below 2^63, got {seed}")
+
+
+def run_sample(args: argparse.Namespace) -> int:
+    import shutil
+
+    from psr.sampling import POLICIES, sample_chunks
+
+    if not 1 <= args.steps <= MAX_SAMPLE_STEPS:
+        raise CommandError(f"--steps must be 1..{MAX_SAMPLE_STEPS:,}, got {args.steps}")
+    _check_seed(args.seed)
     if args.policy not in POLICIES:
         raise CommandError(f"--policy {args.policy!r} is not one of: {', '.join(POLICIES)}")
-    check_writable(args.output)
+    output = check_writable(args.output, inputs=[args.file])
     pomdp = read_pomdp(args.file)
-    trajectory = sample_trajectory(pomdp, args.steps, seed=args.seed, policy=args.policy)
-    actions = np.array(pomdp.actions, dtype=object)[trajectory.actions]
-    observations = np.array(pomdp.observations, dtype=object)[trajectory.observations]
-    write_csv(args.output, ("action", "observation"), zip(actions.tolist(), observations.tolist()))
+    row_bytes = max(len(x) for x in pomdp.actions) + max(len(x) for x in pomdp.observations) + 2
+    needed = args.steps * row_bytes
+    free = shutil.disk_usage(output.parent).free
+    if needed > free:
+        raise CommandError(f"{output}: {args.steps:,} steps need up to {needed / 2**20:,.0f} MiB; "
+                           f"{output.parent} has {free / 2**20:,.0f} MiB free")
+    pieces = sample_chunks(pomdp, args.steps, seed=args.seed, policy=args.policy, chunk=_SAMPLE_CHUNK)
+    write_sequence_chunks(output, pomdp.actions, pomdp.observations,
+                          ((piece.actions, piece.observations) for piece in pieces))
     print(f"{args.output}: {args.steps} steps of {args.file} (policy {args.policy}, seed {args.seed})")
     return 0
 
@@ -134,23 +156,29 @@ def _check_evaluate_options(args: argparse.Namespace) -> None:
             raise CommandError("--discover-at applies to the gradient learner only")
     if args.learner == "exact" and not args.model:
         raise CommandError("--learner exact needs --model FILE.POMDP")
+    if args.rank is not None:
+        if args.rank < 1:
+            raise CommandError(f"--rank must be at least 1, got {args.rank}")
+        if args.learner not in ("spectral", "refined"):
+            raise CommandError("--rank applies to the spectral and refined learners only")
     if args.predictions:
-        check_writable(args.predictions)
+        check_writable(args.predictions, inputs=[args.sequence, args.test, args.model])
 
 
-def _make_learner(name: str, n_actions: int, n_observations: int, max_length: int | None,
-                  pomdp: Any | None) -> Any:
+def _make_learner(args: argparse.Namespace, n_actions: int, n_observations: int, pomdp: Any | None) -> Any:
+    name, max_length = args.learner, args.max_length
     if name == "gradient":
         from psr.gradient import GradientPSR
 
         return GradientPSR(n_actions, n_observations, max_length=max_length or 2)
-    if name == "spectral":
-        from psr.exact import linear_dimension
+    if name in ("spectral", "refined"):
+        from psr.refined import RefinedPSR
         from psr.spectral import SpectralPSR
 
-        rank = linear_dimension(pomdp).rank if pomdp is not None else None
-        length = max_length or 2
-        return SpectralPSR(n_actions, n_observations, rank=rank, test_length=length, history_length=length)
+        options = {"rank": args.rank, "test_length": max_length, "history_length": max_length}
+        if name == "spectral":
+            return SpectralPSR(n_actions, n_observations, **options)
+        return RefinedPSR(n_actions, n_observations, **options)
     if name == "naive":
         from psr.naive import NaivePredictor
 
@@ -179,6 +207,14 @@ def _measure(learner: Any, path: str, actions: np.ndarray, observations: np.ndar
         except PSRError as error:  # an impossible observation under the model
             raise CommandError(f"{path}: does not fit --model: {error}") from None
     label = f"{'train' if learn else 'test'} {path}"
+    from psr.refined import RefinedPSR
+
+    if learn and isinstance(learner, RefinedPSR):
+        # a batch learner (refined): fit on the whole file, then measure in-sample without learning
+        learner.fit(actions, observations)
+        learner.reset_history()
+        result = evaluate_online(learner, actions, observations, truth, learn=False, progress=_progress(label, len(actions)))
+        return {"file": path, "in_sample": True, **result.as_dict()}, result.predictions
     if discover_at is None:
         result = evaluate_online(learner, actions, observations, truth, learn=learn,
                                  progress=_progress(label, len(actions)))
@@ -201,7 +237,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     alphabet = Alphabet(pomdp.actions, pomdp.observations) if pomdp is not None else None
     actions, observations, alphabet = read_sequence(args.sequence, alphabet)
     test_data = read_sequence(args.test, alphabet) if args.test else None
-    learner = _make_learner(args.learner, alphabet.n_actions, alphabet.n_observations, args.max_length, pomdp)
+    learner = _make_learner(args, alphabet.n_actions, alphabet.n_observations, pomdp)
     train, predictions = _measure(learner, args.sequence, actions, observations, pomdp, True, args.discover_at)
     test = None
     measured = (actions, observations)
@@ -211,17 +247,20 @@ def run_evaluate(args: argparse.Namespace) -> int:
         measured = (test_data[0], test_data[1])
     core = getattr(learner, "core_tests_", None)
     core_tests = [format_test(q, alphabet) for q in core] if core is not None else []
-    rank = getattr(learner, "rank_", None) if args.learner == "spectral" else len(core_tests) or None
+    rank = getattr(learner, "rank_", None) if args.learner in ("spectral", "refined") else len(core_tests) or None
+    selection = learner.selection_report() if hasattr(learner, "selection_report") else None
+    if selection is None and getattr(learner, "discovery_", None) is not None:
+        result = learner.discovery_
+        selection = {"method": f"discovery ({result.method}) with the threshold from the counts' standard errors",
+                     "threshold": result.threshold, "rank": result.rank}
     if args.predictions:
-        header = ["step", "action", "observation"] + [f"p_{symbol}" for symbol in alphabet.observations]
-        rows = ([t, alphabet.actions[a], alphabet.observations[o]] + [f"{p:.6g}" for p in predictions[t]]
-                for t, (a, o) in enumerate(zip(measured[0].tolist(), measured[1].tolist())))
-        write_csv(args.predictions, header, rows)
+        _write_predictions(args.predictions, alphabet, measured, predictions)
     if args.json:
         print(json.dumps({"learner": args.learner, "train": train, "test": test, "core_tests": core_tests,
-                          "rank": rank}))
+                          "rank": rank, "selection": selection}, default=_json_default))
         return 0
-    for title, summary in (("train (online)", train), ("test (no learning)", test)):
+    for title, summary in (("train (online)" if not train.get("in_sample") else "train (in-sample)", train),
+                           ("test (no learning)", test)):
         if summary is None:
             continue
         line = (f"{title}: {summary['file']}: {summary['steps']} steps; one-step error {summary['error_rate']:.4f}; "
@@ -229,6 +268,29 @@ def run_evaluate(args: argparse.Namespace) -> int:
         if summary["mse"] is not None:
             line += f"; MSE vs exact {summary['mse']:.3g}"
         print(line)
+    chosen = selection.get("chosen") if isinstance(selection, dict) else None
     print(f"learner {args.learner}; core tests ({len(core_tests)}): {' '.join(core_tests) or '-'}"
-          + (f"; rank {rank}" if args.learner == "spectral" else ""))
+          + (f"; rank {rank}" if args.learner in ("spectral", "refined") else "")
+          + (f"; chosen from the training data: {json.dumps(chosen, default=_json_default)}" if chosen else ""))
     return 0
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON: {type(value).__name__}")
+
+
+def _write_predictions(path: str, alphabet: Any, measured: tuple[np.ndarray, np.ndarray], predictions: np.ndarray) -> None:
+    """step,action,observation,p_<symbol>... (probabilities to 6 decimals)."""
+    header = ["step", "action", "observation"] + [f"p_{symbol}" for symbol in alphabet.observations]
+    actions, observations = measured
+    columns = [np.arange(len(actions)), symbol_column(actions, alphabet.actions),
+               symbol_column(observations, alphabet.observations)]
+    columns += [np.round(predictions[:, j], 6) for j in range(predictions.shape[1])]
+    try:
+        write_columns(path, header, columns)
+    except CommandError:  # symbols that need quoting: the plain writer
+        rows = ([t, alphabet.actions[a], alphabet.observations[o]] + [f"{p:.6g}" for p in predictions[t]]
+                for t, (a, o) in enumerate(zip(actions.tolist(), observations.tolist())))
+        write_csv(path, header, rows)

@@ -1,9 +1,19 @@
 """File I/O for the psr commands: reading .POMDP files and action-observation CSVs, and
-writing CSVs all-or-nothing (a temporary file in the same folder, then ``os.replace``)."""
+writing CSVs all-or-nothing (a temporary file in the same folder, then ``os.replace``).
+
+Sequences are read in a compact form: the CSV is parsed in blocks by pyarrow's reader and
+every block is turned into small integer codes at once, so memory is about two bytes a step
+plus one block, whatever the file's size. A file the fast reader finds anything odd in
+(ragged rows, an empty cell, an unknown symbol, a bad header) is read again line by line
+only to name the first bad line. Outputs are checked before any work: the folder exists and
+is writable, and no output is one of the inputs (also through symbolic links or another
+relative spelling).
+"""
 
 from __future__ import annotations
 
 import csv
+import io
 import os
 import tempfile
 from collections.abc import Iterable, Sequence
@@ -16,21 +26,35 @@ from psr.pomdp import POMDP, parse_pomdp
 from psr.tests import Alphabet
 
 SEQUENCE_HEADER = ("action", "observation")
+MAX_SYMBOLS = 256  # distinct actions or observations a sequence may use
+MAX_POMDP_FILE_BYTES = 256 * 2**20  # larger .POMDP texts are refused before reading
+_BLOCK = 1 << 22  # [bytes] parsed at once
 
 
-def _read_text(path: str | Path) -> str:
+def _short(text: str, limit: int = 40) -> str:
+    """A symbol or cell for an error message, cut to ``limit`` characters."""
+    return repr(text) if len(text) <= limit else repr(text[:limit]) + f"... ({len(text):,} characters)"
+
+
+def _existing_file(path: str | Path) -> Path:
     path = Path(path)
     if not path.is_file():
         raise CommandError(f"{path}: no such file")
-    try:
-        return path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as error:
-        raise CommandError(f"{path}: cannot read: {error}") from None
+    return path
 
 
 def read_pomdp(path: str | Path) -> POMDP:
     """Read a Cassandra .POMDP file; errors name the file (and line)."""
-    return parse_pomdp(_read_text(path), str(path))
+    path = _existing_file(path)
+    size = path.stat().st_size
+    if size > MAX_POMDP_FILE_BYTES:
+        raise CommandError(f"{path}: {size / 2**20:,.0f} MiB is larger than the {MAX_POMDP_FILE_BYTES // 2**20} MiB "
+                           "a .POMDP file may have")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise CommandError(f"{path}: cannot read: {error}") from None
+    return parse_pomdp(text, str(path))
 
 
 def _sorted_symbols(symbols: Iterable[str]) -> tuple[str, ...]:
@@ -41,64 +65,241 @@ def _sorted_symbols(symbols: Iterable[str]) -> tuple[str, ...]:
 
 
 def read_sequence(path: str | Path, alphabet: Alphabet | None = None) -> tuple[np.ndarray, np.ndarray, Alphabet]:
-    """Read a CSV with header ``action,observation``; returns (actions, observations, alphabet).
+    """Read a CSV with header ``action,observation``; returns (actions, observations, alphabet),
+    the codes as small integer arrays.
 
-    With ``alphabet`` every symbol must be one of its names (or its index where the names
-    are indices); without, the alphabet is the sorted set of symbols in the file.
+    With ``alphabet`` every symbol must be one of its names; without, the alphabet is the
+    sorted set of symbols in the file (cells are stripped of surrounding spaces; blank rows
+    are skipped).
     """
-    text = _read_text(path)
-    rows = list(csv.reader(text.splitlines()))
-    if not rows or tuple(cell.strip() for cell in rows[0]) != SEQUENCE_HEADER:
-        found = ",".join(rows[0]) if rows else "an empty file"
-        raise CommandError(f"{path}:1: expected the header 'action,observation', found {found!r}")
-    body = []
-    for number, row in enumerate(rows[1:], start=2):
-        if not row or all(not cell.strip() for cell in row):
-            continue
-        if len(row) != 2:
-            raise CommandError(f"{path}:{number}: expected 2 fields (action,observation), found {len(row)}")
-        body.append((number, row[0].strip(), row[1].strip()))
-    if not body:
-        raise CommandError(f"{path}: no steps after the header")
+    path = _existing_file(path)
+    try:
+        result = _read_fast(path, alphabet)
+    except _Irregular:
+        result = None
+    if result is None:
+        _read_slow(path, alphabet)  # raises the error naming the first bad line
+        raise CommandError(f"{path}: cannot read the sequence")  # pragma: no cover - the slow reader raised
+    return result
+
+
+class _Irregular(Exception):
+    """The fast reader met something it leaves to the line-by-line reader to describe."""
+
+
+def _read_fast(path: Path, alphabet: Alphabet | None) -> tuple[np.ndarray, np.ndarray, Alphabet]:
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+
+    try:
+        reader = pa_csv.open_csv(
+            str(path), read_options=pa_csv.ReadOptions(block_size=_BLOCK),
+            parse_options=pa_csv.ParseOptions(newlines_in_values=False),
+            convert_options=pa_csv.ConvertOptions(column_types={name: pa.string() for name in SEQUENCE_HEADER}))
+    except (pa.ArrowInvalid, pa.ArrowException, OSError, UnicodeDecodeError):
+        raise _Irregular from None
+    names = [name.strip() for name in reader.schema.names]
+    if tuple(names) != SEQUENCE_HEADER:
+        raise _Irregular
+    blocks: list[tuple[np.ndarray, list[str], np.ndarray, list[str]]] = []
+    try:
+        for batch in reader:
+            columns = []
+            for column in (batch.column(0), batch.column(1)):
+                if column.null_count:
+                    raise _Irregular
+                encoded = column.dictionary_encode()
+                symbols = [s.strip() for s in encoded.dictionary.to_pylist()]
+                if len(symbols) > MAX_SYMBOLS or any(len(s) > 200 for s in symbols):
+                    raise _Irregular
+                columns.append((encoded.indices.to_numpy(zero_copy_only=False).astype(np.int16), symbols))
+            (a_codes, a_symbols), (o_codes, o_symbols) = columns
+            blocks.append((a_codes, a_symbols, o_codes, o_symbols))
+    except (pa.ArrowInvalid, pa.ArrowException, UnicodeDecodeError):
+        raise _Irregular from None
     if alphabet is None:
-        alphabet = Alphabet(_sorted_symbols(r[1] for r in body), _sorted_symbols(r[2] for r in body))
+        a_all = {s for block in blocks for s in block[1]}
+        o_all = {s for block in blocks for s in block[3]}
+        if "" in a_all or "" in o_all or len(a_all) > MAX_SYMBOLS or len(o_all) > MAX_SYMBOLS:
+            raise _Irregular
+        alphabet = Alphabet(_sorted_symbols(a_all), _sorted_symbols(o_all))
     action_index = {name: i for i, name in enumerate(alphabet.actions)}
     observation_index = {name: i for i, name in enumerate(alphabet.observations)}
-    actions = np.empty(len(body), dtype=np.int64)
-    observations = np.empty(len(body), dtype=np.int64)
-    for t, (number, action, observation) in enumerate(body):
-        if action not in action_index:
-            raise CommandError(f"{path}:{number}: unknown action {action!r}; known: {', '.join(alphabet.actions)}")
-        if observation not in observation_index:
-            raise CommandError(
-                f"{path}:{number}: unknown observation {observation!r}; known: {', '.join(alphabet.observations)}"
-            )
-        actions[t] = action_index[action]
-        observations[t] = observation_index[observation]
-    return actions, observations, alphabet
+    actions, observations = [], []
+    for a_codes, a_symbols, o_codes, o_symbols in blocks:
+        try:
+            a_map = np.array([action_index[s] for s in a_symbols], dtype=np.int8 if len(action_index) < 128 else np.int16)
+            o_map = np.array([observation_index[s] for s in o_symbols],
+                             dtype=np.int8 if len(observation_index) < 128 else np.int16)
+        except KeyError:
+            raise _Irregular from None
+        actions.append(a_map[a_codes] if a_codes.size else a_map[:0])
+        observations.append(o_map[o_codes] if o_codes.size else o_map[:0])
+    if not actions or sum(len(a) for a in actions) == 0:
+        raise _Irregular
+    return np.concatenate(actions), np.concatenate(observations), alphabet
 
 
-def check_writable(path: str | Path) -> Path:
-    """The output path, refusing a missing folder before any work is done."""
+def _read_slow(path: Path, alphabet: Alphabet | None) -> None:
+    """Read line by line and raise the error of the first bad line (the fast reader refused)."""
+    csv.field_size_limit(2**31 - 1)
+    try:
+        with path.open(newline="", encoding="utf-8") as stream:
+            rows = csv.reader(stream)
+            header = next(rows, None)
+            if header is None or tuple(cell.strip() for cell in header) != SEQUENCE_HEADER:
+                found = ",".join(header) if header else "an empty file"
+                raise CommandError(f"{path}:1: expected the header 'action,observation', found {_short(found)}")
+            seen_a: set[str] = set()
+            seen_o: set[str] = set()
+            steps = 0
+            for number, row in enumerate(rows, start=2):
+                if not row or all(not cell.strip() for cell in row):
+                    continue
+                if len(row) != 2:
+                    raise CommandError(f"{path}:{number}: expected 2 fields (action,observation), found {len(row)}")
+                action, observation = row[0].strip(), row[1].strip()
+                for kind, value, names, seen in (("action", action, alphabet.actions if alphabet else None, seen_a),
+                                                 ("observation", observation,
+                                                  alphabet.observations if alphabet else None, seen_o)):
+                    if not value:
+                        raise CommandError(f"{path}:{number}: empty {kind}")
+                    if len(value) > 200:
+                        raise CommandError(f"{path}:{number}: {kind} {_short(value)} is longer than 200 characters")
+                    if names is not None and value not in names:
+                        raise CommandError(f"{path}:{number}: unknown {kind} {_short(value)}; known: "
+                                           f"{', '.join(names)}")
+                    seen.add(value)
+                    if len(seen) > MAX_SYMBOLS:
+                        raise CommandError(f"{path}:{number}: more than {MAX_SYMBOLS} distinct {kind}s")
+                steps += 1
+    except csv.Error as error:
+        raise CommandError(f"{path}: not a readable CSV: {error}") from None
+    except UnicodeDecodeError as error:
+        raise CommandError(f"{path}: not UTF-8 text: {error}") from None
+    except OSError as error:
+        raise CommandError(f"{path}: cannot read: {error}") from None
+    if steps == 0:
+        raise CommandError(f"{path}: no steps after the header")
+
+
+def _same_file(first: Path, second: Path) -> bool:
+    try:
+        if first.exists() and second.exists():
+            return os.path.samefile(first, second)
+    except OSError:
+        pass
+    return os.path.realpath(first) == os.path.realpath(second)
+
+
+def check_writable(path: str | Path, inputs: Sequence[str | Path | None] = ()) -> Path:
+    """The output path, refusing before any work: a missing or unwritable folder, a folder in
+    its place, or an output that is one of the ``inputs``."""
     path = Path(path)
-    if not path.parent.exists() or not path.parent.is_dir():
-        raise CommandError(f"{path}: folder {path.parent} does not exist")
+    for source in inputs:
+        if source is not None and _same_file(path, Path(source)):
+            raise CommandError(f"{path}: is also an input ({source}); choose another output file")
+    folder = path.parent
+    if not folder.exists() or not folder.is_dir():
+        raise CommandError(f"{path}: folder {folder} does not exist")
     if path.is_dir():
         raise CommandError(f"{path}: is a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise CommandError(f"{path}: folder {folder} is not writable")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise CommandError(f"{path}: is not writable")
     return path
+
+
+def _atomic_target(path: Path):
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(handle)
+    return temporary
+
+
+def _replace(temporary: str, path: Path) -> None:
+    mode = 0o666 & ~_umask()
+    os.chmod(temporary, mode)
+    os.replace(temporary, path)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def write_csv(path: str | Path, header: Sequence[str], rows: Iterable[Sequence[object]]) -> None:
     """Write a CSV all-or-nothing: a temporary file in the same folder, then os.replace."""
     path = check_writable(path)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    temporary = _atomic_target(path)
     try:
-        with os.fdopen(handle, "w", newline="", encoding="utf-8") as stream:
+        with open(temporary, "w", newline="", encoding="utf-8") as stream:
             writer = csv.writer(stream, lineterminator="\n")
             writer.writerow(header)
             writer.writerows(rows)
-        os.replace(temporary, path)
+        _replace(temporary, path)
     except BaseException:
         if os.path.exists(temporary):
             os.unlink(temporary)
         raise
+
+
+def write_columns(path: str | Path, header: Sequence[str], columns: Sequence[object]) -> None:
+    """Write equal-length columns (numpy arrays or pyarrow arrays) as a CSV, all-or-nothing,
+    through pyarrow's writer (about a second per 10^6 rows of five columns)."""
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+
+    path = check_writable(path)
+    temporary = _atomic_target(path)
+    try:
+        table = pa.table(dict(zip(header, columns)))
+        with open(temporary, "wb") as stream:
+            stream.write((",".join(header) + "\n").encode("utf-8"))
+            pa_csv.write_csv(table, stream, write_options=pa_csv.WriteOptions(include_header=False, quoting_style="none"))
+        _replace(temporary, path)
+    except pa.ArrowInvalid as error:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+        raise CommandError(f"{path}: cannot write: {error}") from None
+    except BaseException:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+        raise
+
+
+def write_sequence_chunks(path: str | Path, actions: Sequence[str], observations: Sequence[str],
+                          chunks: Iterable[tuple[np.ndarray, np.ndarray]]) -> None:
+    """Write ``action,observation`` rows from pieces of codes, all-or-nothing (memory: one piece)."""
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+
+    path = check_writable(path)
+    temporary = _atomic_target(path)
+    plain = any(set(name) & set(',"\r\n') for name in list(actions) + list(observations))
+    try:
+        with open(temporary, "wb") as stream:
+            stream.write(b"action,observation\n")
+            for a, o in chunks:
+                if plain:  # names that need quoting: the csv module
+                    text = io.StringIO()
+                    csv.writer(text, lineterminator="\n").writerows(zip((actions[i] for i in a.tolist()),
+                                                                          (observations[i] for i in o.tolist())))
+                    stream.write(text.getvalue().encode("utf-8"))
+                    continue
+                table = pa.table({"action": symbol_column(a, actions), "observation": symbol_column(o, observations)})
+                pa_csv.write_csv(table, stream, write_options=pa_csv.WriteOptions(include_header=False,
+                                                                                  quoting_style="none"))
+        _replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+        raise
+
+
+def symbol_column(codes: np.ndarray, names: Sequence[str]):
+    """A pyarrow string column of ``names[code]`` (fast: a dictionary array, then a cast)."""
+    import pyarrow as pa
+
+    return pa.DictionaryArray.from_arrays(pa.array(np.asarray(codes, dtype=np.int32)), pa.array(list(names))).cast(pa.string())

@@ -84,7 +84,9 @@ def evaluate_online(learner: OnlineLearner, actions: np.ndarray, observations: n
     """Run the learner over the sequence (learning unless ``learn`` is False) and measure it.
 
     ``truth`` (N, O): ground-truth Pr(o | h_t, a_t) for the MSE. ``progress(done, total)`` is
-    called every ``progress_every`` steps (for long runs).
+    called every ``progress_every`` steps (for long runs). A learner with ``fit_predict``
+    (:class:`psr.gradient.GradientPSR`) learns through it, in pieces of ``progress_every``
+    steps: the same predictions as the step-by-step loop, at batch speed.
     """
     actions = np.asarray(actions, dtype=np.int64)
     observations = np.asarray(observations, dtype=np.int64)
@@ -96,6 +98,16 @@ def evaluate_online(learner: OnlineLearner, actions: np.ndarray, observations: n
     if n and (actions.min() < 0 or actions.max() >= learner.n_actions
               or observations.min() < 0 or observations.max() >= learner.n_observations):
         raise PSRError("the sequence uses an action or observation the learner does not know")
+    fit_predict = getattr(learner, "fit_predict", None)
+    if learn and behaviour_probabilities is None and callable(fit_predict):
+        # the learner's batch path gives the same online predictions (predict, then learn)
+        pieces = []
+        for begin in range(0, n, progress_every):
+            pieces.append(fit_predict(actions[begin : begin + progress_every], observations[begin : begin + progress_every]))
+            if progress is not None and begin + progress_every <= n:
+                progress(begin + progress_every, n)
+        predictions = np.concatenate(pieces) if pieces else np.empty((0, learner.n_observations))
+        return summarise(predictions, observations, truth)
     predictions = np.empty((n, learner.n_observations))
     step = learner.update if learn else advance_without_learning(learner)
     probabilities = behaviour_probabilities.tolist() if behaviour_probabilities is not None else None

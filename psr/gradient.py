@@ -48,6 +48,7 @@ _P_MIN = PROBABILITY_MIN
 _P_MAX = PROBABILITY_MAX
 _vecdot = getattr(np, "vecdot", None) or (lambda x, y: np.einsum("ij,ij->i", x, y))
 _BLAS_SIZE = 64  # above this many core tests, matrix-vector products avoid BLAS threads
+MAX_MEMORY = 2 * 2**30  # [bytes] parameters and history a learner may need (refused above)
 
 
 def _matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:
@@ -107,6 +108,11 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
             for q in initial:
                 if any(not (0 <= a < self.n_actions and 0 <= o < self.n_observations) for a, o in q):
                     raise PSRError(f"gradient PSR: test {q} uses a symbol outside the alphabet")
+        k = len(initial)
+        needed = 8 * ((self.n_actions * self.n_observations + 2) * (k + 1) ** 2 + self.history_limit * k)
+        if needed > MAX_MEMORY:
+            raise PSRError(f"gradient PSR: {k:,} core tests need {needed / 2**30:,.1f} GiB of parameters and "
+                           f"history; the limit is {MAX_MEMORY / 2**30:.0f} GiB (use shorter tests)")
         self.tests_: list[Test] = list(initial)
         self.discovery_: DiscoveryResult | None = None
         n_o = self.n_observations

@@ -42,6 +42,7 @@ from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN
 FAST_MEMORY_LIMIT = 64 * 2**20  # [bytes] of per-window tables; above it the general step runs
 NODE_LIMIT = 4096  # nodes kept; beyond it they are dropped and remade (large alphabets)
 _RATE_CHUNK = 64  # rate matrices made at once (steps); small enough to stay in cache
+_RECORD_CHUNK = 1024  # steps whose online predictions are turned into probabilities at once
 
 try:  # the clip ufunc: one call where np.clip's Python wrapper costs several
     from numpy._core.umath import clip as _clip
@@ -96,6 +97,7 @@ class FastTables:
         self.flat_rows: dict[int, np.ndarray] = {}  # window code -> scatter index (rows do not depend on pos)
         self.nodes: dict[tuple[Window, int], Node] = {}
         self.last: tuple[Window, Node] | None = None  # (window the learner holds, its node) after a fast step
+        self.uniform_rows = _uniform_rows(state)  # rows every full window completes, if the same for all
 
     def current_for(self, state: GradientState, table: CompletionTable) -> bool:
         """Whether these tables still describe ``state`` (same store, same table)."""
@@ -160,6 +162,18 @@ def fits(state: GradientState) -> bool:
         group_rows[len(actions) - 1] = max(group_rows[len(actions) - 1], rows.size)
     windows = min(NODE_LIMIT, state.base**lags * lags)
     return windows * sum(group_rows) * (k + 3) * 8 <= FAST_MEMORY_LIMIT
+
+
+def _uniform_rows(state: GradientState) -> int | None:
+    """How many extension rows a full window completes, if every window completes as many
+    (Q = all tests up to a length); None otherwise."""
+    total = 0
+    for length in range(1, state.lags + 1):
+        sizes = [rows.size for actions, (rows, _) in state.by_actions.items() if len(actions) == length]
+        if sizes and (len(sizes) != state.n_actions**length or len(set(sizes)) != 1):
+            return None
+        total += sizes[0] if sizes else 0
+    return total
 
 
 def window_code(window: Sequence[tuple[int, int]], n_observations: int, base: int) -> int:
@@ -234,17 +248,28 @@ def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int
     node = fast.node(first_window, start_pos)
     successors, pos = [None] * fast.base, start_pos
     successors[pairs[0]] = node
-    raw = None if predictions is None else np.empty((_RATE_CHUNK, n_o))
+    # with predictions, step j of a chunk writes its spread into record[j] (lag-0 rows first:
+    # alpha_t (chi - Pr(o' | h, a_t)) in column 0); windows of other sizes copy it there
+    uniform = fast.uniform_rows
+    record_rows = uniform if uniform is not None else n_o
+    recorded = None if predictions is None else np.empty((_RECORD_CHUNK, record_rows, fast.k + 1))
+    spreads = None if recorded is None else list(recorded)
+    flushed = 0
     for begin in range(0, len(pairs), _RATE_CHUNK):
         chunk = pairs[begin : begin + _RATE_CHUNK]
-        for j, (ao, rate) in enumerate(zip(chunk, fast.rates_for(t, len(chunk)))):
+        for j, (ao, rate) in enumerate(zip(chunk, fast.rates_for(t, len(chunk))), start=begin % _RECORD_CHUNK):
             node = successors[ao] or successor(node, ao, pos)
             index, both, current, features, products, spread, flat_rows, current_flat, block, previous, new, copy, successors = node[:13]
+            if spreads is not None:
+                if uniform is not None and spread.shape[0] == uniform:
+                    spread = spreads[j]
+                else:
+                    spreads[j][:n_o] = 0.0  # filled below from this window's own buffer
             take(index, 0, both, "clip")  # [m_x | 1 ; p(Q | start of x) | chi] of each completed x
             multiply(current, features, products)
             products.dot(rate, spread)  # alpha_t (chi - p^T m_x) in every column but the marker's
-            if raw is not None:
-                raw[j] = spread[:n_o, 0]  # lag-0 rows: alpha_t (chi - Pr(o' | h, a_t))
+            if spreads is not None and spread is not spreads[j]:
+                spreads[j][:n_o] = spread[:n_o]
             multiply(features, spread, features)
             add(current, features, current)
             scatter(flat_rows, current_flat)
@@ -258,9 +283,12 @@ def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int
                 record(history_pos, new)
                 history_pos = history_pos + 1 if history_pos + 1 < limit else 0
             pos = pos + 1 if pos + 1 < lags else 0
-        if raw is not None:
-            _predictions_of_chunk(raw[: len(chunk)], chunk, t, state, predictions[begin : begin + len(chunk)])
         t += len(chunk)
+        done = begin + len(chunk)
+        if recorded is not None and (done % _RECORD_CHUNK == 0 or done == len(pairs)):
+            _predictions_of_chunk(recorded[: done - flushed, :n_o, 0], pairs[flushed:done], state.steps + flushed,
+                                  state, predictions[flushed:done])
+            flushed = done
     window = decode_window(node.code, state)
     state.window, state.weights, state.pos, state.steps = window, (1.0,) * lags, pos, t
     state.state = node.state.copy()

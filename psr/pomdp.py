@@ -28,6 +28,13 @@ from psr.exceptions import PSRError
 SUM_TOLERANCE = 1e-4
 """Largest accepted |sum - 1| of a probability row (the files round to 6 decimals)."""
 
+MAX_SYMBOLS = 100_000
+"""Most states, actions or observations a file may declare (larger counts are refused before
+any name or matrix is made)."""
+
+MAX_MODEL_BYTES = 256 * 2**20
+"""Largest memory the dense T and O of a file may need (checked before they are allocated)."""
+
 
 class POMDPFormatError(PSRError):
     """A ``.POMDP`` text that cannot be read; the message names the file and line."""
@@ -169,10 +176,14 @@ def _symbols(reader: _Reader, kind: str) -> tuple[tuple[str, ...], bool]:
     if not names:
         raise reader.error(f"{kind}: expected a count or a list of names")
     if len(names) == 1 and names[0].isdigit():
+        if len(names[0]) > 7 or int(names[0]) > MAX_SYMBOLS:
+            raise reader.error(f"{kind}: {names[0][:30]} is more than the {MAX_SYMBOLS:,} this reader accepts")
         count = int(names[0])
         if count < 1:
             raise reader.error(f"{kind}: count must be at least 1")
         return tuple(str(i) for i in range(count)), False
+    if len(names) > MAX_SYMBOLS:
+        raise reader.error(f"{kind}: {len(names):,} names is more than the {MAX_SYMBOLS:,} this reader accepts")
     if len(set(names)) != len(names):
         raise reader.error(f"{kind}: repeated name")
     return tuple(names), True
@@ -327,6 +338,10 @@ def parse_pomdp(text: str, name: str = "<text>") -> POMDP:
             raise reader.error(f"{keyword}: states, actions and observations must come first")
         if keyword in ("T", "O") and parsed.T is None:
             n_s, n_a, n_o = len(parsed.states), len(parsed.actions), len(parsed.observations)  # type: ignore[arg-type]
+            needed = 8 * (n_a * n_s * n_s + n_a * n_s * n_o + 2 * n_a * n_s)
+            if needed > MAX_MODEL_BYTES:
+                raise reader.error(f"{n_s:,} states, {n_a:,} actions and {n_o:,} observations need "
+                                   f"{needed / 2**30:,.1f} GiB for T and O; the limit is {MAX_MODEL_BYTES / 2**20:.0f} MiB")
             parsed.T, parsed.O = np.zeros((n_a, n_s, n_s)), np.zeros((n_a, n_s, n_o))
             parsed.T_lines, parsed.O_lines = np.zeros((n_a, n_s), int), np.zeros((n_a, n_s), int)
         if keyword == "start":
