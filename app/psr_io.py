@@ -204,10 +204,12 @@ def check_writable(path: str | Path, inputs: Sequence[str | Path | None] = ()) -
         raise CommandError(f"{path}: folder {folder} does not exist")
     if path.is_dir():
         raise CommandError(f"{path}: is a folder")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise CommandError(f"{path}: folder {folder} is not writable")
-    if path.exists() and not os.access(path, os.W_OK):
-        raise CommandError(f"{path}: is not writable")
+    try:  # a real probe: permission bits do not bind every user, and file systems can be read-only
+        handle, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=folder)
+        os.close(handle)
+        os.unlink(probe)
+    except OSError as error:
+        raise CommandError(f"{path}: folder {folder} is not writable ({error.strerror})") from None
     return path
 
 

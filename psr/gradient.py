@@ -48,6 +48,7 @@ _P_MIN = PROBABILITY_MIN
 _P_MAX = PROBABILITY_MAX
 _vecdot = getattr(np, "vecdot", None) or (lambda x, y: np.einsum("ij,ij->i", x, y))
 _BLAS_SIZE = 64  # above this many core tests, matrix-vector products avoid BLAS threads
+_PIECE = 1 << 20  # steps handed to the fast path at once
 MAX_MEMORY = 2 * 2**30  # [bytes] parameters and history a learner may need (refused above)
 
 
@@ -338,7 +339,10 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         if observations.size and (observations.min() < 0 or observations.max() >= self.n_observations):
             raise PSRError(f"gradient PSR: observation index out of range 0..{self.n_observations - 1}")
         if behaviour_probabilities is None:
-            self._fit_unweighted((actions * self.n_observations + observations).tolist(), predictions)
+            codes = actions * self.n_observations + observations
+            for begin in range(0, codes.size, _PIECE):  # pieces: the Python list of codes stays small
+                self._fit_unweighted(codes[begin : begin + _PIECE].tolist(),
+                                     None if predictions is None else predictions[begin : begin + _PIECE])
             return
         probabilities = np.asarray(behaviour_probabilities, dtype=float)
         if probabilities.shape != actions.shape or np.any(probabilities <= 0) or np.any(probabilities > 1):

@@ -41,7 +41,7 @@ from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN
 
 FAST_MEMORY_LIMIT = 64 * 2**20  # [bytes] of per-window tables; above it the general step runs
 NODE_LIMIT = 4096  # nodes kept; beyond it they are dropped and remade (large alphabets)
-_RATE_CHUNK = 64  # rate matrices made at once (steps); small enough to stay in cache
+_RATE_CHUNK = 256  # rate matrices made at once (steps); small enough to stay in cache
 _RECORD_CHUNK = 1024  # steps whose online predictions are turned into probabilities at once
 
 try:  # the clip ufunc: one call where np.clip's Python wrapper costs several
@@ -92,6 +92,9 @@ class FastTables:
         self.base = state.base
         self.modulus = self.base**state.lags
         self.rates_start, self.rates = 0, []
+        self.unit_rate = np.zeros((k + 1, k + 1))  # R_t / alpha_t
+        self.unit_rate[:k, :k] = -1.0
+        self.unit_rate[k, :k] = 1.0
         # n rows -> (gathered [m_x ; p], products, spread): shared by all windows so they stay in cache
         self.buffers: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self.flat_rows: dict[int, np.ndarray] = {}  # window code -> scatter index (rows do not depend on pos)
@@ -108,13 +111,9 @@ class FastTables:
         [-alpha_t] * k + [alpha_t] and whose column k is 0."""
         offset = t - self.rates_start
         if offset < 0 or offset + count > len(self.rates):
-            k = self.k
             steps = np.arange(t, t + max(count, _RATE_CHUNK), dtype=float)
             alphas = self.state.rate_scale / (self.state.rate_offset + steps)
-            rates = np.zeros((steps.size, k + 1, k + 1))
-            rates[:, :k, :k] = -alphas[:, None, None]
-            rates[:, k, :k] = alphas[:, None]
-            self.rates_start, self.rates, offset = t, list(rates), 0
+            self.rates_start, self.rates, offset = t, list(alphas[:, None, None] * self.unit_rate), 0
         return self.rates[offset : offset + count]
 
     def node(self, window: Window, pos: int) -> Node:

@@ -83,8 +83,9 @@ class SpectralPSR(OnlineLearner):
             base = n_actions * n_observations
             raise PSRError(f"{given.n_tests(base)} tests x {given.n_history_features(base, n_observations)} "
                            "history features is too large; use shorter tests or histories")
-        self._pairs: list[int] = []
-        self._weights: list[float] = []  # 1 / Pr(a_t) under the behaviour policy
+        self._pairs = np.zeros(0, dtype=np.int32)  # a |O| + o of every step seen (compact; grown by doubling)
+        self._weights = np.zeros(0)  # 1 / Pr(a_t) under the behaviour policy
+        self._seen = 0
         self._next_fit = first_fit
         self.model_: SpectralModel | None = None
         self.config_: Config | None = None
@@ -132,10 +133,11 @@ class SpectralPSR(OnlineLearner):
             if probabilities.shape != actions.shape or np.any(probabilities <= 0) or np.any(probabilities > 1):
                 raise PSRError("behaviour probabilities must be in (0, 1], one per step")
             weights = 1.0 / probabilities
-        self._pairs = (actions * self.n_observations + observations).tolist()
-        self._weights = weights.tolist()
+        self._pairs = (actions * self.n_observations + observations).astype(np.int32)
+        self._weights = np.asarray(weights, dtype=float)
+        self._seen = len(actions)
         self._refit()
-        self._next_fit = max(self.first_fit, 2 * len(self._pairs))
+        self._next_fit = max(self.first_fit, 2 * self._seen)
         return self
 
     def _default_config(self) -> Config:
@@ -146,8 +148,8 @@ class SpectralPSR(OnlineLearner):
         return self._configs[0]
 
     def _refit(self) -> None:
-        pairs = np.asarray(self._pairs, dtype=np.int64)
-        weights = np.asarray(self._weights, dtype=float)
+        pairs = self._pairs[: self._seen].astype(np.int64)
+        weights = self._weights[: self._seen]
         shortest = min(c.lag + c.test_length for c in self._configs)
         if len(pairs) <= shortest + 2:
             return
@@ -230,13 +232,18 @@ class SpectralPSR(OnlineLearner):
         self._check_observation(observation)
         if behaviour_probability is not None and not 0 < behaviour_probability <= 1:
             raise PSRError(f"behaviour_probability must be in (0, 1], got {behaviour_probability}")
-        self._pairs.append(self._pair(action, observation))
-        self._weights.append(1.0 / behaviour_probability if behaviour_probability else float(self.n_actions))
-        if len(self._pairs) >= self._next_fit:
+        if self._seen == len(self._pairs):
+            self._pairs = np.concatenate([self._pairs, np.zeros(max(1024, self._seen), dtype=np.int32)])
+            self._weights = np.concatenate([self._weights, np.zeros(max(1024, self._seen))])
+        pair = self._pair(action, observation)
+        self._pairs[self._seen] = pair
+        self._weights[self._seen] = 1.0 / behaviour_probability if behaviour_probability else float(self.n_actions)
+        self._seen += 1
+        if self._seen >= self._next_fit:
             self._refit()  # includes filtering to the end, this step too
             self._next_fit *= 2
         elif self.model_ is not None:
-            self._advance_pair(self._pairs[-1])
+            self._advance_pair(pair)
 
     def predict_test(self, test: Test) -> float:
         if not test:

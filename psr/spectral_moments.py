@@ -83,58 +83,94 @@ def window_codes(symbols: np.ndarray, length: int, base: int) -> np.ndarray:
     return codes
 
 
+CHUNK = 1 << 18  # steps counted at once: memory stays bounded whatever the sequence's length
+
+
+def _history_indices(pairs: np.ndarray, taus: np.ndarray, config: Config, base: int,
+                     n_observations: int) -> list[np.ndarray]:
+    """Per history-feature block, the feature index of each step tau (the constant first)."""
+    blocks = [np.zeros(taus.size, dtype=np.int64)]
+    offset = 1
+    for length in range(1, config.history_length + 1):
+        code = np.zeros(taus.size, dtype=np.int64)
+        for i in range(length):
+            code = code * base + pairs[taus - length + i]
+        blocks.append(offset + code)
+        offset += base**length
+    if config.observation_history_length:
+        length = config.observation_history_length
+        code = np.zeros(taus.size, dtype=np.int64)
+        for i in range(length):
+            code = code * n_observations + pairs[taus - length + i] % n_observations
+        blocks.append(offset + code)
+    return blocks
+
+
+def _test_indices(pairs: np.ndarray, cumulative: np.ndarray, taus: np.ndarray, config: Config,
+                  base: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per test length, (test index, importance weight) of the test starting at each tau."""
+    tests = []
+    offset = 0
+    code = np.zeros(taus.size, dtype=np.int64)
+    for length in range(1, config.test_length + 1):
+        code = code * base + pairs[taus + length - 1]
+        tests.append((offset + code, np.exp(cumulative[taus + length] - cumulative[taus])))
+        offset += base**length
+    return tests
+
+
 def estimate(pairs: np.ndarray, weights: np.ndarray, n_actions: int, n_observations: int, config: Config,
              max_rank: int, min_count: int = 0, dense: np.ndarray | None = None) -> SpectralModel:
     """The spectral model of rank <= ``max_rank`` from one trajectory (module docstring).
 
     ``pairs`` (N,) codes a |O| + o; ``weights`` (N,) 1 / Pr(a_t) under the behaviour policy;
     ``dense`` (N + 1, d), optional: extra real-valued history features (a previous fit's
-    states before every step), appended to the indicators as columns.
+    states before every step), appended to the indicators as columns. Counting runs over
+    pieces of ``CHUNK`` steps, so memory is the matrices plus one piece.
     """
+    pairs = np.asarray(pairs, dtype=np.int64)
     base = n_actions * n_observations
-    lh, lt, lag = config.history_length, config.test_length, config.lag
+    lag = config.lag
     n_tests = config.n_tests(base)
     n_ind = config.n_history_features(base, n_observations)
-    n = len(pairs) - lag - lt  # steps tau with a full history and tests starting at tau and tau + 1
+    n = len(pairs) - lag - config.test_length  # steps tau with a full history and tests at tau and tau + 1
     if n < 2:
         raise PSRError(f"spectral PSR: {len(pairs)} steps are too few for {config}")
-    taus = np.arange(lag, lag + n + 1)
-    history = [np.zeros(n + 1, dtype=np.int64)]  # the constant feature, index 0
-    offset = 1
-    for length in range(1, lh + 1):
-        history.append(offset + window_codes(pairs, length, base)[taus - length])
-        offset += base**length
-    if config.observation_history_length:
-        length = config.observation_history_length
-        history.append(offset + window_codes(pairs % n_observations, length, n_observations)[taus - length])
-    cumulative = np.concatenate([[0.0], np.cumsum(np.log(weights))])
-    tests = []
-    offset = 0
-    for length in range(1, lt + 1):
-        index = offset + window_codes(pairs, length, base)[taus]
-        tests.append((index, np.exp(cumulative[taus + length] - cumulative[taus])))
-        offset += base**length
-    taus = taus[:n]
-    rows = np.concatenate([t[:n] for t, _ in tests for _ in history])
-    cols = np.concatenate([h[:n] for _ in tests for h in history])
-    vals = np.concatenate([w[:n] for _, w in tests for _ in history])
-    P_TH = scipy.sparse.coo_matrix((vals, (rows, cols)), shape=(n_tests, n_ind)).toarray() / n
-    P_H = np.array([np.bincount(h[:n], minlength=n_ind) for h in history]).sum(axis=0) / n
-    rare = P_H * n < min_count  # history features seen too rarely to estimate: dropped
+    cumulative = np.concatenate([[0.0], np.cumsum(np.log(np.asarray(weights, dtype=float)))])
+    n_dense = 0 if dense is None else dense.shape[1]
+    P_TH = np.zeros((n_tests, n_ind + n_dense))
+    P_H = np.zeros(n_ind + n_dense)
+    P_T = np.zeros(n_tests)
+    for lo in range(lag, lag + n, CHUNK):
+        taus = np.arange(lo, min(lo + CHUNK, lag + n))
+        history = _history_indices(pairs, taus, config, base, n_observations)
+        tests = _test_indices(pairs, cumulative, taus, config, base)
+        rows = np.concatenate([t for t, _ in tests for _ in history])
+        cols = np.concatenate([h for _ in tests for h in history])
+        vals = np.concatenate([w for _, w in tests for _ in history])
+        P_TH[:, :n_ind] += scipy.sparse.coo_matrix((vals, (rows, cols)), shape=(n_tests, n_ind)).toarray()
+        for h in history:
+            P_H[:n_ind] += np.bincount(h, minlength=n_ind)
+        for index, weight in tests:
+            P_T += np.bincount(index, weights=weight, minlength=n_tests)
+        if dense is not None:
+            features = dense[taus]  # (m, d)
+            for index, weight in tests:
+                P_TH[:, n_ind:] += scipy.sparse.coo_matrix(
+                    (weight, (index, np.arange(taus.size))), shape=(n_tests, taus.size)).tocsr() @ features
+            P_H[n_ind:] += features.sum(axis=0)
+    P_TH /= n
+    P_H /= n
+    P_T /= n
+    rare = np.zeros(n_ind + n_dense, dtype=bool)
+    rare[:n_ind] = P_H[:n_ind] * n < min_count  # history features seen too rarely to estimate: dropped
     P_TH[:, rare] = 0.0
     col_scale = np.where(rare, 0.0, 1.0 / np.sqrt(np.maximum(P_H, 1.0 / n)))
     if dense is not None:
-        features = dense[taus]  # (n, d)
-        test_matrix = scipy.sparse.coo_matrix(
-            (np.concatenate([w[:n] for _, w in tests]),
-             (np.concatenate([t[:n] for t, _ in tests]), np.tile(np.arange(n), len(tests)))),
-            shape=(n_tests, n)).tocsr()
-        P_TH = np.hstack([P_TH, (test_matrix @ features) / n])
-        P_H = np.concatenate([P_H, features.mean(axis=0)])
-        col_scale = np.concatenate([col_scale, 1.0 / np.sqrt(np.maximum((features**2).mean(axis=0), 1e-12))])
-    P_T = np.zeros(n_tests)
-    for index, weight in tests:
-        P_T += np.bincount(index[:n], weights=weight[:n], minlength=n_tests) / n
+        second = np.zeros(n_dense)
+        for lo in range(lag, lag + n, CHUNK):
+            second += (dense[lo : min(lo + CHUNK, lag + n)] ** 2).sum(axis=0)
+        col_scale[n_ind:] = 1.0 / np.sqrt(np.maximum(second / n, 1e-12))
     row_scale = 1.0 / np.sqrt(np.maximum(P_T, 1.0 / n))
     scaled = row_scale[:, None] * P_TH * col_scale[None, :]
     left, singular = leading_left_singular(scaled, max_rank + 1)
@@ -145,21 +181,23 @@ def estimate(pairs: np.ndarray, weights: np.ndarray, n_actions: int, n_observati
     S = col_scale[:, None] * (scaled.T @ left_k) / sigma**2  # (n_hist, k)
     # B_ao = sum over tau with pair ao of w U[test(tau + 1)] S^T phi_H(tau) / n, accumulated as
     # (k x m) @ (m x k) products per pair so no (pairs x histories) array is formed.
-    past = sum(S[h[:n]] for h in history)  # (n, k)
-    if dense is not None:
-        past = past + features @ S[n_ind:]
-    pair_now = pairs[lag : lag + n]
-    w_now = weights[lag : lag + n]
-    order = np.argsort(pair_now, kind="stable")
-    bounds = np.searchsorted(pair_now[order], np.arange(base + 1))
-    past = past[order]
     B = np.zeros((base, k, k))
-    for index, weight in tests:
-        future = U[index[1 : n + 1][order]] * (w_now * weight[1 : n + 1])[order][:, None]  # (n, k)
-        for pair in range(base):
-            lo, hi = bounds[pair], bounds[pair + 1]
-            if hi > lo:
-                B[pair] += future[lo:hi].T @ past[lo:hi]
+    for lo in range(lag, lag + n, CHUNK):
+        taus = np.arange(lo, min(lo + CHUNK, lag + n))
+        past = sum(S[h] for h in _history_indices(pairs, taus, config, base, n_observations))  # (m, k)
+        if dense is not None:
+            past = past + dense[taus] @ S[n_ind:]
+        pair_now = pairs[taus]
+        w_now = np.asarray(weights, dtype=float)[taus]
+        order = np.argsort(pair_now, kind="stable")
+        bounds = np.searchsorted(pair_now[order], np.arange(base + 1))
+        past = past[order]
+        for index, weight in _test_indices(pairs, cumulative, taus + 1, config, base):
+            future = U[index[order]] * (w_now * weight)[order][:, None]  # (m, k)
+            for pair in range(base):
+                a, b = bounds[pair], bounds[pair + 1]
+                if b > a:
+                    B[pair] += future[a:b].T @ past[a:b]
     B /= n
     return SpectralModel(B.reshape(n_actions, n_observations, k, k), P_H @ S, U.T @ P_T, singular)
 

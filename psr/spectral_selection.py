@@ -121,9 +121,12 @@ def select(pairs: np.ndarray, weights: np.ndarray, n_actions: int, n_observation
         return None
     head, tail = pairs[: n - held], pairs[n - held :]
     tried, models = [], []
+    base = n_actions * n_observations
     for config in configs:
         if len(head) <= config.lag + config.test_length + 10:
             continue
+        if len(configs) > 1 and config.n_tests(base) > max(50, len(head) // 4):
+            continue  # fewer than four steps per test on average: not worth trying
         cap = max_rank if rank is None else rank
         model = estimate(head, weights[: n - held], n_actions, n_observations, config, cap, min_count)
         if rank is None:

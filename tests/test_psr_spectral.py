@@ -69,7 +69,8 @@ def test_predictions_are_probabilities_on_any_data(seed: int, n_actions: int, n_
     rng = np.random.default_rng(seed)
     actions = rng.integers(0, n_actions, 400)
     observations = rng.integers(0, n_observations, 400)
-    model = SpectralPSR(n_actions, n_observations, rank=rank, first_fit=50).fit(actions, observations)
+    model = SpectralPSR(n_actions, n_observations, rank=rank, first_fit=50, test_length=2, history_length=2,
+                        observation_history_length=0).fit(actions, observations)
     for a, o in zip(actions[:60].tolist(), observations[:60].tolist()):
         for action in range(n_actions):
             p = model.predict(action)
