@@ -111,3 +111,39 @@ def test_bad_updates_are_refused() -> None:
 
 def test_naive_error_rate_by_hand() -> None:
     assert naive_error_rate(np.array([0, 0, 1, 1, 1, 0])) == pytest.approx(3 / 6)
+
+
+def test_selection_finds_the_rank_of_a_random_system() -> None:
+    """A 4-state aliased system with linear dimension 4: the held-out likelihood picks rank 4."""
+    from psr.exact import linear_dimension
+    from psr.random_systems import random_pomdp
+
+    system = random_pomdp(np.random.default_rng(3), 4, 2, 2, "noisy")
+    assert linear_dimension(system).rank == 4
+    train = sample_trajectory(system, 40_000, seed=3)
+    model = SpectralPSR(2, 2).fit(train.actions, train.observations)
+    assert model.rank_ == 4
+    report = model.selection_report()
+    assert report["chosen"]["rank"] == 4 and report["validation_steps"] == 8_000
+    assert len(report["candidates"]) > 1 and all("log_likelihood_by_rank" in c for c in report["candidates"])
+
+
+def test_selection_never_reads_the_test_file(pomdp_dir: Path, tmp_path: Path, capsys) -> None:
+    """The same training file with two different test files: the same choice of rank and lengths."""
+    import json
+
+    from app.cli import main
+
+    model = str(pomdp_dir / "tiger.95.POMDP")
+    files = {}
+    for name, steps, seed in (("train", 6_000, 1), ("test_a", 2_000, 2), ("test_b", 500, 3)):
+        files[name] = tmp_path / f"{name}.csv"
+        assert main(["psr", "sample", model, "--steps", str(steps), "--seed", str(seed), "-o", str(files[name])]) == 0
+    capsys.readouterr()
+    reports = []
+    for test in ("test_a", "test_b"):
+        assert main(["psr", "evaluate", str(files["train"]), "--learner", "spectral", "--model", model,
+                     "--test", str(files[test]), "--json"]) == 0
+        reports.append(json.loads(capsys.readouterr().out))
+    assert reports[0]["test"]["steps"] == 2_000 and reports[1]["test"]["steps"] == 500
+    assert reports[0]["selection"] == reports[1]["selection"] and reports[0]["rank"] == reports[1]["rank"]
