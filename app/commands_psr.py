@@ -9,18 +9,22 @@
     One trajectory from the start distribution: CSV header ``action,observation`` with the
     file's symbol names (indices where it has none).
 
-``shadowpsr psr evaluate seq.csv [--learner gradient|spectral|naive|exact] [--model FILE.POMDP]
-[--max-length K] [--discover-at FRACTION] [--predictions out.csv] [--test other.csv] [--json]``
+``shadowpsr psr evaluate seq.csv [--learner gradient|spectral|refined|naive|exact] [--model FILE.POMDP]
+[--max-length K] [--rank R] [--discover-at FRACTION] [--predictions out.csv] [--test other.csv] [--json]``
     Online evaluation (predict, then learn, step by step). ``--model`` gives the symbols and
     the exact model (the sequence must start at its start distribution): the MSE of
     Pr(o | h, a) against it, mean over steps and observations; ``exact`` needs it. Without
     ``--model`` the alphabet is the sorted symbols of seq.csv. ``--max-length K``: tests up to
-    length K (gradient: the initial core tests, default 2; spectral: tests and suffix
-    histories). ``--discover-at F`` (gradient): QR discovery after the fraction F of the
-    training steps (the paper: 0.5). ``--test other.csv``: measure, without learning, on the
+    length K (gradient: the initial core tests, default 2; with more than 8 action-observation
+    pairs and no discovery, the co-executed form of psr.gradient_sparse; spectral, refined:
+    tests and suffix histories, chosen from the training data when not given; ``--rank`` the
+    same for the dimension). ``refined`` fits in batch (the train figures are in-sample).
+    ``--discover-at F`` (gradient): QR discovery after the fraction F of the training steps
+    (the paper: 0.5). ``--test other.csv``: measure, without learning, on the
     second file after training on the first. ``--predictions`` writes
     ``step,action,observation,p_<symbol>...`` for the measured sequence. ``--json`` prints
-    ``{"learner", "train": M, "test": M | null, "core_tests": [...], "rank": int | null}`` with
+    ``{"learner", "train": M, "test": M | null, "core_tests": [...], "rank": int | null,
+    "selection": what model selection tried and chose (spectral, refined) | null}`` with
     M = ``{"file", "steps", "error_rate", "log_loss", "naive_error_rate", "mse" (null without
     --model)}``. Progress goes to stderr every 100,000 steps.
 
@@ -42,6 +46,7 @@ from app.psr_io import (check_writable, read_pomdp, read_sequence, symbol_column
                          write_sequence_chunks)
 
 LEARNERS = ("gradient", "spectral", "refined", "naive", "exact")
+SPARSE_PAIRS = 8  # above this many action-observation pairs the gradient learner is psr.gradient_sparse
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -169,7 +174,10 @@ def _make_learner(args: argparse.Namespace, n_actions: int, n_observations: int,
     name, max_length = args.learner, args.max_length
     if name == "gradient":
         from psr.gradient import GradientPSR
+        from psr.gradient_sparse import SparseGradientPSR
 
+        if n_actions * n_observations > SPARSE_PAIRS and args.discover_at is None:
+            return SparseGradientPSR(n_actions, n_observations, max_length=max_length or 2)
         return GradientPSR(n_actions, n_observations, max_length=max_length or 2)
     if name in ("spectral", "refined"):
         from psr.refined import RefinedPSR
