@@ -1,24 +1,24 @@
 """The gradient PSR of paper III-C for large alphabets: cost per step grows with the tests the
 step touches, not with all tests.
 
-Q is every test up to length L (the paper's initial core set). The linear PSR's extension
-tests x = a o q split in two kinds:
+Q is every test up to length L >= 2 (the paper's initial core set). The linear PSR's
+extension tests x = a o q split in two kinds:
 
 - x of length <= L is itself a core test, so its projection vector is exact and fixed:
   m_x = e_x (Pr(x | h) = p(x | h)); nothing to learn;
 - x of length L + 1 is learned by the paper's gradient rule, but over the core tests
   executed together with it: those whose action sequence is a prefix of x's (the tests a
-  step touches when x's actions run; footnote 1 of IV-A). Their number is
-  s = |O| + ... + |O|^L, not |Q|.
+  step touches when x's actions run; footnote 1 of IV-A), s = |O| + ... + |O|^L of them.
 
-So a step updates the |O|^(L+1) learned rows that the window's actions complete, each of s
-weights, against the state L + 1 steps back; and the state update needs the learned rows of
-the step's pair only: p(q | h a o) = p(a o q | h) / p(a o | h), a ratio of state entries for
-|q| < L and a product of s weights for |q| = L. The step costs about |A|^(L-1) |O|^(L+1) s
-multiply-adds (cheese.95 at L = 2: about 60,000, against 800,000 for the dense learner).
-The rate (10 / (100 + t)), the uniform start, the [1e-4, 1] restriction and the importance
-weights are those of :class:`psr.gradient.GradientPSR`. Discovery is the dense learner's
-(:meth:`dense` gives it with the same parameters).
+A step learns the |O|^(L+1) rows its window's actions complete (one matrix-vector product
+and one rank-one update, both BLAS), against the state L + 1 steps back. The state is kept
+only where the next step can use it: p(T_a | h) for T_a the core tests starting with the
+next action a, since p(q | h a o) = p(a o q | h) / p(a o | h) is a ratio of entries of T_a for
+|q| < L and a product of learned weights with entries of T_a for |q| = L. So a step costs
+about |O|^(L+1) s + |A|^(L-1) |O|^L s multiply-adds (cheese.95 at L = 2: about 30,000,
+against 800,000 for the dense learner), whatever |Q|. The rate (10 / (100 + t)), the
+uniform start, the [1e-4, 1] restriction and the importance weights are those of
+:class:`psr.gradient.GradientPSR`; :attr:`linear_psr_` gives the same model densely.
 """
 
 from __future__ import annotations
@@ -26,70 +26,78 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.linalg.blas import dger
 
 from psr.exceptions import PSRError
 from psr.learner import OnlineLearner
 from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN, LinearPSR
 from psr.tests import Test, enumerate_tests
 
+MAX_MEMORY = 2 * 2**30  # [bytes] of learned weights (refused above)
+
 
 class SparseGradientPSR(OnlineLearner):
-    """Gradient PSR over every test up to ``max_length`` with co-executed supports (module doc)."""
+    """Gradient PSR over every test up to ``max_length`` with co-executed supports (module doc).
+
+    ``weights_[a, g, a_L, o, m, o_L]`` (s,) is the learned row of x = (a o)(a_1 o_1)..(a_L o_L)
+    with g = (a_1 .. a_{L-1}) and m = (o_1 .. o_{L-1}) as base-|A| and base-|O| numbers.
+    """
 
     def __init__(self, n_actions: int, n_observations: int, max_length: int = 2,
-                 learning_rate_scale: float = 10.0, learning_rate_offset: float = 100.0,
-                 history_limit: int = 10_000) -> None:
-        if n_actions < 1 or n_observations < 1 or max_length < 1:
-            raise PSRError(f"sparse gradient PSR: need >= 1 action, observation and length, got "
+                 learning_rate_scale: float = 10.0, learning_rate_offset: float = 100.0) -> None:
+        if n_actions < 1 or n_observations < 1 or max_length < 2:
+            raise PSRError(f"sparse gradient PSR: need >= 1 action and observation and length >= 2, got "
                            f"{n_actions}, {n_observations}, {max_length}")
-        if not learning_rate_scale > 0 or not learning_rate_offset > 0 or history_limit < 1:
-            raise PSRError("sparse gradient PSR: the learning rate must be positive and history_limit >= 1")
+        if not learning_rate_scale > 0 or not learning_rate_offset > 0:
+            raise PSRError("sparse gradient PSR: the learning rate must be positive")
         A, O, L = int(n_actions), int(n_observations), int(max_length)
         self.n_actions, self.n_observations, self.max_length = A, O, L
         self.learning_rate_scale, self.learning_rate_offset = float(learning_rate_scale), float(learning_rate_offset)
-        self.history_limit = int(history_limit)
         P = A * O
-        self._offsets = [sum(P**j for j in range(1, length)) for length in range(1, L + 2)]  # start of each length
-        K = self._offsets[L]
-        groups, rows_per_group = A ** (L - 1), O ** (L - 1) * A * O
-        support = sum(O**j for j in range(1, L + 1))
-        needed = 8 * (P * groups * rows_per_group * support + self.history_limit * K)
-        if needed > 2 * 2**30:
-            raise PSRError(f"sparse gradient PSR: {K:,} tests need {needed / 2**30:,.1f} GiB; the limit is 2 GiB")
+        self._offsets = [sum(P**j for j in range(1, length)) for length in range(1, L + 2)]  # first index per length
+        groups, middles, support = A ** (L - 1), O ** (L - 1), sum(O**j for j in range(1, L + 1))
+        needed = 8 * A * groups * A * O * middles * O * support
+        if needed > MAX_MEMORY:
+            raise PSRError(f"sparse gradient PSR: {self._offsets[L]:,} tests need {needed / 2**30:,.1f} GiB of "
+                           f"weights; the limit is {MAX_MEMORY / 2**30:.0f} GiB")
         self.tests_: list[Test] = enumerate_tests(A, O, L)
-        # support[a, g]: the core tests executed with a learned row whose first L actions are (a, g)
+        # T_a: the core tests whose first action is a (contiguous ranges of Q), and local indices in it
+        self._members = [np.concatenate([np.arange(self._offsets[l] + a * O * P**l, self._offsets[l] + (a + 1) * O * P**l)
+                                         for l in range(L)]) for a in range(A)]
+        local = [dict(zip(m.tolist(), range(m.size))) for m in self._members]
+        self._n_short = sum(O * P**l for l in range(L - 1))  # tests of T_a shorter than L (they come first)
+        # support[a, g]: local indices in T_a of the tests executed with the rows of (a, g)
         self._support = np.zeros((A, groups, support), dtype=np.intp)
         for a in range(A):
             for g in range(groups):
-                acts = (a,) + _digits(g, A, L - 1)
-                indices = []
-                for length in range(1, L + 1):
-                    for obs in range(O**length):
-                        os_ = _digits(obs, O, length)
-                        indices.append(self._index(tuple(zip(acts[:length], os_))))
-                self._support[a, g] = indices
-        # rows of group g in (o_1..o_{L-1}, a_L, o_L) order -> position among the length-L tests
-        self._order = np.zeros((groups, rows_per_group), dtype=np.intp)
-        for g in range(groups):
-            acts = _digits(g, A, L - 1)
-            for r in range(rows_per_group):
-                rest, o_last = divmod(r, O)
-                obs_head, a_last = divmod(rest, A)
-                q = tuple(zip(acts + (a_last,), _digits(obs_head, O, L - 1) + (o_last,)))
-                self._order[g, r] = self._index(q) - self._offsets[L - 1]
+                actions = (a,) + _digits(g, A, L - 1)
+                self._support[a, g] = [local[a][self._index(tuple(zip(actions[:length], _digits(obs, O, length))))]
+                                       for length in range(1, L + 1) for obs in range(O**length)]
+        # for the next action a': its groups, and where their rows (g, a_L, m, o_L) land in T_a'
+        per = A ** (L - 2)
+        self._groups = [(a * per, (a + 1) * per) for a in range(A)]
+        self._place = []
+        for a_next in range(A):
+            positions = []
+            for g in range(*self._groups[a_next]):
+                head = _digits(g, A, L - 1)
+                for a_last in range(A):
+                    for m in range(middles):
+                        for o_last in range(O):
+                            y = tuple(zip(head + (a_last,), _digits(m, O, L - 1) + (o_last,)))
+                            positions.append(local[a_next][self._index(y)])
+            self._place.append(np.array(positions, dtype=np.intp))
+        # short[a][o][a']: local indices in T_a of (a o) y for the short tests y of T_a' (in T_a' order)
+        self._short = [[[np.array([local[a][self._index(((a, o),) + self.tests_[self._members[a_next][j]])]
+                                   for j in range(self._n_short)], dtype=np.intp)
+                         for a_next in range(A)] for o in range(O)] for a in range(A)]
         initial = np.array([float(O) ** -len(q) for q in self.tests_])
         self.initial_state_ = initial
-        constant = float(O) ** -(L + 1) / initial[self._support[0, 0]].sum()
-        self.weights_ = np.full((A, O, groups, rows_per_group, support), constant)  # learned rows, grouped
-        self._identity = [np.array([self._index(((a, o),) + q) for q in self.tests_ if len(q) < L], dtype=np.intp)
-                          for a in range(A) for o in range(O)]  # per pair: the core tests a o q with |q| < L
-        self._in_order = bool(np.array_equal(self._order.ravel(), np.arange(self._order.size)))  # true for L <= 2
-        self._history = np.empty((self.history_limit, K))
-        self._history_rows = self._history_pos = 0
+        constant = float(O) ** -(L + 1) / initial[self._members[0][self._support[0, 0]]].sum()
+        self.weights_ = np.full((A, groups, A, O, middles, O, support), constant)
         self.n_steps_ = 0
         self.reset_history()
 
-    # ------------------------------------------------------------------------- layout
     def _index(self, test: Test) -> int:
         code = 0
         for a, o in test:
@@ -100,48 +108,72 @@ class SparseGradientPSR(OnlineLearner):
     def core_tests_(self) -> list[Test]:
         return self.tests_
 
+    # -------------------------------------------------------------------------- state
     def reset_history(self) -> None:
         """Back to the empty history; no test spans the reset."""
-        self.state_ = self.initial_state_.copy()
-        self._recent: list[tuple[np.ndarray, int, int, float]] = []  # (state before, a, o, weight), newest last
+        self._full: np.ndarray | None = self.initial_state_.copy()  # p(Q | h) when known whole
+        self._last: tuple[np.ndarray, int, int] | None = None  # (p(T_a | h before), a, o) of the last step
+        self._cached: tuple[int, np.ndarray] | None = None
+        self._recent: list[tuple[np.ndarray, int, int, float]] = []  # (p(T_a | h before), a, o, weight)
 
-    # -------------------------------------------------------------------- prediction
+    def _from(self, previous: np.ndarray, a: int, o: int, a_next: int) -> np.ndarray:
+        """p(a o y | h) for every y in T_a', from p(T_a | h) (unnormalised).  # (|T_a'|,)"""
+        values = np.empty(self._members[a_next].size)
+        previous.take(self._short[a][o][a_next], out=values[: self._n_short])
+        g0, g1 = self._groups[a_next]
+        features = previous.take(self._support[a, g0:g1])  # (groups, s)
+        learned = np.matmul(self.weights_[a, g0:g1, :, o], features[:, None, None, :, None])  # (G, A, m, O, 1)
+        values[self._place[a_next]] = learned.reshape(-1)
+        return values
+
+    def _partial(self, a_next: int) -> np.ndarray:
+        """p(T_a' | h) for the next action a' (all the next step can use).  # (|T_a'|,)"""
+        cached = self._cached
+        if cached is not None and cached[0] == a_next:
+            return cached[1]
+        if self._last is None:
+            values = self._full[self._members[a_next]]
+        else:
+            previous, a, o = self._last
+            values = self._from(previous, a, o, a_next)
+            denominator = previous[o]
+            values /= denominator if denominator > PROBABILITY_MIN else PROBABILITY_MIN
+            np.clip(values, PROBABILITY_MIN, PROBABILITY_MAX, out=values)
+        self._cached = (a_next, values)
+        return values
+
+    @property
+    def state_(self) -> np.ndarray:
+        """p(Q | h) whole (assembled on demand).  # (K,)"""
+        if self._last is None:
+            return self._full.copy()
+        full = np.empty(len(self.tests_))
+        for a in range(self.n_actions):
+            full[self._members[a]] = self._partial(a)
+        return full
+
+    @state_.setter
+    def state_(self, value: np.ndarray) -> None:
+        self._full, self._last, self._cached, self._recent = np.array(value, dtype=float), None, None, []
+
+    # --------------------------------------------------------------------- prediction
     def predict(self, action: int) -> np.ndarray:
         """Pr(o | h, a) = p(a o | h), restricted to [1e-4, 1] and normalised.  # (n_observations,)"""
         self._check_action(action)
-        values = np.clip(self.state_[action * self.n_observations : (action + 1) * self.n_observations],
-                         PROBABILITY_MIN, PROBABILITY_MAX)
+        values = np.clip(self._partial(action)[: self.n_observations], PROBABILITY_MIN, PROBABILITY_MAX)
         return values / values.sum()
 
-    def _numerators(self, state: np.ndarray, a: int, o: int) -> np.ndarray:
-        """p(a o q | h) for every core test q, unnormalised.  # (K,)"""
-        L = self.max_length
-        out = np.empty_like(state)
-        start = self._offsets[L - 1]
-        state.take(self._identity[a * self.n_observations + o], out=out[:start])
-        features = state.take(self._support[a])  # (groups, s)
-        block = out[start:]
-        if self._in_order:  # the learned rows come out in the core tests' order
-            np.matmul(self.weights_[a, o], features[:, :, None], out=block.reshape(-1, self._order.shape[1], 1))
-        else:
-            block[self._order] = np.matmul(self.weights_[a, o], features[:, :, None])[:, :, 0]
-        return out
-
-    def _next_state(self, state: np.ndarray, a: int, o: int) -> np.ndarray:
-        denominator = max(float(state[a * self.n_observations + o]), PROBABILITY_MIN)
-        return np.clip(self._numerators(state, a, o) / denominator, PROBABILITY_MIN, PROBABILITY_MAX)
-
     def predict_test(self, test: Test) -> float:
+        """Pr(test | h) through the linear PSR (unnormalised forward chain), in [1e-4, 1]."""
         for a, o in test:
             self._check_action(a)
             self._check_observation(o)
         if not test:
             return 1.0
-        vector = self.state_
-        for a, o in test[:-1]:
-            vector = self._numerators(vector, a, o)
-        a, o = test[-1]
-        return float(np.clip(vector[a * self.n_observations + o], PROBABILITY_MIN, PROBABILITY_MAX))
+        vector = self._partial(test[0][0])  # over T_a of the test's first action
+        for (a, o), (a_next, _) in zip(test[:-1], test[1:]):
+            vector = self._from(vector, a, o, a_next)
+        return float(np.clip(vector[test[-1][1]], PROBABILITY_MIN, PROBABILITY_MAX))
 
     # ----------------------------------------------------------------------- learning
     def update(self, action: int, observation: int, behaviour_probability: float | None = None) -> None:
@@ -156,36 +188,35 @@ class SparseGradientPSR(OnlineLearner):
         self._learn_step(int(action), int(observation), weight)
 
     def _learn_step(self, a: int, o: int, weight: float) -> None:
-        L, A, O = self.max_length, self.n_actions, self.n_observations
+        L = self.max_length
+        before = self._partial(a)
         recent = self._recent
-        recent.append((self.state_, a, o, weight))
+        recent.append((before, a, o, weight))
         if len(recent) > L + 1:
             del recent[0]
         if len(recent) == L + 1:  # the rows with the window's actions are complete
             start, a0, o0, _ = recent[0]
-            acts = [step[1] for step in recent]
-            obs = [step[2] for step in recent]
-            g = _code(acts[1:L], A)
-            features = start[self._support[a0, g]]  # (s,)
-            rows = self.weights_[a0, :, g].reshape(O, O ** (L - 1), A, O, -1)[:, :, acts[L]]  # (O, O^(L-1), O, s)
+            g = m = 0
+            for step in recent[1:L]:
+                g, m = g * self.n_actions + step[1], m * self.n_observations + step[2]
+            features = start.take(self._support[a0, g])  # (s,)
+            rows = self.weights_[a0, g, a].reshape(-1, features.size)  # (O^(L+1), s), contiguous
             alpha = self.learning_rate_scale / (self.learning_rate_offset + self.n_steps_)
-            product = float(np.prod([step[3] for step in recent]))
-            if product != 1.0:
+            if weight != 1.0 or any(step[3] != 1.0 for step in recent[:-1]):
+                product = float(np.prod([step[3] for step in recent]))
                 alpha = min(alpha * product, 1.0 / float(features @ features))
-            error = -np.matmul(rows, features)
-            error[o0, _code(obs[1:L], O), obs[L]] += 1.0
-            rows += (alpha * error)[..., None] * features
-        self.state_ = self._next_state(self.state_, a, o)
-        self._history[self._history_pos] = self.state_
-        self._history_pos = (self._history_pos + 1) % self.history_limit
-        self._history_rows = min(self.history_limit, self._history_rows + 1)
+            error = rows @ features
+            error *= -alpha
+            error[(o0 * self.n_observations ** (L - 1) + m) * self.n_observations + o] += alpha
+            dger(1.0, features, error, a=rows.T, overwrite_a=1)  # rows += error features^T, in place
+        self._last, self._cached = (before, a, o), None
         self.n_steps_ += 1
 
     def advance(self, action: int, observation: int) -> None:
         """Advance the state without learning (evaluation); no test spans unlearned steps."""
         self._check_action(action)
         self._check_observation(observation)
-        self.state_ = self._next_state(self.state_, int(action), int(observation))
+        self._last, self._cached = (self._partial(int(action)), int(action), int(observation)), None
         self._recent = []
 
     def fit(self, actions: Sequence[int] | np.ndarray, observations: Sequence[int] | np.ndarray,
@@ -213,38 +244,44 @@ class SparseGradientPSR(OnlineLearner):
             weights = (1.0 / (self.n_actions * probabilities)).tolist()
         O = self.n_observations
         predictions = np.empty((actions.size, O))
+        learn, partial = self._learn_step, self._partial
         for t, (a, o, w) in enumerate(zip(actions.tolist(), observations.tolist(), weights)):
-            values = self.state_[a * O : (a + 1) * O]
-            predictions[t] = values
-            self._learn_step(a, o, w)
+            predictions[t] = partial(a)[:O]
+            learn(a, o, w)
         np.clip(predictions, PROBABILITY_MIN, PROBABILITY_MAX, out=predictions)
         predictions /= predictions.sum(axis=1, keepdims=True)
         return predictions
 
-    @property
-    def prediction_history(self) -> np.ndarray:
-        """Recent states p(Q | h_t), oldest first.  # (rows, K)"""
-        if self._history_rows < self.history_limit:
-            return self._history[: self._history_rows].copy()
-        return np.roll(self._history, -self._history_pos, axis=0)
-
+    # ------------------------------------------------------------------- dense view
     @property
     def linear_psr_(self) -> LinearPSR:
-        """The parameters as a dense :class:`LinearPSR` (|A| |O| K^2 numbers: large alphabets are big)."""
+        """The same model as a dense :class:`LinearPSR` (|A| |O| K^2 numbers: large for big alphabets)."""
         A, O, K = self.n_actions, self.n_observations, len(self.tests_)
         m_ao = np.zeros((A, O, K))
         M_ao = np.zeros((A, O, K, K))
-        L = self.max_length
-        short = [i for i, q in enumerate(self.tests_) if len(q) < L]
-        start = self._offsets[L - 1]
+        members = self._members
         for a in range(A):
             for o in range(O):
                 m_ao[a, o, a * O + o] = 1.0
-                M_ao[a, o, self._identity[a * O + o], short] = 1.0
-                for g in range(self._order.shape[0]):
-                    columns = start + self._order[g]
-                    M_ao[a, o][np.ix_(self._support[a, g], columns)] += self.weights_[a, o, g].T
+                for a_next in range(A):
+                    columns = members[a_next]
+                    M_ao[a, o, members[a][self._short[a][o][a_next]], columns[: self._n_short]] = 1.0
+                    g0, g1 = self._groups[a_next]
+                    rows = self.weights_[a, g0:g1, :, o].reshape(-1, self._support.shape[2])  # (rows, s)
+                    targets = columns[self._place[a_next]]
+                    for g_index, g in enumerate(range(g0, g1)):
+                        block = rows[g_index * (rows.shape[0] // (g1 - g0)) : (g_index + 1) * (rows.shape[0] // (g1 - g0))]
+                        part = targets[g_index * block.shape[0] : (g_index + 1) * block.shape[0]]
+                        M_ao[a, o][np.ix_(members[a][self._support[a, g]], part)] += block.T
         return LinearPSR(self.tests_, m_ao, M_ao, self.initial_state_)
+
+    def _next_state(self, state: np.ndarray, a: int, o: int) -> np.ndarray:
+        """p(Q | h a o) from a whole p(Q | h) (the reference of the partial state update)."""
+        previous = state[self._members[a]]
+        full = np.empty(len(self.tests_))
+        for a_next in range(self.n_actions):
+            full[self._members[a_next]] = self._from(previous, a, o, a_next)
+        return np.clip(full / max(float(previous[o]), PROBABILITY_MIN), PROBABILITY_MIN, PROBABILITY_MAX)
 
     def discover(self, method: str = "qr", threshold: float | None = None) -> None:
         raise PSRError("sparse gradient PSR: discovery runs on the dense learner (GradientPSR with the "
@@ -257,10 +294,3 @@ def _digits(code: int, base: int, count: int) -> tuple[int, ...]:
         code, digit = divmod(code, base)
         out.append(digit)
     return tuple(reversed(out))
-
-
-def _code(digits: Sequence[int], base: int) -> int:
-    code = 0
-    for d in digits:
-        code = code * base + int(d)
-    return code

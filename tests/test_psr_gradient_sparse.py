@@ -10,7 +10,7 @@ from psr.exceptions import PSRError
 from psr.gradient_sparse import SparseGradientPSR
 
 
-@pytest.mark.parametrize(("n_actions", "n_observations", "length"), [(2, 3, 2), (2, 2, 3), (3, 2, 1)])
+@pytest.mark.parametrize(("n_actions", "n_observations", "length"), [(2, 3, 2), (2, 2, 3), (3, 2, 2)])
 def test_its_linear_psr_is_the_one_it_runs(n_actions: int, n_observations: int, length: int) -> None:
     rng = np.random.default_rng(1)
     learner = SparseGradientPSR(n_actions, n_observations, length)
