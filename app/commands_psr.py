@@ -230,7 +230,7 @@ def _measure(learner: Any, path: str, actions: np.ndarray, observations: np.ndar
     split = max(1, int(round(discover_at * len(actions))))
     first = evaluate_online(learner, actions[:split], observations[:split],
                             None if truth is None else truth[:split], progress=_progress(label, split))
-    learner.discover("qr")
+    learner.discover("qr", noise_factor="select")
     second = evaluate_online(learner, actions[split:], observations[split:],
                              None if truth is None else truth[split:], progress=_progress(label, len(actions) - split))
     predictions = np.vstack([first.predictions, second.predictions])
@@ -259,8 +259,9 @@ def run_evaluate(args: argparse.Namespace) -> int:
     selection = learner.selection_report() if hasattr(learner, "selection_report") else None
     if selection is None and getattr(learner, "discovery_", None) is not None:
         result = learner.discovery_
-        selection = {"method": f"discovery ({result.method}) with the threshold from the counts' standard errors",
-                     "threshold": result.threshold, "rank": result.rank}
+        selection = {"method": f"discovery ({result.method}); noise factor of the counts' threshold chosen by "
+                               "held-out likelihood", "threshold": result.threshold, "rank": result.rank,
+                     "noise_factor": getattr(learner, "discovery_selection_", None)}
     if args.predictions:
         _write_predictions(args.predictions, alphabet, measured, predictions)
     if args.json:

@@ -1,6 +1,11 @@
 """Online gradient PSR speed: update steps per second with the paper's 20 tests, one core.
 
-Goal (issue 2): >= 100,000 steps/s. Measures three ways of learning the same sequence:
+Goals: fit >= 100,000 steps/s; all length-2 tests of shuttle.95, 4x3.95 and cheese.95
+(psr/gradient_sparse.py) >= 20,000 steps/s; the 20-test model end to end through
+``shadowpsr psr evaluate seq.csv --predictions out.csv`` (CSV parsing, learning, error rates
+and the predictions file; a 10^6-step sequence) >= 150,000 steps/s. The end-to-end figure
+is the median of ``--repeat`` runs, by wall clock and by the command's CPU time. Measures
+three ways of learning the same sequence:
 
 - ``fit`` (the batch entry point; same result as calling ``update`` step by step),
 - ``fit`` with behaviour probabilities (the importance-weighted general step),
@@ -14,15 +19,20 @@ whole seconds at a time; the best segment is the code's undisturbed speed (the f
 ``timeit`` recommends), the median and 10th percentile show how much interference there was.
 
     python benchmarks/psr_gradient_speed.py [--steps 200000] [--segment 10000] [--repeat 3] [--max-length 2]
+        [--systems-steps 20000] [--end-to-end-steps 1000000] [--data-dir ../shared/data/pomdp]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core, as the goal is stated
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -33,6 +43,61 @@ import numpy as np  # noqa: E402
 from psr.gradient import GradientPSR  # noqa: E402
 
 GOAL = 100_000  # [steps/s]
+SYSTEMS_GOAL = 20_000  # [steps/s] all length-2 tests of the large alphabets
+END_TO_END_GOAL = 150_000  # [steps/s] psr evaluate, CSV in, predictions out
+DATA = next((folder for folder in (Path(os.environ.get("SHADOWPSR_SHARED", "/nonexistent")) / "data" / "pomdp",
+                                    Path(__file__).resolve().parents[2] / "shared" / "data" / "pomdp",
+                                    Path("/work/shared/data/pomdp")) if folder.is_dir()),
+            Path(__file__).resolve().parents[2] / "shared" / "data" / "pomdp")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def systems_speed(data_dir: Path, steps: int, repeat: int) -> list[str]:
+    """Steps/s (CPU time, median of runs) of the length-2 learner on the large alphabets."""
+    from psr.gradient_sparse import SparseGradientPSR
+    from psr.pomdp import parse_pomdp
+    from psr.sampling import sample_trajectory
+
+    lines = []
+    for name in ("shuttle.95", "4x3.95", "cheese.95"):
+        pomdp = parse_pomdp((data_dir / f"{name}.POMDP").read_text(), name)
+        data = sample_trajectory(pomdp, steps, seed=1)
+        rates = []
+        for _ in range(repeat):
+            learner = SparseGradientPSR(pomdp.n_actions, pomdp.n_observations, max_length=2)
+            start = time.process_time()
+            learner.fit(data.actions, data.observations)
+            rates.append(steps / max(time.process_time() - start, 1e-9))
+        median = statistics.median(rates)
+        lines.append(f"  {name:12} {len(learner.tests_):4} tests: median {median:9,.0f} steps/s of {repeat} runs "
+                     f"(goal {SYSTEMS_GOAL:,}: {'met' if median >= SYSTEMS_GOAL else 'NOT met'})")
+    return lines
+
+
+def end_to_end(steps: int, repeat: int) -> list[str]:
+    """``psr evaluate`` on a sampled 20-test-model sequence: median steps/s by wall and CPU time."""
+    rng = np.random.default_rng(7)
+    actions = rng.integers(0, 2, steps)
+    observations = np.where(rng.random(steps) < 0.9, actions, 1 - actions)
+    walls, cpus = [], []
+    with tempfile.TemporaryDirectory() as folder:
+        sequence = Path(folder) / "seq.csv"
+        with sequence.open("w") as stream:
+            stream.write("action,observation\n")
+            stream.write("\n".join(f"{a},{o}" for a, o in zip(actions.tolist(), observations.tolist())) + "\n")
+        command = [sys.executable, "-m", "app.cli", "psr", "evaluate", str(sequence), "--predictions",
+                   str(Path(folder) / "out.csv")]
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        for _ in range(repeat):
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            start = time.perf_counter()
+            subprocess.run(command, check=True, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            walls.append(steps / (time.perf_counter() - start))
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpus.append(steps / (after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime))
+    wall, cpu = statistics.median(walls), statistics.median(cpus)
+    return [f"  psr evaluate, 20 tests, {steps:,} steps: median {wall:,.0f} steps/s wall, {cpu:,.0f} steps/s CPU "
+            f"of {repeat} runs (goal {END_TO_END_GOAL:,}: {'met' if min(wall, cpu) >= END_TO_END_GOAL else 'NOT met'} by wall)"]
 
 
 def segment_rates(learn, n_steps: int, segment: int) -> tuple[float, list[float]]:
@@ -84,6 +149,9 @@ def main() -> None:
     parser.add_argument("--max-length", type=int, default=2, help="core tests: all tests up to this length (2: the paper's 20)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeat", type=int, default=3, help="runs of each way of learning")
+    parser.add_argument("--systems-steps", type=int, default=20_000, help="steps per large-alphabet run (0: skip)")
+    parser.add_argument("--end-to-end-steps", type=int, default=1_000_000, help="steps of the psr evaluate run (0: skip)")
+    parser.add_argument("--data-dir", type=Path, default=DATA, help="folder of the .POMDP files")
     args = parser.parse_args()
     for name in ("steps", "steps_slow", "segment", "repeat"):
         if getattr(args, name) < 1:
@@ -108,6 +176,13 @@ def main() -> None:
     fit_whole = max(run["fit (uniform policy)"][0] for run in runs)
     print(f"  goal {GOAL:,} steps/s for fit: {'met' if fit_whole >= GOAL else 'NOT met'} by the best whole run")
     print(f"  final Pr(o = a | a) = {learner.predict(0)[0]:.3f}, {learner.predict(1)[1]:.3f} (truth 0.9)")
+    if args.systems_steps:
+        print("all tests up to length 2 on the large alphabets (psr.gradient_sparse), CPU time:")
+        print("\n".join(systems_speed(args.data_dir, args.systems_steps, args.repeat)))
+    if args.end_to_end_steps:
+        print("end to end:")
+        print("\n".join(end_to_end(args.end_to_end_steps, args.repeat)))
+    print(f"load average at the end {os.getloadavg()[0]:.2f} (figures on a loaded machine are provisional)")
 
 
 if __name__ == "__main__":

@@ -1,21 +1,21 @@
 """Learner table: MSE of Pr(o | h, a) against the exact model on standard POMDPs.
 
 For tiger.95, paint.95, network, shuttle.95, 4x3.95 and cheese.95 with the uniform random
-policy: every learner (gradient, spectral, naive, exact) is trained on the first 10^3, 10^4,
+policy: every learner (gradient, spectral, refined, naive, exact) is trained on the first 10^3, 10^4,
 10^5 and 10^6 steps of one sampled trajectory (seed 1), then measured without learning on a
 separate 10^4-step trajectory (seed 2) from the start distribution: the mean over steps and
 observations of (p_hat(o) - p(o))^2 with p from the belief filter. Printed as one Markdown
 table (stdout); timings go to stderr.
 
 Settings (documented here because they matter):
-- gradient (paper III-C): GradientPSR with its initial core tests = all tests up to length 2
-  where the alphabet has at most 8 action-observation pairs (tiger, paint, network), else up
-  to length 1 (its per-step cost grows with the number of tests: length 2 on cheese, 812
-  tests, runs at ~20 steps/s). Trained incrementally (the 10^4 model continues the 10^3 one);
-  no discovery.
-- spectral: SpectralPSR with tests and suffix histories up to length 2, the last 4
-  observations as a further history feature, and rank = the linear dimension of the file
-  (psr.exact.linear_dimension), fitted in one batch.
+- gradient (paper III-C): all tests up to length 2 everywhere: GradientPSR where the alphabet
+  has at most 8 action-observation pairs (tiger, paint, network), else SparseGradientPSR
+  (shuttle, 4x3, cheese: the same rule over the co-executed tests, psr/gradient_sparse.py).
+  Trained incrementally (the 10^4 model continues the 10^3 one); no discovery.
+- spectral: SpectralPSR with its rank, test, history and observation-window lengths chosen
+  by held-out likelihood on the tail of its own training data (nothing from the file),
+  fitted in one batch; the choice is printed beside the file's linear dimension.
+- refined: RefinedPSR, the spectral model refined by EM (psr/refined.py).
 - naive: the last observation repeats (no training). exact: the exact linear PSR.
 
     python benchmarks/psr_learner_table.py            # full table (minutes)
@@ -25,6 +25,7 @@ Settings (documented here because they matter):
 from __future__ import annotations
 
 import argparse
+import os
 import copy
 import sys
 import time
@@ -35,16 +36,21 @@ import numpy as np
 from psr.evaluation import evaluate_online
 from psr.exact import ExactPSR, belief_predictions, linear_dimension
 from psr.gradient import GradientPSR
+from psr.gradient_sparse import SparseGradientPSR
 from psr.naive import NaivePredictor
+from psr.refined import RefinedPSR
 from psr.pomdp import parse_pomdp
 from psr.sampling import sample_trajectory
 from psr.spectral import SpectralPSR
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "pomdp"
+DATA = next((folder for folder in (Path(os.environ.get("SHADOWPSR_SHARED", "/nonexistent")) / "data" / "pomdp",
+                                    Path(__file__).resolve().parents[2] / "shared" / "data" / "pomdp",
+                                    Path("/work/shared/data/pomdp")) if folder.is_dir()),
+            Path(__file__).resolve().parents[2] / "shared" / "data" / "pomdp")
 DOMAINS = ("tiger.95", "paint.95", "network", "shuttle.95", "4x3.95", "cheese.95")
-LEARNERS = ("gradient", "spectral", "naive", "exact")
+LEARNERS = ("gradient", "spectral", "refined", "naive", "exact")
 TEST_STEPS = 10_000
-SPECTRAL_SETTINGS = {"test_length": 2, "history_length": 2, "observation_history_length": 4}
+CHOICES: list[str] = []  # the spectral learner's choices, printed after the table
 
 
 def held_out_mse(learner, test, truth) -> float:
@@ -62,7 +68,7 @@ def domain_rows(name: str, sizes: list[int], data_dir: Path, learners: list[str]
     rank = linear_dimension(pomdp).rank
     n_a, n_o = pomdp.n_actions, pomdp.n_observations
     rows: dict[str, list[float]] = {learner: [] for learner in learners}
-    gradient = GradientPSR(n_a, n_o, max_length=2 if n_a * n_o <= 8 else 1)
+    gradient = GradientPSR(n_a, n_o, max_length=2) if n_a * n_o <= 8 else SparseGradientPSR(n_a, n_o, max_length=2)
     trained = 0
     for size in sizes:
         start = time.perf_counter()
@@ -72,11 +78,17 @@ def domain_rows(name: str, sizes: list[int], data_dir: Path, learners: list[str]
             rows["gradient"].append(held_out_mse(gradient, test, truth))
         middle = time.perf_counter()
         if "spectral" in learners:
-            spectral = SpectralPSR(n_a, n_o, rank=rank, **SPECTRAL_SETTINGS)
+            spectral = SpectralPSR(n_a, n_o)
             spectral.fit(train.actions[:size], train.observations[:size])
             rows["spectral"].append(held_out_mse(spectral, test, truth))
+            config = spectral.config_
+            CHOICES.append(f"| {name} | {size:,} | {rank} | {spectral.rank_} | {config.test_length} | "
+                           f"{config.history_length} | {config.observation_history_length} |")
+        if "refined" in learners:
+            refined = RefinedPSR(n_a, n_o).fit(train.actions[:size], train.observations[:size])
+            rows["refined"].append(held_out_mse(refined, test, truth))
         end = time.perf_counter()
-        print(f"{name} {size}: gradient {middle - start:.1f} s, spectral {end - middle:.1f} s",
+        print(f"{name} {size}: gradient {middle - start:.1f} s, spectral+refined {end - middle:.1f} s",
               file=sys.stderr, flush=True)
         if "naive" in learners:
             rows["naive"].append(held_out_mse(NaivePredictor(n_a, n_o), test, truth))
@@ -103,6 +115,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"MSE of Pr(o | h, a) vs the exact model on a separate {TEST_STEPS}-step sequence "
           "(mean over steps and observations), uniform random policy; columns: training steps.\n")
     print("\n".join(lines))
+    if CHOICES:
+        print("\nSpectral model selection (from the training data) beside the true linear dimension:\n")
+        print("| system | steps | linear dimension | chosen rank | test length | history length | observation window |")
+        print("|---|---|---|---|---|---|---|")
+        print("\n".join(CHOICES))
     return 0
 
 

@@ -153,6 +153,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
             lags=lags, rate_scale=self.learning_rate_scale, rate_offset=self.learning_rate_offset,
             history_limit=self.history_limit, by_actions=by_actions, core_by_actions=core_by_actions, store=store,
             state=np.array(state, dtype=float), steps=steps, history=np.empty((self.history_limit, k)),
+            history_pairs=np.zeros(self.history_limit, dtype=np.int64),
         )
         self._s.make_views()
         self.initial_state_ = np.array(state, dtype=float)
@@ -277,6 +278,14 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         if s.history_rows < s.history_limit:
             return s.history[: s.history_rows].copy()
         return np.roll(s.history, -s.history_pos, axis=0)
+
+    @property
+    def recent_pairs(self) -> np.ndarray:
+        """The pair a |O| + o behind each row of :attr:`prediction_history`, oldest first.  # (rows,)"""
+        s = self._s
+        if s.history_rows < s.history_limit:
+            return s.history_pairs[: s.history_rows].copy()
+        return np.roll(s.history_pairs, -s.history_pos)
 
     # --------------------------------------------------------------------------- learning
     def _fast_tables(self) -> FastTables:
@@ -413,5 +422,5 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         s.state = state
         s.set_ring(pos, state)
         s.pos = (pos + 1) % lags
-        s.record(state)
+        s.record(state, a * self.n_observations + o)
         s.steps += 1

@@ -224,7 +224,7 @@ def unit_step(fast: FastTables, state: GradientState, a: int, o: int) -> None:
     fast.last = (window, node)
     state.pos = pos + 1 if pos + 1 < state.lags else 0
     state.steps = t + 1
-    state.record(new)
+    state.record(new, ao)
 
 
 def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int],
@@ -291,6 +291,8 @@ def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int
     window = decode_window(node.code, state)
     state.window, state.weights, state.pos, state.steps = window, (1.0,) * lags, pos, t
     state.state = node.state.copy()
+    recorded = min(limit, len(pairs))  # the pairs of the states recorded above
+    state.history_pairs[(history_pos - recorded + np.arange(recorded)) % limit] = pairs[len(pairs) - recorded :]
     state.history_pos = history_pos
     state.history_rows = min(limit, state.history_rows + len(pairs))
     fast.last = (window, node)

@@ -43,6 +43,7 @@ class GradientState:
     pos: int = 0  # ring slot of the next state
     steps: int = 0  # learning steps since the start (the t of alpha_t)
     history: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (limit, k) recent states
+    history_pairs: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # (limit,) pair of each
     history_rows: int = 0
     history_pos: int = 0
     # views of ``store`` (rebuilt by make_views, never copied)
@@ -74,9 +75,11 @@ class GradientState:
         """Store p(Q | h) in ring slot ``slot`` (both marker copies)."""
         self.ring_pairs[slot, :, :-1] = state
 
-    def record(self, state: np.ndarray) -> None:
-        """Append a state to the prediction history (a ring of ``history_limit`` rows)."""
+    def record(self, state: np.ndarray, pair: int) -> None:
+        """Append a state and the pair a |O| + o that led to it to the prediction history
+        (a ring of ``history_limit`` rows)."""
         self.history[self.history_pos] = state
+        self.history_pairs[self.history_pos] = pair
         self.history_pos = self.history_pos + 1 if self.history_pos + 1 < self.history_limit else 0
         if self.history_rows < self.history_limit:
             self.history_rows += 1

@@ -306,3 +306,26 @@ def test_fit_predict_gives_the_online_predictions(alphabet: tuple[int, int, int]
         stepped.update(a, o)
     assert np.allclose(predictions, np.array(expected), rtol=0, atol=1e-9)
     assert np.array_equal(batch.extension_parameters_, stepped.extension_parameters_)
+
+
+def test_discovery_threshold_chosen_from_the_learners_own_data() -> None:
+    """The recorded pairs line up with the recorded states, and the noise factor of discovery's
+    threshold is chosen by held-out likelihood (on a rank-2 system it keeps few tests)."""
+    rng = np.random.default_rng(14)
+    actions = rng.integers(0, 2, 6_000)
+    observations = np.where(rng.random(6_000) < 0.85, actions, 1 - actions)
+    learner = GradientPSR(history_limit=3_000).fit(actions, observations)
+    assert np.array_equal(learner.recent_pairs, (actions * 2 + observations)[-3_000:])
+    stepped = GradientPSR(history_limit=3_000)
+    for a, o in zip(actions[:50].tolist(), observations[:50].tolist()):
+        stepped.update(a, o, behaviour_probability=0.5)
+    assert np.array_equal(stepped.recent_pairs, (actions * 2 + observations)[:50])
+    choice = learner.select_noise_factor()
+    assert choice["noise_factor"] in (0.5, 1.0, 2.0, 4.0, 8.0) and len(choice["candidates"]) >= 3
+    assert all(np.isfinite(c["log_likelihood"]) for c in choice["candidates"])
+    result = learner.discover("qr", noise_factor="select")
+    assert learner.discovery_selection_["noise_factor"] == choice["noise_factor"]
+    assert 1 <= result.rank < 20 and len(learner.core_tests_) == result.rank
+    assert learner.predict(0)[0] > 0.75
+    with pytest.raises(PSRError):
+        GradientPSR().fit(actions[:200], observations[:200]).discover(noise_factor=-1.0)
