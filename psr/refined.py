@@ -22,6 +22,8 @@ noisier than a maximum-likelihood one. This learner refines it:
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import scipy.cluster.vq
 
@@ -67,7 +69,9 @@ class RefinedPSR(OnlineLearner):
         pairs = actions * self.n_observations + observations
         states = filter_states(spectral.model_, pairs)[1:]  # (N, k): the state after each step
         rng = np.random.default_rng(self.seed)
-        _, labels = scipy.cluster.vq.kmeans2(states, n_states, minit="++", seed=rng)
+        with warnings.catch_warnings():  # an empty group only means fewer distinct starting states
+            warnings.simplefilter("ignore")
+            _, labels = scipy.cluster.vq.kmeans2(states, n_states, minit="++", seed=rng)
         A, S, O = self.n_actions, n_states, self.n_observations
         T = np.full((A, S, S), 0.1)
         E = np.full((A, S, O), 0.1)

@@ -52,7 +52,8 @@ def feasible(config: Config, n_actions: int, n_observations: int) -> bool:
 def candidate_configs(n_actions: int, n_observations: int, test_length: int | None, history_length: int | None,
                       observation_history_length: int | None) -> list[Config]:
     """Every configuration to try, simplest first: given lengths are kept, the others range over
-    tests 1..3, histories L_t or L_t + 1 (or 1..4 given L_t), observation windows 0 or 4."""
+    tests 1..3, histories L_t or L_t + 1 (or 1..4 given L_t), observation windows 0 or 4
+    (only where |O|^4 <= 10^4)."""
     tests = [test_length] if test_length is not None else [1, 2, 3]
     windows = [observation_history_length] if observation_history_length is not None else [0, 4]
     configs: list[Config] = []
