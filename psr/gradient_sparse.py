@@ -33,7 +33,7 @@ from psr.learner import OnlineLearner
 from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN, LinearPSR
 from psr.tests import Test, enumerate_tests
 
-MAX_MEMORY = 2 * 2**30  # [bytes] of learned weights (refused above)
+MAX_MEMORY = 2**30  # [bytes] of learned weights (refused above)
 
 
 class SparseGradientPSR(OnlineLearner):
