@@ -20,6 +20,7 @@ Settings (documented here because they matter):
 
     python benchmarks/psr_learner_table.py            # full table (minutes)
     python benchmarks/psr_learner_table.py --quick    # up to 10^4 steps (seconds)
+    python benchmarks/psr_learner_table.py --learners refined --sizes 1000 10000 100000
 """
 
 from __future__ import annotations
@@ -100,11 +101,12 @@ def domain_rows(name: str, sizes: list[int], data_dir: Path, learners: list[str]
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="train on 10^3 and 10^4 steps only")
+    parser.add_argument("--sizes", type=int, nargs="*", help="training sizes (default 10^3 .. 10^6)")
     parser.add_argument("--data-dir", type=Path, default=DATA, help="folder of the .POMDP files")
     parser.add_argument("--domains", nargs="*", default=list(DOMAINS), help="subset of the six")
     parser.add_argument("--learners", nargs="*", default=list(LEARNERS), choices=LEARNERS, help="subset of the four")
     args = parser.parse_args(argv)
-    sizes = [10**3, 10**4] if args.quick else [10**3, 10**4, 10**5, 10**6]
+    sizes = args.sizes or ([10**3, 10**4] if args.quick else [10**3, 10**4, 10**5, 10**6])
     header = "| system | learner | " + " | ".join(f"10^{int(np.log10(s))}" for s in sizes) + " |"
     lines = [header, "|" + "---|" * (len(sizes) + 2)]
     for name in args.domains:

@@ -291,8 +291,8 @@ def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int
     window = decode_window(node.code, state)
     state.window, state.weights, state.pos, state.steps = window, (1.0,) * lags, pos, t
     state.state = node.state.copy()
-    recorded = min(limit, len(pairs))  # the pairs of the states recorded above
-    state.history_pairs[(history_pos - recorded + np.arange(recorded)) % limit] = pairs[len(pairs) - recorded :]
+    kept = min(limit, len(pairs))  # the pairs of the states recorded above
+    state.history_pairs[(history_pos - kept + np.arange(kept)) % limit] = pairs[len(pairs) - kept :]
     state.history_pos = history_pos
     state.history_rows = min(limit, state.history_rows + len(pairs))
     fast.last = (window, node)
@@ -315,7 +315,8 @@ def _tally(fast: FastTables, state: GradientState, start_code: int, start_pos: i
     """Add one use to the completion entry of every (window, pos) the run stepped through."""
     lags, base = state.lags, fast.base
     codes = np.asarray(pairs, dtype=np.int64)
-    earlier, code = [], start_code  # the starting window's pair codes, oldest first
+    earlier: list[int] = []  # the starting window's pair codes, oldest first
+    code = start_code
     for _ in range(lags):
         code, digit = divmod(code, base)
         earlier.insert(0, digit)
