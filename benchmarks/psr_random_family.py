@@ -135,12 +135,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--split", choices=("report", "tune"), default="report",
                         help="report: systems 1000+ (the figures); tune: systems 0-99 (development)")
     parser.add_argument("--systems", type=int, default=12, help="how many systems of the split")
+    parser.add_argument("--offset", type=int, default=0, help="skip this many systems of the split first")
     parser.add_argument("--sizes", type=int, nargs="*", default=[10**4, 10**5, 10**6])
     parser.add_argument("--learners", nargs="*", default=list(LEARNERS), choices=LEARNERS)
     parser.add_argument("--hmm-starts", type=int, default=2, help="random EM starts of the HMM peer")
     parser.add_argument("--jobs", type=int, default=1, help="systems run in parallel (processes)")
     args = parser.parse_args(argv)
-    seeds = list(REPORT_SEEDS if args.split == "report" else TUNING_SEEDS)[: args.systems]
+    seeds = list(REPORT_SEEDS if args.split == "report" else TUNING_SEEDS)[args.offset : args.offset + args.systems]
     sizes = sorted(args.sizes)
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
