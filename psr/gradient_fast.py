@@ -31,7 +31,7 @@ after (a_t, o_t).
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -44,10 +44,8 @@ NODE_LIMIT = 4096  # nodes kept; beyond it they are dropped and remade (large al
 _RATE_CHUNK = 256  # rate matrices made at once (steps); small enough to stay in cache
 _RECORD_CHUNK = 1024  # steps whose online predictions are turned into probabilities at once
 
-try:  # the clip ufunc: one call where np.clip's Python wrapper costs several
-    from numpy._core.umath import clip as _clip
-except ImportError:  # pragma: no cover - numpy < 2
-    from numpy.core.umath import clip as _clip
+_clip: Any = np.clip if not hasattr(np, "_core") else getattr(getattr(np, "_core"), "umath").clip
+"""The clip ufunc: one call where np.clip's Python wrapper costs several."""
 
 
 class Node(NamedTuple):
@@ -65,7 +63,7 @@ class Node(NamedTuple):
     previous: np.ndarray  # (k + 1,) [p | 0] of the state before the step
     state: np.ndarray  # (k,) the ring slot the new state goes to
     copy: Callable[..., None]  # writes the marker-1 copy of that slot
-    successors: list  # next node by a |O| + o (filled on first use)
+    successors: list[Any]  # next node by a |O| + o (filled on first use)
     code: int  # the window as one base-|A||O| integer
     entry: CompletionEntry
 
@@ -91,7 +89,7 @@ class FastTables:
         self.low = np.full(k, PROBABILITY_MIN)
         self.base = state.base
         self.modulus = self.base**state.lags
-        self.rates_start, self.rates = 0, []
+        self.rates_start, self.rates = 0, list[np.ndarray]()
         self.unit_rate = np.zeros((k + 1, k + 1))  # R_t / alpha_t
         self.unit_rate[:k, :k] = -1.0
         self.unit_rate[k, :k] = 1.0
@@ -245,7 +243,8 @@ def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int
     successor = fast.successor
     first_window = (state.window + (divmod(pairs[0], n_o),))[-lags:]
     node = fast.node(first_window, start_pos)
-    successors, pos = [None] * fast.base, start_pos
+    successors: list[Any] = [None] * fast.base
+    pos = start_pos
     successors[pairs[0]] = node
     # with predictions, step j of a chunk writes its spread into record[j] (lag-0 rows first:
     # alpha_t (chi - Pr(o' | h, a_t)) in column 0); windows of other sizes copy it there
@@ -284,7 +283,7 @@ def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int
             pos = pos + 1 if pos + 1 < lags else 0
         t += len(chunk)
         done = begin + len(chunk)
-        if recorded is not None and (done % _RECORD_CHUNK == 0 or done == len(pairs)):
+        if recorded is not None and predictions is not None and (done % _RECORD_CHUNK == 0 or done == len(pairs)):
             _predictions_of_chunk(recorded[: done - flushed, :n_o, 0], pairs[flushed:done], state.steps + flushed,
                                   state, predictions[flushed:done])
             flushed = done

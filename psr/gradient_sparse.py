@@ -132,6 +132,7 @@ class SparseGradientPSR(OnlineLearner):
         if cached is not None and cached[0] == a_next:
             return cached[1]
         if self._last is None:
+            assert self._full is not None  # the whole state is known until the first step
             values = self._full[self._members[a_next]]
         else:
             previous, a, o = self._last
@@ -146,6 +147,7 @@ class SparseGradientPSR(OnlineLearner):
     def state_(self) -> np.ndarray:
         """p(Q | h) whole (assembled on demand).  # (K,)"""
         if self._last is None:
+            assert self._full is not None
             return self._full.copy()
         full = np.empty(len(self.tests_))
         for a in range(self.n_actions):

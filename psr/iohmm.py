@@ -76,13 +76,14 @@ class InputOutputHMM(OnlineLearner):
             starts.append((rng.dirichlet(np.ones(S), size=(A, S)), rng.dirichlet(np.ones(O), size=(A, S))))
         if not starts:
             raise PSRError("IO-HMM: no start (n_init = 0 and no initial model)")
-        best = None
+        best: tuple[np.ndarray, np.ndarray, np.ndarray, float, int] | None = None
         for T, E in starts:
             if T.shape != (A, S, S) or E.shape != (A, S, O):
                 raise PSRError(f"IO-HMM: initial model shapes {T.shape}, {E.shape} differ from {(A, S, S)}, {(A, S, O)}")
             result = self._em(actions, observations, _normalised(T), _normalised(E))
             if best is None or result[3] > best[3]:
                 best = result
+        assert best is not None  # starts is not empty
         self.T_, self.E_, self.start_, self.log_likelihood_, self.n_iter_ = best
         self.reset_history()
         return self
@@ -141,36 +142,37 @@ class InputOutputHMM(OnlineLearner):
         return T, E, occupancy, log_likelihood, iteration
 
     # ------------------------------------------------------------------ the online interface
-    def _require_fit(self) -> None:
-        if self.T_ is None:
+    def _fitted(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(T, E, start, belief) of a fitted model; PSRError before :meth:`fit`."""
+        if self.T_ is None or self.E_ is None or self.start_ is None or self.belief_ is None:
             raise PSRError("IO-HMM: fit() first")
+        return self.T_, self.E_, self.start_, self.belief_
 
     def predict(self, action: int) -> np.ndarray:
         """Pr(o | h, a) = belief^T T[a] E[a].  # (n_observations,)"""
         self._check_action(action)
-        self._require_fit()
-        return (self.belief_ @ self.T_[action]) @ self.E_[action]
+        T, E, _, belief = self._fitted()
+        return (belief @ T[action]) @ E[action]
 
     def advance(self, action: int, observation: int) -> None:
         """Bayes' rule on the belief; an (almost) impossible step restarts from the occupancy."""
         self._check_action(action)
         self._check_observation(observation)
-        self._require_fit()
-        belief = (self.belief_ @ self.T_[action]) * self.E_[action, :, observation]
+        T, E, start, belief = self._fitted()
+        belief = (belief @ T[action]) * E[action, :, observation]
         total = belief.sum()
-        self.belief_ = belief / total if total > 1e-300 else self.start_.copy()
+        self.belief_ = belief / total if total > 1e-300 else start.copy()
 
     def update(self, action: int, observation: int, behaviour_probability: float | None = None) -> None:
         """Advance only: the model is fitted in batch (:meth:`fit`)."""
         self.advance(action, observation)
 
     def predict_test(self, test: Test) -> float:
-        self._require_fit()
-        vector = self.belief_
+        T, E, _, vector = self._fitted()
         for a, o in test:
             self._check_action(a)
             self._check_observation(o)
-            vector = (vector @ self.T_[a]) * self.E_[a, :, o]
+            vector = (vector @ T[a]) * E[a, :, o]
         return float(np.clip(vector.sum(), 0.0, 1.0))
 
     def reset_history(self) -> None:
@@ -178,13 +180,13 @@ class InputOutputHMM(OnlineLearner):
 
     def log_likelihood(self, actions: np.ndarray, observations: np.ndarray) -> float:
         """Mean log Pr(o_t | h_t, a_t) of a sequence from the occupancy start (no learning)."""
-        self._require_fit()
-        belief, total = self.start_.copy(), 0.0
+        T, E, start, _ = self._fitted()
+        belief, total = start.copy(), 0.0
         for a, o in zip(np.asarray(actions).tolist(), np.asarray(observations).tolist()):
-            belief = (belief @ self.T_[a]) * self.E_[a, :, o]
+            belief = (belief @ T[a]) * E[a, :, o]
             c = belief.sum()
-            total += np.log(max(c, 1e-300))
-            belief = belief / c if c > 1e-300 else self.start_.copy()
+            total += float(np.log(max(c, 1e-300)))
+            belief = belief / c if c > 1e-300 else start.copy()
         return total / max(len(actions), 1)
 
 

@@ -211,11 +211,13 @@ class SpectralPSR(OnlineLearner):
         return valid_distribution(raw)
 
     def _advance_pair(self, pair: int) -> None:
+        model = self.model_
+        assert model is not None and self.state_ is not None  # called after a fit only
         a, o = divmod(pair, self.n_observations)
-        nxt = self.model_.B[a, o] @ self.state_
-        normaliser = float(self.model_.b_inf @ nxt)
+        nxt = model.B[a, o] @ self.state_
+        normaliser = float(model.b_inf @ nxt)
         if not np.isfinite(normaliser) or normaliser <= 1e-12:
-            self.state_ = self.model_.b_star.copy()
+            self.state_ = model.b_star.copy()
         else:
             self.state_ = nxt / normaliser
 
