@@ -12,6 +12,7 @@ relative spelling).
 
 from __future__ import annotations
 
+import array
 import csv
 import io
 import os
@@ -77,9 +78,8 @@ def read_sequence(path: str | Path, alphabet: Alphabet | None = None) -> tuple[n
         result = _read_fast(path, alphabet)
     except _Irregular:
         result = None
-    if result is None:
-        _read_slow(path, alphabet)  # raises the error naming the first bad line
-        raise CommandError(f"{path}: cannot read the sequence")  # pragma: no cover - the slow reader raised
+    if result is None:  # the line-by-line reader names the first bad line, or reads what the fast one would not
+        result = _read_slow(path, alphabet)
     return result
 
 
@@ -140,8 +140,8 @@ def _read_fast(path: Path, alphabet: Alphabet | None) -> tuple[np.ndarray, np.nd
     return np.concatenate(actions), np.concatenate(observations), alphabet
 
 
-def _read_slow(path: Path, alphabet: Alphabet | None) -> None:
-    """Read line by line and raise the error of the first bad line (the fast reader refused)."""
+def _read_slow(path: Path, alphabet: Alphabet | None) -> tuple[np.ndarray, np.ndarray, Alphabet]:
+    """Read line by line (codes kept as 2-byte integers); raise the error of the first bad line."""
     csv.field_size_limit(2**31 - 1)
     try:
         with path.open(newline="", encoding="utf-8") as stream:
@@ -150,8 +150,9 @@ def _read_slow(path: Path, alphabet: Alphabet | None) -> None:
             if header is None or tuple(cell.strip() for cell in header) != SEQUENCE_HEADER:
                 found = ",".join(header) if header else "an empty file"
                 raise CommandError(f"{path}:1: expected the header 'action,observation', found {_short(found)}")
-            seen_a: set[str] = set()
-            seen_o: set[str] = set()
+            seen_a: dict[str, int] = {}
+            seen_o: dict[str, int] = {}
+            codes_a, codes_o = array.array("h"), array.array("h")
             steps = 0
             for number, row in enumerate(rows, start=2):
                 if not row or all(not cell.strip() for cell in row):
@@ -169,9 +170,11 @@ def _read_slow(path: Path, alphabet: Alphabet | None) -> None:
                     if names is not None and value not in names:
                         raise CommandError(f"{path}:{number}: unknown {kind} {_short(value)}; known: "
                                            f"{', '.join(names)}")
-                    seen.add(value)
+                    seen.setdefault(value, len(seen))
                     if len(seen) > MAX_SYMBOLS:
                         raise CommandError(f"{path}:{number}: more than {MAX_SYMBOLS} distinct {kind}s")
+                codes_a.append(seen_a[action])
+                codes_o.append(seen_o[observation])
                 steps += 1
     except csv.Error as error:
         raise CommandError(f"{path}: not a readable CSV: {error}") from None
@@ -181,6 +184,11 @@ def _read_slow(path: Path, alphabet: Alphabet | None) -> None:
         raise CommandError(f"{path}: cannot read: {error}") from None
     if steps == 0:
         raise CommandError(f"{path}: no steps after the header")
+    if alphabet is None:
+        alphabet = Alphabet(_sorted_symbols(seen_a), _sorted_symbols(seen_o))
+    a_map = np.array([alphabet.actions.index(name) for name in seen_a], dtype=np.int16)
+    o_map = np.array([alphabet.observations.index(name) for name in seen_o], dtype=np.int16)
+    return (a_map[np.frombuffer(codes_a, dtype=np.int16)], o_map[np.frombuffer(codes_o, dtype=np.int16)], alphabet)
 
 
 def _same_file(first: Path, second: Path) -> bool:

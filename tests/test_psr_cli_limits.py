@@ -110,3 +110,16 @@ def test_evaluate_reports_the_selection(world: Path, capsys) -> None:
     assert status == 0, err
     report = json.loads(out)
     assert report["selection"]["chosen"]["rank"] == report["rank"]
+
+
+def test_spaces_and_blank_rows_read_as_before(tmp_path: Path) -> None:
+    """Cells are stripped and blank rows skipped, whichever reader takes the file."""
+    from app.psr_io import read_sequence
+
+    plain = tmp_path / "plain.csv"
+    plain.write_text("action,observation\nlisten,tiger-left\n\nopen-left,tiger-right\n")
+    spaced = tmp_path / "spaced.csv"
+    spaced.write_text("action, observation\n listen , tiger-left\n,\nopen-left,tiger-right \n")
+    first, second = read_sequence(plain), read_sequence(spaced)
+    assert first[2] == second[2] and first[2].actions == ("listen", "open-left")
+    assert first[0].tolist() == second[0].tolist() == [0, 1] and first[1].tolist() == second[1].tolist() == [0, 1]
