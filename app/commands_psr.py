@@ -262,8 +262,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
     core_tests = [format_test(q, alphabet) for q in core] if core is not None else []
     rank = getattr(learner, "rank_", None) if args.learner in ("spectral", "refined") else len(core_tests) or None
     selection = learner.selection_report() if hasattr(learner, "selection_report") else None
-    if selection is None and getattr(learner, "discovery_", None) is not None:
-        result = learner.discovery_
+    result = getattr(learner, "discovery_", None)
+    if selection is None and result is not None:
         selection = {"method": f"discovery ({result.method}); noise factor of the counts' threshold chosen by "
                                "held-out likelihood", "threshold": result.threshold, "rank": result.rank,
                      "noise_factor": getattr(learner, "discovery_selection_", None)}
