@@ -14,21 +14,22 @@ import math
 import os
 import tempfile
 from dataclasses import dataclass, field
-from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from perception.colours import estimate_skin, find_marker_colour
 from perception.exceptions import CalibrationError
-from perception.features import FEATURE_NAMES, N_FEATURES, DispersionWindow
-from perception.hand import MarkerColour, SegmentationParams, SkinColour, locate_hand
+from perception.features import FEATURE_NAMES, N_FEATURES
+from perception.gaussians import SHRINKAGE, fit_gaussians  # noqa: F401  (re-exported)
+from perception.hand import HandModel, MarkerColour, SegmentationParams, SkinColour
 from perception.labels import GESTURES, WINDOW_FRAMES
 
 FORMAT = "shadowpsr-calibration"
-VERSION = 1
-SHRINKAGE = 0.2  # weight of the diagonal in the shrunk covariance
+VERSION = 2
+READABLE_VERSIONS = (1, 2)  # version 1: no hand model, colours of unbalanced frames
+MAX_FILE_BYTES = 4_000_000  # a calibration is a few kB; anything far larger is not one
+MAX_NESTING = 8  # deepest list/object nesting a calibration file has (covariances: 3)
 
 
 @dataclass
@@ -42,6 +43,8 @@ class Calibration:
     window_frames: int = WINDOW_FRAMES
     regularisation: float = 0.01
     examples: dict[str, int] = field(default_factory=dict)
+    outlier_distance: float = math.inf  # squared Mahalanobis distance to the nearest class beyond which a frame is unsure
+    quality: Any = None  # perception.quality.CalibrationQuality of the clip it was fitted on, where known
 
     def __post_init__(self) -> None:
         self.means = np.asarray(self.means, dtype=np.float64)
@@ -60,6 +63,15 @@ class Calibration:
         mahalanobis = np.einsum("ci,cij,cj->c", delta, self._precision, delta)
         return self._log_norm - 0.5 * mahalanobis
 
+    def mahalanobis(self, features: np.ndarray) -> np.ndarray:
+        """(3,) squared Mahalanobis distance of a (d,) feature vector to each class."""
+        delta = features[None, :] - self.means  # (3, d)
+        return np.einsum("ci,cij,cj->c", delta, self._precision, delta)
+
+    def is_outlier(self, features: np.ndarray) -> bool:
+        """True when the features lie farther from every class than calibration frames ever did."""
+        return bool(float(self.mahalanobis(features).min()) > self.outlier_distance)
+
     def probabilities(self, features: np.ndarray) -> np.ndarray:
         """(3,) posterior over ("Nod", "Talk", "None"); finite and summing to 1 for any finite input."""
         log_joint = self.log_joint(features)
@@ -70,7 +82,7 @@ class Calibration:
 
     # ------------------------------------------------------------------ files
     def to_dict(self) -> dict[str, Any]:
-        marker, skin = self.segmentation.marker, self.segmentation.skin
+        marker, skin, hand = self.segmentation.marker, self.segmentation.skin, self.segmentation.hand
         return {
             "format": FORMAT,
             "version": VERSION,
@@ -85,6 +97,14 @@ class Calibration:
                 "value_min": marker.value_min,
             },
             "skin": {"low": list(skin.low), "high": list(skin.high), "table": list(skin.table) if skin.table else None},
+            "white_balance": bool(self.segmentation.white_balance),
+            "hand": {
+                "direction": list(hand.direction) if hand.direction is not None else None,
+                "area_px": hand.area_px,
+                "reach_px": hand.reach_px,
+            },
+            "outlier_distance": self.outlier_distance if math.isfinite(self.outlier_distance) else None,
+            "quality": self.quality.to_dict() if self.quality is not None else None,
             "regularisation": self.regularisation,
             "examples": dict(self.examples),
             "priors": self.priors.tolist(),
@@ -103,11 +123,23 @@ class Calibration:
         """Read a calibration file; CalibrationError names the file and the bad field."""
         path = Path(path)
         try:
-            data = json.loads(path.read_text(encoding="utf-8"))
+            if path.is_dir():
+                raise CalibrationError(f"{path}: is a folder, not a calibration file")
+            size = path.stat().st_size
+            if size > MAX_FILE_BYTES:
+                raise CalibrationError(f"{path}: {size} bytes is far too large for a calibration file")
+            text = path.read_text(encoding="utf-8")
         except OSError as error:
             raise CalibrationError(f"{path}: cannot read: {error.strerror or error}") from None
-        except (UnicodeDecodeError, json.JSONDecodeError) as error:
-            raise CalibrationError(f"{path}: not a JSON calibration file ({error})") from None
+        except UnicodeDecodeError:
+            raise CalibrationError(f"{path}: not a JSON calibration file (not UTF-8 text)") from None
+        depth = _nesting_depth(text)
+        if depth > MAX_NESTING:
+            raise CalibrationError(f"{path}: not a calibration file (JSON nested {depth} deep; at most {MAX_NESTING})")
+        try:
+            data = json.loads(text)
+        except (json.JSONDecodeError, RecursionError, ValueError) as error:
+            raise CalibrationError(f"{path}: not a JSON calibration file ({str(error)[:120]})") from None
         return cls.from_dict(data, source=str(path))
 
     @classmethod
@@ -115,8 +147,9 @@ class Calibration:
         """Validate and build from the JSON structure of ``to_dict``."""
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             raise CalibrationError(f"{source}: field 'format': not a {FORMAT} file")
-        if data.get("version") != VERSION:
-            raise CalibrationError(f"{source}: field 'version': {data.get('version')!r} is not supported (expected {VERSION})")
+        version = data.get("version")
+        if version not in READABLE_VERSIONS or isinstance(version, bool):
+            raise CalibrationError(f"{source}: field 'version': {version!r} is not supported (expected {VERSION})")
         if data.get("classes") != list(GESTURES):
             raise CalibrationError(f"{source}: field 'classes': expected {list(GESTURES)}")
         if data.get("feature_names") != list(FEATURE_NAMES):
@@ -133,7 +166,12 @@ class Calibration:
                 high=tuple(_array(skin_data, "high", (3,), source, "skin.high")),  # type: ignore[arg-type]
                 table=_table(skin_data.get("table"), source),
             )
-            segmentation = SegmentationParams(marker=marker, skin=skin, downscale=int(data.get("downscale", 4)))
+            downscale = data.get("downscale", 4)
+            if not isinstance(downscale, int) or isinstance(downscale, bool):
+                raise ValueError(f"downscale {downscale!r} is not an integer")
+            segmentation = SegmentationParams(marker=marker, skin=skin, downscale=downscale,
+                                              hand=_hand_model(data, source) if version >= 2 else HandModel(),
+                                              white_balance=bool(data.get("white_balance", False)) if version >= 2 else False)
         except (TypeError, ValueError) as error:
             raise CalibrationError(f"{source}: field 'marker'/'skin'/'downscale': {error}") from None
         window = data.get("window_frames")
@@ -145,11 +183,66 @@ class Calibration:
         examples = data.get("examples", {})
         if not isinstance(examples, dict):
             raise CalibrationError(f"{source}: field 'examples': not an object")
-        try:
-            _check_model(means, covariances, priors, source)
-        except CalibrationError:
-            raise
-        return cls(segmentation, means, covariances, priors, window, float(regularisation), dict(examples))
+        if not all(isinstance(k, str) and isinstance(v, int) and not isinstance(v, bool) for k, v in examples.items()):
+            raise CalibrationError(f"{source}: field 'examples': must map gesture names to integer counts")
+        outlier = data.get("outlier_distance")
+        if outlier is None:
+            outlier = math.inf
+        elif not isinstance(outlier, (int, float)) or isinstance(outlier, bool) or not (math.isfinite(outlier) and outlier > 0):
+            raise CalibrationError(f"{source}: field 'outlier_distance': not a positive number")
+        _check_model(means, covariances, priors, source)
+        quality = None
+        if data.get("quality") is not None:
+            from perception.quality import CalibrationQuality
+
+            quality = CalibrationQuality.from_dict(data["quality"], source)
+        return cls(segmentation, means, covariances, priors, window, float(regularisation), dict(examples),
+                   float(outlier), quality)
+
+
+def _nesting_depth(text: str) -> int:
+    """Deepest bracket nesting of a JSON text (outside strings), counted without parsing it."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for character in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif character == "\\":
+                escaped = True
+            elif character == '"':
+                in_string = False
+        elif character == '"':
+            in_string = True
+        elif character in "[{":
+            depth += 1
+            if depth > deepest:
+                deepest = depth
+                if deepest > MAX_NESTING:
+                    return deepest
+        elif character in "]}":
+            depth -= 1
+    return deepest
+
+
+def _hand_model(data: dict[str, Any], source: str) -> HandModel:
+    hand = data.get("hand")
+    if hand is None:
+        return HandModel()
+    if not isinstance(hand, dict):
+        raise ValueError("hand: not an object")
+    direction = hand.get("direction")
+    if direction is not None:
+        if not (isinstance(direction, list) and len(direction) == 2 and all(isinstance(v, (int, float)) for v in direction)):
+            raise ValueError("hand.direction: not two numbers")
+        direction = (float(direction[0]), float(direction[1]))
+    values = {}
+    for name in ("area_px", "reach_px"):
+        value = hand.get(name)
+        if value is not None and (not isinstance(value, (int, float)) or isinstance(value, bool)):
+            raise ValueError(f"hand.{name}: not a number")
+        values[name] = None if value is None else float(value)
+    return HandModel(direction, **values)
 
 
 def _check_model(means: np.ndarray, covariances: np.ndarray, priors: np.ndarray, source: str) -> None:
@@ -219,85 +312,8 @@ def atomic_write_text(path: Path, text: str) -> None:
         raise
 
 
-def fit_gaussians(
-    examples: dict[str, np.ndarray], regularisation: float = 0.01
-) -> tuple[np.ndarray, np.ndarray]:
-    """Means (3, d) and regularised covariances (3, d, d) of each class's (k, d) examples."""
-    if not (math.isfinite(regularisation) and regularisation > 0):
-        raise CalibrationError(f"regularisation {regularisation!r} must be finite and > 0")
-    means, covariances = [], []
-    for gesture in GESTURES:
-        samples = np.asarray(examples[gesture], dtype=np.float64)  # (k, d)
-        mean = samples.mean(axis=0)
-        if len(samples) > 1:
-            sample_cov = np.cov(samples, rowvar=False).reshape(N_FEATURES, N_FEATURES)
-        else:
-            sample_cov = np.zeros((N_FEATURES, N_FEATURES))
-        shrunk = (1 - SHRINKAGE) * sample_cov + SHRINKAGE * np.diag(np.diag(sample_cov))
-        covariance = shrunk + regularisation * np.eye(N_FEATURES)
-        means.append(mean)
-        covariances.append(0.5 * (covariance + covariance.T))
-    return np.array(means), np.array(covariances)
+def fit_calibration(*args: Any, **kwargs: Any) -> Calibration:
+    """Fit a participant's calibration from their clip; see :func:`perception.fitting.fit_calibration`."""
+    from perception.fitting import fit_calibration as fit
 
-
-def fit_calibration(
-    frames: Sequence[np.ndarray] | Callable[[], Iterable[np.ndarray]],
-    labels: Sequence[str | None],
-    *,
-    marker: MarkerColour | None = None,
-    skin: SkinColour | None = None,
-    window_frames: int = WINDOW_FRAMES,
-    regularisation: float = 0.01,
-    downscale: int = 4,
-    min_examples: int = 10,
-) -> Calibration:
-    """Fit a participant's calibration from a clip of them performing each gesture (III-A).
-
-    ``frames`` are BGR images (a sequence, or a callable returning a fresh iterable so a long
-    clip need not be held in memory); ``labels[i]`` is the gesture of frame i, or None for
-    frames to ignore. ``marker`` / ``skin`` default to automatic estimates from the clip. A
-    frame is an example of a class when its whole window of ``window_frames`` frames carries
-    that label (the n = 7 dispersion is then of one gesture only).
-    """
-    if not callable(frames):
-        clip = frames
-        frames = lambda: clip  # noqa: E731
-    labels = list(labels)
-    for index, label in enumerate(labels):
-        if label is not None and label not in GESTURES:
-            raise CalibrationError(f"labels[{index}]: {label!r} is not Nod, Talk, None or None (unlabelled)")
-    sample = [image for index, image in enumerate(frames()) if index % 10 == 0 and index < len(labels)][:40]
-    if not sample:
-        raise CalibrationError("calibration clip has no frames")
-    marker = marker or find_marker_colour(sample)
-    skin = skin or estimate_skin(sample, marker)
-    params = SegmentationParams(marker=marker, skin=skin, downscale=downscale)
-    window = DispersionWindow(window_frames)
-    collected: dict[str, list[np.ndarray]] = {gesture: [] for gesture in GESTURES}
-    for index, image in enumerate(frames()):
-        if index >= len(labels):
-            break
-        window.push(locate_hand(image, params))
-        label = labels[index]
-        if label is None or len(window) < window_frames or index + 1 < window_frames:
-            continue
-        if any(labels[i] != label for i in range(index - window_frames + 1, index)):
-            continue
-        features = window.features()
-        if features is not None:
-            collected[label].append(features)
-    for gesture in GESTURES:
-        if len(collected[gesture]) < min_examples:
-            raise CalibrationError(
-                f"calibration: only {len(collected[gesture])} usable frames of {gesture} (need {min_examples}); "
-                "perform each gesture longer, in view of the camera"
-            )
-    means, covariances = fit_gaussians({g: np.array(v) for g, v in collected.items()}, regularisation)
-    return Calibration(
-        segmentation=params,
-        means=means,
-        covariances=covariances,
-        window_frames=window_frames,
-        regularisation=regularisation,
-        examples={gesture: len(collected[gesture]) for gesture in GESTURES},
-    )
+    return fit(*args, **kwargs)

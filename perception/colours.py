@@ -8,16 +8,8 @@ import cv2
 import numpy as np
 
 from perception.exceptions import CalibrationError
-from perception.hand import (
-    MarkerColour,
-    SegmentationParams,
-    SkinColour,
-    downscaled,
-    locate_hand,
-    STATE_OK,
-    CHROMA_BINS,
-    chroma_cells,
-)
+from perception.hand import SegmentationParams, _coarse
+from perception.masks import CHROMA_BINS, MarkerColour, SkinColour, balanced, chroma_cells, downscaled, marker_mask
 
 AUTO_SATURATION_MIN = 170  # a marker is more saturated than skin (<= about 0.6 * 255) and most backgrounds
 AUTO_VALUE_MIN = 60
@@ -39,17 +31,19 @@ def marker_from_pixel(image: np.ndarray, x: int, y: int, radius: int = 3) -> Mar
     return MarkerColour(hue=hue, saturation_min=max(60.0, 0.5 * saturation), value_min=max(35.0, 0.45 * value))
 
 
-def find_marker_colour(frames: Sequence[np.ndarray]) -> MarkerColour:
+def find_marker_colour(frames: Sequence[np.ndarray], gains: Sequence[np.ndarray | None] | None = None) -> MarkerColour:
     """The dominant saturated hue of the frames: the wrist band (III-A).
 
-    Raises CalibrationError when the frames hold no strongly saturated colour.
+    ``gains`` are each frame's white-balance gains (None: the frames as they are). Raises
+    CalibrationError when the frames hold no strongly saturated colour.
     """
+    gains = list(gains) if gains is not None else [None] * len(frames)
     histogram = np.zeros(180)
     saturations: list[np.ndarray] = []
     values: list[np.ndarray] = []
     hues: list[np.ndarray] = []
-    for image in frames:
-        hsv = cv2.cvtColor(downscaled(image, 4), cv2.COLOR_BGR2HSV).reshape(-1, 3)
+    for image, gain in zip(frames, gains):
+        hsv = cv2.cvtColor(balanced(downscaled(image, 4), gain), cv2.COLOR_BGR2HSV).reshape(-1, 3)
         keep = (hsv[:, 1] >= AUTO_SATURATION_MIN) & (hsv[:, 2] >= AUTO_VALUE_MIN)
         selected = hsv[keep]
         excess = selected[:, 1].astype(np.float64) - (AUTO_SATURATION_MIN - 10)
@@ -71,24 +65,47 @@ def find_marker_colour(frames: Sequence[np.ndarray]) -> MarkerColour:
     return MarkerColour(hue=hue, saturation_min=max(80.0, 0.55 * saturation), value_min=max(35.0, 0.4 * value))
 
 
-def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour) -> SkinColour:
-    """A per-person skin table over chroma (Cr, Cb), from the blob nearest the marker in each frame.
+def marker_found_share(frames: Sequence[np.ndarray], marker: MarkerColour, gains: Sequence[np.ndarray | None],
+                       min_area_px: float = 20.0) -> float:
+    """Share of the frames in which ``marker`` matches a blob of at least ``min_area_px`` pixels."""
+    if not frames:
+        return 0.0
+    found = 0
+    for image, gain in zip(frames, gains):
+        small = balanced(downscaled(image, 4), gain)
+        mask = marker_mask(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), marker)
+        count, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        found += count > 1 and float(stats[1:, cv2.CC_STAT_AREA].max()) * 16 >= min_area_px
+    return found / len(frames)
 
-    A loose box finds the hand; chroma cells much more frequent on the hand than in the rest
-    of the frames become skin (a likelihood ratio), so a wall or sleeve whose colour is close
-    to the participant's skin stays out even when a box around the skin would take it in.
+
+def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
+                  gains: Sequence[np.ndarray | None] | None = None) -> SkinColour:
+    """A per-person skin table over chroma (Cr, Cb), from the skin next to the band in each frame.
+
+    A loose box finds the skin blobs touching the band on either side (the hand, and a bare
+    forearm: both are this person's skin); chroma cells much more frequent there than in the
+    rest of the frames become skin (a likelihood ratio), so a wall or sleeve whose colour is
+    close to the participant's skin stays out even when a box around the skin would take it in.
     """
-    params = SegmentationParams(marker=marker, skin=LOOSE_SKIN)
+    gains = list(gains) if gains is not None else [None] * len(frames)
+    params = SegmentationParams(marker=marker, skin=LOOSE_SKIN, white_balance=True)
     hand_pixels, other_pixels = [], []
-    for image in frames:
-        observation = locate_hand(image, params)
-        if observation.state != STATE_OK or observation.contour is None:
+    for image, gain in zip(frames, gains):
+        coarse = _coarse(image, params, gain)
+        if coarse is None or coarse.touching is None or not len(coarse.touching):
             continue
-        mask = np.zeros(image.shape[:2], np.uint8)
-        cv2.drawContours(mask, [observation.contour.reshape(-1, 1, 2)], -1, 255, -1)
-        ycrcb = cv2.cvtColor(image, cv2.COLOR_BGR2YCrCb)
-        hand_pixels.append(ycrcb[cv2.erode(mask, np.ones((3, 3), np.uint8)) > 0])
-        outside = cv2.dilate(mask, np.ones((9, 9), np.uint8)) == 0
+        areas = coarse.skin_stats[coarse.touching, cv2.CC_STAT_AREA]  # type: ignore[index]
+        marker_area = float(coarse.marker_stats[cv2.CC_STAT_AREA])
+        blobs = coarse.touching[(areas * 16 >= 150) & (areas <= 40 * marker_area)]
+        if not len(blobs):
+            continue
+        small_mask = np.isin(coarse.skin_labels, blobs).astype(np.uint8)  # type: ignore[arg-type]
+        height, width = image.shape[:2]
+        mask = cv2.resize(small_mask, (width, height), interpolation=cv2.INTER_NEAREST)
+        ycrcb = cv2.cvtColor(balanced(image, gain), cv2.COLOR_BGR2YCrCb)
+        hand_pixels.append(ycrcb[cv2.erode(mask, np.ones((7, 7), np.uint8)) > 0])
+        outside = cv2.dilate(mask, np.ones((13, 13), np.uint8)) == 0
         other_pixels.append(ycrcb[::3, ::3][outside[::3, ::3]])
     if not hand_pixels or sum(len(s) for s in hand_pixels) < 100:
         raise CalibrationError("no hand found next to the marker in the calibration frames")

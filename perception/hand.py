@@ -1,91 +1,64 @@
 """The hand model of III-A: wrist w(t) from the marker, the skin blob nearest it, h(t), f1(t), f2(t).
 
-Segmentation runs on the image downscaled by ``SegmentationParams.downscale`` (speed); every
-point returned is in full-image pixels.
+The band separates two skin regions when the forearm is bare: the hand on one side and the
+forearm on the other. Which side is the hand is decided per frame from what calibration
+learned (``HandModel.direction``: the way this person holds the hand); without it, the hand
+is the blob that does not run on to a frame edge. A frame where the side is unclear, the hand
+is cut by the frame edge, or its size is unlike the calibration's is "unsure", with the points
+still given for the overlay. Segmentation runs at 1/``downscale`` resolution; every point
+returned is in full-image pixels.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from perception.fingertips import Point, fingertips
+from perception.masks import (  # noqa: F401  (re-exported: the colour types live in perception.masks)
+    CHROMA_BINS,
+    MarkerColour,
+    SkinColour,
+    balanced,
+    chroma_cells,
+    downscaled,
+    marker_mask,
+    skin_mask,
+)
+
 STATE_OK = "ok"
 STATE_NO_MARKER = "no marker"
 STATE_NO_HAND = "no hand"
-STATES: tuple[str, str, str] = (STATE_OK, STATE_NO_MARKER, STATE_NO_HAND)
+STATE_UNSURE = "unsure"
+STATES: tuple[str, ...] = (STATE_OK, STATE_NO_MARKER, STATE_NO_HAND, STATE_UNSURE)
 
-Point = tuple[float, float]
-
-
-@dataclass(frozen=True)
-class MarkerColour:
-    """The wrist marker's colour as an HSV box (OpenCV units: hue 0..180, s and v 0..255)."""
-
-    hue: float  # centre
-    hue_tolerance: float = 9.0
-    saturation_min: float = 100.0
-    value_min: float = 50.0
-
-    def __post_init__(self) -> None:
-        values = (self.hue, self.hue_tolerance, self.saturation_min, self.value_min)
-        if not all(math.isfinite(v) for v in values):
-            raise ValueError("MarkerColour: every field must be finite")
-        if not (0 <= self.hue <= 180 and 1 <= self.hue_tolerance <= 45):
-            raise ValueError(f"MarkerColour: hue {self.hue} (0..180) or tolerance {self.hue_tolerance} (1..45) out of range")
-        if not (0 <= self.saturation_min <= 255 and 0 <= self.value_min <= 255):
-            raise ValueError("MarkerColour: saturation_min and value_min must be in 0..255")
-
-    def ranges(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """One or two (low, high) HSV boxes for cv2.inRange (two where the hue wraps at 180)."""
-        low, high = self.hue - self.hue_tolerance, self.hue + self.hue_tolerance
-        s_min, v_min = self.saturation_min, self.value_min
-        boxes = []
-        for lo, hi in ((low, high),) if 0 <= low and high <= 179 else _wrapped(low, high):
-            boxes.append((np.array([lo, s_min, v_min], np.float64), np.array([hi, 255, 255], np.float64)))
-        return boxes
-
-
-def _wrapped(low: float, high: float) -> tuple[tuple[float, float], tuple[float, float]]:
-    if low < 0:
-        return ((0.0, high), (180.0 + low, 179.0))
-    return ((low, 179.0), (0.0, high - 180.0))
-
-
-CHROMA_BINS = 32  # skin table resolution over (Cr, Cb): 8 levels a bin
-_CHROMA_SHIFT = 3
+SIDE_SURE = 0.45  # cos(angle to the learned hand direction) above which the side is clear
+SIDE_WRONG = -0.2  # below this the only skin next to the band is the forearm: the hand is out of view
+AREA_RANGE = (0.35, 2.8)  # hand area / calibration's median outside this: merged or mostly hidden
 
 
 @dataclass(frozen=True)
-class SkinColour:
-    """Skin in YCrCb: luma at least ``low[0]`` and chroma in the box ``low..high``, or, when
-    ``table`` is given, chroma in the table's cells (CHROMA_BINS rows of Cr, each a string of
-    CHROMA_BINS "0"/"1" over Cb), fitted to one participant's hand and camera.
-    """
+class HandModel:
+    """How this person holds the hand, learned from the calibration clip (None: not known)."""
 
-    low: tuple[float, float, float] = (30.0, 133.0, 77.0)
-    high: tuple[float, float, float] = (255.0, 180.0, 130.0)
-    table: tuple[str, ...] | None = None
-    _lut: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
+    direction: tuple[float, float] | None = None  # unit vector w -> h in the image
+    area_px: float | None = None  # median hand blob area [px^2] at full resolution
+    reach_px: float | None = None  # 95th percentile of the farthest outline point from w [px]
 
     def __post_init__(self) -> None:
-        if len(self.low) != 3 or len(self.high) != 3:
-            raise ValueError("SkinColour: low and high need 3 values (Y, Cr, Cb)")
-        if not all(math.isfinite(v) and 0 <= v <= 255 for v in (*self.low, *self.high)):
-            raise ValueError("SkinColour: values must be finite and in 0..255")
-        if any(lo > hi for lo, hi in zip(self.low, self.high)):
-            raise ValueError("SkinColour: low must not exceed high")
-        if self.table is not None:
-            rows = tuple(self.table)
-            if len(rows) != CHROMA_BINS or any(
-                not isinstance(row, str) or len(row) != CHROMA_BINS or set(row) - {"0", "1"} for row in rows
-            ):
-                raise ValueError(f"SkinColour: table must be {CHROMA_BINS} strings of {CHROMA_BINS} '0'/'1'")
-            lut = np.array([[255 if c == "1" else 0 for c in row] for row in rows], np.uint8).ravel()
-            object.__setattr__(self, "table", rows)
-            object.__setattr__(self, "_lut", lut)
+        if self.direction is not None:
+            x, y = self.direction
+            norm = math.hypot(x, y)
+            if not (math.isfinite(norm) and norm > 0.5):
+                raise ValueError(f"HandModel.direction: {self.direction!r} is not a unit vector")
+            object.__setattr__(self, "direction", (float(x / norm), float(y / norm)))
+        for name in ("area_px", "reach_px"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"HandModel.{name}: {value!r} must be finite and > 0")
 
 
 @dataclass(frozen=True)
@@ -97,8 +70,10 @@ class SegmentationParams:
     downscale: int = 4  # find the blobs at 1/downscale resolution, then refine at full resolution
     min_marker_area_px: float = 20.0  # at full resolution
     min_hand_area_px: float = 300.0  # at full resolution
-    max_hand_distance: float = 3.0  # nearest skin blob must be within this many marker lengths
-    max_hand_to_marker_area: float = 40.0  # a skin blob larger than this many markers is not a hand
+    max_hand_distance: float = 3.0  # with no blob touching the band: nearest skin blob within this many band lengths
+    max_hand_to_marker_area: float = 40.0  # without a learned hand area: a larger blob is not a hand
+    hand: HandModel = HandModel()
+    white_balance: bool = False  # colours are of grey-world balanced frames (perception.masks.WhiteBalance)
 
     def __post_init__(self) -> None:
         if self.downscale not in (1, 2, 3, 4):
@@ -111,108 +86,189 @@ class SegmentationParams:
 class HandObservation:
     """The kinematic points of one frame (full-image pixels), or the reason there are none."""
 
-    state: str  # "ok", "no marker", "no hand"
+    state: str  # one of STATES
     wrist: Point | None = None
     hand_centre: Point | None = None
-    fingertip1: Point | None = None  # tip of the longer jaw (the fingers)
+    fingertip1: Point | None = None  # tip of the jaw on the fingers' side
     fingertip2: Point | None = None  # tip of the other jaw (the thumb)
     contour: np.ndarray | None = None  # (N, 2) int32
     hand_size_px: float = 0.0  # sqrt of the hand blob's area
+    reason: str = ""  # why the frame is unsure or has no hand
+    candidates: int = 0  # skin blobs touching the band
+    side_cosine: float = float("nan")  # cos(angle between w -> blob and the learned hand direction)
 
 
-def marker_mask(hsv: np.ndarray, marker: MarkerColour) -> np.ndarray:
-    """Binary (H, W) uint8 mask of marker-coloured pixels of an HSV image."""
-    boxes = marker.ranges()
-    mask = cv2.inRange(hsv, boxes[0][0], boxes[0][1])
-    for low, high in boxes[1:]:
-        mask |= cv2.inRange(hsv, low, high)
-    return mask
+@dataclass(frozen=True)
+class BandCandidate:
+    """A skin blob touching the band, seen from the wrist (coarse image)."""
+
+    direction: tuple[float, float]  # unit vector wrist -> blob centroid
+    area_px: float  # [px^2] full resolution
+    touches_edge: bool  # the blob reaches the frame edge
 
 
-def skin_mask(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
-    """Binary (H, W) uint8 mask of skin-coloured pixels of a YCrCb image."""
-    if skin._lut is None:
-        return cv2.inRange(ycrcb, np.array(skin.low, np.float64), np.array(skin.high, np.float64))
-    chroma = (ycrcb[..., 1] >> _CHROMA_SHIFT).astype(np.intp) * CHROMA_BINS + (ycrcb[..., 2] >> _CHROMA_SHIFT)
-    mask = skin._lut[chroma]
-    mask[ycrcb[..., 0] < skin.low[0]] = 0
-    return mask
+@dataclass
+class _Coarse:
+    """The coarse segmentation of one frame."""
+
+    small: np.ndarray
+    marker_labels: np.ndarray
+    marker_id: int
+    marker_stats: np.ndarray
+    wrist_small: np.ndarray  # (2,) marker centroid [coarse px]
+    skin_labels: np.ndarray | None = None
+    skin_stats: np.ndarray | None = None
+    skin_centroids: np.ndarray | None = None
+    touching: np.ndarray | None = None  # ids of skin blobs touching the band
 
 
-def chroma_cells(ycrcb_pixels: np.ndarray) -> np.ndarray:
-    """(k,) flat skin-table cell of each of (k, 3) YCrCb pixels."""
-    pixels = ycrcb_pixels.astype(np.intp)
-    return (pixels[:, 1] >> _CHROMA_SHIFT) * CHROMA_BINS + (pixels[:, 2] >> _CHROMA_SHIFT)
+def _coarse(image: np.ndarray, params: SegmentationParams, gains: np.ndarray | None) -> _Coarse | None:
+    """Marker and skin blobs at 1/downscale resolution; None when no marker is found."""
+    factor = params.downscale
+    small = balanced(downscaled(image, factor), gains)
+    markers = marker_mask(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), params.marker)
+    count, labels, stats, centroids = cv2.connectedComponentsWithStats(markers, connectivity=8)
+    if count <= 1:
+        return None
+    best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    if stats[best, cv2.CC_STAT_AREA] * factor * factor < params.min_marker_area_px:
+        return None
+    coarse = _Coarse(small, labels, best, stats[best].copy(), centroids[best].copy())
+    skin = cv2.medianBlur(skin_mask(cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb), params.skin), 3)
+    x, y, w, h = (int(v) for v in stats[best, :4])
+    height, width = skin.shape
+    x0, y0, x1, y1 = max(0, x - 3), max(0, y - 3), min(width, x + w + 3), min(height, y + h + 3)
+    band = (labels[y0:y1, x0:x1] == best).astype(np.uint8)
+    rim = cv2.dilate(band, np.ones((3, 3), np.uint8))
+    skin[y0:y1, x0:x1][rim > 0] = 0  # the band and its blurred edge separate hand from forearm
+    count, skin_labels, skin_stats, skin_centroids = cv2.connectedComponentsWithStats(skin, connectivity=8)
+    coarse.skin_labels, coarse.skin_stats, coarse.skin_centroids = skin_labels, skin_stats, skin_centroids
+    ring = cv2.dilate(rim, np.ones((5, 5), np.uint8)) > 0
+    touching = np.unique(skin_labels[y0:y1, x0:x1][ring])
+    coarse.touching = touching[touching > 0]
+    return coarse
 
 
-def downscaled(image: np.ndarray, factor: int) -> np.ndarray:
-    """The image at 1/factor resolution."""
-    if factor == 1:
-        return image
-    height, width = image.shape[:2]
-    return cv2.resize(image, (width // factor, height // factor), interpolation=cv2.INTER_LINEAR)
+def _touches_edge(stats: np.ndarray, shape: tuple[int, ...]) -> bool:
+    x, y, w, h = (int(v) for v in stats[:4])
+    return x <= 0 or y <= 0 or x + w >= shape[1] or y + h >= shape[0]
 
 
-def locate_hand(image: np.ndarray, params: SegmentationParams) -> HandObservation:
+def band_candidates(image: np.ndarray, params: SegmentationParams, gains: np.ndarray | None = None) -> list[BandCandidate]:
+    """Every skin blob touching the band (calibration learns the hand side from these)."""
+    coarse = _coarse(image, params, gains)
+    if coarse is None or coarse.touching is None:
+        return []
+    area_scale = params.downscale ** 2
+    result = []
+    for blob in coarse.touching:
+        stats = coarse.skin_stats[blob]
+        if stats[cv2.CC_STAT_AREA] * area_scale < 0.5 * params.min_hand_area_px:
+            continue
+        vector = coarse.skin_centroids[blob] - coarse.wrist_small
+        norm = float(np.hypot(*vector))
+        if norm < 1e-6:
+            continue
+        result.append(BandCandidate((float(vector[0] / norm), float(vector[1] / norm)),
+                                    float(stats[cv2.CC_STAT_AREA] * area_scale), _touches_edge(stats, coarse.small.shape)))
+    return result
+
+
+def locate_hand(image: np.ndarray, params: SegmentationParams, gains: np.ndarray | None = None) -> HandObservation:
     """Find w, h, f1, f2 and the hand contour in a BGR image (III-A); never raises on content.
 
-    Coarse: marker and skin blobs on the image at 1/downscale resolution; the marker is the
-    largest marker-coloured blob, the hand the skin blob nearest to it. Fine: the points and
-    the contour come from the full-resolution pixels around those two blobs.
+    ``gains`` are the white-balance gains (perception.masks.WhiteBalance) when
+    ``params.white_balance`` is set; colours are compared on the balanced image.
     """
     factor = params.downscale
-    small = downscaled(image, factor)
+    coarse = _coarse(image, params, gains if params.white_balance else None)
+    if coarse is None:
+        return HandObservation(STATE_NO_MARKER)
+    gains = gains if params.white_balance else None
+    wrist_guess = _full(coarse.wrist_small, factor)
+    stats, centroids = coarse.skin_stats, coarse.skin_centroids
+    assert stats is not None and centroids is not None and coarse.touching is not None
+    if len(stats) <= 1:
+        return HandObservation(STATE_NO_HAND, wrist=wrist_guess, reason="no skin")
     area_scale = factor * factor
-    markers = marker_mask(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), params.marker)
-    count, _, stats, centroids = cv2.connectedComponentsWithStats(markers, connectivity=8)
-    if count <= 1:
-        return HandObservation(STATE_NO_MARKER)
-    best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    if stats[best, cv2.CC_STAT_AREA] * area_scale < params.min_marker_area_px:
-        return HandObservation(STATE_NO_MARKER)
-    marker_box = stats[best, :4].copy()
-    stats_marker_area = stats[best, cv2.CC_STAT_AREA]
-    wrist_small = centroids[best]
-    marker_length = math.hypot(marker_box[2], marker_box[3])
-    wrist = _refine_marker(image, marker_box, factor, params.marker, wrist_small)
-
-    skin = cv2.medianBlur(skin_mask(cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb), params.skin), 3)  # speckle and holes
-    count, _, stats, _ = cv2.connectedComponentsWithStats(skin, connectivity=8)
-    if count <= 1:
-        return HandObservation(STATE_NO_HAND, wrist=wrist)
-    areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64)
-    left = stats[1:, cv2.CC_STAT_LEFT].astype(np.float64)
-    top = stats[1:, cv2.CC_STAT_TOP].astype(np.float64)
-    right = left + stats[1:, cv2.CC_STAT_WIDTH] - 1
-    bottom = top + stats[1:, cv2.CC_STAT_HEIGHT] - 1
-    dx = np.maximum(0.0, np.maximum(left - wrist_small[0], wrist_small[0] - right))
-    dy = np.maximum(0.0, np.maximum(top - wrist_small[1], wrist_small[1] - bottom))
-    distance = np.hypot(dx, dy)  # from the wrist to each blob's bounding box [coarse px]
-    marker_area = float(stats_marker_area)
-    eligible = (
-        (areas * area_scale >= params.min_hand_area_px * 0.5)
-        & (areas <= params.max_hand_to_marker_area * marker_area)  # not the wall or a table
-        & (distance <= params.max_hand_distance * marker_length)
-    )
-    if not eligible.any():
-        return HandObservation(STATE_NO_HAND, wrist=wrist)
-    hand = 1 + int(np.argmin(np.where(eligible, distance - 1e-6 * areas, np.inf)))
-    outline = _fine_hand_outline(image, stats[hand, :4], factor, params.skin)
+    marker_area = float(coarse.marker_stats[cv2.CC_STAT_AREA])
+    max_area = (4.0 * params.hand.area_px / area_scale if params.hand.area_px else
+                params.max_hand_to_marker_area * marker_area)
+    areas = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
+    candidates = [int(b) for b in coarse.touching if areas[b] * area_scale >= 0.5 * params.min_hand_area_px]
+    if not candidates:
+        nearest = _nearest_blob(coarse, params, max_area)
+        if nearest is None:
+            return HandObservation(STATE_NO_HAND, wrist=wrist_guess, reason="no skin next to the band")
+        candidates = [nearest]
+    hand, cosine, reason = _choose_side(coarse, candidates, params.hand.direction)
+    if hand is None:
+        return HandObservation(STATE_NO_HAND, wrist=wrist_guess, reason=reason, candidates=len(candidates),
+                               side_cosine=cosine)
+    wrist = _wrist_near(image, coarse, hand, params, gains)
+    outline = _fine_hand_outline(image, coarse, hand, params, wrist, gains)
     if outline is None:
-        return HandObservation(STATE_NO_HAND, wrist=wrist)
-    contour, area, centroid = outline
+        return HandObservation(STATE_NO_HAND, wrist=wrist, reason="no skin at full resolution")
+    contour, area, centroid, at_edge = outline
     if area < params.min_hand_area_px:
-        return HandObservation(STATE_NO_HAND, wrist=wrist)
+        return HandObservation(STATE_NO_HAND, wrist=wrist, reason="hand too small", candidates=len(candidates))
     tip1, tip2 = fingertips(contour.astype(np.float64), np.array(wrist), np.array(centroid))
-    return HandObservation(
-        STATE_OK,
-        wrist=wrist,
-        hand_centre=centroid,
-        fingertip1=tip1,
-        fingertip2=tip2,
-        contour=contour,
-        hand_size_px=math.sqrt(area),
-    )
+    state = STATE_OK
+    if reason:
+        state = STATE_UNSURE
+    elif at_edge:
+        state, reason = STATE_UNSURE, "hand at the frame edge"
+    elif params.hand.area_px and not AREA_RANGE[0] <= area / params.hand.area_px <= AREA_RANGE[1]:
+        state, reason = STATE_UNSURE, "hand size unlike the calibration"
+    return HandObservation(state, wrist=wrist, hand_centre=centroid, fingertip1=tip1, fingertip2=tip2, contour=contour,
+                           hand_size_px=math.sqrt(area), reason=reason, candidates=len(candidates), side_cosine=cosine)
+
+
+def _full(point: np.ndarray, factor: int) -> Point:
+    return ((float(point[0]) + 0.5) * factor - 0.5, (float(point[1]) + 0.5) * factor - 0.5)
+
+
+def _nearest_blob(coarse: _Coarse, params: SegmentationParams, max_area: float) -> int | None:
+    """With no blob touching the band: the skin blob nearest the wrist within reach, if any."""
+    stats, wrist = coarse.skin_stats, coarse.wrist_small
+    assert stats is not None
+    left, top = stats[1:, 0].astype(np.float64), stats[1:, 1].astype(np.float64)
+    right, bottom = left + stats[1:, 2] - 1, top + stats[1:, 3] - 1
+    dx = np.maximum(0.0, np.maximum(left - wrist[0], wrist[0] - right))
+    dy = np.maximum(0.0, np.maximum(top - wrist[1], wrist[1] - bottom))
+    distance = np.hypot(dx, dy)
+    marker_length = math.hypot(coarse.marker_stats[2], coarse.marker_stats[3])
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    eligible = ((areas * params.downscale ** 2 >= 0.5 * params.min_hand_area_px) & (areas <= max_area)
+                & (distance <= params.max_hand_distance * marker_length))
+    if not eligible.any():
+        return None
+    return 1 + int(np.argmin(np.where(eligible, distance - 1e-6 * areas, np.inf)))
+
+
+def _choose_side(coarse: _Coarse, candidates: list[int], direction: tuple[float, float] | None) -> tuple[int | None, float, str]:
+    """(blob, cosine to the learned direction, reason if unsure) of the hand among blobs at the band."""
+    stats, centroids = coarse.skin_stats, coarse.skin_centroids
+    assert stats is not None and centroids is not None
+    vectors = centroids[candidates] - coarse.wrist_small  # (k, 2)
+    norms = np.maximum(np.hypot(vectors[:, 0], vectors[:, 1]), 1e-6)
+    areas = stats[candidates, cv2.CC_STAT_AREA].astype(np.float64)
+    if direction is None:
+        # no calibration yet: the forearm runs on to a frame edge, the hand ends inside the frame
+        edge = np.array([_touches_edge(stats[b], coarse.small.shape) for b in candidates])
+        order = np.lexsort((-areas, edge))  # not at an edge first, then the largest
+        best = int(order[0])
+        unsure = "hand side unclear" if len(candidates) > 1 and edge.all() else ""
+        return candidates[best], float("nan"), unsure
+    cosines = (vectors @ np.array(direction)) / norms  # (k,)
+    sure = cosines >= SIDE_SURE
+    if sure.any():
+        best = int(np.argmax(np.where(sure, areas, -1.0)))
+        return candidates[best], float(cosines[best]), ""
+    best = int(np.argmax(cosines))
+    if cosines[best] < SIDE_WRONG:
+        return None, float(cosines[best]), "only the forearm is next to the band"
+    return candidates[best], float(cosines[best]), "hand side unclear"
 
 
 def _roi(box: np.ndarray, factor: int, shape: tuple[int, ...], margin: int) -> tuple[int, int, int, int]:
@@ -223,22 +279,71 @@ def _roi(box: np.ndarray, factor: int, shape: tuple[int, ...], margin: int) -> t
     return x0, y0, x1, y1
 
 
-def _refine_marker(image: np.ndarray, box: np.ndarray, factor: int, marker: MarkerColour,
-                   coarse: np.ndarray) -> Point:
-    """Centroid [px] of the marker pixels at full resolution inside the coarse blob's box."""
-    x0, y0, x1, y1 = _roi(box, factor, image.shape, factor)
-    mask = marker_mask(cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2HSV), marker)
+def _wrist_near(image: np.ndarray, coarse: _Coarse, hand: int, params: SegmentationParams,
+                gains: np.ndarray | None) -> Point:
+    """w: the centroid [px] of the band's pixels next to the hand (a sleeve of the band's colour is not the wrist)."""
+    factor = params.downscale
+    stats = coarse.marker_stats
+    mx, my, mw, mh = (int(v) for v in stats[:4])
+    hx, hy, hw, hh = (int(v) for v in coarse.skin_stats[hand, :4])  # type: ignore[index]
+    x0, y0 = max(0, min(mx, hx) - 2), max(0, min(my, hy) - 2)
+    x1, y1 = min(coarse.small.shape[1], max(mx + mw, hx + hw) + 2), min(coarse.small.shape[0], max(my + mh, hy + hh) + 2)
+    band = coarse.marker_labels[y0:y1, x0:x1] == coarse.marker_id
+    not_hand = (coarse.skin_labels[y0:y1, x0:x1] != hand).astype(np.uint8)  # type: ignore[index]
+    distance = cv2.distanceTransform(not_hand, cv2.DIST_L2, 3)
+    ys, xs = np.nonzero(band)
+    if len(xs) == 0:
+        return _full(coarse.wrist_small, factor)
+    # the band's thickness: its extent across its long axis (a uniform strip is sqrt(12) standard deviations wide)
+    spread = np.cov(np.stack([xs, ys]).astype(np.float64)) if len(xs) > 2 else np.eye(2)
+    thickness = math.sqrt(12.0 * max(float(np.linalg.eigvalsh(spread)[0]), 0.25))
+    near = distance[ys, xs] <= 1.3 * thickness + 1.5
+    if near.sum() < 2:
+        near = np.ones(len(xs), bool)
+    cx, cy = float(xs[near].mean()) + x0, float(ys[near].mean()) + y0
+    # refine at full resolution: band pixels in the same part of the band
+    gx0, gy0 = int(xs[near].min()) + x0, int(ys[near].min()) + y0
+    box = np.array([gx0, gy0, int(xs[near].max()) + x0 - gx0 + 1, int(ys[near].max()) + y0 - gy0 + 1])
+    fx0, fy0, fx1, fy1 = _roi(box, factor, image.shape, factor)
+    patch = balanced(image[fy0:fy1, fx0:fx1], gains)
+    mask = marker_mask(cv2.cvtColor(patch, cv2.COLOR_BGR2HSV), params.marker)
     moments = cv2.moments(mask, binaryImage=True)
     if moments["m00"] < 1:
-        return ((coarse[0] + 0.5) * factor - 0.5, (coarse[1] + 0.5) * factor - 0.5)
-    return (x0 + moments["m10"] / moments["m00"], y0 + moments["m01"] / moments["m00"])
+        return _full(np.array([cx, cy]), factor)
+    return (fx0 + moments["m10"] / moments["m00"], fy0 + moments["m01"] / moments["m00"])
 
 
-def _fine_hand_outline(image: np.ndarray, box: np.ndarray, factor: int,
-                       skin: SkinColour) -> tuple[np.ndarray, float, Point] | None:
-    """(contour (N, 2) int32, area [px^2], centroid) of the largest full-res skin blob in the box."""
-    x0, y0, x1, y1 = _roi(box, factor, image.shape, 2 * factor)
-    mask = skin_mask(cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2YCrCb), skin)
+def _fine_hand_outline(image: np.ndarray, coarse: _Coarse, hand: int, params: SegmentationParams, wrist: Point,
+                       gains: np.ndarray | None) -> tuple[np.ndarray, float, Point, bool] | None:
+    """(contour (N, 2) int32, area [px^2], centroid, touches the frame edge) of the hand at full resolution.
+
+    Only skin inside the coarse hand blob (grown by one coarse pixel) counts, so the forearm
+    across the band and skin-coloured things beside the hand stay out; with a learned reach,
+    so does skin farther from the wrist than the hand ever reaches.
+    """
+    factor = params.downscale
+    box = coarse.skin_stats[hand, :4]  # type: ignore[index]
+    x0, y0, x1, y1 = _roi(box, factor, image.shape, factor)
+    patch = balanced(image[y0:y1, x0:x1], gains)
+    mask = skin_mask(cv2.cvtColor(patch, cv2.COLOR_BGR2YCrCb), params.skin)
+    bx, by, bw, bh = (int(v) for v in box)
+    gate_small = (coarse.skin_labels[max(0, by - 1) : by + bh + 1, max(0, bx - 1) : bx + bw + 1] == hand).astype(np.uint8)  # type: ignore[index]
+    gate_small = cv2.dilate(gate_small, np.ones((3, 3), np.uint8))
+    gate = cv2.resize(gate_small, None, fx=factor, fy=factor, interpolation=cv2.INTER_NEAREST)
+    gx0, gy0 = max(0, bx - 1) * factor, max(0, by - 1) * factor
+    canvas = np.zeros_like(mask)
+    ox0, oy0 = max(gx0, x0), max(gy0, y0)
+    ox1, oy1 = min(gx0 + gate.shape[1], x1), min(gy0 + gate.shape[0], y1)
+    if ox1 <= ox0 or oy1 <= oy0:
+        return None
+    canvas[oy0 - y0 : oy1 - y0, ox0 - x0 : ox1 - x0] = gate[oy0 - gy0 : oy1 - gy0, ox0 - gx0 : ox1 - gx0]
+    mask &= canvas * 255
+    markers = marker_mask(cv2.cvtColor(patch, cv2.COLOR_BGR2HSV), params.marker)
+    mask[cv2.dilate(markers, np.ones((3, 3), np.uint8)) > 0] = 0
+    if params.hand.reach_px:
+        limit = np.zeros_like(mask)
+        cv2.circle(limit, (int(round(wrist[0] - x0)), int(round(wrist[1] - y0))), int(1.35 * params.hand.reach_px), 255, -1)
+        mask &= limit
     mask = cv2.medianBlur(mask, 5)  # removes noise speckles and fills pinholes of a washed-out hand
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
@@ -252,76 +357,8 @@ def _fine_hand_outline(image: np.ndarray, box: np.ndarray, factor: int,
     if best_moments["m00"] <= 0:
         return None
     centroid = (x0 + best_moments["m10"] / best_moments["m00"], y0 + best_moments["m01"] / best_moments["m00"])
-    return (best.reshape(-1, 2) + (x0, y0)).astype(np.int32), float(best_moments["m00"]), centroid
-
-
-def fingertips(contour: np.ndarray, wrist: np.ndarray, centre: np.ndarray) -> tuple[Point, Point]:
-    """f1, f2: the tips of the two jaws of the shadow-puppet hand (III-A, Fig. 1a).
-
-    Along the contour, the distance from the wrist has its highest peak at the tip of the
-    longer jaw; walking down that peak on both sides ends at the wrist on one side and at the
-    corner of the mouth on the other; the highest point beyond is the other jaw's tip. f1 is
-    the tip on the side of the axis w -> h where the fingers are for a right hand pointing
-    right (image y down), f2 the other; with no second peak (a fist), f2 = f1.
-    """
-    relative = contour - wrist  # (N, 2)
-    distance = np.sqrt(np.einsum("ij,ij->i", relative, relative))  # (N,)
-    count = len(distance)
-    if count < 8:
-        first = int(np.argmax(distance))
-        point = (float(contour[first, 0]), float(contour[first, 1]))
-        return point, point
-    half = max(1, count // 80)
-    kernel = np.full(2 * half + 1, 1.0 / (2 * half + 1))
-    smooth = np.convolve(np.concatenate([distance[-half:], distance, distance[:half]]), kernel, "valid")  # (N,)
-    first = int(np.argmax(smooth))
-    steps = np.arange(count)
-    forward = smooth[(first + steps) % count]
-    backward = smooth[(first - steps) % count]
-    tolerance = max(1.5, 0.04 * float(smooth[first]))  # [px] a rise smaller than this is staircase or noise
-    end_forward = _descent_length(forward, tolerance)
-    end_backward = _descent_length(backward, tolerance)
-    tip1 = (float(contour[first, 0]), float(contour[first, 1]))
-    if end_forward + end_backward >= count - 2:
-        # no rise above the tolerance (a closed mouth): the thumb is the biggest bump below it,
-        # so f2 does not flip between the thumb and f1 as codec or sensor noise nudges the bump
-        second = _largest_bump(forward, backward, first, count, 0.15 * tolerance)
-        if second is None:
-            return tip1, tip1
-    else:
-        beyond = (first + np.arange(end_forward, count - end_backward)) % count
-        second = int(beyond[np.argmax(smooth[beyond])])
-    tip2 = (float(contour[second, 0]), float(contour[second, 1]))
-    # name the jaws by side of the hand axis w -> h, not by length, so they never swap
-    axis = centre - wrist
-    across_first = axis[0] * relative[first, 1] - axis[1] * relative[first, 0]
-    across_second = axis[0] * relative[second, 1] - axis[1] * relative[second, 0]
-    return (tip1, tip2) if across_first <= across_second else (tip2, tip1)
-
-
-def _largest_bump(forward: np.ndarray, backward: np.ndarray, first: int, count: int, minimum: float) -> int | None:
-    """Contour index of the top of the largest rise (>= ``minimum`` [px]) along either descent from f1."""
-    best, best_rise = None, minimum
-    for whole, sign in ((forward, 1), (backward, -1)):
-        profile = whole[: int(np.argmin(whole)) + 1]  # f1 down to the wrist on this side
-        rise = profile - np.minimum.accumulate(profile)  # height above the lowest point so far [px]
-        rise[: max(2, count // 40)] = 0.0  # the peak's own shoulder
-        top = int(np.argmax(rise))
-        if rise[top] > best_rise:
-            # climb to the bump's top: the highest point before the profile falls below its foot again
-            foot = profile[top] - rise[top]
-            after = np.flatnonzero(profile[top:] < foot + 0.5 * rise[top])
-            stop = top + (int(after[0]) if len(after) else len(profile) - top)
-            peak = top + int(np.argmax(profile[top:stop]))
-            best, best_rise = (first + sign * peak) % count, float(rise[top])
-    return best
-
-
-def _descent_length(profile: np.ndarray, tolerance: float) -> int:
-    """Steps from profile[0] (a peak) to the lowest point before the profile rises by ``tolerance``."""
-    lowest = np.minimum.accumulate(profile)
-    rising = profile - lowest > tolerance
-    if not rising.any():
-        return len(profile) - 1
-    end = int(np.argmax(rising))
-    return int(np.argmin(profile[:end]))
+    points = best.reshape(-1, 2) + (x0, y0)
+    height, width = image.shape[:2]
+    at_edge = bool(points[:, 0].min() <= 1 or points[:, 1].min() <= 1 or points[:, 0].max() >= width - 2
+                   or points[:, 1].max() >= height - 2)
+    return points.astype(np.int32), float(best_moments["m00"]), centroid, at_edge

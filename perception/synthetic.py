@@ -1,8 +1,9 @@
 """The synthetic camera: what a camera sees of a participant's hand playing shadow puppets.
 
-The hand is seen from the side as a shadow-puppet "head": a palm, an upper jaw (the fingers
-together) and a lower jaw (the thumb), with a coloured band on the wrist and a sleeve behind
-it (III-A, Fig. 1a). Nod pitches the whole hand up and down about the wrist; Talk opens and
+The hand is seen from the side as a shadow-puppet "head": a palm, an upper jaw (the fingers)
+and a lower jaw (the thumb), with a coloured band on the wrist and the forearm behind it,
+bare or clothed (III-A, Fig. 1a; see perception.person for every per-person factor and
+perception.scene for the room and camera). Nod pitches the whole hand up and down about the wrist; Talk opens and
 closes the mouth between fingers and thumb; None holds still with a slow drift. Gestures
 blend in and out over a few frames, as a person's do. Every frame carries its ground-truth
 label; a camera is deterministic for its seed and the sequence of ``set_gesture`` calls.
@@ -19,8 +20,9 @@ import numpy as np
 from perception.exceptions import SourceError
 from perception.frames import FramePacket, FrameSource
 from perception.labels import GESTURES, NOD, NONE, TALK, check_gesture
-from perception.person import PersonAppearance, hsv_to_bgr
-from perception.scene import Nuisances, noise_bank, render_background
+from perception.arm import ArmPose, draw_arm
+from perception.person import PersonAppearance, hsv_to_bgr, skin_tone
+from perception.scene import Nuisances, light_field, light_gains, noise_bank, render_background
 from perception.timeline import Timeline
 
 BLEND_PER_FRAME = 0.4  # how fast a gesture's strength follows the commanded gesture (at 30 fps)
@@ -36,12 +38,13 @@ class HandPose:
     fingertip2: tuple[float, float]  # tip of the thumb (lower jaw)
     visible: bool  # the palm is inside the image
     occluded: bool = False  # an object passes in front of the hand
+    partly_out: bool = False  # some of the hand is beyond the frame edge
 
 
-def _wave(phase: float) -> float:
-    """A periodic motion between a sine and a triangle wave (people do not dwell at the ends)."""
+def _wave(phase: float, shape: float = 0.7) -> float:
+    """A periodic motion: |sin|**shape with its sign (< 1 turns sharply, > 1 dwells at the ends)."""
     sine = math.sin(phase)
-    return math.copysign(abs(sine) ** 0.7, sine)
+    return math.copysign(abs(sine) ** shape, sine)
 
 
 class SyntheticCamera(FrameSource):
@@ -81,25 +84,40 @@ class SyntheticCamera(FrameSource):
 
     # ----------------------------------------------------------------- state
     def _open(self) -> None:
+        person, nuisance = self.person, self.nuisances
+        scale = min(self.width / 640.0, self.height / 480.0)
+        self._size = person.hand_size_px * scale
+        if scale != 1.0:
+            self.person = replace(person, hand_size_px=max(8.0, person.hand_size_px * scale))
+            person = self.person
         place_rng = np.random.default_rng([self.seed, 3])
-        self._rest = ((0.32 + 0.1 * place_rng.uniform(-1, 1)) * self.width, (0.55 + 0.08 * place_rng.uniform(-1, 1)) * self.height)
-        reach = 3.6 * self.person.hand_size_px
-        keep_clear = (int(self._rest[0] - reach * 0.6), int(self._rest[1] - reach), int(self._rest[0] + reach * 1.2),
-                      int(self._rest[1] + reach * 0.8))
+        direction = person.arm_direction_rad
+        axis = np.array([math.cos(direction), math.sin(direction)])
+        centre = np.array([self.width * (0.5 + 0.14 * place_rng.uniform(-1, 1)),
+                           self.height * (0.5 + 0.12 * place_rng.uniform(-1, 1))])
+        self._rest = centre - axis * 1.6 * self._size  # the wrist, so the hand sits about the middle
+        reach = 3.6 * self._size
+        hand_centre = self._rest + axis * 1.7 * self._size
+        keep_clear = (int(hand_centre[0] - reach), int(hand_centre[1] - reach), int(hand_centre[0] + reach),
+                      int(hand_centre[1] + reach))
         scene_rng = np.random.default_rng([self.seed, 1])
-        self._background = render_background(self.width, self.height, scene_rng, self.nuisances.clutter, keep_clear)
-        self._noise = noise_bank(self.width, self.height, self.nuisances.noise_sigma, scene_rng)
+        self._background = render_background(self.width, self.height, scene_rng, nuisance.clutter, keep_clear,
+                                             tuple(o for o in nuisance.skin_objects if o != "second_hand"))
+        self._noise = noise_bank(self.width, self.height, nuisance.noise_sigma, scene_rng)
+        self._gains = light_gains(nuisance.light, nuisance.light_strength)
+        self._field = light_field(self.width, self.height, nuisance.light, nuisance.light_strength, scene_rng)
         self._rng = np.random.default_rng([self.seed, 2])
         self._frame = 0
         self._live: str | None = None
         self._strength = {gesture: (1.0 if gesture == NONE else 0.0) for gesture in GESTURES}
         self._nod_phase = float(self._rng.uniform(0, 2 * math.pi))
         self._talk_phase = 0.0
-        self._drift_phase = self._rng.uniform(0, 2 * math.pi, size=4)
+        self._drift_phase = self._rng.uniform(0, 2 * math.pi, size=6)
         self._light_phase = float(self._rng.uniform(0, 2 * math.pi))
         self._tint_phase = self._rng.uniform(0, 2 * math.pi, size=3)
         self._occlusion: tuple[int, int, tuple[int, int, int], float] | None = None  # end, length, colour, side
-        self._leave: tuple[int, int, float] | None = None  # start, length, direction
+        self._leave: tuple[int, int, np.ndarray] | None = None  # start, length, offset [px]
+        self._passer: tuple[int, int, np.ndarray, np.ndarray, tuple[int, int, int], bool] | None = None
         self._previous_tip: tuple[float, float] | None = None
         self._closed = False
         self.last_pose: HandPose | None = None
@@ -145,108 +163,128 @@ class SyntheticCamera(FrameSource):
         """Render and return the next frame, advancing the camera's clock by one frame."""
         index = self._frame
         gesture = self.gesture_at_next_frame()
-        person, nuisance = self.person, self.nuisances
+        person = self.person
         dt = 1.0 / self.fps
         t = index * dt
         blend = 1.0 - (1.0 - BLEND_PER_FRAME) ** (30.0 * dt)
         for name in GESTURES:
             target = 1.0 if name == gesture else 0.0
             self._strength[name] += (target - self._strength[name]) * blend
-        rate_jitter = 1.0 + 0.08 * math.sin(0.9 * t + self._drift_phase[3])
+        phases = self._drift_phase
+        rate_jitter = 1.0 + person.rhythm_jitter * (0.6 * math.sin(0.9 * t + phases[3]) + 0.4 * math.sin(2.3 * t + phases[4]))
         self._nod_phase += 2 * math.pi * person.nod_rate_hz * rate_jitter * dt
         if self._strength[TALK] > 0.02:
             self._talk_phase += 2 * math.pi * person.talk_rate_hz * rate_jitter * dt
-        nod = self._strength[NOD] * _wave(self._nod_phase)
-        pitch = person.base_pitch_rad + person.nod_amplitude_rad * nod
-        mouth = person.rest_mouth_rad + self._strength[TALK] * person.talk_amplitude_rad * (
-            0.5 - 0.5 * math.cos(self._talk_phase)
-        )
-        size = person.hand_size_px
-        drift = person.drift_px
-        wrist_x = self._rest[0] + drift * math.sin(0.7 * t + self._drift_phase[0]) + drift * 0.3 * math.sin(
-            2.3 * t + self._drift_phase[2]
-        )
-        wrist_y = self._rest[1] + drift * math.sin(0.53 * t + self._drift_phase[1]) + 0.12 * size * nod
-        wrist_x += self._leave_offset(index)
-        pose = self._draw_hand(wrist_x, wrist_y, pitch, mouth)
-        image = self._image
-        occluded = self._apply_nuisances(image, index, t, pose)
+        nod = self._strength[NOD] * _wave(self._nod_phase, person.wave_shape)
+        arm_turn = person.nod_arm_share * person.nod_amplitude_rad * nod
+        pitch = person.base_pitch_rad + (1.0 - person.nod_arm_share) * person.nod_amplitude_rad * nod
+        opening = 0.5 - 0.5 * math.cos(self._talk_phase)
+        mouth = person.rest_mouth_rad + self._strength[TALK] * person.talk_amplitude_rad * opening ** (person.wave_shape / 0.7)
+        sign = -1.0 if person.mirrored else 1.0
+        arm_angle = person.arm_direction_rad + sign * arm_turn
+        size, drift = self._size, person.drift_px
+        arm_axis = np.array([math.cos(arm_angle), math.sin(arm_angle)])
+        wrist = self._rest + np.array([
+            drift * math.sin(0.7 * t + phases[0]) + drift * 0.3 * math.sin(2.3 * t + phases[2]),
+            drift * math.sin(0.53 * t + phases[1]),
+        ])
+        wrist = wrist + sign * np.array([-arm_axis[1], arm_axis[0]]) * 6.0 * size * arm_turn  # the forearm swings
+        wrist = wrist + self._leave_offset(index)
+        image = self._background.copy()
+        passer_in_front = self._draw_passer(image, index, wrist, behind=True)
+        drawn = draw_arm(image, person, ArmPose((float(wrist[0]), float(wrist[1])),
+                                                person.arm_direction_rad + sign * (arm_turn + pitch), arm_angle, mouth))
+        occluded = passer_in_front and self._draw_passer(image, index, wrist, behind=False)
+        visible = 0 <= drawn.hand_centre[0] < self.width and 0 <= drawn.hand_centre[1] < self.height
+        partly_out = not all(0 <= p[0] < self.width and 0 <= p[1] < self.height
+                             for p in (drawn.hand_centre, drawn.fingertip1, drawn.fingertip2))
+        pose = HandPose(drawn.wrist, drawn.hand_centre, drawn.fingertip1, drawn.fingertip2, bool(visible), False, partly_out)
+        occluded = self._apply_nuisances(image, index, t, pose) or occluded
         self.last_pose = replace(pose, occluded=occluded)
         self._frame += 1
         return FramePacket(image=image, index=index, timestamp_s=t, truth=gesture)
 
-    def _leave_offset(self, index: int) -> float:
-        """Horizontal offset [px] of the whole arm while the hand is leaving the frame."""
+    def _leave_offset(self, index: int) -> np.ndarray:
+        """Offset [px] of the whole arm while the hand leaves the frame, wholly or in part."""
         nuisance = self.nuisances
-        if self._leave is None and nuisance.leaves_per_min > 0:
-            if self._rng.random() < nuisance.leaves_per_min / (60.0 * self.fps):
-                low, high = nuisance.leave_frames
-                self._leave = (index, int(self._rng.integers(low, high + 1)), float(self._rng.choice([-1.0, 1.0])))
+        rate = nuisance.leaves_per_min + nuisance.partial_leaves_per_min
+        if self._leave is None and rate > 0 and self._rng.random() < rate / (60.0 * self.fps):
+            low, high = nuisance.leave_frames
+            length = int(self._rng.integers(low, high + 1))
+            angle = float(self._rng.uniform(0, 2 * math.pi))
+            direction = np.array([math.cos(angle), math.sin(angle)])
+            if self._rng.random() < nuisance.partial_leaves_per_min / rate:
+                # push the hand centre to just past an edge (a third to two thirds of the hand out)
+                centre = self._rest + 1.7 * self._size * np.array([math.cos(self.person.arm_direction_rad),
+                                                                     math.sin(self.person.arm_direction_rad)])
+                limits = [(self.width - centre[0]) / direction[0] if direction[0] > 1e-6 else math.inf,
+                          -centre[0] / direction[0] if direction[0] < -1e-6 else math.inf,
+                          (self.height - centre[1]) / direction[1] if direction[1] > 1e-6 else math.inf,
+                          -centre[1] / direction[1] if direction[1] < -1e-6 else math.inf]
+                distance = min(limits) + float(self._rng.uniform(-0.6, 0.4)) * self._size
+            else:
+                distance = 1.2 * max(self.width, self.height)
+            self._leave = (index, length, direction * distance)
         if self._leave is None:
-            return 0.0
-        start, length, direction = self._leave
+            return np.zeros(2)
+        start, length, offset = self._leave
         ramp = 5
         elapsed = index - start
         if elapsed >= length + 2 * ramp:
             self._leave = None
-            return 0.0
+            return np.zeros(2)
         fraction = min(1.0, elapsed / ramp, (length + 2 * ramp - elapsed) / ramp)
-        distance = self.width * 0.95 if direction > 0 else self.width * 0.75
-        return direction * distance * fraction
+        return offset * fraction
 
-    def _draw_hand(self, wrist_x: float, wrist_y: float, pitch: float, mouth: float) -> HandPose:
-        person = self.person
-        size = person.hand_size_px
-        image = self._background.copy()
-        self._image = image
-        axis = np.array([math.cos(pitch), math.sin(pitch)])
-        normal = np.array([-axis[1], axis[0]])  # points "down" on screen for a rightward hand
-        wrist = np.array([wrist_x, wrist_y])
-        # sleeve behind the wrist band
-        elbow = wrist - axis * 6.0 * size + np.array([0.0, 2.0 * size])
-        cv2.line(image, _pt(wrist - axis * 0.1 * size), _pt(elbow), person.sleeve_bgr, max(2, int(1.1 * size)))
-        palm = wrist + axis * 0.95 * size
-        finger_dir = _rotate(axis, -0.35 * mouth)
-        thumb_dir = _rotate(axis, 0.65 * mouth)
-        finger_base = palm - normal * 0.12 * size
-        finger_tip = finger_base + finger_dir * person.finger_length * size
-        thumb_base = palm + normal * 0.28 * size
-        thumb_tip = thumb_base + thumb_dir * person.thumb_length * size
-        skin = person.skin_bgr
-        shade = tuple(int(c * 0.9) for c in skin)
-        _ellipse(image, thumb_base + thumb_dir * 0.5 * person.thumb_length * size,
-                 0.55 * person.thumb_length * size, 0.2 * size, thumb_dir, shade)
-        _ellipse(image, palm, 0.8 * size, person.palm_width * size, axis, skin)
-        _ellipse(image, finger_base + finger_dir * 0.5 * person.finger_length * size,
-                 0.55 * person.finger_length * size, person.finger_width * size, finger_dir, skin)
-        # wrist band (drawn last: it covers the joint of sleeve and palm)
-        band = cv2.boxPoints(((float(wrist[0]), float(wrist[1])), (0.45 * size, 1.25 * size), math.degrees(pitch)))
-        cv2.fillConvexPoly(image, band.astype(np.int32), person.marker_bgr)
-        visible = 0 <= palm[0] < self.width and 0 <= palm[1] < self.height
-        return HandPose(
-            wrist=(float(wrist[0]), float(wrist[1])),
-            hand_centre=(float(palm[0]), float(palm[1])),
-            fingertip1=(float(finger_tip[0]), float(finger_tip[1])),
-            fingertip2=(float(thumb_tip[0]), float(thumb_tip[1])),
-            visible=bool(visible),
-        )
+    def _draw_passer(self, image: np.ndarray, index: int, wrist: np.ndarray, behind: bool) -> bool:
+        """Another person's hand passing near the participant's; True if it passes in front of it."""
+        if "second_hand" not in self.nuisances.skin_objects:
+            return False
+        if behind and self._passer is None and self._rng.random() < self.nuisances.second_hand_per_min / (60.0 * self.fps):
+            length = int(self._rng.integers(20, 45))
+            angle = float(self._rng.uniform(0, 2 * math.pi))
+            direction = np.array([math.cos(angle), math.sin(angle)])
+            across = np.array([-direction[1], direction[0]]) * float(self._rng.uniform(-3.0, 3.0)) * self._size
+            other = PersonAppearance.random(np.random.default_rng([self.seed, index, 5]))
+            other = replace(other, hand_size_px=self._size * float(self._rng.uniform(0.8, 1.2)),
+                            skin_bgr=skin_tone(float(self._rng.uniform(0, 6))), sleeve="bare", accessory="none",
+                            marker_bgr=skin_tone(float(self._rng.uniform(0, 6))), tilt_rad=0.0,
+                            arm_direction_rad=angle + float(self._rng.uniform(-1.0, 1.0)))
+            self._passer = (index, length, direction, across, other, bool(self._rng.random() < 0.3))  # type: ignore[assignment]
+        if self._passer is None:
+            return False
+        start, length, direction, across, other, in_front = self._passer
+        if in_front == behind:
+            return in_front
+        progress = (index - start) / length
+        reach = 0.6 * max(self.width, self.height)
+        centre = wrist + across + direction * (progress - 0.5) * 2 * reach
+        other_wrist = centre - 1.6 * self._size * np.array([math.cos(other.arm_direction_rad), math.sin(other.arm_direction_rad)])
+        draw_arm(image, other, ArmPose((float(other_wrist[0]), float(other_wrist[1])), other.arm_direction_rad,
+                                       other.arm_direction_rad, 0.1))
+        if not behind and index + 1 >= start + length:
+            self._passer = None
+        if behind and not in_front and index + 1 >= start + length:
+            self._passer = None
+        return in_front
 
     def _apply_nuisances(self, image: np.ndarray, index: int, t: float, pose: HandPose) -> bool:
         """Blur, occlusion, lighting and noise, in place; True while an object hides the hand."""
         nuisance = self.nuisances
-        size = self.person.hand_size_px
+        size = self._size
         centre = pose.hand_centre
-        # the hand region (for blur and occlusion), clipped to the image
-        half = int(2.2 * size)
+        half = int(2.6 * size)
         x0, x1 = max(0, int(centre[0]) - half), min(self.width, int(centre[0]) + half)
         y0, y1 = max(0, int(centre[1]) - half), min(self.height, int(centre[1]) + half)
         if x1 - x0 > 4 and y1 - y0 > 4:
             region = image[y0:y1, x0:x1]
-            kernel = 3
+            cv2.GaussianBlur(region, (3, 3), 0, dst=region)  # the lens: no edge is perfectly sharp
             if nuisance.motion_blur and self._previous_tip is not None:
-                speed = math.dist(self._previous_tip, pose.fingertip1)
-                kernel = int(min(9, max(3, round(speed * 0.6)))) | 1
-            cv2.blur(region, (kernel, kernel), dst=region)
+                motion = np.subtract(pose.fingertip1, self._previous_tip)
+                length = float(np.hypot(*motion)) * nuisance.exposure_fraction
+                if length >= 1.5:
+                    cv2.filter2D(region, -1, _line_kernel(min(length, 25.0), float(math.atan2(motion[1], motion[0]))),
+                                 dst=region)
         self._previous_tip = pose.fingertip1
         if self._occlusion is None and nuisance.occlusions_per_min > 0:
             if self._rng.random() < nuisance.occlusions_per_min / (60.0 * self.fps):
@@ -264,11 +302,18 @@ class SyntheticCamera(FrameSource):
                           (int(cx + 1.4 * size), int(centre[1] + 2.5 * size)), colour, -1)
             if index + 1 >= end:
                 self._occlusion = None
-        if nuisance.lighting_amplitude > 0 or nuisance.tint_amplitude > 0:
-            gain = 1.0 + nuisance.lighting_amplitude * math.sin(2 * math.pi * t / nuisance.lighting_period_s + self._light_phase)
-            tint = [1.0 + nuisance.tint_amplitude * math.sin(0.37 * t + phase) for phase in self._tint_phase]
-            colour_matrix = np.diag([gain * tint[0], gain * tint[1], gain * tint[2]]).astype(np.float32)
-            cv2.transform(image, colour_matrix, dst=image)
+        exposure = 1.0 + nuisance.lighting_amplitude * (
+            0.7 * math.sin(2 * math.pi * t / nuisance.lighting_period_s + self._light_phase)
+            + 0.3 * math.sin(2 * math.pi * t / (0.37 * nuisance.lighting_period_s) + 2 * self._light_phase))
+        tint = [1.0 + nuisance.tint_amplitude * math.sin(0.37 * t + phase) for phase in self._tint_phase]
+        gains = [exposure * tint[c] * self._gains[c] for c in range(3)]
+        if self._field is not None:
+            lit = image.astype(np.float32) * self._field
+            np.multiply(lit, np.array(gains, np.float32), out=lit)
+            np.clip(lit, 0, 255, out=lit)
+            image[:] = lit.astype(np.uint8)
+        elif any(abs(g - 1.0) > 1e-6 for g in gains):
+            cv2.transform(image, np.diag(gains).astype(np.float32), dst=image)
         if self._noise:
             positive, negative = self._noise[int(self._rng.integers(len(self._noise)))]
             cv2.add(image, positive, dst=image)
@@ -276,16 +321,16 @@ class SyntheticCamera(FrameSource):
         return occluded
 
 
-def _pt(point: np.ndarray) -> tuple[int, int]:
-    return (int(round(point[0])), int(round(point[1])))
-
-
-def _rotate(vector: np.ndarray, angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([c * vector[0] - s * vector[1], s * vector[0] + c * vector[1]])
-
-
-def _ellipse(image: np.ndarray, centre: np.ndarray, half_length: float, half_width: float,
-             direction: np.ndarray, colour: tuple[int, ...]) -> None:
-    angle = math.degrees(math.atan2(direction[1], direction[0]))
-    cv2.ellipse(image, _pt(centre), (max(1, int(half_length)), max(1, int(half_width))), angle, 0, 360, colour, -1)
+def _line_kernel(length: float, angle: float) -> np.ndarray:
+    """A normalised motion-blur kernel: a line of ``length`` px along ``angle`` [rad]."""
+    size = int(math.ceil(length)) | 1
+    kernel = np.zeros((size, size), np.float32)
+    c = (size - 1) / 2.0
+    dx, dy = 0.5 * (length - 1) * math.cos(angle), 0.5 * (length - 1) * math.sin(angle)
+    cv2.line(kernel, (int(round(4 * (c - dx))), int(round(4 * (c - dy)))), (int(round(4 * (c + dx))), int(round(4 * (c + dy)))),
+             1.0, 1, cv2.LINE_AA, shift=2)
+    total = float(kernel.sum())
+    if total <= 0:
+        kernel[int(c), int(c)] = 1.0
+        total = 1.0
+    return kernel / total

@@ -1,0 +1,171 @@
+"""Fitting a participant's calibration from their own clip (III-A), colours and hand side included.
+
+In order: the frames' white balance (grey world); the marker colour (the clip's dominant
+saturated hue, or the one given, checked against the clip and replaced, with a warning, when
+it matches the band in too few frames); the skin colour (a likelihood-ratio table of the
+skin next to the band against the rest of the frames); which side of the band the hand is
+on (the forearm runs on to a frame edge and keeps still relative to the band, the hand ends
+inside the frame and pitches when it nods); the hand's usual size and reach; then one
+Gaussian per gesture over the n = 7 dispersion features, and the calibration's quality report
+on its own clip (perception.quality).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from perception.calibration import Calibration
+from perception.colours import estimate_skin, find_marker_colour, marker_found_share
+from perception.exceptions import CalibrationError
+from perception.gaussians import fit_gaussians
+from perception.hand import STATE_OK, HandModel, MarkerColour, SegmentationParams, SkinColour, band_candidates, locate_hand
+from perception.labels import GESTURES, WINDOW_FRAMES
+from perception.masks import grey_world_gains
+from perception.quality import collect_examples, describe_direction, label_segments, quality_of
+
+SAMPLE_FRAMES = 40  # frames spread over the clip that colours and hand side are learned from
+OUTLIER_FLOOR = 60.0  # squared Mahalanobis distance: never call a frame an outlier below this (d = 8)
+
+
+def learn_hand_direction(frames: Sequence[np.ndarray], params: SegmentationParams,
+                         gains: Sequence[np.ndarray | None]) -> tuple[float, float] | None:
+    """The unit vector w -> h of the hand in the image, from the skin blobs on both sides of the band."""
+    rows = []  # (frame, angle, touches edge)
+    for number, (image, gain) in enumerate(zip(frames, gains)):
+        for candidate in band_candidates(image, params, gain):
+            rows.append((number, math.atan2(candidate.direction[1], candidate.direction[0]), candidate.touches_edge))
+    if not rows:
+        return None
+    frame_of = np.array([r[0] for r in rows])
+    angles = np.array([r[1] for r in rows])
+    edges = np.array([r[2] for r in rows], bool)
+    axis = 0.5 * math.atan2(float(np.sin(2 * angles).mean()), float(np.cos(2 * angles).mean()))  # the arm's line
+    side = np.cos(angles - axis) >= 0
+    stats = {}
+    for value in (True, False):
+        chosen = side == value
+        if not chosen.any():
+            stats[value] = (0.0, 1.0, 0.0)
+            continue
+        presence = len(set(frame_of[chosen].tolist())) / max(1, len(frames))
+        edge_share = float(edges[chosen].mean())
+        mean = math.atan2(float(np.sin(angles[chosen]).mean()), float(np.cos(angles[chosen]).mean()))
+        spread = float(np.sqrt(np.mean(((angles[chosen] - mean + math.pi) % (2 * math.pi) - math.pi) ** 2)))
+        stats[value] = (presence, edge_share, spread)
+    (p_a, e_a, s_a), (p_b, e_b, s_b) = stats[True], stats[False]
+    if min(p_a, p_b) < 0.25 * max(p_a, p_b):  # only one side shows skin (a sleeve to the band)
+        hand_side = p_a >= p_b
+    elif abs(e_a - e_b) > 0.3:  # the forearm runs on to the frame edge
+        hand_side = e_a < e_b
+    else:  # the hand pitches about the wrist, the forearm does not
+        hand_side = s_a >= s_b
+    chosen = side == hand_side
+    x, y = float(np.cos(angles[chosen]).mean()), float(np.sin(angles[chosen]).mean())
+    norm = math.hypot(x, y)
+    return (x / norm, y / norm) if norm > 1e-6 else None
+
+
+def _choose_marker(sample: list[np.ndarray], gains: list[np.ndarray | None], marker: MarkerColour | None,
+                   warnings: list[str]) -> MarkerColour:
+    try:
+        found = find_marker_colour(sample, gains)
+    except CalibrationError:
+        if marker is None:
+            raise
+        return marker
+    if marker is None:
+        return found
+    given_share = marker_found_share(sample, marker, gains)
+    if given_share < 0.5:
+        found_share = marker_found_share(sample, found, gains)
+        if found_share > given_share + 0.2:
+            warnings.append(f"the marker colour given (hue {marker.hue:.0f}) matched the band in only {given_share:.0%} of "
+                            f"the frames; the band's colour found in the clip (hue {found.hue:.0f}, in {found_share:.0%}) "
+                            "was used instead: pick the band's colour again if that is wrong")
+            return found
+    return marker
+
+
+def fit_calibration(
+    frames: Sequence[np.ndarray] | Callable[[], Iterable[np.ndarray]],
+    labels: Sequence[str | None],
+    *,
+    marker: MarkerColour | None = None,
+    skin: SkinColour | None = None,
+    window_frames: int = WINDOW_FRAMES,
+    regularisation: float = 0.01,
+    downscale: int = 4,
+    min_examples: int = 10,
+    white_balance: bool = True,
+) -> Calibration:
+    """Fit a participant's calibration from a clip of them performing each gesture (III-A).
+
+    ``frames`` are BGR images (a sequence, or a callable returning a fresh iterable so a long
+    clip need not be held in memory); ``labels[i]`` is the gesture of frame i, or None for
+    frames to ignore. ``marker`` / ``skin`` default to estimates from the clip (a ``marker``
+    that matches the band in too few frames is replaced by the clip's own, with a warning in
+    ``calibration.quality``). A frame is an example of a class when its whole window of
+    ``window_frames`` frames carries that label.
+    """
+    if not callable(frames):
+        clip = frames
+        frames = lambda: clip  # noqa: E731
+    labels = list(labels)
+    for index, label in enumerate(labels):
+        if label is not None and label not in GESTURES:
+            raise CalibrationError(f"labels[{index}]: {label!r} is not Nod, Talk, None or None (unlabelled)")
+    step = max(1, len(labels) // SAMPLE_FRAMES)
+    sample = [image for index, image in enumerate(frames()) if index % step == 0 and index < len(labels)][:SAMPLE_FRAMES]
+    if not sample:
+        raise CalibrationError("calibration clip has no frames")
+    gains = [grey_world_gains(image[::8, ::8]) if white_balance else None for image in sample]
+    warnings: list[str] = []
+    marker = _choose_marker(sample, gains, marker, warnings)
+    skin = skin or estimate_skin(sample, marker, gains)
+    params = SegmentationParams(marker=marker, skin=skin, downscale=downscale, white_balance=white_balance)
+    direction = learn_hand_direction(sample, params, gains)
+    params = replace(params, hand=HandModel(direction=direction))
+    areas, reaches = [], []
+    for image, gain in zip(sample, gains):
+        observation = locate_hand(image, params, gain)
+        if observation.state == STATE_OK and observation.contour is not None and observation.wrist is not None:
+            areas.append(observation.hand_size_px ** 2)
+            offsets = observation.contour - np.array(observation.wrist)
+            reaches.append(float(np.sqrt((offsets ** 2).sum(axis=1)).max()))
+    if len(areas) >= 3:
+        params = replace(params, hand=HandModel(direction, float(np.median(areas)), float(np.percentile(reaches, 95))))
+    collected = collect_examples(frames(), labels, params, window_frames)
+    segments = label_segments(labels)
+    notes = (f"hand points {describe_direction(direction)} from the band",)
+    for gesture in GESTURES:
+        if len(collected.features[gesture]) < min_examples:
+            quality = quality_of(collected, regularisation, notes, segments)
+            raise CalibrationError(
+                f"calibration: only {len(collected.features[gesture])} usable frames of {gesture} (need {min_examples}); "
+                f"marker found in {quality.marker_found_share:.0%} of frames, hand in {quality.hand_found_share:.0%}: "
+                "perform each gesture longer, hand and band in view of the camera" + (f"; {warnings[0]}" if warnings else "")
+            )
+    examples = {g: np.array(v) for g, v in collected.features.items()}
+    means, covariances = fit_gaussians(examples, regularisation)
+    calibration = Calibration(
+        segmentation=params,
+        means=means,
+        covariances=covariances,
+        window_frames=window_frames,
+        regularisation=regularisation,
+        examples={gesture: len(collected.features[gesture]) for gesture in GESTURES},
+    )
+    distances = np.concatenate([calibration_distances(calibration, examples[g]) for g in GESTURES])
+    calibration.outlier_distance = max(OUTLIER_FLOOR, 3.0 * float(np.percentile(distances, 99)))
+    quality = quality_of(collected, regularisation, notes, segments)
+    calibration.quality = replace(quality, warnings=tuple(warnings) + quality.warnings)
+    return calibration
+
+
+def calibration_distances(calibration: Calibration, examples: np.ndarray) -> np.ndarray:
+    """(k,) squared Mahalanobis distance of each example to its nearest class."""
+    return np.array([float(calibration.mahalanobis(features).min()) for features in examples])

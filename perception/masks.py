@@ -1,0 +1,156 @@
+"""Colour masks of the wrist marker (HSV box) and of skin (YCrCb table), and the camera's white balance.
+
+The white balance is a grey-world estimate (the mean colour of the frame is taken as grey),
+smoothed over frames: it takes out a colour cast of the room's light and the slow drift of a
+camera's automatic white balance and exposure, so the colours learned at calibration still
+hold later in the clip.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+@dataclass(frozen=True)
+class MarkerColour:
+    """The wrist marker's colour as an HSV box (OpenCV units: hue 0..180, s and v 0..255)."""
+
+    hue: float  # centre
+    hue_tolerance: float = 9.0
+    saturation_min: float = 100.0
+    value_min: float = 50.0
+
+    def __post_init__(self) -> None:
+        values = (self.hue, self.hue_tolerance, self.saturation_min, self.value_min)
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError("MarkerColour: every field must be finite")
+        if not (0 <= self.hue <= 180 and 1 <= self.hue_tolerance <= 45):
+            raise ValueError(f"MarkerColour: hue {self.hue} (0..180) or tolerance {self.hue_tolerance} (1..45) out of range")
+        if not (0 <= self.saturation_min <= 255 and 0 <= self.value_min <= 255):
+            raise ValueError("MarkerColour: saturation_min and value_min must be in 0..255")
+
+    def ranges(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """One or two (low, high) HSV boxes for cv2.inRange (two where the hue wraps at 180)."""
+        low, high = self.hue - self.hue_tolerance, self.hue + self.hue_tolerance
+        s_min, v_min = self.saturation_min, self.value_min
+        boxes = []
+        for lo, hi in ((low, high),) if 0 <= low and high <= 179 else _wrapped(low, high):
+            boxes.append((np.array([lo, s_min, v_min], np.float64), np.array([hi, 255, 255], np.float64)))
+        return boxes
+
+
+def _wrapped(low: float, high: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    if low < 0:
+        return ((0.0, high), (180.0 + low, 179.0))
+    return ((low, 179.0), (0.0, high - 180.0))
+
+
+CHROMA_BINS = 32  # skin table resolution over (Cr, Cb): 8 levels a bin
+_CHROMA_SHIFT = 3
+
+
+@dataclass(frozen=True)
+class SkinColour:
+    """Skin in YCrCb: luma at least ``low[0]`` and chroma in the box ``low..high``, or, when
+    ``table`` is given, chroma in the table's cells (CHROMA_BINS rows of Cr, each a string of
+    CHROMA_BINS "0"/"1" over Cb), fitted to one participant's hand and camera.
+    """
+
+    low: tuple[float, float, float] = (30.0, 133.0, 77.0)
+    high: tuple[float, float, float] = (255.0, 180.0, 130.0)
+    table: tuple[str, ...] | None = None
+    _lut: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if len(self.low) != 3 or len(self.high) != 3:
+            raise ValueError("SkinColour: low and high need 3 values (Y, Cr, Cb)")
+        if not all(math.isfinite(v) and 0 <= v <= 255 for v in (*self.low, *self.high)):
+            raise ValueError("SkinColour: values must be finite and in 0..255")
+        if any(lo > hi for lo, hi in zip(self.low, self.high)):
+            raise ValueError("SkinColour: low must not exceed high")
+        if self.table is not None:
+            rows = tuple(self.table)
+            if len(rows) != CHROMA_BINS or any(
+                not isinstance(row, str) or len(row) != CHROMA_BINS or set(row) - {"0", "1"} for row in rows
+            ):
+                raise ValueError(f"SkinColour: table must be {CHROMA_BINS} strings of {CHROMA_BINS} '0'/'1'")
+            lut = np.array([[255 if c == "1" else 0 for c in row] for row in rows], np.uint8).ravel()
+            object.__setattr__(self, "table", rows)
+            object.__setattr__(self, "_lut", lut)
+
+
+def marker_mask(hsv: np.ndarray, marker: MarkerColour) -> np.ndarray:
+    """Binary (H, W) uint8 mask of marker-coloured pixels of an HSV image."""
+    boxes = marker.ranges()
+    mask = cv2.inRange(hsv, boxes[0][0], boxes[0][1])
+    for low, high in boxes[1:]:
+        mask |= cv2.inRange(hsv, low, high)
+    return mask
+
+
+def skin_mask(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
+    """Binary (H, W) uint8 mask of skin-coloured pixels of a YCrCb image."""
+    if skin._lut is None:
+        return cv2.inRange(ycrcb, np.array(skin.low, np.float64), np.array(skin.high, np.float64))
+    chroma = (ycrcb[..., 1] >> _CHROMA_SHIFT).astype(np.intp) * CHROMA_BINS + (ycrcb[..., 2] >> _CHROMA_SHIFT)
+    mask = skin._lut[chroma]
+    mask[ycrcb[..., 0] < skin.low[0]] = 0
+    return mask
+
+
+def chroma_cells(ycrcb_pixels: np.ndarray) -> np.ndarray:
+    """(k,) flat skin-table cell of each of (k, 3) YCrCb pixels."""
+    pixels = ycrcb_pixels.astype(np.intp)
+    return (pixels[:, 1] >> _CHROMA_SHIFT) * CHROMA_BINS + (pixels[:, 2] >> _CHROMA_SHIFT)
+
+
+def downscaled(image: np.ndarray, factor: int) -> np.ndarray:
+    """The image at 1/factor resolution."""
+    if factor == 1:
+        return image
+    height, width = image.shape[:2]
+    return cv2.resize(image, (width // factor, height // factor), interpolation=cv2.INTER_LINEAR)
+
+
+
+
+WHITE_BALANCE_SMOOTHING = 0.3  # weight of the newest frame in the running grey-world estimate
+GREY_TARGET = 110.0  # mean grey level the balanced frame is brought to
+
+
+def grey_world_gains(image: np.ndarray) -> np.ndarray:
+    """(3,) float32 B, G, R gains that bring the mean colour of ``image`` to grey at GREY_TARGET."""
+    means = np.array(cv2.mean(image)[:3], np.float64)
+    grey = max(1.0, float(means.mean()))
+    gains = (grey / np.maximum(means, 1.0)) * min(3.0, max(0.5, GREY_TARGET / grey))
+    return np.clip(gains, 0.25, 4.0).astype(np.float32)
+
+
+class WhiteBalance:
+    """Running grey-world white balance: ``update(small_image)`` then ``apply(image)``."""
+
+    def __init__(self, smoothing: float = WHITE_BALANCE_SMOOTHING) -> None:
+        self.smoothing = float(smoothing)
+        self.gains: np.ndarray | None = None  # (3,) float32
+
+    def reset(self) -> None:
+        self.gains = None
+
+    def update(self, image: np.ndarray) -> np.ndarray:
+        """Fold this frame's grey-world gains into the running estimate; returns the gains."""
+        gains = grey_world_gains(image)
+        if self.gains is None:
+            self.gains = gains
+        else:
+            self.gains = ((1 - self.smoothing) * self.gains + self.smoothing * gains).astype(np.float32)
+        return self.gains
+
+
+def balanced(image: np.ndarray, gains: np.ndarray | None) -> np.ndarray:
+    """``image`` with per-channel ``gains`` applied (saturating); the image itself when gains is None."""
+    if gains is None:
+        return image
+    return cv2.transform(image, np.diag(gains.astype(np.float32)))
