@@ -15,12 +15,14 @@ from perception.calibration import Calibration, fit_calibration
 from perception.labels import GESTURES, WINDOW_FRAMES
 from perception.person import PersonAppearance
 from perception.pipeline import GesturePipeline
-from perception.roundtrip import ClipTransform
+from perception.factors import World
+from perception.roundtrip import ClipTransform, parse_codec
 from perception.scene import Nuisances
 from perception.synthetic import SyntheticCamera
 from perception.timeline import Segment, Timeline
 
 PREDICTED = (*GESTURES, "no hand")  # columns of a confusion matrix
+SCORE_SKIP_FRAMES = 7  # frames from each gesture change that frame accuracy does not score
 
 
 def calibration_timeline(repeats: int = 3, frames_per_gesture: int = 60) -> Timeline:
@@ -76,6 +78,7 @@ class PersonEvaluation:
     truth: list[str]
     predicted: list[str | None]
     hidden: np.ndarray  # (T,) bool: the camera hid the hand (out of frame or occluded)
+    states: list[str] = field(default_factory=list)  # (T,) pipeline state of each frame
     render_s: float = 0.0
     process_s: float = 0.0
     extra: dict[str, float] = field(default_factory=dict)
@@ -99,6 +102,23 @@ class PersonEvaluation:
     def delays(self) -> tuple[list[int], int]:
         return recognition_delays(self.truth, self.predicted)
 
+    def scored_mask(self, after_change: int = SCORE_SKIP_FRAMES) -> np.ndarray:
+        """Every frame except the ``after_change`` frames from each gesture change on (and the first ones)."""
+        mask = frames_since_change(self.truth) >= after_change
+        mask[:after_change] = False
+        return mask
+
+    def frame_accuracy(self, after_change: int = SCORE_SKIP_FRAMES) -> float:
+        """Share of scored frames labelled with the true gesture (unsure and no-hand frames count as wrong)."""
+        mask = self.scored_mask(after_change)
+        right = sum(self.predicted[i] == self.truth[i] for i in np.flatnonzero(mask))
+        return right / max(1, int(mask.sum()))
+
+    def unsure_share(self, after_change: int = SCORE_SKIP_FRAMES) -> float:
+        """Share of scored frames the pipeline called unsure."""
+        mask = self.scored_mask(after_change)
+        return sum(self.states[i] == "unsure" for i in np.flatnonzero(mask)) / max(1, int(mask.sum()))
+
 
 def evaluate_person(
     person: PersonAppearance,
@@ -110,6 +130,8 @@ def evaluate_person(
     nuisances: Nuisances | None = None,
     segment_frames: tuple[int, int] = (30, 120),
     through: ClipTransform | None = None,
+    width: int = 640,
+    height: int = 480,
 ) -> PersonEvaluation:
     """Calibrate ``person`` from their own clip, then label a random-timeline test clip.
 
@@ -119,13 +141,15 @@ def evaluate_person(
     import time
 
     timeline = calibration_timeline(calibration_repeats, frames_per_gesture)
-    camera = SyntheticCamera(person, seed=seed, timeline=timeline, nuisances=nuisances, n_frames=timeline.n_frames)
+    camera = SyntheticCamera(person, seed=seed, timeline=timeline, nuisances=nuisances, n_frames=timeline.n_frames,
+                             width=width, height=height)
     if through is None:
         calibration = fit_calibration([packet.image for packet in camera], timeline.labels())
     else:
         calibration = fit_calibration(through(packet.image for packet in camera), timeline.labels())
     test = Timeline.random(np.random.default_rng([seed, 9]), test_frames, *segment_frames)
-    camera = SyntheticCamera(person, seed=seed + 1, timeline=test, nuisances=nuisances, n_frames=test_frames)
+    camera = SyntheticCamera(person, seed=seed + 1, timeline=test, nuisances=nuisances, n_frames=test_frames,
+                             width=width, height=height)
     truth, hidden = [], []
 
     def rendered() -> Iterator[np.ndarray]:
@@ -138,6 +162,7 @@ def evaluate_person(
     images = iter(rendered()) if through is None else through(rendered())()  # through: the file is written here
     pipeline = GesturePipeline(calibration)
     predicted: list[str | None] = []
+    states: list[str] = []
     render_s = process_s = 0.0
     while True:
         started = time.perf_counter()
@@ -146,6 +171,14 @@ def evaluate_person(
         if image is None:
             break
         started = time.perf_counter()
-        predicted.append(pipeline.process(image).label)
+        result = pipeline.process(image)
         process_s += time.perf_counter() - started
-    return PersonEvaluation(person, calibration, truth, predicted, np.array(hidden), render_s, process_s)
+        predicted.append(result.label)
+        states.append(result.state)
+    return PersonEvaluation(person, calibration, truth, predicted, np.array(hidden), states, render_s, process_s)
+
+
+def evaluate_world(world: World, seed: int, **options: object) -> PersonEvaluation:
+    """``evaluate_person`` for a perception.factors.World (its person, room and codec)."""
+    through = None if world.codec == "none" else parse_codec(world.codec)
+    return evaluate_person(world.person, seed, nuisances=world.nuisances, through=through, **options)  # type: ignore[arg-type]

@@ -27,46 +27,73 @@ from perception.labels import GESTURES, WINDOW_FRAMES
 from perception.masks import grey_world_gains
 from perception.quality import collect_examples, describe_direction, label_segments, quality_of
 
-SAMPLE_FRAMES = 40  # frames spread over the clip that colours and hand side are learned from
+SAMPLE_FRAMES = 40  # frames spread over the clip that colours are learned from
+SIDE_FRAMES = 120  # frames spread over the clip that the hand side is learned from
 OUTLIER_FLOOR = 60.0  # squared Mahalanobis distance: never call a frame an outlier below this (d = 8)
 
 
-def learn_hand_direction(frames: Sequence[np.ndarray], params: SegmentationParams,
+def learn_hand_direction(frames: Sequence[np.ndarray], labels: Sequence[str | None], params: SegmentationParams,
                          gains: Sequence[np.ndarray | None]) -> tuple[float, float] | None:
-    """The unit vector w -> h of the hand in the image, from the skin blobs on both sides of the band."""
-    rows = []  # (frame, angle, touches edge)
-    for number, (image, gain) in enumerate(zip(frames, gains)):
+    """The unit vector w -> h of the hand in the image, from the skin blobs on both sides of the band.
+
+    Evidence, strongest first: only one side shows skin (a sleeve up to the band); the hand
+    moves against the band (its direction swings in Nod frames and its area changes in Talk
+    frames far more than in None frames, while a forearm or a strip of skin beside a watch
+    keeps still); the forearm runs on to a frame edge.
+    """
+    rows = []  # (frame, angle, touches edge, area, label)
+    for number, (image, gain, label) in enumerate(zip(frames, gains, labels)):
         for candidate in band_candidates(image, params, gain):
-            rows.append((number, math.atan2(candidate.direction[1], candidate.direction[0]), candidate.touches_edge))
+            rows.append((number, math.atan2(candidate.direction[1], candidate.direction[0]), candidate.touches_edge,
+                         candidate.area_px, label))
     if not rows:
         return None
     frame_of = np.array([r[0] for r in rows])
     angles = np.array([r[1] for r in rows])
     edges = np.array([r[2] for r in rows], bool)
+    areas = np.array([r[3] for r in rows])
+    gestures = np.array([str(r[4]) for r in rows])
     axis = 0.5 * math.atan2(float(np.sin(2 * angles).mean()), float(np.cos(2 * angles).mean()))  # the arm's line
     side = np.cos(angles - axis) >= 0
-    stats = {}
+    presence, edge_share, motion = {}, {}, {}
     for value in (True, False):
         chosen = side == value
-        if not chosen.any():
-            stats[value] = (0.0, 1.0, 0.0)
-            continue
-        presence = len(set(frame_of[chosen].tolist())) / max(1, len(frames))
-        edge_share = float(edges[chosen].mean())
-        mean = math.atan2(float(np.sin(angles[chosen]).mean()), float(np.cos(angles[chosen]).mean()))
-        spread = float(np.sqrt(np.mean(((angles[chosen] - mean + math.pi) % (2 * math.pi) - math.pi) ** 2)))
-        stats[value] = (presence, edge_share, spread)
-    (p_a, e_a, s_a), (p_b, e_b, s_b) = stats[True], stats[False]
-    if min(p_a, p_b) < 0.25 * max(p_a, p_b):  # only one side shows skin (a sleeve to the band)
-        hand_side = p_a >= p_b
-    elif abs(e_a - e_b) > 0.3:  # the forearm runs on to the frame edge
-        hand_side = e_a < e_b
-    else:  # the hand pitches about the wrist, the forearm does not
-        hand_side = s_a >= s_b
+        presence[value] = len(set(frame_of[chosen].tolist())) / max(1, len(frames))
+        edge_share[value] = float(edges[chosen].mean()) if chosen.any() else 1.0
+        motion[value] = _motion(angles[chosen], areas[chosen], gestures[chosen])
+    if min(presence.values()) < 0.25 * max(presence.values()):  # only one side shows skin
+        hand_side = presence[True] >= presence[False]
+    elif max(motion.values()) > 1.0 and max(motion.values()) > 2.0 * max(0.0, min(motion.values())):
+        hand_side = motion[True] >= motion[False]
+    else:  # the forearm runs on to the frame edge
+        hand_side = edge_share[True] < edge_share[False] if edge_share[True] != edge_share[False] else presence[True] >= presence[False]
     chosen = side == hand_side
     x, y = float(np.cos(angles[chosen]).mean()), float(np.sin(angles[chosen]).mean())
     norm = math.hypot(x, y)
     return (x / norm, y / norm) if norm > 1e-6 else None
+
+
+def _motion(angles: np.ndarray, areas: np.ndarray, gestures: np.ndarray) -> float:
+    """How much a side moves with the gestures: variance in Nod / Talk frames over that in None frames."""
+    def spread(values: np.ndarray, circular: bool) -> float:
+        if len(values) < 3:
+            return math.nan
+        if circular:
+            mean = math.atan2(float(np.sin(values).mean()), float(np.cos(values).mean()))
+            return float(np.mean(((values - mean + math.pi) % (2 * math.pi) - math.pi) ** 2))
+        return float(np.var(np.log(np.maximum(values, 1.0))))
+
+    still_angle = spread(angles[gestures == "None"], True)
+    still_area = spread(areas[gestures == "None"], False)
+    nod = spread(angles[gestures == "Nod"], True)
+    talk = spread(areas[gestures == "Talk"], False)
+    floor_angle, floor_area = 0.01 ** 2, 0.03 ** 2  # noise of a still blob's direction [rad^2] and log area
+    score = 0.0
+    if math.isfinite(nod) and math.isfinite(still_angle):
+        score += nod / (still_angle + floor_angle)
+    if math.isfinite(talk) and math.isfinite(still_area):
+        score += talk / (still_area + floor_area)
+    return math.log(max(score, 1e-9))
 
 
 def _choose_marker(sample: list[np.ndarray], gains: list[np.ndarray | None], marker: MarkerColour | None,
@@ -127,7 +154,10 @@ def fit_calibration(
     marker = _choose_marker(sample, gains, marker, warnings)
     skin = skin or estimate_skin(sample, marker, gains)
     params = SegmentationParams(marker=marker, skin=skin, downscale=downscale, white_balance=white_balance)
-    direction = learn_hand_direction(sample, params, gains)
+    side_step = max(1, len(labels) // SIDE_FRAMES)
+    side_frames = [image for index, image in enumerate(frames()) if index % side_step == 0 and index < len(labels)]
+    side_gains = [grey_world_gains(image[::8, ::8]) if white_balance else None for image in side_frames]
+    direction = learn_hand_direction(side_frames, labels[::side_step], params, side_gains)
     params = replace(params, hand=HandModel(direction=direction))
     areas, reaches = [], []
     for image, gain in zip(sample, gains):

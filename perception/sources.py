@@ -65,11 +65,17 @@ class VideoCaptureSource(FrameSource):
                 return
             self._opened.set()
             fps = capture.get(cv2.CAP_PROP_FPS) or 0.0
+            expected = int(capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0) if not self.live else 0
             index = 0
             while not self._stop.is_set():
                 ok, image = capture.read()
                 if not ok or image is None:
-                    self._put(_END if not self.live else "stopped delivering frames")
+                    if self.live:
+                        self._put("stopped delivering frames")
+                    elif expected > 0 and index < expected - max(2, expected // 100):
+                        self._put(f"truncated or damaged: the file says {expected} frames, only {index} could be read")
+                    else:
+                        self._put(_END)
                     return
                 stamp = time.monotonic() - self._start_time if (self.live or fps <= 0) else index / fps
                 self._put(FramePacket(image=image, index=index, timestamp_s=stamp))
@@ -166,6 +172,8 @@ def open_source(spec: str, *, open_timeout_s: float = 5.0) -> FrameSource:
             seed = int(seed_text)
         except ValueError:
             raise SourceError(f"{spec}: seed {seed_text!r} is not an integer") from None
+        if not 0 <= seed < 2**63:
+            raise SourceError(f"{spec}: seed {seed} must be in 0..2^63-1")
         return SyntheticCamera(seed=seed)
     if spec.isdigit():
         index = int(spec)

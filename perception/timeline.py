@@ -27,6 +27,7 @@ from perception.exceptions import TimelineError
 from perception.labels import GESTURES, NONE
 
 HEADER = ("start_frame", "end_frame", "gesture")
+MAX_FRAMES = 10_000_000  # about 3.9 days at 30 fps: a frame number beyond this is a mistake, not a clip
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,8 @@ class Timeline:
         for number, segment in enumerate(ordered):
             if segment.gesture not in GESTURES:
                 raise TimelineError(f"{source}: segment {number}: gesture {segment.gesture!r} is not Nod, Talk or None")
+            if segment.end_frame > MAX_FRAMES:
+                raise TimelineError(f"{source}: segment {number}: end_frame {segment.end_frame} is beyond {MAX_FRAMES} frames")
             if segment.start_frame < 0 or segment.end_frame <= segment.start_frame:
                 raise TimelineError(
                     f"{source}: segment {number}: need 0 <= start_frame < end_frame, "
@@ -125,6 +128,8 @@ class Timeline:
                 start, end = int(row[0]), int(row[1])
             except ValueError:
                 raise TimelineError(f"{path}: line {line_number}: start_frame and end_frame must be integers") from None
+            if not (0 <= start <= MAX_FRAMES and 0 <= end <= MAX_FRAMES):
+                raise TimelineError(f"{path}: line {line_number}: frame numbers must be in 0..{MAX_FRAMES}, got {start},{end}")
             gesture = row[2].strip()
             if gesture not in GESTURES:
                 raise TimelineError(f"{path}: line {line_number}: gesture {gesture!r} is not Nod, Talk or None")
