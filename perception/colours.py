@@ -79,17 +79,65 @@ def marker_found_share(frames: Sequence[np.ndarray], marker: MarkerColour, gains
     return found / len(frames)
 
 
-def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
-                  gains: Sequence[np.ndarray | None] | None = None) -> SkinColour:
-    """A per-person skin table over chroma (Cr, Cb), from the skin next to the band in each frame.
+def seed_skin(frames: Sequence[np.ndarray], marker: MarkerColour, gains: Sequence[np.ndarray | None]) -> SkinColour:
+    """A first, loose skin table: LOOSE_SKIN's box plus the colours found right beside the band.
 
-    A loose box finds the skin blobs touching the band on either side (the hand, and a bare
-    forearm: both are this person's skin); chroma cells much more frequent there than in the
-    rest of the frames become skin (a likelihood ratio), so a wall or sleeve whose colour is
-    close to the participant's skin stays out even when a box around the skin would take it in.
+    Whatever skin tone and light, the hand (and a bare forearm) touch the band along the arm;
+    patches just beyond the band's two long edges give their chroma, so a very light or very
+    dark hand under a coloured light is still found. A sleeve's colour may come in too: the
+    hand side and the final table (``estimate_skin``) leave it out again.
+    """
+    cells = CHROMA_BINS * CHROMA_BINS
+    counts = np.zeros(cells)
+    for image, gain in zip(frames, gains):
+        small = balanced(downscaled(image, 4), gain)
+        mask = marker_mask(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), marker)
+        count, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        if count <= 1:
+            continue
+        best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        ys, xs = np.nonzero(labels == best)
+        if len(xs) < 4:
+            continue
+        values, vectors = np.linalg.eigh(np.cov(np.stack([xs, ys]).astype(np.float64)))
+        across, along = vectors[:, 0], vectors[:, 1]  # the band is long across the arm
+        thickness, length = np.sqrt(12 * np.maximum(values, 0.25))
+        ycrcb = cv2.cvtColor(balanced(image, gain), cv2.COLOR_BGR2YCrCb)
+        height, width = image.shape[:2]
+        for sign in (-1.0, 1.0):
+            for offset in (-0.2, 0.0, 0.2):
+                point = centroids[best] + across * sign * (0.5 * thickness + 0.3 * length) + along * offset * length
+                x, y = int(round(point[0] * 4 + 1.5)), int(round(point[1] * 4 + 1.5))
+                if 2 <= x < width - 2 and 2 <= y < height - 2:
+                    patch = ycrcb[y - 2 : y + 3, x - 2 : x + 3].reshape(-1, 3)
+                    counts += np.bincount(chroma_cells(patch), minlength=cells)
+    grid = np.zeros((CHROMA_BINS, CHROMA_BINS), bool)
+    width_cell = 256 // CHROMA_BINS
+    low, high = LOOSE_SKIN.low, LOOSE_SKIN.high
+    rows, columns = np.divmod(np.arange(cells), CHROMA_BINS)
+    grid.flat[(rows * width_cell + width_cell // 2 >= low[1]) & (rows * width_cell <= high[1])
+              & (columns * width_cell + width_cell // 2 >= low[2]) & (columns * width_cell <= high[2])] = True
+    if counts.sum() > 0:
+        seen = (counts >= 0.02 * counts.sum()).reshape(CHROMA_BINS, CHROMA_BINS).astype(np.uint8)
+        grid |= cv2.dilate(seen, np.ones((3, 3), np.uint8)).astype(bool)
+    return SkinColour(low=(20.0, 0.0, 0.0), high=(255.0, 255.0, 255.0),
+                      table=tuple("".join("1" if cell else "0" for cell in row) for row in grid))
+
+
+def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
+                  gains: Sequence[np.ndarray | None] | None = None,
+                  direction: tuple[float, float] | None = None, seed: SkinColour | None = None) -> SkinColour:
+    """A per-person skin table over chroma (Cr, Cb), from the hand next to the band in each frame.
+
+    A loose box finds the skin blobs touching the band; those on the hand's side (``direction``,
+    w -> h; all of them when it is not known) are the hand. Chroma cells much more frequent on
+    the hand than in the rest of the frames become skin (a likelihood ratio), so a wall or
+    sleeve whose colour is close to the participant's skin stays out even when a box around the
+    skin would take it in. Blobs on the other side (a bare forearm, or a sleeve the loose box
+    took) count as neither.
     """
     gains = list(gains) if gains is not None else [None] * len(frames)
-    params = SegmentationParams(marker=marker, skin=LOOSE_SKIN, white_balance=True)
+    params = SegmentationParams(marker=marker, skin=seed if seed is not None else LOOSE_SKIN, white_balance=True)
     hand_pixels, other_pixels = [], []
     for image, gain in zip(frames, gains):
         coarse = _coarse(image, params, gain)
@@ -98,14 +146,21 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
         areas = coarse.skin_stats[coarse.touching, cv2.CC_STAT_AREA]  # type: ignore[index]
         marker_area = float(coarse.marker_stats[cv2.CC_STAT_AREA])
         blobs = coarse.touching[(areas * 16 >= 150) & (areas <= 40 * marker_area)]
+        every = coarse.touching
+        if direction is not None and len(blobs):
+            vectors = coarse.skin_centroids[blobs] - coarse.wrist_small  # type: ignore[index]
+            cosines = (vectors @ np.array(direction)) / np.maximum(np.hypot(vectors[:, 0], vectors[:, 1]), 1e-6)
+            blobs = blobs[cosines >= 0.45]
         if not len(blobs):
             continue
         small_mask = np.isin(coarse.skin_labels, blobs).astype(np.uint8)  # type: ignore[arg-type]
         height, width = image.shape[:2]
         mask = cv2.resize(small_mask, (width, height), interpolation=cv2.INTER_NEAREST)
+        near_band = cv2.resize(np.isin(coarse.skin_labels, every).astype(np.uint8), (width, height),  # type: ignore[arg-type]
+                               interpolation=cv2.INTER_NEAREST)
         ycrcb = cv2.cvtColor(balanced(image, gain), cv2.COLOR_BGR2YCrCb)
         hand_pixels.append(ycrcb[cv2.erode(mask, np.ones((7, 7), np.uint8)) > 0])
-        outside = cv2.dilate(mask, np.ones((13, 13), np.uint8)) == 0
+        outside = cv2.dilate(near_band, np.ones((13, 13), np.uint8)) == 0
         other_pixels.append(ycrcb[::3, ::3][outside[::3, ::3]])
     if not hand_pixels or sum(len(s) for s in hand_pixels) < 100:
         raise CalibrationError("no hand found next to the marker in the calibration frames")

@@ -19,12 +19,12 @@ from dataclasses import replace
 import numpy as np
 
 from perception.calibration import Calibration
-from perception.colours import estimate_skin, find_marker_colour, marker_found_share
+from perception.colours import estimate_skin, find_marker_colour, marker_found_share, seed_skin
 from perception.exceptions import CalibrationError
 from perception.gaussians import fit_gaussians
 from perception.hand import STATE_OK, HandModel, MarkerColour, SegmentationParams, SkinColour, band_candidates, locate_hand
 from perception.labels import GESTURES, WINDOW_FRAMES
-from perception.masks import grey_world_gains
+from perception.masks import clip_gains
 from perception.quality import collect_examples, describe_direction, label_segments, quality_of
 
 SAMPLE_FRAMES = 40  # frames spread over the clip that colours are learned from
@@ -149,16 +149,18 @@ def fit_calibration(
     sample = [image for index, image in enumerate(frames()) if index % step == 0 and index < len(labels)][:SAMPLE_FRAMES]
     if not sample:
         raise CalibrationError("calibration clip has no frames")
-    gains = [grey_world_gains(image[::8, ::8]) if white_balance else None for image in sample]
+    gains = clip_gains(sample) if white_balance else [None] * len(sample)
     warnings: list[str] = []
     marker = _choose_marker(sample, gains, marker, warnings)
-    skin = skin or estimate_skin(sample, marker, gains)
-    params = SegmentationParams(marker=marker, skin=skin, downscale=downscale, white_balance=white_balance)
     side_step = max(1, len(labels) // SIDE_FRAMES)
     side_frames = [image for index, image in enumerate(frames()) if index % side_step == 0 and index < len(labels)]
-    side_gains = [grey_world_gains(image[::8, ::8]) if white_balance else None for image in side_frames]
-    direction = learn_hand_direction(side_frames, labels[::side_step], params, side_gains)
-    params = replace(params, hand=HandModel(direction=direction))
+    side_gains = clip_gains(side_frames) if white_balance else [None] * len(side_frames)
+    seed = skin or seed_skin(sample, marker, gains)
+    loose = SegmentationParams(marker=marker, skin=seed, downscale=downscale, white_balance=white_balance)
+    direction = learn_hand_direction(side_frames, labels[::side_step], loose, side_gains)
+    skin = skin or estimate_skin(sample, marker, gains, direction, seed)
+    params = SegmentationParams(marker=marker, skin=skin, downscale=downscale, white_balance=white_balance,
+                                hand=HandModel(direction=direction))
     areas, reaches = [], []
     for image, gain in zip(sample, gains):
         observation = locate_hand(image, params, gain)

@@ -1,9 +1,7 @@
 """Colour masks of the wrist marker (HSV box) and of skin (YCrCb table), and the camera's white balance.
 
-The white balance is a grey-world estimate (the mean colour of the frame is taken as grey),
-smoothed over frames: it takes out a colour cast of the room's light and the slow drift of a
-camera's automatic white balance and exposure, so the colours learned at calibration still
-hold later in the clip.
+The white balance takes out the drift of a camera's automatic exposure and white balance
+during a clip (see ``WhiteBalance``), so the colours learned at calibration still hold later.
 """
 
 from __future__ import annotations
@@ -117,36 +115,56 @@ def downscaled(image: np.ndarray, factor: int) -> np.ndarray:
 
 
 
-WHITE_BALANCE_SMOOTHING = 0.3  # weight of the newest frame in the running grey-world estimate
-GREY_TARGET = 110.0  # mean grey level the balanced frame is brought to
+WHITE_BALANCE_SMOOTHING = 0.3  # weight of the newest frame in the fast estimate of the frame's mean colour
+REFERENCE_SMOOTHING = 1.0 / 600  # weight of the newest frame in the slow reference (about 20 s at 30 fps)
 
 
-def grey_world_gains(image: np.ndarray) -> np.ndarray:
-    """(3,) float32 B, G, R gains that bring the mean colour of ``image`` to grey at GREY_TARGET."""
-    means = np.array(cv2.mean(image)[:3], np.float64)
-    grey = max(1.0, float(means.mean()))
-    gains = (grey / np.maximum(means, 1.0)) * min(3.0, max(0.5, GREY_TARGET / grey))
-    return np.clip(gains, 0.25, 4.0).astype(np.float32)
+def frame_means(image: np.ndarray) -> np.ndarray:
+    """(3,) mean B, G, R of ``image`` (pass a subsampled view: ``image[::8, ::8]``)."""
+    return np.maximum(image.reshape(-1, 3).mean(axis=0), 1.0)
+
+
+def relative_gains(means: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """(3,) float32 gains that bring a frame's mean colour back to the reference's (clipped to 0.5..2)."""
+    return np.clip(reference / np.maximum(means, 1.0), 0.5, 2.0).astype(np.float32)
 
 
 class WhiteBalance:
-    """Running grey-world white balance: ``update(small_image)`` then ``apply(image)``."""
+    """Takes out the camera's drift: automatic exposure and white balance changing during a clip.
 
-    def __init__(self, smoothing: float = WHITE_BALANCE_SMOOTHING) -> None:
+    The frame's mean colour (fast average) is compared with its slow average over about 20 s;
+    the gains bring the first back to the second, so changes faster than that are undone while
+    the room's own colour (and a different room) is left as it is. ``update(small_view)``
+    returns the gains for this frame.
+    """
+
+    def __init__(self, smoothing: float = WHITE_BALANCE_SMOOTHING, reference_smoothing: float = REFERENCE_SMOOTHING) -> None:
         self.smoothing = float(smoothing)
-        self.gains: np.ndarray | None = None  # (3,) float32
+        self.reference_smoothing = float(reference_smoothing)
+        self._fast: np.ndarray | None = None
+        self._slow: np.ndarray | None = None
 
     def reset(self) -> None:
-        self.gains = None
+        self._fast = self._slow = None
 
     def update(self, image: np.ndarray) -> np.ndarray:
-        """Fold this frame's grey-world gains into the running estimate; returns the gains."""
-        gains = grey_world_gains(image)
-        if self.gains is None:
-            self.gains = gains
+        """Fold this frame's mean colour in; returns its (3,) float32 gains."""
+        means = frame_means(image)
+        if self._fast is None or self._slow is None:
+            self._fast, self._slow = means, means
         else:
-            self.gains = ((1 - self.smoothing) * self.gains + self.smoothing * gains).astype(np.float32)
-        return self.gains
+            self._fast = (1 - self.smoothing) * self._fast + self.smoothing * means
+            self._slow = (1 - self.reference_smoothing) * self._slow + self.reference_smoothing * means
+        return relative_gains(self._fast, self._slow)
+
+
+def clip_gains(images: list[np.ndarray]) -> list[np.ndarray]:
+    """Gains of frames spread over a clip, each relative to the clip's mean colour (as WhiteBalance does)."""
+    means = [frame_means(image[::8, ::8]) for image in images]
+    if not means:
+        return []
+    reference = np.mean(means, axis=0)
+    return [relative_gains(m, reference) for m in means]
 
 
 def balanced(image: np.ndarray, gains: np.ndarray | None) -> np.ndarray:

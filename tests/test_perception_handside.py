@@ -12,7 +12,6 @@ from perception.calibration import fit_calibration
 from perception.evaluation import calibration_timeline
 from perception.fitting import learn_hand_direction
 from perception.hand import STATE_NO_HAND, STATE_OK, STATE_UNSURE, HandModel, SegmentationParams, locate_hand
-from perception.masks import grey_world_gains
 from perception.overlay import draw_overlay
 from perception.person import PersonAppearance
 from perception.pipeline import GesturePipeline
@@ -57,7 +56,7 @@ def test_located_points_are_on_the_hand_side_not_on_the_forearm() -> None:
     calibration = fit_calibration(frames, timeline.labels(), min_examples=5)
     size = 44.0 * 240 / 480
     for image, pose in zip(frames[::6], poses[::6]):
-        observation = locate_hand(image, calibration.segmentation, grey_world_gains(image[::8, ::8]))
+        observation = locate_hand(image, calibration.segmentation, None)
         assert observation.state == STATE_OK, observation.reason
         assert math.dist(observation.hand_centre, pose.hand_centre) < 0.5 * size
         assert observation.hand_centre[1] < observation.wrist[1]  # above the band: the hand, not the forearm
@@ -72,7 +71,7 @@ def test_a_wrong_side_gives_no_hand_and_a_sideways_one_unsure() -> None:
     params = calibration.segmentation
     direction = params.hand.direction
     image = frames[40]
-    gains = grey_world_gains(image[::8, ::8])
+    gains = None
     backwards = replace(params, hand=replace(params.hand, direction=(-direction[0], -direction[1])))
     sideways = replace(params, hand=replace(params.hand, direction=(-direction[1], direction[0])))
     assert locate_hand(image, params, gains).state == STATE_OK
@@ -89,7 +88,7 @@ def test_side_learning_uses_the_gestures_when_no_edge_tells() -> None:
     labels = timeline.labels()
     params = SegmentationParams(marker=fit_calibration(frames, labels, min_examples=5).segmentation.marker,
                                 skin=fit_calibration(frames, labels, min_examples=5).segmentation.skin, white_balance=True)
-    direction = learn_hand_direction(frames, labels, params, [grey_world_gains(f[::8, ::8]) for f in frames])
+    direction = learn_hand_direction(frames, labels, params, [None] * len(frames))
     truth = np.subtract(poses[0].hand_centre, poses[0].wrist)
     assert direction is not None and float(np.dot(direction, truth / np.linalg.norm(truth))) > 0.8
 
@@ -126,5 +125,5 @@ def test_hand_cut_by_the_frame_edge_is_unsure_not_a_reading() -> None:
     image = frames[45]
     wrist_x = int(poses[45].wrist[0])
     shifted = np.ascontiguousarray(image[:, : wrist_x + 30])  # the hand runs out of the frame
-    observation = locate_hand(shifted, calibration.segmentation, grey_world_gains(shifted[::8, ::8]))
+    observation = locate_hand(shifted, calibration.segmentation, None)
     assert observation.state in (STATE_UNSURE, STATE_NO_HAND), observation
