@@ -14,6 +14,7 @@ from perception.masks import CHROMA_BINS, MarkerColour, SkinColour, balanced, ch
 AUTO_SATURATION_MIN = 170  # a marker is more saturated than skin (<= about 0.6 * 255) and most backgrounds
 AUTO_VALUE_MIN = 60
 SKIN_SPREAD_CELLS = 0.8  # std [table cells] of the blur of the hand's chroma histogram
+MARKER_HUE_CANDIDATES = 3  # strongest saturated hues weighed as the band
 LOOSE_SKIN = SkinColour(low=(25.0, 134.0, 70.0), high=(255.0, 190.0, 135.0))
 
 
@@ -56,13 +57,39 @@ def find_marker_colour(frames: Sequence[np.ndarray], gains: Sequence[np.ndarray 
         raise CalibrationError("no marker found: no strongly saturated colour in the calibration frames")
     kernel = np.array([1, 2, 3, 2, 1], float)
     smooth = np.convolve(np.concatenate([histogram[-2:], histogram, histogram[:2]]), kernel, "valid")
-    peak = float(np.argmax(smooth))
     all_hues = np.concatenate(hues).astype(np.float64)
-    near = np.abs(((all_hues - peak + 90) % 180) - 90) <= 6
-    saturation = float(np.median(np.concatenate(saturations)[near]))
-    value = float(np.median(np.concatenate(values)[near]))
-    hue = _circular_mean_hue(all_hues[near])
-    return MarkerColour(hue=hue, saturation_min=max(80.0, 0.55 * saturation), value_min=max(35.0, 0.4 * value))
+    all_saturations, all_values = np.concatenate(saturations), np.concatenate(values)
+    best, best_score = None, -1.0
+    remaining = smooth.copy()
+    for _ in range(MARKER_HUE_CANDIDATES):  # the strongest hues; a band is small, a table or a wall is not
+        peak = float(np.argmax(remaining))
+        if remaining[int(peak)] <= 0.05 * smooth.max():
+            break
+        remaining[np.abs((np.arange(180) - int(peak) + 90) % 180 - 90) <= 10] = 0.0  # the next candidate is another hue
+        near = np.abs(((all_hues - peak + 90) % 180) - 90) <= 6
+        if not near.any():
+            continue
+        candidate = MarkerColour(hue=_circular_mean_hue(all_hues[near]),
+                                 saturation_min=max(80.0, 0.55 * float(np.median(all_saturations[near]))),
+                                 value_min=max(35.0, 0.4 * float(np.median(all_values[near]))))
+        fraction = _largest_blob_fraction(frames, candidate, gains)
+        score = float(smooth[int(peak)]) / (1.0 + 40.0 * fraction)
+        if score > best_score:
+            best, best_score = candidate, score
+    if best is None:
+        raise CalibrationError("no marker found: no strongly saturated colour in the calibration frames")
+    return best
+
+
+def _largest_blob_fraction(frames: Sequence[np.ndarray], marker: MarkerColour, gains: Sequence[np.ndarray | None]) -> float:
+    """Median over the frames of the largest ``marker``-coloured blob's share of the frame."""
+    fractions = []
+    for image, gain in list(zip(frames, gains))[:: max(1, len(frames) // 10)]:
+        small = balanced(downscaled(image, 4), gain)
+        mask = marker_mask(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), marker)
+        count, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        fractions.append(float(stats[1:, cv2.CC_STAT_AREA].max()) / mask.size if count > 1 else 0.0)
+    return float(np.median(fractions)) if fractions else 0.0
 
 
 def marker_found_share(frames: Sequence[np.ndarray], marker: MarkerColour, gains: Sequence[np.ndarray | None],
@@ -89,8 +116,10 @@ def seed_skin(frames: Sequence[np.ndarray], marker: MarkerColour, gains: Sequenc
     """
     cells = CHROMA_BINS * CHROMA_BINS
     counts = np.zeros(cells)
+    everywhere = np.zeros(cells)
     for image, gain in zip(frames, gains):
         small = balanced(downscaled(image, 4), gain)
+        everywhere += np.bincount(chroma_cells(cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb).reshape(-1, 3)), minlength=cells)
         mask = marker_mask(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), marker)
         count, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
         if count <= 1:
@@ -117,9 +146,12 @@ def seed_skin(frames: Sequence[np.ndarray], marker: MarkerColour, gains: Sequenc
     rows, columns = np.divmod(np.arange(cells), CHROMA_BINS)
     grid.flat[(rows * width_cell + width_cell // 2 >= low[1]) & (rows * width_cell <= high[1])
               & (columns * width_cell + width_cell // 2 >= low[2]) & (columns * width_cell <= high[2])] = True
+    p_frame = everywhere / max(1.0, everywhere.sum())
     if counts.sum() > 0:
-        seen = (counts >= 0.02 * counts.sum()).reshape(CHROMA_BINS, CHROMA_BINS).astype(np.uint8)
+        p_patch = counts / counts.sum()
+        seen = ((p_patch >= 0.02) & (p_patch > 3.0 * p_frame)).reshape(CHROMA_BINS, CHROMA_BINS).astype(np.uint8)
         grid |= cv2.dilate(seen, np.ones((3, 3), np.uint8)).astype(bool)
+    grid &= (p_frame < 0.08).reshape(CHROMA_BINS, CHROMA_BINS)  # a colour covering much of every frame is the room
     return SkinColour(low=(20.0, 0.0, 0.0), high=(255.0, 255.0, 255.0),
                       table=tuple("".join("1" if cell else "0" for cell in row) for row in grid))
 

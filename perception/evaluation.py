@@ -135,6 +135,9 @@ def evaluate_person(
 ) -> PersonEvaluation:
     """Calibrate ``person`` from their own clip, then label a random-timeline test clip.
 
+    Both clips are of the same room and seat (scene seed ``seed``), as a participant calibrates
+    where the session runs; the test clip's motion, noise and events are another draw.
+
     ``through`` (e.g. a video-file round trip) maps each whole clip, calibration and test, to
     the frames the pipeline sees instead of the rendered ones.
     """
@@ -149,7 +152,7 @@ def evaluate_person(
         calibration = fit_calibration(through(packet.image for packet in camera), timeline.labels())
     test = Timeline.random(np.random.default_rng([seed, 9]), test_frames, *segment_frames)
     camera = SyntheticCamera(person, seed=seed + 1, timeline=test, nuisances=nuisances, n_frames=test_frames,
-                             width=width, height=height)
+                             width=width, height=height, scene_seed=seed)  # the same room and seat, another time
     truth, hidden = [], []
 
     def rendered() -> Iterator[np.ndarray]:

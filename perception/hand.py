@@ -240,7 +240,7 @@ def _nearest_blob(coarse: _Coarse, params: SegmentationParams, max_area: float) 
     marker_length = math.hypot(coarse.marker_stats[2], coarse.marker_stats[3])
     areas = stats[1:, cv2.CC_STAT_AREA]
     eligible = ((areas * params.downscale ** 2 >= 0.5 * params.min_hand_area_px) & (areas <= max_area)
-                & (distance <= params.max_hand_distance * marker_length))
+                & (distance <= min(params.max_hand_distance, 1.0) * marker_length))  # a hand is attached to its wrist
     if not eligible.any():
         return None
     return 1 + int(np.argmin(np.where(eligible, distance - 1e-6 * areas, np.inf)))

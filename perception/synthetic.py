@@ -52,7 +52,9 @@ class SyntheticCamera(FrameSource):
 
     ``timeline`` drives the gesture offline (frames past its end show None; ``n_frames``
     ends the source there, else it is endless); ``set_gesture(label)`` drives it live and
-    overrides the timeline from then on.
+    overrides the timeline from then on. ``scene_seed`` (default ``seed``) seeds the room and
+    where the person sits; ``seed`` the rest (motion, noise, events): the same person in the same
+    room at another time is the same ``scene_seed`` with another ``seed``.
     """
 
     def __init__(
@@ -66,6 +68,7 @@ class SyntheticCamera(FrameSource):
         timeline: Timeline | None = None,
         nuisances: Nuisances | None = None,
         n_frames: int | None = None,
+        scene_seed: int | None = None,
     ) -> None:
         if not (64 <= width <= 4096 and 64 <= height <= 4096):
             raise ValueError(f"SyntheticCamera: size {width}x{height} outside 64..4096")
@@ -75,6 +78,7 @@ class SyntheticCamera(FrameSource):
             raise ValueError("SyntheticCamera: n_frames must be >= 0")
         self.person = person if person is not None else PersonAppearance.random(np.random.default_rng(seed))
         self.seed = int(seed)
+        self.scene_seed = int(seed if scene_seed is None else scene_seed)
         self.width, self.height, self.fps = int(width), int(height), float(fps)
         self.timeline = timeline
         self.nuisances = nuisances if nuisances is not None else Nuisances()
@@ -90,7 +94,7 @@ class SyntheticCamera(FrameSource):
         if scale != 1.0:
             self.person = replace(person, hand_size_px=max(8.0, person.hand_size_px * scale))
             person = self.person
-        place_rng = np.random.default_rng([self.seed, 3])
+        place_rng = np.random.default_rng([self.scene_seed, 3])
         direction = person.arm_direction_rad
         axis = np.array([math.cos(direction), math.sin(direction)])
         centre = np.array([self.width * (0.5 + 0.14 * place_rng.uniform(-1, 1)),
@@ -100,7 +104,7 @@ class SyntheticCamera(FrameSource):
         hand_centre = self._rest + axis * 1.7 * self._size
         keep_clear = (int(hand_centre[0] - reach), int(hand_centre[1] - reach), int(hand_centre[0] + reach),
                       int(hand_centre[1] + reach))
-        scene_rng = np.random.default_rng([self.seed, 1])
+        scene_rng = np.random.default_rng([self.scene_seed, 1])
         self._background = render_background(self.width, self.height, scene_rng, nuisance.clutter, keep_clear,
                                              tuple(o for o in nuisance.skin_objects if o != "second_hand"))
         self._noise = noise_bank(self.width, self.height, nuisance.noise_sigma, scene_rng)
@@ -283,8 +287,12 @@ class SyntheticCamera(FrameSource):
                 motion = np.subtract(pose.fingertip1, self._previous_tip)
                 length = float(np.hypot(*motion)) * nuisance.exposure_fraction
                 if length >= 1.5:
-                    cv2.filter2D(region, -1, _line_kernel(min(length, 25.0), float(math.atan2(motion[1], motion[0]))),
-                                 dst=region)
+                    # only what moved is smeared: the arm over the still background behind it
+                    kernel = _line_kernel(min(length, 25.0), float(math.atan2(motion[1], motion[0])))
+                    moving = (np.abs(region.astype(np.int16) - self._background[y0:y1, x0:x1]).max(axis=2) > 12)
+                    moving = cv2.dilate(moving.astype(np.uint8), np.ones((kernel.shape[0], kernel.shape[0]), np.uint8)) > 0
+                    smeared = cv2.filter2D(region, -1, kernel)
+                    region[moving] = smeared[moving]
         self._previous_tip = pose.fingertip1
         if self._occlusion is None and nuisance.occlusions_per_min > 0:
             if self._rng.random() < nuisance.occlusions_per_min / (60.0 * self.fps):
