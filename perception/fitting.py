@@ -29,6 +29,7 @@ from perception.quality import collect_examples, describe_direction, label_segme
 
 SAMPLE_FRAMES = 40  # frames spread over the clip that colours are learned from
 SIDE_FRAMES = 120  # frames spread over the clip that the hand side is learned from
+MOTION_MARGIN = math.log(2.0)  # one side must move at least twice as much (in _motion's ratio) to decide
 OUTLIER_FLOOR = 60.0  # squared Mahalanobis distance: never call a frame an outlier below this (d = 8)
 
 
@@ -63,8 +64,8 @@ def learn_hand_direction(frames: Sequence[np.ndarray], labels: Sequence[str | No
         motion[value] = _motion(angles[chosen], areas[chosen], gestures[chosen])
     if min(presence.values()) < 0.25 * max(presence.values()):  # only one side shows skin
         hand_side = presence[True] >= presence[False]
-    elif max(motion.values()) > 1.0 and max(motion.values()) > 2.0 * max(0.0, min(motion.values())):
-        hand_side = motion[True] >= motion[False]
+    elif abs(motion[True] - motion[False]) > MOTION_MARGIN:
+        hand_side = motion[True] > motion[False]
     else:  # the forearm runs on to the frame edge
         hand_side = edge_share[True] < edge_share[False] if edge_share[True] != edge_share[False] else presence[True] >= presence[False]
     chosen = side == hand_side

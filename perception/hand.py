@@ -130,11 +130,11 @@ def _coarse(image: np.ndarray, params: SegmentationParams, gains: np.ndarray | N
     count, labels, stats, centroids = cv2.connectedComponentsWithStats(markers, connectivity=8)
     if count <= 1:
         return None
-    best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    if stats[best, cv2.CC_STAT_AREA] * factor * factor < params.min_marker_area_px:
+    skin = cv2.medianBlur(skin_mask(cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb), params.skin), 3)
+    best = _band_blob(stats, skin, params.min_marker_area_px / (factor * factor))
+    if best is None:
         return None
     coarse = _Coarse(small, labels, best, stats[best].copy(), centroids[best].copy())
-    skin = cv2.medianBlur(skin_mask(cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb), params.skin), 3)
     x, y, w, h = (int(v) for v in stats[best, :4])
     height, width = skin.shape
     x0, y0, x1, y1 = max(0, x - 3), max(0, y - 3), min(width, x + w + 3), min(height, y + h + 3)
@@ -147,6 +147,27 @@ def _coarse(image: np.ndarray, params: SegmentationParams, gains: np.ndarray | N
     touching = np.unique(skin_labels[y0:y1, x0:x1][ring])
     coarse.touching = touching[touching > 0]
     return coarse
+
+
+BAND_CANDIDATES = 3  # largest marker-coloured blobs weighed as the band
+
+
+def _band_blob(stats: np.ndarray, skin: np.ndarray, min_area: float) -> int | None:
+    """The band among the largest marker-coloured blobs: the one with skin around it (the hand, the arm)."""
+    order = 1 + np.argsort(-stats[1:, cv2.CC_STAT_AREA])[:BAND_CANDIDATES]
+    order = [int(b) for b in order if stats[b, cv2.CC_STAT_AREA] >= min_area]
+    if len(order) <= 1:
+        return order[0] if order else None
+    height, width = skin.shape
+    best, best_score = order[0], -1.0
+    for blob in order:
+        x, y, w, h = (int(v) for v in stats[blob, :4])
+        x0, y0, x1, y1 = max(0, x - 3), max(0, y - 3), min(width, x + w + 3), min(height, y + h + 3)
+        ring = float(np.count_nonzero(skin[y0:y1, x0:x1])) / max(1, (x1 - x0) * (y1 - y0) - w * h)
+        score = ring + 1e-4 * float(stats[blob, cv2.CC_STAT_AREA]) / float(stats[order[0], cv2.CC_STAT_AREA])
+        if score > best_score:
+            best, best_score = blob, score
+    return best
 
 
 def _touches_edge(stats: np.ndarray, shape: tuple[int, ...]) -> bool:
