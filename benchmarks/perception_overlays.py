@@ -56,7 +56,9 @@ def main() -> None:
     second = overlay(face, 5103, "Talk")
     for name, image in (("perception-bare-forearm.png", first), ("perception-face.png", second)):
         small = cv2.resize(image, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
-        cv2.imwrite(str(args.out / name), small, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        from PIL import Image  # a palette PNG: sensor noise makes a true-colour one ten times larger
+
+        Image.fromarray(small[:, :, ::-1]).quantize(colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE).save(args.out / name, optimize=True)
         print(f"wrote {args.out / name} ({small.shape[1]}x{small.shape[0]})")
 
 
