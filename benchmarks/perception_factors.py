@@ -72,8 +72,11 @@ def main() -> None:
     jobs = [(name, base + i, args.frames) for name in names for i in range(args.people)]
     jobs += [("random group", base + GROUP_OFFSET + i, args.frames) for i in range(args.group)]
     started = time.perf_counter()
+    results = []
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        results = list(pool.map(_run, jobs))
+        for result in pool.map(_run, jobs):  # each person as it is done, so a long run shows progress
+            results.append(result)
+            print(f"  {result[0]} seed {result[1]}: accuracy {result[2]:.3f} unsure {result[3]:.3f}", flush=True)
     print(f"split {args.split} (seeds {base}+), {args.people} people per factor, {args.frames} test frames each, "
           f"{time.perf_counter() - started:.0f} s, load average {open('/proc/loadavg').read().split()[0]}")
     print(f"{'factor':<26}{'accuracy':>9}{'worst':>7}{'unsure':>8}{'delay med':>10}{'p95':>5}{'missed':>7}")

@@ -132,6 +132,7 @@ def evaluate_person(
     through: ClipTransform | None = None,
     width: int = 640,
     height: int = 480,
+    downscale: int = 4,
 ) -> PersonEvaluation:
     """Calibrate ``person`` from their own clip, then label a random-timeline test clip.
 
@@ -147,9 +148,9 @@ def evaluate_person(
     camera = SyntheticCamera(person, seed=seed, timeline=timeline, nuisances=nuisances, n_frames=timeline.n_frames,
                              width=width, height=height)
     if through is None:
-        calibration = fit_calibration([packet.image for packet in camera], timeline.labels())
+        calibration = fit_calibration([packet.image for packet in camera], timeline.labels(), downscale=downscale)
     else:
-        calibration = fit_calibration(through(packet.image for packet in camera), timeline.labels())
+        calibration = fit_calibration(through(packet.image for packet in camera), timeline.labels(), downscale=downscale)
     test = Timeline.random(np.random.default_rng([seed, 9]), test_frames, *segment_frames)
     camera = SyntheticCamera(person, seed=seed + 1, timeline=test, nuisances=nuisances, n_frames=test_frames,
                              width=width, height=height, scene_seed=seed)  # the same room and seat, another time

@@ -22,7 +22,10 @@ from perception.timeline import Segment, Timeline
 
 
 def _person(seed: int) -> PersonAppearance:
-    return PersonAppearance.random(np.random.default_rng(seed))
+    """A person of the base world (dark sleeve, no watch): these tests are about the codec, not the clothes."""
+    from perception.factors import base_world
+
+    return base_world(seed).person
 
 
 def test_video_round_trip_is_a_real_file_of_every_frame() -> None:
