@@ -316,8 +316,11 @@ def _wrist_near(image: np.ndarray, coarse: _Coarse, hand: int, params: Segmentat
     if len(xs) == 0:
         return _full(coarse.wrist_small, factor)
     # the band's thickness: its extent across its long axis (a uniform strip is sqrt(12) standard deviations wide)
-    spread = np.cov(np.stack([xs, ys]).astype(np.float64)) if len(xs) > 2 else np.eye(2)
-    thickness = math.sqrt(12.0 * max(float(np.linalg.eigvalsh(spread)[0]), 0.25))
+    moments = cv2.moments(band.astype(np.uint8), binaryImage=True)
+    m00 = max(moments["m00"], 1.0)
+    a, b, c = moments["mu20"] / m00, moments["mu11"] / m00, moments["mu02"] / m00
+    smallest = 0.5 * (a + c) - math.sqrt(max(0.0, 0.25 * (a - c) ** 2 + b * b))
+    thickness = math.sqrt(12.0 * max(smallest, 0.25))
     near = distance[ys, xs] <= 1.3 * thickness + 1.5
     if near.sum() < 2:
         near = np.ones(len(xs), bool)

@@ -61,6 +61,7 @@ class SkinColour:
     high: tuple[float, float, float] = (255.0, 180.0, 130.0)
     table: tuple[str, ...] | None = None
     _lut: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
+    _hist: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if len(self.low) != 3 or len(self.high) != 3:
@@ -91,12 +92,31 @@ def marker_mask(hsv: np.ndarray, marker: MarkerColour) -> np.ndarray:
 
 def skin_mask(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
     """Binary (H, W) uint8 mask of skin-coloured pixels of a YCrCb image."""
+    if skin._lut is not None:
+        return skin_mask_fast(ycrcb, skin)
+    return _skin_mask_reference(ycrcb, skin)
+
+
+def _skin_mask_reference(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
+    """The mask in plain numpy (the definition ``skin_mask_fast`` reproduces)."""
     if skin._lut is None:
         return cv2.inRange(ycrcb, np.array(skin.low, np.float64), np.array(skin.high, np.float64))
     chroma = (ycrcb[..., 1] >> _CHROMA_SHIFT).astype(np.intp) * CHROMA_BINS + (ycrcb[..., 2] >> _CHROMA_SHIFT)
     mask = skin._lut[chroma]
     mask[ycrcb[..., 0] < skin.low[0]] = 0
     return mask
+
+
+def skin_mask_fast(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
+    """``skin_mask`` by histogram back-projection (native code; the same mask)."""
+    if skin._lut is None:
+        return _skin_mask_reference(ycrcb, skin)
+    if skin._hist is None:
+        object.__setattr__(skin, "_hist", skin._lut.reshape(CHROMA_BINS, CHROMA_BINS).astype(np.float32))
+    mask = cv2.calcBackProject([ycrcb], [1, 2], skin._hist, [0, 256, 0, 256], 1.0)
+    luma = cv2.inRange(ycrcb[..., 0] if not ycrcb.flags["C_CONTIGUOUS"] else cv2.extractChannel(ycrcb, 0),
+                       float(skin.low[0]), 255.0)
+    return cv2.bitwise_and(mask, luma)
 
 
 def chroma_cells(ycrcb_pixels: np.ndarray) -> np.ndarray:
@@ -121,7 +141,7 @@ REFERENCE_SMOOTHING = 1.0 / 600  # weight of the newest frame in the slow refere
 
 def frame_means(image: np.ndarray) -> np.ndarray:
     """(3,) mean B, G, R of ``image`` (pass a subsampled view: ``image[::8, ::8]``)."""
-    return np.maximum(image.reshape(-1, 3).mean(axis=0), 1.0)
+    return np.maximum(np.array(cv2.mean(np.ascontiguousarray(image))[:3]), 1.0)
 
 
 def relative_gains(means: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -149,7 +169,7 @@ class WhiteBalance:
 
     def update(self, image: np.ndarray) -> np.ndarray:
         """Fold this frame's mean colour in; returns its (3,) float32 gains."""
-        means = frame_means(image)
+        means = frame_means(np.ascontiguousarray(image))
         if self._fast is None or self._slow is None:
             self._fast, self._slow = means, means
         else:
@@ -169,6 +189,6 @@ def clip_gains(images: list[np.ndarray]) -> list[np.ndarray]:
 
 def balanced(image: np.ndarray, gains: np.ndarray | None) -> np.ndarray:
     """``image`` with per-channel ``gains`` applied (saturating); the image itself when gains is None."""
-    if gains is None:
-        return image
+    if gains is None or float(np.abs(gains - 1.0).max()) < 0.002:
+        return image  # under half a grey level of change: not worth a pass over the pixels
     return cv2.transform(image, np.diag(gains.astype(np.float32)))
