@@ -13,7 +13,7 @@ People and rooms are seeded by split: --split tune (seeds 1000+) is what the rec
 tuned on; --split report (seeds 5000+) is what the figures are reported on. Never tune on report.
 
     python benchmarks/perception_factors.py --split report [--people 5] [--group 10] [--frames 900]
-        [--factor NAME ...] [--workers 2]
+        [--calibration-repeats 3] [--factor NAME ...] [--workers 2]
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ SPLIT_SEEDS = {"tune": 1000, "report": 5000}
 GROUP_OFFSET = 500
 
 
-def _run(job: tuple[str, int, int]) -> tuple[str, int, float, float, list[int], int, str]:
+def _run(job: tuple[str, int, int, int]) -> tuple[str, int, float, float, list[int], int, str]:
     import cv2
 
     cv2.setNumThreads(1)
@@ -37,13 +37,13 @@ def _run(job: tuple[str, int, int]) -> tuple[str, int, float, float, list[int], 
     from perception.exceptions import CalibrationError
     from perception.factors import factor_world, random_world
 
-    name, seed, frames = job
+    name, seed, frames, repeats = job
     world = random_world(seed) if name == "random group" else factor_world(name, seed)
     person = world.person
     what = (f"{person.sleeve}, {person.hand_style}, {person.accessory}, light {world.nuisances.light}, "
             f"objects {'+'.join(world.nuisances.skin_objects) or '-'}, codec {world.codec}")
     try:
-        result = evaluate_world(world, seed, test_frames=frames)
+        result = evaluate_world(world, seed, test_frames=frames, calibration_repeats=repeats)
     except CalibrationError as error:  # counted as a person read wrong throughout
         return name, seed, 0.0, 0.0, [], 1, f"{what}; calibration failed: {error}"
     delays, missed = result.delays()
@@ -58,26 +58,30 @@ def main() -> None:
     parser.add_argument("--people", type=int, default=5, help="people per factor (default 5)")
     parser.add_argument("--group", type=int, default=10, help="people in the random group (default 10; 0: none)")
     parser.add_argument("--frames", type=int, default=900, help="test frames per person (default 900 = 30 s)")
+    parser.add_argument("--calibration-repeats", type=int, default=3,
+                        help="the calibration clip shows each gesture this many times for 2 s (default 3)")
     parser.add_argument("--factor", action="append", help="only this factor (repeatable)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--verbose", action="store_true", help="print every person")
     args = parser.parse_args()
-    if args.people < 1 or args.frames < 100 or args.group < 0 or args.workers < 1:
-        parser.error("need --people >= 1, --frames >= 100, --group >= 0, --workers >= 1")
+    if args.people < 1 or args.frames < 100 or args.group < 0 or args.workers < 1 or args.calibration_repeats < 1:
+        parser.error("need --people >= 1, --frames >= 100, --group >= 0, --workers >= 1, --calibration-repeats >= 1")
     names = args.factor or list(FACTORS)
     unknown = [n for n in names if n not in FACTORS]
     if unknown:
         parser.error(f"unknown factor(s) {unknown}; known: {', '.join(FACTORS)}")
     base = SPLIT_SEEDS[args.split]
-    jobs = [(name, base + i, args.frames) for name in names for i in range(args.people)]
-    jobs += [("random group", base + GROUP_OFFSET + i, args.frames) for i in range(args.group)]
+    repeats = args.calibration_repeats
+    jobs = [(name, base + i, args.frames, repeats) for name in names for i in range(args.people)]
+    jobs += [("random group", base + GROUP_OFFSET + i, args.frames, repeats) for i in range(args.group)]
     started = time.perf_counter()
     results = []
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         for result in pool.map(_run, jobs):  # each person as it is done, so a long run shows progress
             results.append(result)
             print(f"  {result[0]} seed {result[1]}: accuracy {result[2]:.3f} unsure {result[3]:.3f}", flush=True)
-    print(f"split {args.split} (seeds {base}+), {args.people} people per factor, {args.frames} test frames each, "
+    print(f"split {args.split} (seeds {base}+), {args.people} people per factor, calibration {repeats} x 2 s per gesture, "
+          f"{args.frames} test frames each, "
           f"{time.perf_counter() - started:.0f} s, load average {open('/proc/loadavg').read().split()[0]}")
     print(f"{'factor':<26}{'accuracy':>9}{'worst':>7}{'unsure':>8}{'delay med':>10}{'p95':>5}{'missed':>7}")
     worst_factor = 1.0
