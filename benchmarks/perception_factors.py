@@ -55,7 +55,7 @@ def main() -> None:
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--split", choices=sorted(SPLIT_SEEDS), required=True)
-    parser.add_argument("--people", type=int, default=5, help="people per factor (default 5)")
+    parser.add_argument("--people", type=int, default=5, help="people per factor (default 5; 0: the random group only)")
     parser.add_argument("--group", type=int, default=10, help="people in the random group (default 10; 0: none)")
     parser.add_argument("--frames", type=int, default=900, help="test frames per person (default 900 = 30 s)")
     parser.add_argument("--calibration-repeats", type=int, default=3,
@@ -64,9 +64,9 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--verbose", action="store_true", help="print every person")
     args = parser.parse_args()
-    if args.people < 1 or args.frames < 100 or args.group < 0 or args.workers < 1 or args.calibration_repeats < 1:
-        parser.error("need --people >= 1, --frames >= 100, --group >= 0, --workers >= 1, --calibration-repeats >= 1")
-    names = args.factor or list(FACTORS)
+    if args.people < 0 or args.frames < 100 or args.group < 0 or args.workers < 1 or args.calibration_repeats < 1:
+        parser.error("need --people >= 0, --frames >= 100, --group >= 0, --workers >= 1, --calibration-repeats >= 1")
+    names = (args.factor or list(FACTORS)) if args.people else []
     unknown = [n for n in names if n not in FACTORS]
     if unknown:
         parser.error(f"unknown factor(s) {unknown}; known: {', '.join(FACTORS)}")
@@ -99,7 +99,7 @@ def main() -> None:
         if args.verbose or name == "random group":
             for r in rows:
                 print(f"    seed {r[1]}: accuracy {r[2]:.3f} unsure {r[3]:.3f} ({r[6]})")
-    all_delays = [d for r in results for d in r[4]]
+    all_delays = [d for r in results for d in r[4]] or [0]
     print(f"all: delay median {np.median(all_delays):.1f} frames, p95 {np.percentile(all_delays, 95):.0f} frames; "
           f"worst factor mean {worst_factor:.3f}")
 
