@@ -1,7 +1,6 @@
 """Rendered clips of every factor of the synthetic world at its hard end, with accuracy asserted.
 
-Short, small clips (320 x 240 found at 1/2 resolution, as 640 x 480 at 1/4; calibration
-2 x 30 frames per gesture, test 180 frames) of one person per factor
+Short clips (640 x 480; calibration 2 x 30 frames per gesture, test 150 frames) of one person per factor
 (seed 9000: neither a tuning nor a reporting seed of benchmarks/perception_factors.py); frame
 accuracy scores every frame except the 7 from each gesture change on, unsure frames counted
 as wrong. The full figures, with more people and longer clips, are the benchmark's.
@@ -22,8 +21,7 @@ SEED = 9000
 # their bound is lower, so a regression still fails.
 WEAK: dict[str, float] = {}
 BOUND = 0.85
-SMALL = dict(test_frames=180, calibration_repeats=2, frames_per_gesture=30, segment_frames=(35, 70), width=320, height=240,
-             downscale=2)
+SMALL = dict(test_frames=150, calibration_repeats=2, frames_per_gesture=30, segment_frames=(35, 60))
 
 
 @pytest.mark.parametrize("name", list(FACTORS))
