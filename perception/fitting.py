@@ -152,6 +152,7 @@ def fit_calibration(
         raise CalibrationError("calibration clip has no frames")
     gains = clip_gains(sample) if white_balance else [None] * len(sample)
     warnings: list[str] = []
+    given_marker = marker
     marker = _choose_marker(sample, gains, marker, warnings)
     side_step = max(1, len(labels) // SIDE_FRAMES)
     side_frames = [image for index, image in enumerate(frames()) if index % side_step == 0 and index < len(labels)]
@@ -159,7 +160,13 @@ def fit_calibration(
     seed = skin or seed_skin(sample, marker, gains)
     loose = SegmentationParams(marker=marker, skin=seed, downscale=downscale, white_balance=white_balance)
     direction = learn_hand_direction(side_frames, labels[::side_step], loose, side_gains)
-    skin = skin or estimate_skin(sample, marker, gains, direction, seed)
+    try:
+        skin = skin or estimate_skin(sample, marker, gains, direction, seed)
+    except CalibrationError as error:
+        if given_marker is None:
+            raise
+        raise CalibrationError(f"{error} (marker colour given: hue {given_marker.hue:.0f}): pick the wrist band's colour "
+                               "again, or leave it out to have the band's colour found in the clip") from None
     params = SegmentationParams(marker=marker, skin=skin, downscale=downscale, white_balance=white_balance,
                                 hand=HandModel(direction=direction))
     areas, reaches = [], []
