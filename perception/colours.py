@@ -8,20 +8,13 @@ import cv2
 import numpy as np
 
 from perception.exceptions import CalibrationError
-from perception.hand import (
-    MarkerColour,
-    SegmentationParams,
-    SkinColour,
-    downscaled,
-    locate_hand,
-    STATE_OK,
-    CHROMA_BINS,
-    chroma_cells,
-)
+from perception.hand import SegmentationParams, _coarse
+from perception.masks import CHROMA_BINS, MarkerColour, SkinColour, balanced, chroma_cells, downscaled, marker_mask
 
 AUTO_SATURATION_MIN = 170  # a marker is more saturated than skin (<= about 0.6 * 255) and most backgrounds
 AUTO_VALUE_MIN = 60
 SKIN_SPREAD_CELLS = 0.8  # std [table cells] of the blur of the hand's chroma histogram
+MARKER_HUE_CANDIDATES = 3  # strongest saturated hues weighed as the band
 LOOSE_SKIN = SkinColour(low=(25.0, 134.0, 70.0), high=(255.0, 190.0, 135.0))
 
 
@@ -39,17 +32,19 @@ def marker_from_pixel(image: np.ndarray, x: int, y: int, radius: int = 3) -> Mar
     return MarkerColour(hue=hue, saturation_min=max(60.0, 0.5 * saturation), value_min=max(35.0, 0.45 * value))
 
 
-def find_marker_colour(frames: Sequence[np.ndarray]) -> MarkerColour:
+def find_marker_colour(frames: Sequence[np.ndarray], gains: Sequence[np.ndarray | None] | None = None) -> MarkerColour:
     """The dominant saturated hue of the frames: the wrist band (III-A).
 
-    Raises CalibrationError when the frames hold no strongly saturated colour.
+    ``gains`` are each frame's white-balance gains (None: the frames as they are). Raises
+    CalibrationError when the frames hold no strongly saturated colour.
     """
+    gains = list(gains) if gains is not None else [None] * len(frames)
     histogram = np.zeros(180)
     saturations: list[np.ndarray] = []
     values: list[np.ndarray] = []
     hues: list[np.ndarray] = []
-    for image in frames:
-        hsv = cv2.cvtColor(downscaled(image, 4), cv2.COLOR_BGR2HSV).reshape(-1, 3)
+    for image, gain in zip(frames, gains):
+        hsv = cv2.cvtColor(balanced(downscaled(image, 4), gain), cv2.COLOR_BGR2HSV).reshape(-1, 3)
         keep = (hsv[:, 1] >= AUTO_SATURATION_MIN) & (hsv[:, 2] >= AUTO_VALUE_MIN)
         selected = hsv[keep]
         excess = selected[:, 1].astype(np.float64) - (AUTO_SATURATION_MIN - 10)
@@ -62,33 +57,142 @@ def find_marker_colour(frames: Sequence[np.ndarray]) -> MarkerColour:
         raise CalibrationError("no marker found: no strongly saturated colour in the calibration frames")
     kernel = np.array([1, 2, 3, 2, 1], float)
     smooth = np.convolve(np.concatenate([histogram[-2:], histogram, histogram[:2]]), kernel, "valid")
-    peak = float(np.argmax(smooth))
     all_hues = np.concatenate(hues).astype(np.float64)
-    near = np.abs(((all_hues - peak + 90) % 180) - 90) <= 6
-    saturation = float(np.median(np.concatenate(saturations)[near]))
-    value = float(np.median(np.concatenate(values)[near]))
-    hue = _circular_mean_hue(all_hues[near])
-    return MarkerColour(hue=hue, saturation_min=max(80.0, 0.55 * saturation), value_min=max(35.0, 0.4 * value))
-
-
-def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour) -> SkinColour:
-    """A per-person skin table over chroma (Cr, Cb), from the blob nearest the marker in each frame.
-
-    A loose box finds the hand; chroma cells much more frequent on the hand than in the rest
-    of the frames become skin (a likelihood ratio), so a wall or sleeve whose colour is close
-    to the participant's skin stays out even when a box around the skin would take it in.
-    """
-    params = SegmentationParams(marker=marker, skin=LOOSE_SKIN)
-    hand_pixels, other_pixels = [], []
-    for image in frames:
-        observation = locate_hand(image, params)
-        if observation.state != STATE_OK or observation.contour is None:
+    all_saturations, all_values = np.concatenate(saturations), np.concatenate(values)
+    best, best_score = None, -1.0
+    remaining = smooth.copy()
+    for _ in range(MARKER_HUE_CANDIDATES):  # the strongest hues; a band is small, a table or a wall is not
+        peak = float(np.argmax(remaining))
+        if remaining[int(peak)] <= 0.05 * smooth.max():
+            break
+        remaining[np.abs((np.arange(180) - int(peak) + 90) % 180 - 90) <= 10] = 0.0  # the next candidate is another hue
+        near = np.abs(((all_hues - peak + 90) % 180) - 90) <= 6
+        if not near.any():
             continue
-        mask = np.zeros(image.shape[:2], np.uint8)
-        cv2.drawContours(mask, [observation.contour.reshape(-1, 1, 2)], -1, 255, -1)
-        ycrcb = cv2.cvtColor(image, cv2.COLOR_BGR2YCrCb)
-        hand_pixels.append(ycrcb[cv2.erode(mask, np.ones((3, 3), np.uint8)) > 0])
-        outside = cv2.dilate(mask, np.ones((9, 9), np.uint8)) == 0
+        candidate = MarkerColour(hue=_circular_mean_hue(all_hues[near]),
+                                 saturation_min=max(80.0, 0.55 * float(np.median(all_saturations[near]))),
+                                 value_min=max(35.0, 0.4 * float(np.median(all_values[near]))))
+        fraction = _largest_blob_fraction(frames, candidate, gains)
+        score = float(smooth[int(peak)]) / (1.0 + 40.0 * fraction)
+        if score > best_score:
+            best, best_score = candidate, score
+    if best is None:
+        raise CalibrationError("no marker found: no strongly saturated colour in the calibration frames")
+    return best
+
+
+def _largest_blob_fraction(frames: Sequence[np.ndarray], marker: MarkerColour, gains: Sequence[np.ndarray | None]) -> float:
+    """Median over the frames of the largest ``marker``-coloured blob's share of the frame."""
+    fractions = []
+    for image, gain in list(zip(frames, gains))[:: max(1, len(frames) // 10)]:
+        small = balanced(downscaled(image, 4), gain)
+        mask = marker_mask(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), marker)
+        count, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        fractions.append(float(stats[1:, cv2.CC_STAT_AREA].max()) / mask.size if count > 1 else 0.0)
+    return float(np.median(fractions)) if fractions else 0.0
+
+
+def marker_found_share(frames: Sequence[np.ndarray], marker: MarkerColour, gains: Sequence[np.ndarray | None],
+                       min_area_px: float = 20.0) -> float:
+    """Share of the frames in which ``marker`` matches a blob of at least ``min_area_px`` pixels."""
+    if not frames:
+        return 0.0
+    found = 0
+    for image, gain in zip(frames, gains):
+        small = balanced(downscaled(image, 4), gain)
+        mask = marker_mask(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), marker)
+        count, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        found += count > 1 and float(stats[1:, cv2.CC_STAT_AREA].max()) * 16 >= min_area_px
+    return found / len(frames)
+
+
+def seed_skin(frames: Sequence[np.ndarray], marker: MarkerColour, gains: Sequence[np.ndarray | None]) -> SkinColour:
+    """A first, loose skin table: LOOSE_SKIN's box plus the colours found right beside the band.
+
+    Whatever skin tone and light, the hand (and a bare forearm) touch the band along the arm;
+    patches just beyond the band's two long edges give their chroma, so a very light or very
+    dark hand under a coloured light is still found. A sleeve's colour may come in too: the
+    hand side and the final table (``estimate_skin``) leave it out again.
+    """
+    cells = CHROMA_BINS * CHROMA_BINS
+    counts = np.zeros(cells)
+    everywhere = np.zeros(cells)
+    for image, gain in zip(frames, gains):
+        small = balanced(downscaled(image, 4), gain)
+        everywhere += np.bincount(chroma_cells(cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb).reshape(-1, 3)), minlength=cells)
+        mask = marker_mask(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), marker)
+        count, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        if count <= 1:
+            continue
+        best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        ys, xs = np.nonzero(labels == best)
+        if len(xs) < 4:
+            continue
+        values, vectors = np.linalg.eigh(np.cov(np.stack([xs, ys]).astype(np.float64)))
+        across, along = vectors[:, 0], vectors[:, 1]  # the band is long across the arm
+        thickness, length = np.sqrt(12 * np.maximum(values, 0.25))
+        ycrcb = cv2.cvtColor(balanced(image, gain), cv2.COLOR_BGR2YCrCb)
+        height, width = image.shape[:2]
+        for sign in (-1.0, 1.0):
+            for offset in (-0.2, 0.0, 0.2):
+                point = centroids[best] + across * sign * (0.5 * thickness + 0.3 * length) + along * offset * length
+                x, y = int(round(point[0] * 4 + 1.5)), int(round(point[1] * 4 + 1.5))
+                if 2 <= x < width - 2 and 2 <= y < height - 2:
+                    patch = ycrcb[y - 2 : y + 3, x - 2 : x + 3].reshape(-1, 3)
+                    counts += np.bincount(chroma_cells(patch), minlength=cells)
+    grid = np.zeros((CHROMA_BINS, CHROMA_BINS), bool)
+    width_cell = 256 // CHROMA_BINS
+    low, high = LOOSE_SKIN.low, LOOSE_SKIN.high
+    rows, columns = np.divmod(np.arange(cells), CHROMA_BINS)
+    grid.flat[(rows * width_cell + width_cell // 2 >= low[1]) & (rows * width_cell <= high[1])
+              & (columns * width_cell + width_cell // 2 >= low[2]) & (columns * width_cell <= high[2])] = True
+    p_frame = everywhere / max(1.0, everywhere.sum())
+    if counts.sum() > 0:
+        p_patch = counts / counts.sum()
+        seen = ((p_patch >= 0.02) & (p_patch > 3.0 * p_frame)).reshape(CHROMA_BINS, CHROMA_BINS).astype(np.uint8)
+        grid |= cv2.dilate(seen, np.ones((3, 3), np.uint8)).astype(bool)
+    grid &= (p_frame < 0.08).reshape(CHROMA_BINS, CHROMA_BINS)  # a colour covering much of every frame is the room
+    return SkinColour(low=(20.0, 0.0, 0.0), high=(255.0, 255.0, 255.0),
+                      table=tuple("".join("1" if cell else "0" for cell in row) for row in grid))
+
+
+def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
+                  gains: Sequence[np.ndarray | None] | None = None,
+                  direction: tuple[float, float] | None = None, seed: SkinColour | None = None) -> SkinColour:
+    """A per-person skin table over chroma (Cr, Cb), from the hand next to the band in each frame.
+
+    A loose box finds the skin blobs touching the band; those on the hand's side (``direction``,
+    w -> h; all of them when it is not known) are the hand. Chroma cells much more frequent on
+    the hand than in the rest of the frames become skin (a likelihood ratio), so a wall or
+    sleeve whose colour is close to the participant's skin stays out even when a box around the
+    skin would take it in. Blobs on the other side (a bare forearm, or a sleeve the loose box
+    took) count as neither.
+    """
+    gains = list(gains) if gains is not None else [None] * len(frames)
+    params = SegmentationParams(marker=marker, skin=seed if seed is not None else LOOSE_SKIN, white_balance=True)
+    hand_pixels, other_pixels = [], []
+    for image, gain in zip(frames, gains):
+        coarse = _coarse(image, params, gain)
+        if coarse is None or coarse.touching is None or not len(coarse.touching):
+            continue
+        areas = coarse.skin_stats[coarse.touching, cv2.CC_STAT_AREA]  # type: ignore[index]
+        marker_area = float(coarse.marker_stats[cv2.CC_STAT_AREA])
+        blobs = coarse.touching[(areas * 16 >= 150) & (areas <= 40 * marker_area)]
+        every = coarse.touching
+        if direction is not None and len(blobs):
+            vectors = coarse.skin_centroids[blobs] - coarse.wrist_small  # type: ignore[index]
+            cosines = (vectors @ np.array(direction)) / np.maximum(np.hypot(vectors[:, 0], vectors[:, 1]), 1e-6)
+            blobs = blobs[cosines >= 0.45]
+        if not len(blobs):
+            continue
+        small_mask = np.isin(coarse.skin_labels, blobs).astype(np.uint8)  # type: ignore[arg-type]
+        height, width = image.shape[:2]
+        mask = cv2.resize(small_mask, (width, height), interpolation=cv2.INTER_NEAREST)
+        near_band = cv2.resize(np.isin(coarse.skin_labels, every).astype(np.uint8), (width, height),  # type: ignore[arg-type]
+                               interpolation=cv2.INTER_NEAREST)
+        ycrcb = cv2.cvtColor(balanced(image, gain), cv2.COLOR_BGR2YCrCb)
+        hand_pixels.append(ycrcb[cv2.erode(mask, np.ones((7, 7), np.uint8)) > 0])
+        outside = cv2.dilate(near_band, np.ones((13, 13), np.uint8)) == 0
         other_pixels.append(ycrcb[::3, ::3][outside[::3, ::3]])
     if not hand_pixels or sum(len(s) for s in hand_pixels) < 100:
         raise CalibrationError("no hand found next to the marker in the calibration frames")
