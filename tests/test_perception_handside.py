@@ -17,7 +17,7 @@ from perception.person import PersonAppearance
 from perception.pipeline import GesturePipeline
 from perception.scene import Nuisances
 from perception.synthetic import SyntheticCamera
-from perception.timeline import Segment, Timeline
+from perception.timeline import Timeline
 
 
 def _person(seed: int, **changes: object) -> PersonAppearance:

@@ -21,7 +21,8 @@ import numpy as np
 from perception.calibration import Calibration, fit_calibration
 from perception.colours import marker_from_pixel
 from perception.exceptions import PerceptionError
-from perception.hand import MarkerColour, SegmentationParams, locate_hand
+from perception.hand import SegmentationParams, locate_hand
+from perception.masks import MarkerColour
 from perception.pipeline import GesturePipeline
 from sessions.records import BEHAVIOURS
 from sessions.session import Session
