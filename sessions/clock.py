@@ -50,6 +50,10 @@ class SessionClock:
     def start_phase(self) -> None:
         self.phase_frames = 0
 
+    def resume_at(self, time_s: float) -> None:
+        """Go on from session time ``time_s`` [s] (a resumed session: its times keep increasing)."""
+        self.frames = max(self.frames, int(round(float(time_s) * self.frame_rate_hz)))
+
 
 def check_speed(speed: str) -> str:
     if speed not in SPEEDS:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from sessions.protocol import SurveyAnswers, Transition
 from sessions.records import FrameRecord, StepRecord
 
-ALERT_KINDS: tuple[str, ...] = ("camera lost", "camera back", "loop error")
+ALERT_KINDS: tuple[str, ...] = ("camera lost", "camera back", "loop error", "disk full")
 
 
 @dataclass(frozen=True)

@@ -182,6 +182,8 @@ class ProtocolConfig:
 CREATED, CALIBRATION, READY, RUNNING, PAUSED, SURVEY = "created", "calibration", "ready", "running", "paused", "survey"
 COMPLETED, ABORTED = "completed", "aborted"
 TERMINAL_STATES = (COMPLETED, ABORTED)
+NOTED_EVENTS = ("suspended", "resumed", "interrupted")
+"""Entries of a session's transitions that leave the protocol's state as it was."""
 
 
 @dataclass(frozen=True)
@@ -275,6 +277,18 @@ class StudyProtocol:
 
     def abort(self, time_s: float, reason: str = "aborted by the experimenter") -> Transition:
         return self._go("abort", ABORTED, time_s, detail=reason)
+
+    def note(self, event: str, time_s: float, detail: str = "") -> Transition:
+        """Record something that happened to the session without changing the protocol's state
+        (``suspended``, ``resumed``, ``interrupted``): kept in order with the transitions."""
+        if event in NOTED_EVENTS:
+            current = self.current_phase
+            transition = Transition(seq=len(self.transitions), event=event, from_state=self.state, to_state=self.state,
+                                    phase=None if current is None else current.name, time_s=float(time_s),
+                                    wall_time=time.time(), detail=detail)
+            self.transitions.append(transition)
+            return transition
+        raise ProtocolError(f"{event!r} is not a session note; use one of {', '.join(NOTED_EVENTS)}")
 
     # -- internals
     def _check(self, event: str) -> None:

@@ -8,10 +8,15 @@ event stream (:meth:`SessionRecording.on_event`). The stream is flushed to disk 
 ``flush_interval_s`` (0.2 s) so a killed process loses little (see sessions.recovery); each
 flush starts new chunks, so a finished recording is compacted once (``rerun rrd optimize``,
 sessions.recovery.optimize_recording) when the session closes.
+
+The file is private (0600, sessions.files). When the disk fills, the SDK's file writer stops
+for good: :class:`RecordingFullError` is raised once, the recording is ``broken`` from then
+on (every later log call does nothing) and is left without its footer for recovery to repair.
 """
 
 from __future__ import annotations
 
+import os
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -25,6 +30,7 @@ import rerun.blueprint as rrb
 from sessions import entities as E
 from sessions.events import Alert, Event, SessionClosed, SurveySubmitted
 from sessions.exceptions import SessionError
+from sessions.files import PRIVATE_FILE_MODE, DiskFullError, disk_full_message, is_disk_full, make_private_dir
 from sessions.protocol import CONSENT_TIERS, SurveyAnswers, Transition
 from sessions.records import BEHAVIOURS, FrameRecord, StepRecord
 
@@ -33,6 +39,10 @@ APP_ID = "shadowpsr"
 
 class RecordingError(SessionError):
     """A recording cannot be written or read as asked."""
+
+
+class RecordingFullError(RecordingError, DiskFullError):
+    """The disk filled while the recording was written: it keeps what was flushed before."""
 
 
 def review_blueprint() -> rrb.Blueprint:
@@ -100,10 +110,14 @@ class SessionRecording:
         batcher = rr.ChunkBatcherConfig(flush_tick=self.flush_interval_s)
         self.stream = rr.RecordingStream(APP_ID, recording_id=session_id, batcher_config=batcher)
         self.stream.set_log_time_enabled(False)  # the `time` timeline is the session clock; wall time is in the DB
+        self.broken = False  # the disk filled: nothing more is written (see the module docstring)
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+            make_private_dir(self.path.parent)
+            os.close(os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, PRIVATE_FILE_MODE))  # the SDK keeps the mode
             self.stream.save(self.path, default_blueprint=review_blueprint())
         except Exception as error:  # the SDK raises its own types for sink failures
+            if is_disk_full(error, self.path.parent):
+                raise RecordingFullError(disk_full_message(self.path.parent, f"{self.path.name} cannot be written")) from None
             raise RecordingError(f"{self.path}: cannot write the recording ({error})") from None
         self.stream.log(E.GESTURE_PROBABILITIES, rr.SeriesLines(names=list(BEHAVIOURS)), static=True)
         self.stream.log(E.LOOP_BEHAVIOURS, rr.SeriesLines(names=["robot X_t", "person Y_t"]), static=True)
@@ -143,6 +157,8 @@ class SessionRecording:
             self.stream.set_time(E.TIMELINE_FRAME, sequence=int(frame_index))
 
     def _log(self, path: str, value: rr.AsComponents) -> None:
+        if self.broken:
+            return
         self.stream.log(path, value)
         self.counts[path] += 1
 
@@ -195,7 +211,7 @@ class SessionRecording:
         """All core-test predictions as one vector (one chunk per flush, not one per test); the
         order is fixed by the first step (the initial core set), NaN where a test was dropped."""
         new = [test for test in predictions if test not in self._core_order]
-        if new:
+        if new and not self.broken:
             self._core_order.extend(new)
             self.stream.log(E.CORE_TESTS, rr.SeriesLines(names=list(self._core_order)), static=True)
         values = [float(predictions.get(test, np.nan)) for test in self._core_order]  # (n_tests,)
@@ -233,10 +249,21 @@ class SessionRecording:
         return False
 
     def flush(self) -> None:
-        self.stream.flush(timeout_sec=5.0)
+        """Everything logged so far to the file; :class:`RecordingFullError` (once) if the disk is full."""
         self._last_flush = self._clock()
+        if self.broken:
+            return
+        try:
+            self.stream.flush(timeout_sec=5.0)
+        except Exception as error:  # the SDK's RuntimeError: its file writer stopped
+            if not is_disk_full(error, self.path.parent):
+                raise RecordingError(f"{self.path}: the recording could not be written ({error})") from None
+            self.broken = True
+            raise RecordingFullError(disk_full_message(self.path.parent, f"{self.path.name} could not be written")) from None
 
     def close(self) -> None:
-        """Flush and finish the file (writes its footer)."""
-        self.flush()
-        self.stream.disconnect()
+        """Flush and finish the file (writes its footer; a broken recording is left as it is)."""
+        try:
+            self.flush()
+        finally:
+            self.stream.disconnect()

@@ -1,11 +1,15 @@
 """Nothing lost: find sessions whose process died mid-run, repair their recording, mark them.
 
-A running session has status ``running`` in the database with its PID, host and a heartbeat.
-At the next start, a ``running`` session on this host whose PID is gone (or whose heartbeat
-is older than ``STALE_HEARTBEAT_S``) was killed: its .rrd has no footer, so it is rewritten
-with the SDK's ``rerun rrd optimize`` (which reads everything up to the last flush), checked
-with ``rerun rrd verify``, and the session is marked ``interrupted``. The database already
+A running session's process holds the session's OS lock (sessions.liveness): a ``running``
+row whose lock nobody holds was killed (its process is gone, whatever the clock says; a
+session waiting in a survey for an hour is live). Recovery takes that lock itself, so it
+never touches a live session and two commands starting at once never repair the same
+file. The killed session's .rrd has no footer, so it is rewritten with the SDK's
+``rerun rrd optimize`` (which reads everything up to the last flush), checked with
+``rerun rrd verify``, and the session is marked ``interrupted``. The database already
 holds everything committed up to the kill (commits at least every 0.5 s, WAL mode).
+A recording that cannot be repaired now (the disk is full) is marked and repaired by a
+later command, which says how much space it needs meanwhile.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 import warnings
 from collections import Counter
@@ -23,9 +28,15 @@ from pathlib import Path
 import numpy as np
 
 from sessions.exceptions import SessionError
+from sessions.files import PRIVATE_FILE_MODE, DiskFullError, free_bytes, megabytes
+from sessions.liveness import SessionBusyError, SessionLock, is_live, row_is_live
 from sessions.storage import SessionRow, Store
 
-STALE_HEARTBEAT_S = 120.0
+__all__ = ["Recovered", "RecoveryError", "check_session_recording", "entity_row_counts", "is_live", "max_time_s",
+           "merge_resumed", "optimize_recording", "recover_interrupted", "remove_leftovers", "rerun_command", "run_rerun",
+           "scalar_rows", "verify_recording"]
+
+REPAIR_HEADROOM_BYTES = 8 << 20  # [bytes] kept free beyond the repaired copy
 
 
 class RecoveryError(SessionError):
@@ -111,60 +122,83 @@ def max_time_s(path: str | Path, timeline: str = "time") -> float | None:
     return latest
 
 
-def optimize_recording(path: str | Path) -> Path:
-    """Rewrite a recording with ``rerun rrd optimize`` (temp file, verified, then replace): repairs a
-    footerless file of a killed process, and compacts the many small chunks of periodic flushes.
+def repair_space_needed(*paths: str | Path) -> int:
+    """[bytes] free space a rewrite of ``paths`` needs: a full copy of the files, plus headroom."""
+    return sum(Path(p).stat().st_size for p in paths if Path(p).is_file()) + REPAIR_HEADROOM_BYTES
 
-    The original is kept next to it as ``<name>.killed.rrd`` until the rewritten file verifies.
-    """
+
+def _rewrite(command: str, sources: list[Path], target: Path) -> Path:
+    """``rerun rrd optimize|merge sources -o`` a private temporary beside ``target``, verified,
+    then renamed over ``target`` at once. The temporary (``.<name>.<pid>.repairing.rrd``) is
+    removed on any failure or interruption; one left by a killed process is removed by
+    :func:`remove_leftovers`. Not enough free space for the copy is :class:`DiskFullError`,
+    before anything is written."""
+    needed = repair_space_needed(*sources)
+    if free_bytes(target.parent) < needed:
+        raise DiskFullError(f"disk full under {target.parent}: repairing {target.name} needs {megabytes(needed)} free "
+                            f"({megabytes(free_bytes(target.parent))} free)")
+    descriptor, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}.{os.getpid()}.", suffix=".repairing.rrd")
+    os.close(descriptor)
+    repaired = Path(name)
+    try:
+        result = run_rerun(["rrd", command, *map(str, sources), "-o", str(repaired)])
+        if result.returncode != 0 or not repaired.is_file() or repaired.stat().st_size == 0:
+            tail = result.stderr.decode(errors="replace").strip().splitlines()
+            raise RecoveryError(f"{target}: rerun rrd {command} failed ({tail[-1] if tail else result.returncode})")
+        ok, message = verify_recording(repaired)
+        if not ok:
+            raise RecoveryError(f"{target}: the repaired recording does not verify ({message})")
+        os.chmod(repaired, PRIVATE_FILE_MODE)
+        os.replace(repaired, target)  # atomic: the original stays until the verified copy replaces it
+    finally:
+        repaired.unlink(missing_ok=True)
+    return target
+
+
+def optimize_recording(path: str | Path) -> Path:
+    """Rewrite a recording with ``rerun rrd optimize`` (see :func:`_rewrite`): repairs a
+    footerless file of a killed process, and compacts the many small chunks of periodic flushes."""
     path = Path(path)
     if not path.is_file():
         raise RecoveryError(f"{path}: recording not found")
-    repaired = path.with_name(path.stem + ".repairing.rrd")
-    result = run_rerun(["rrd", "optimize", str(path), "-o", str(repaired)])
-    if result.returncode != 0 or not repaired.is_file():
-        repaired.unlink(missing_ok=True)
-        tail = result.stderr.decode(errors="replace").strip().splitlines()
-        raise RecoveryError(f"{path}: rerun rrd optimize failed ({tail[-1] if tail else result.returncode})")
-    ok, message = verify_recording(repaired)
-    if not ok:
-        repaired.unlink(missing_ok=True)
-        raise RecoveryError(f"{path}: the repaired recording does not verify ({message})")
-    backup = path.with_name(path.stem + ".killed.rrd")
-    os.replace(path, backup)
-    os.replace(repaired, path)
-    backup.unlink()
-    return path
+    return _rewrite("optimize", [path], path)
 
 
-def _pid_alive(pid: int | None) -> bool:
-    if not pid:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    # a zombie (killed, not yet reaped) is dead for our purposes
-    try:
-        with open(f"/proc/{pid}/stat") as stat:
-            return stat.read().split(") ")[-1][:1] != "Z"
-    except OSError:
-        return True
+def resumed_part(recording: str | Path) -> Path:
+    """Where a resumed session records the rest before it is merged into ``recording``."""
+    recording = Path(recording)
+    return recording.with_name(f".{recording.stem}.resumed.rrd")
 
 
-def is_dead(row: SessionRow, now: float | None = None) -> bool:
-    """A 'running' session whose process is gone (this host) or whose heartbeat is stale."""
-    now = time.time() if now is None else now
-    if row.status != "running":
+def merge_resumed(recording: str | Path) -> bool:
+    """Merge a resumed session's rest (:func:`resumed_part`, with or without its footer) into
+    its recording (``rerun rrd merge``, one recording ID); False when there is no rest."""
+    recording = Path(recording)
+    part = resumed_part(recording)
+    if not part.is_file():
         return False
-    if row.pid == os.getpid() and row.hostname == os.uname().nodename:
-        return False
-    if row.hostname == os.uname().nodename and not _pid_alive(row.pid):
-        return True
-    heartbeat = row.heartbeat_wall or row.started_wall
-    return now - heartbeat > STALE_HEARTBEAT_S
+    _rewrite("merge", [recording, part] if recording.is_file() else [part], recording)
+    part.unlink()
+    return True
+
+
+def remove_leftovers(recordings: Path, session_id: str) -> list[Path]:
+    """Temporary files of a dead session's repairs (``.ID.*.repairing.rrd``, older names too);
+    an original an older version moved aside (``ID.killed.rrd``) is put back. Call holding
+    the session's lock. Returns what was removed."""
+    removed = []
+    for candidate in list(recordings.glob(f".{session_id}.*.repairing.rrd")) + [recordings / f"{session_id}.repairing.rrd"]:
+        if candidate.is_file():
+            candidate.unlink()
+            removed.append(candidate)
+    backup, main = recordings / f"{session_id}.killed.rrd", recordings / f"{session_id}.rrd"
+    if backup.is_file():
+        if main.is_file():
+            backup.unlink()
+            removed.append(backup)
+        else:
+            os.replace(backup, main)
+    return removed
 
 
 @dataclass(frozen=True)
@@ -193,25 +227,60 @@ def _record_interruption(store: Store, row: SessionRow) -> None:
 
 
 def recover_interrupted(store: Store) -> list[Recovered]:
-    """Find, repair and mark every killed session in ``store``; returns what was done."""
+    """Find, repair and mark every killed session in ``store`` (and repair recordings a full disk
+    left without a footer); a live session is never touched. Returns what was done; what must
+    wait for free space is returned too, with ``recording_verified`` False and the reason."""
     recovered: list[Recovered] = []
-    for row in store.sessions(status="running"):
-        if not is_dead(row):
+    for row in store.sessions():
+        if row.status != "running" and not row.recording_needs_repair:
             continue
-        repaired = verified = False
-        message = "no recording"
-        if row.recording_path and Path(row.recording_path).is_file():
-            try:
-                optimize_recording(row.recording_path)
-                repaired = verified = True
-                message = "recording repaired and verified"
-            except RecoveryError as error:
-                message = str(error)
+        if row_is_live(store.data_dir, row):
+            continue
+        try:
+            lock = SessionLock(store.data_dir, row.session_id).acquire()
+        except SessionBusyError:
+            continue  # it came alive (resumed) or another command is recovering it
+        except OSError as error:
+            recovered.append(Recovered(row.session_id, store.step_count(row.session_id), None, False, False,
+                                       f"not recovered: its lock cannot be taken ({error.strerror})"))
+            continue
+        try:
+            recovered.append(_recover(store, store.session(row.session_id)))
+        except DiskFullError as error:
+            recovered.append(Recovered(row.session_id, store.step_count(row.session_id), None, False, False,
+                                       f"not recovered yet: {error}"))
+        finally:
+            lock.release()
+    return recovered
+
+
+def _recover(store: Store, row: SessionRow) -> Recovered:
+    """One dead session, its lock held: leftovers removed, recording repaired, row marked."""
+    from sessions.session import RESERVE_NAME
+
+    recording = Path(row.recording_path) if row.recording_path else None
+    if recording is not None:
+        remove_leftovers(recording.parent, row.session_id)
+    (store.data_dir / RESERVE_NAME.format(session_id=row.session_id)).unlink(missing_ok=True)
+    repaired = verified = False
+    message = "no recording"
+    if recording is not None and (recording.is_file() or resumed_part(recording).is_file()):
+        try:
+            if not merge_resumed(recording):
+                optimize_recording(recording)
+            repaired = verified = True
+            message = "recording repaired and verified"
+        except DiskFullError as error:
+            message = f"recording not repaired yet: {error}"
+        except RecoveryError as error:
+            message = str(error)
+    if row.status == "running":
         _record_interruption(store, row)
         store.set_status(row.session_id, "interrupted")
-        recovered.append(Recovered(row.session_id, store.step_count(row.session_id),
-                                   store.last_step_time(row.session_id), repaired, verified, message))
-    return recovered
+    waiting_for_space = message.startswith("recording not repaired yet")
+    store.mark_recording(row.session_id, needs_repair=waiting_for_space)
+    return Recovered(row.session_id, store.step_count(row.session_id), store.last_step_time(row.session_id),
+                     repaired, verified, message)
 
 
 def check_session_recording(store: Store, session_id: str) -> list[str]:

@@ -18,7 +18,14 @@ does not count).
 Locks: every operation holds the session's lock (an ``RLock``), which guards the protocol,
 the loop (camera, perception, learner, robot rig) and the recording; the store has its own
 lock (sessions.storage), taken after this one, never before. ``emergency_stop`` stops the
-robot before waiting for the lock.
+robot before waiting for the lock. Across processes, the session's OS lock
+(:mod:`sessions.liveness`) is held from before its row is written until :meth:`Session.close`
+has finished the files: that is what tells recovery the session is alive.
+
+A full disk ends the phase cleanly (:mod:`sessions.disk_space`): below ``low_space_bytes``
+free the phase is ended and the session kept (marked aborted, the recording finished);
+if a write fails outright, a reserve file is given back so the database can record the
+end, and the message says how much space the rest would need.
 """
 
 from __future__ import annotations
@@ -28,17 +35,20 @@ import secrets
 import threading
 import time
 from collections.abc import Callable, Mapping
+from pathlib import Path
 
 import numpy as np
 
 from perception.calibration import Calibration
 from robot.model import RobotModel
 from sessions.clock import Pacer, SessionClock, check_speed
+from sessions.disk_space import LOW_SPACE_BYTES, RESERVE_BYTES, RESERVE_NAME, DiskWatch, SessionDiskFullError
 from sessions.events import Alert, Event, EventStream, SessionClosed, SurveySubmitted
+from sessions.files import DiskFullError
+from sessions.liveness import SessionLock
 from sessions.loop import InteractionLoop
 from sessions.protocol import (
-    COMPLETED, NEW_SIMULATED, PAUSED, RUNNING, SIMULATED_PREFIX, SURVEY, Participant, ProtocolError,
-    StudyProtocol, SurveyAnswers, Transition,
+    COMPLETED, PAUSED, READY, RUNNING, SURVEY, Participant, ProtocolError, StudyProtocol, SurveyAnswers, Transition,
 )
 from sessions.recording import SessionRecording
 from sessions.records import FrameRecord, StepRecord
@@ -46,7 +56,9 @@ from sessions.sensing import CameraLost
 from sessions.storage import Store
 from sessions.views import PsrSnapshot, SessionStatus, psr_snapshot
 
-HEARTBEAT_INTERVAL_S = 0.5
+DURABILITY_INTERVAL_S = 0.25  # [s] buffered steps written and free space checked at least this often
+
+__all__ = ["RESERVE_NAME", "Session", "SessionDiskFullError", "new_session_id", "next_simulated", "open_participant"]
 
 
 def new_session_id(participant_id: str) -> str:
@@ -92,7 +104,12 @@ class Session:
         video_fps: float = 15.0,
         jpeg_quality: int = 75,
         extra_config: Mapping[str, object] | None = None,
+        low_space_bytes: int = LOW_SPACE_BYTES,
+        reserve_bytes: int = RESERVE_BYTES,
+        resuming: bool = False,
     ) -> None:
+        """``resuming``: go on with the stored session ``session_id`` whose protocol was rebuilt
+        from its transitions (sessions.resume); nothing before is written again."""
         self.store = store
         self.protocol = protocol
         self._loop = loop
@@ -101,15 +118,35 @@ class Session:
         self.recording_path = store.data_dir / "recordings" / f"{self.session_id}.rrd"
         self.events = EventStream()
         self._lock = threading.RLock()
-        self._last_heartbeat = 0.0
+        self._last_durable = time.monotonic()
         self._camera_lost = False
         self._suggested: SurveyAnswers | None = None
+        self._closed = False
+        self._resumed_part: Path | None = None
+        self.disk_full: str | None = None  # why a full disk ended the session
+        self._os_lock = SessionLock(store.data_dir, self.session_id).acquire()  # SessionBusyError if held
+        self._disk = DiskWatch(store.data_dir, self.session_id, low_space_bytes, reserve_bytes)
+        try:
+            self._disk.check_can_start()
+            self._disk.make_reserve()
+            if resuming:
+                self._attach_resumed(video_fps, jpeg_quality)
+            else:
+                self._attach_new(video_fps, jpeg_quality, extra_config)
+        except BaseException:
+            self._disk.release_reserve()
+            self._os_lock.release()
+            raise
+        self._status = self._make_status()
+
+    def _attach_new(self, video_fps: float, jpeg_quality: int, extra_config: Mapping[str, object] | None) -> None:
+        store, protocol, loop = self.store, self.protocol, self._loop
         config = {
             "participant": self.participant.participant_id, "consent": self.participant.consent,
             "ordinal": self.participant.ordinal, "simulated": self.participant.simulated,
             "phases": [{"name": p.name, "intent": p.intent, "seconds": p.seconds} for p in protocol.phase_order],
-            "counterbalance": protocol.config.counterbalance, "video_fps": video_fps, "pid": os.getpid(),
-            "frame_rate_hz": loop.config.frame_rate_hz, "step_rate_hz": loop.config.step_rate_hz,
+            "counterbalance": protocol.config.counterbalance, "video_fps": video_fps, "jpeg_quality": jpeg_quality,
+            "pid": os.getpid(), "frame_rate_hz": loop.config.frame_rate_hz, "step_rate_hz": loop.config.step_rate_hz,
             **(extra_config or {}),
         }
         self.recording = SessionRecording(self.recording_path, self.session_id, self.participant.consent,
@@ -117,14 +154,36 @@ class Session:
         store.create_session(self.session_id, self.participant, config, str(self.recording_path))
         for ordinal, phase in enumerate(protocol.phase_order):
             store.add_phase(self.session_id, phase.name, ordinal, phase.intent, phase.seconds)
-        model = loop.robot_model
-        if model is not None:
-            self.recording.log_model(list(model.joint_names), model.urdf_xml, model.name)
-        self.events.subscribe(_StoreWriter(store, self.session_id))
-        self.events.subscribe(self.recording.on_event)
+        self._log_model()
+        self._subscribe_storage()
         for transition in protocol.transitions:  # anything that happened before the session
             self.events.publish(transition)
-        self._status = self._make_status()
+
+    def _attach_resumed(self, video_fps: float, jpeg_quality: int) -> None:
+        """The rest of a stored session: its clock goes on from the last stored time, its steps
+        from the stored count; the recording of the rest is merged into the session's at close."""
+        from sessions.recovery import remove_leftovers
+
+        store = self.store
+        remove_leftovers(self.recording_path.parent, self.session_id)
+        last = max([store.last_step_time(self.session_id) or 0.0] + [t["time_s"] for t in store.transitions(self.session_id)])
+        self._loop.clock.resume_at(last)
+        self._resumed_part = self.recording_path.with_name(f".{self.session_id}.resumed.rrd")
+        self.recording = SessionRecording(self._resumed_part, self.session_id, self.participant.consent,
+                                          video_fps=video_fps, jpeg_quality=jpeg_quality)
+        self.recording.global_step = store.step_count(self.session_id)
+        store.reopen_session(self.session_id)
+        self._log_model()
+        self._subscribe_storage()
+
+    def _log_model(self) -> None:
+        model = self._loop.robot_model
+        if model is not None:
+            self.recording.log_model(list(model.joint_names), model.urdf_xml, model.name)
+
+    def _subscribe_storage(self) -> None:
+        self.events.subscribe(_StoreWriter(self.store, self.session_id))
+        self.events.subscribe(self.recording.on_event)
 
     # -- read models ------------------------------------------------------------------------
     @property
@@ -249,12 +308,12 @@ class Session:
 
     def _set_camera_lost(self, lost: bool, message: str) -> None:
         self._camera_lost = lost
-        self.events.publish(Alert("camera lost" if lost else "camera back", message, self.now_s))
+        self._emit(Alert("camera lost" if lost else "camera back", message, self.now_s))
         self._changed()
 
     # -- protocol commands (thread-safe) -----------------------------------------------------
     def _publish(self, transition: Transition) -> None:
-        self.events.publish(transition)
+        self._emit(transition)
         self._changed()
 
     def begin_calibration(self) -> None:
@@ -311,7 +370,7 @@ class Session:
             phase = self.protocol.current_phase
             transition = self.protocol.submit_survey(validated, self.now_s)  # raises the clear ProtocolError
             assert phase is not None  # a survey is always of a phase
-            self.events.publish(SurveySubmitted(phase.name, validated, self.now_s))
+            self._emit(SurveySubmitted(phase.name, validated, self.now_s))
             self._publish(transition)
             if self.protocol.state == COMPLETED:
                 self._finish("completed")
@@ -333,7 +392,7 @@ class Session:
 
     # -- running -------------------------------------------------------------------------------
     def tick(self) -> bool:
-        """One camera frame of the loop while a phase runs; True if a frame ran (keeps the heartbeat).
+        """One camera frame of the loop while a phase runs; True if a frame ran.
 
         A lost camera publishes an alert and raises :class:`~sessions.sensing.CameraLost`; any
         other failure inside the loop publishes a "loop error" alert and propagates."""
@@ -347,27 +406,85 @@ class Session:
                         self._set_camera_lost(True, str(error))
                     raise
                 except Exception as error:
-                    self.events.publish(Alert("loop error", f"{type(error).__name__}: {error}", self.now_s))
+                    self._emit(Alert("loop error", f"{type(error).__name__}: {error}", self.now_s))
                     raise
                 ran = True
                 if self._camera_lost:
                     self._set_camera_lost(False, "frames arrive again")
-                self.events.publish(frame)
+                self._emit(frame)
                 if step is not None:
-                    self.events.publish(step)
+                    self._emit(step)
                 phase = self.protocol.current_phase
                 if step is not None and phase is not None and self.phase_elapsed_s >= phase.seconds - 1e-9:
                     self.stop_phase(reason="elapsed")
                 self._changed()
-            self._heartbeat()
+            self._keep_durable()
             return ran
 
-    def _heartbeat(self) -> None:
+    def _keep_durable(self) -> None:
+        """Every DURABILITY_INTERVAL_S: buffered steps into the database; while a phase runs, a
+        disk below its low-water mark ends it cleanly (see the module docstring)."""
         now = time.monotonic()
-        if now - self._last_heartbeat >= HEARTBEAT_INTERVAL_S:
-            self._last_heartbeat = now
-            self.store.heartbeat(self.session_id)
+        if now - self._last_durable < DURABILITY_INTERVAL_S:
+            return
+        self._last_durable = now
+        try:
+            self.store.maybe_commit()
+        except DiskFullError as error:
+            self._end_for_disk(error)
+        if self.protocol.state in (RUNNING, PAUSED) and self._disk.low():
+            self._end_for_disk(None)
+
+    def _emit(self, event: Event) -> None:
+        """Publish; a full disk met by any subscriber ends the session (SessionDiskFullError)."""
+        try:
+            self.events.publish(event)
+        except DiskFullError as error:
+            if self.disk_full is not None:
+                raise
+            self._end_for_disk(error)
+
+    def _seconds_left(self) -> float:
+        """[s] planned phase time not run yet."""
+        order, index, state = self.protocol.phase_order, self.protocol.phase_index, self.protocol.state
+        if self.protocol.is_terminal:
+            return 0.0
+        left = sum(phase.seconds for phase in order[index + 1:])
+        if state in (RUNNING, PAUSED):
+            left += max(0.0, order[index].seconds - self.phase_elapsed_s)
+        elif state != SURVEY:
+            left += order[index].seconds
+        return left
+
+    def _end_for_disk(self, error: DiskFullError | None) -> None:
+        """End the session for a full disk (``error`` None: below the low-water mark, nothing
+        failed yet): the reserve is given back, the end recorded, then SessionDiskFullError."""
+        del error  # what failed is in the recording's and the store's state
+        phase = self.protocol.current_phase
+        where = f"phase {phase.name} ended at {self.now_s:.1f} s" if phase is not None else f"ended at {self.now_s:.1f} s"
+        what = f"{where}, the session kept and marked aborted"
+        if self.recording.broken:
+            what += "; its recording is repaired by the next command once there is room"
+        self.disk_full = self._disk.message(what, self.recording.path, self.now_s, self._seconds_left())
+        self._disk.release_reserve()
+        try:
+            self.events.publish(Alert("disk full", self.disk_full, self.now_s))
+        except DiskFullError:
+            pass
+        if not self.protocol.is_terminal:
+            try:
+                self._publish(self.protocol.abort(self.now_s, reason="disk full"))
+                self._finish("aborted")
+            except DiskFullError:
+                pass  # not even the reserve was enough: the next command's recovery marks it
+        try:
+            if self.recording.broken:
+                self.store.mark_recording(self.session_id, needs_repair=True)
             self.store.commit()
+        except DiskFullError:
+            pass
+        self._changed()
+        raise SessionDiskFullError(self.disk_full)
 
     def run_phase(self, speed: str = "max") -> None:
         """Start the next phase and tick until it ends (``speed`` "realtime" paces to the camera rate)."""
@@ -402,52 +519,81 @@ class Session:
     # -- durability and the end ------------------------------------------------------------------
     def flush(self) -> None:
         with self._lock:
-            self.store.commit()
-            self.recording.flush()
+            try:
+                self.store.commit()
+                self.recording.flush()
+            except DiskFullError as error:
+                if self.disk_full is None:
+                    self._end_for_disk(error)
 
     def _finish(self, status: str) -> None:
         self.events.publish(SessionClosed(status, self.now_s))
         self.flush()
         self._changed()
 
-    def close(self, compact: bool = True) -> None:
-        """Finish the files; a session closed before its end is kept and marked aborted.
+    def suspend(self, reason: str) -> None:
+        """Stop between phases, kept for ``shadowpsr session resume`` (e.g. no terminal is left to
+        answer the survey): recorded, marked ``suspended``, then closed without an abort."""
+        with self._lock:
+            if self.protocol.state not in (SURVEY, READY):
+                raise ProtocolError(f"a session can be suspended only between phases, not while {self.protocol.state}")
+            self._publish(self.protocol.note("suspended", self.now_s, detail=reason))
+            self.store.set_status(self.session_id, "suspended")
+            self.close(suspended=True)
+
+    def close(self, compact: bool = True, suspended: bool = False) -> None:
+        """Finish the files, then release the session's OS lock; a session closed before its end
+        is kept and marked aborted (``suspended``: kept as it is, to be resumed).
 
         ``compact`` rewrites the recording once with ``rerun rrd optimize`` (merges the small
-        chunks of the periodic flushes; about 1 s of CPU per 2 minutes of session); if that
-        fails the recording is kept as written."""
-        with self._lock:
-            if not self.protocol.is_terminal:
-                self.abort(reason="closed before the end of the protocol")
-            self.store.commit()
-            self.recording.close()
-            if compact:
-                from sessions.recovery import RecoveryError, optimize_recording
+        chunks of the periodic flushes; about 1 s of CPU per 2 minutes of session) when there is
+        room for the copy; if that fails the recording is kept as written. The recording of a
+        resumed session's rest is merged into the session's recording here."""
+        from sessions.recovery import RecoveryError, merge_resumed, optimize_recording
 
+        with self._lock:
+            if self._closed:
+                return
+            try:
+                if not self.protocol.is_terminal and not suspended:
+                    try:
+                        self.abort(reason="closed before the end of the protocol")
+                    except SessionDiskFullError:
+                        pass
                 try:
-                    optimize_recording(self.recording_path)
+                    self.store.commit()
+                except DiskFullError:
+                    pass  # the lock is released below: the next command's recovery marks the session
+                try:
+                    self.recording.close()
+                except DiskFullError:
+                    self.store.mark_recording(self.session_id, needs_repair=True)
+                if self.recording.broken:
+                    return
+                try:
+                    if self._resumed_part is not None:
+                        merge_resumed(self.recording_path)
+                    elif compact:
+                        optimize_recording(self.recording_path)
+                except DiskFullError:
+                    if self._resumed_part is not None:
+                        self.store.mark_recording(self.session_id, needs_repair=True)
                 except RecoveryError:
                     pass  # the uncompacted recording is complete and valid
+            finally:
+                self._closed = True
+                self._disk.release_reserve()
+                self._os_lock.release()
 
 
 def open_participant(store: Store, participant_id: str, consent: str = "full-video",
                      simulated: bool | None = None) -> Participant:
     """A participant by ID ("simulated" makes a new ``sim-NNN``); ordinals are kept across sessions.
-
-    ``simulated`` None: an ID starting ``sim-`` is a simulated participant."""
-    if participant_id == NEW_SIMULATED:
-        participant_id, ordinal = next_simulated(store)
-        return Participant(participant_id, consent, ordinal, simulated=True)
-    existing = store.participant_ordinal(participant_id)
-    ordinal = existing if existing is not None else store.next_ordinal()
-    if simulated is None:
-        simulated = participant_id.startswith(SIMULATED_PREFIX)
-    return Participant(participant_id, consent, ordinal, simulated=simulated)
+    Allocated and stored in one transaction (two sessions started at once never share an ID
+    or an ordinal). ``simulated`` None: an ID starting ``sim-`` is a simulated participant."""
+    return store.allocate_participant(participant_id, consent, simulated)
 
 
 def next_simulated(store: Store) -> tuple[str, int]:
-    """The next free ``sim-NNN`` and its ordinal (the next participant ordinal, or the first free after)."""
-    ordinal = store.next_ordinal()
-    while store.participant_ordinal(f"{SIMULATED_PREFIX}{ordinal:03d}") is not None:  # never reuse an ID
-        ordinal += 1
-    return f"{SIMULATED_PREFIX}{ordinal:03d}", ordinal
+    """The ``sim-NNN`` and ordinal a new simulated participant would get now (a suggestion)."""
+    return store.next_simulated_id()

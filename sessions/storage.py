@@ -3,9 +3,15 @@ protocol transitions, survey answers and every step of the loop (paper III-B cod
 
 The schema is versioned with ``PRAGMA user_version`` and brought up to date by the
 ordered ``MIGRATIONS``; a database written by a newer shadowpsr is refused untouched
-(it is inspected read-only before anything is written). Step rows are buffered and
-committed at least every ``commit_interval_s`` (0.25 s; the goal is 0.5 s) so a killed process
-loses little.
+(its version is read from the file's header, or read-only, before anything is written).
+Step rows are buffered in memory and written in one short transaction at least every
+``commit_interval_s`` (0.25 s; the goal is 0.5 s) so a killed process loses little and
+another process writing into the same data folder waits milliseconds, not a batch.
+Every write is its own ``BEGIN IMMEDIATE`` transaction; a participant's ID and ordinal
+are allocated inside one (two sessions started at once never share them).
+
+A full disk is :class:`DiskFullError` (the transaction is rolled back, buffered steps are
+kept for the next try); a damaged or unreadable database is one :class:`StorageError`.
 
 A Store may be shared by threads (the console's loop thread writes steps while a browser's
 callback registers the next participant): every public method holds the store's lock, and
@@ -22,23 +28,17 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Concatenate, ParamSpec, TypeVar
 
-from sessions.exceptions import SessionError
-from sessions.protocol import Participant, SurveyAnswers, Transition
+from sessions.database import (
+    BUSY_TIMEOUT_S, DB_NAME, DatabaseFullError, SessionRow, StorageError, UnknownSessionError, create_private_file,
+    ensure_writable_dir, read_config, schema_version_of, storage_error,
+)
+from sessions.protocol import NEW_SIMULATED, SIMULATED_PREFIX, Participant, SurveyAnswers, Transition
 from sessions.records import StepRecord
 
-DB_NAME = "shadowpsr.sqlite"
 
-
-class StorageError(SessionError):
-    """The data directory or the database cannot be used as asked."""
-
-
-class UnknownSessionError(StorageError):
-    """No session with the given ID."""
 
 
 MIGRATIONS: tuple[str, ...] = (
@@ -124,38 +124,27 @@ MIGRATIONS: tuple[str, ...] = (
     """
     ALTER TABLE steps ADD COLUMN test TEXT NOT NULL DEFAULT '';
     """,
+    # 4: reserved (kept free for another additive migration; does nothing)
+    """
+    SELECT 1;
+    """,
+    # 5: recordings by their path inside the data folder (a copied data folder is self-contained);
+    #    a recording left without its footer (a full disk) is marked until it is repaired
+    """
+    ALTER TABLE sessions ADD COLUMN recording_needs_repair INTEGER NOT NULL DEFAULT 0;
+    UPDATE sessions SET recording_path = 'recordings/' || session_id || '.rrd'
+    WHERE substr(recording_path, -length('/recordings/' || session_id || '.rrd')) = '/recordings/' || session_id || '.rrd';
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
-SESSION_STATUSES = ("running", "completed", "aborted", "interrupted")
+SESSION_STATUSES = ("running", "completed", "aborted", "interrupted", "suspended")
+"""suspended: stopped between phases (no terminal to answer the survey); `session resume` goes on."""
 
+_STEP_COLUMNS = ("session_id, phase, step, time_s, robot_behaviour, person_behaviour, measured_robot_behaviour, action,"
+                 " observation, origin, stage, exploration_probability, predicted_observation_json, naive_observation,"
+                 " core_test_predictions_json, simulated, frame_labels_json, test")
 
-@dataclass(frozen=True)
-class SessionRow:
-    """One row of ``sessions`` joined with its participant."""
-
-    session_id: str
-    participant_id: str
-    status: str
-    started_wall: float
-    ended_wall: float | None
-    pid: int | None
-    hostname: str | None
-    config: dict[str, Any]
-    recording_path: str | None
-    heartbeat_wall: float | None
-    consent: str
-    ordinal: int
-    simulated: bool
-
-
-def _schema_version(db_path: Path) -> int:
-    """user_version of an existing database, read without writing anything."""
-    try:
-        with sqlite3.connect(f"file:{db_path}?mode=ro", uri=True) as probe:
-            return int(probe.execute("PRAGMA user_version").fetchone()[0])
-    except sqlite3.DatabaseError as error:
-        raise StorageError(f"{db_path}: not a shadowpsr database ({error})") from None
 
 
 P = ParamSpec("P")
@@ -163,42 +152,56 @@ R = TypeVar("R")
 
 
 def _locked(method: Callable[Concatenate[Store, P], R]) -> Callable[Concatenate[Store, P], R]:
-    """Run a Store method holding the store's lock (the connection's one owner at a time)."""
+    """Run a Store method holding the store's lock (the connection's one owner at a time);
+    a damaged, full or busy database file becomes one StorageError (other SQLite errors are bugs)."""
 
     @functools.wraps(method)
     def wrapper(self: Store, *args: P.args, **kwargs: P.kwargs) -> R:
         with self._lock:
-            return method(self, *args, **kwargs)
+            try:
+                return method(self, *args, **kwargs)
+            except sqlite3.Error as error:
+                translated = storage_error(self.db_path, error)
+                if translated is None:
+                    raise
+                raise translated from None
 
     return wrapper
 
 
 class Store:
-    """The study database in ``data_dir`` (created, and migrated, on first use)."""
+    """The study database in ``data_dir`` (created, and migrated, on first use).
 
-    def __init__(self, data_dir: str | Path, commit_interval_s: float = 0.25) -> None:
-        self.data_dir = Path(data_dir).expanduser().resolve()  # absolute: recording paths are stored
+    ``create=False`` (the read-only commands) refuses a folder without a database instead of
+    making one, and creates nothing."""
+
+    def __init__(self, data_dir: str | Path, commit_interval_s: float = 0.25, create: bool = True) -> None:
+        self.data_dir = Path(data_dir).expanduser().resolve()
         self.db_path = self.data_dir / DB_NAME
         self.commit_interval_s = float(commit_interval_s)
         self._lock = threading.RLock()
+        self._pending_steps: list[tuple[object, ...]] = []
+        self._last_commit = time.monotonic()
         if self.db_path.exists():
-            version = _schema_version(self.db_path)
+            version = schema_version_of(self.db_path)
             if version > SCHEMA_VERSION:
                 raise StorageError(
                     f"{self.db_path}: schema version {version} is newer than this shadowpsr's "
                     f"({SCHEMA_VERSION}); upgrade shadowpsr (the database was not changed)"
                 )
+        elif not create:
+            where = "does not exist" if not self.data_dir.exists() else "has no study database"
+            raise StorageError(f"data directory {self.data_dir} {where} (no sessions recorded there; check --data-dir)")
         ensure_writable_dir(self.data_dir)
+        create_private_file(self.db_path)  # private from the start: SQLite gives -wal and -shm its mode
         try:
-            self._db = sqlite3.connect(self.db_path, check_same_thread=False, isolation_level=None)
+            self._db = sqlite3.connect(self.db_path, check_same_thread=False, isolation_level=None, timeout=BUSY_TIMEOUT_S)
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=NORMAL")
             self._db.execute("PRAGMA foreign_keys=ON")
             self._migrate()
-        except sqlite3.OperationalError as error:
+        except sqlite3.Error as error:
             raise StorageError(f"{self.db_path}: cannot open the database ({error})") from None
-        self._in_transaction = False
-        self._last_commit = time.monotonic()
 
     # -- schema
     def _migrate(self) -> None:
@@ -206,6 +209,9 @@ class Store:
         for target in range(version + 1, SCHEMA_VERSION + 1):
             self._db.execute("BEGIN IMMEDIATE")
             try:
+                if int(self._db.execute("PRAGMA user_version").fetchone()[0]) >= target:
+                    self._db.execute("ROLLBACK")  # another process migrated meanwhile
+                    continue
                 for statement in MIGRATIONS[target - 1].split(";"):
                     if statement.strip():
                         self._db.execute(statement)
@@ -219,43 +225,61 @@ class Store:
     def schema_version(self) -> int:
         return int(self._db.execute("PRAGMA user_version").fetchone()[0])
 
-    # -- transactions: writes are batched and committed at least every commit_interval_s
+    # -- transactions: one short BEGIN IMMEDIATE each; buffered steps go first
+    @contextmanager
+    def _transaction(self) -> Iterator[sqlite3.Connection]:
+        """One write transaction holding the buffered steps and whatever the caller writes."""
+        self._db.execute("BEGIN IMMEDIATE")
+        try:
+            if self._pending_steps:
+                self._db.executemany(f"INSERT OR REPLACE INTO steps ({_STEP_COLUMNS}) VALUES ({','.join('?' * 18)})",
+                                     self._pending_steps)
+            yield self._db
+            self._db.execute("COMMIT")
+        except BaseException:
+            if self._db.in_transaction:
+                self._db.execute("ROLLBACK")
+            raise
+        self._pending_steps.clear()
+        self._last_commit = time.monotonic()
+
     def _write(self, sql: str, params: tuple[object, ...] = ()) -> None:
-        if not self._in_transaction:
-            self._db.execute("BEGIN")
-            self._in_transaction = True
-        self._db.execute(sql, params)
+        with self._transaction() as db:
+            db.execute(sql, params)
+
+    @property
+    def pending_steps(self) -> int:
+        """Steps buffered and not yet in the database file."""
+        return len(self._pending_steps)
 
     @_locked
     def maybe_commit(self) -> bool:
-        """Commit when the last commit is older than ``commit_interval_s``; True if it did."""
-        if self._in_transaction and time.monotonic() - self._last_commit >= self.commit_interval_s:
+        """Write the buffered steps when the last commit is older than ``commit_interval_s``; True if it did."""
+        if self._pending_steps and time.monotonic() - self._last_commit >= self.commit_interval_s:
             self.commit()
             return True
         return False
 
     @_locked
     def commit(self) -> None:
-        if self._in_transaction:
-            self._db.execute("COMMIT")
-            self._in_transaction = False
+        """Write the buffered steps now."""
+        if self._pending_steps:
+            with self._transaction():
+                pass
         self._last_commit = time.monotonic()
 
     @_locked
     def close(self) -> None:
-        self.commit()
-        self._db.close()
-
-    @contextmanager
-    def _committed(self) -> Iterator[None]:
-        yield
-        self.commit()
+        try:
+            self.commit()
+        finally:
+            self._db.close()
 
     # -- participants and sessions
     @_locked
     def next_ordinal(self) -> int:
-        """1 + the number of participants stored (the counterbalancing ordinal of a new one)."""
-        return int(self._db.execute("SELECT COUNT(*) FROM participants").fetchone()[0]) + 1
+        """1 + the largest participant ordinal stored (what a new participant would get now)."""
+        return int(self._db.execute("SELECT COALESCE(MAX(ordinal), 0) FROM participants").fetchone()[0]) + 1
 
     @_locked
     def participant_ordinal(self, participant_id: str) -> int | None:
@@ -263,37 +287,85 @@ class Store:
         return None if row is None else int(row[0])
 
     @_locked
+    def next_simulated_id(self) -> tuple[str, int]:
+        """The ``sim-NNN`` and ordinal a new simulated participant would get now (a suggestion:
+        :meth:`allocate_participant` decides)."""
+        return self._free_simulated(self._db)
+
+    def _free_simulated(self, db: sqlite3.Connection) -> tuple[str, int]:
+        ordinal = int(db.execute("SELECT COALESCE(MAX(ordinal), 0) FROM participants").fetchone()[0]) + 1
+        while db.execute("SELECT 1 FROM participants WHERE participant_id=?", (f"{SIMULATED_PREFIX}{ordinal:03d}",)).fetchone():
+            ordinal += 1  # never reuse an ID
+        return f"{SIMULATED_PREFIX}{ordinal:03d}", ordinal
+
+    @_locked
+    def allocate_participant(self, participant_id: str, consent: str = "full-video", simulated: bool | None = None) -> Participant:
+        """The participant to run now, stored in one transaction: ``"simulated"`` makes a new
+        ``sim-NNN``; a known ID keeps its ordinal (its consent is updated); a new ID gets the
+        next ordinal. Two processes allocating at once get different IDs and ordinals.
+        ``simulated`` None: an ID starting ``sim-`` is a simulated participant."""
+        with self._transaction() as db:
+            if participant_id == NEW_SIMULATED:
+                participant_id, ordinal = self._free_simulated(db)
+                simulated = True
+            else:
+                row = db.execute("SELECT ordinal FROM participants WHERE participant_id=?", (participant_id,)).fetchone()
+                ordinal = int(row[0]) if row else int(db.execute("SELECT COALESCE(MAX(ordinal), 0) FROM participants").fetchone()[0]) + 1
+            if simulated is None:
+                simulated = participant_id.startswith(SIMULATED_PREFIX)
+            participant = Participant(participant_id, consent, ordinal, simulated=simulated)
+            self._upsert_participant(db, participant)
+        return participant
+
+    def _upsert_participant(self, db: sqlite3.Connection, participant: Participant) -> None:
+        db.execute(
+            "INSERT INTO participants VALUES (?,?,?,?,?) ON CONFLICT(participant_id) DO UPDATE SET "
+            "consent=excluded.consent, simulated=excluded.simulated",
+            (participant.participant_id, participant.ordinal, participant.consent, int(participant.simulated), time.time()),
+        )
+
+    @_locked
     def add_participant(self, participant: Participant) -> None:
         """Insert or update a participant (consent may change between sessions)."""
-        with self._committed():
-            self._write(
-                "INSERT INTO participants VALUES (?,?,?,?,?) ON CONFLICT(participant_id) DO UPDATE SET "
-                "consent=excluded.consent, simulated=excluded.simulated",
-                (participant.participant_id, participant.ordinal, participant.consent, int(participant.simulated), time.time()),
-            )
+        with self._transaction() as db:
+            self._upsert_participant(db, participant)
 
     @_locked
     def create_session(self, session_id: str, participant: Participant, config: dict[str, Any], recording_path: str | None) -> None:
-        self.add_participant(participant)
-        with self._committed():
-            self._write(
+        """A new ``running`` session (its process holds the session's lock: sessions.liveness).
+        A recording inside the data folder is stored by its path there."""
+        with self._transaction() as db:
+            self._upsert_participant(db, participant)
+            db.execute(
                 "INSERT INTO sessions (session_id, participant_id, status, started_wall, pid, hostname, config_json,"
-                " recording_path, heartbeat_wall) VALUES (?,?,?,?,?,?,?,?,?)",
+                " recording_path) VALUES (?,?,?,?,?,?,?,?)",
                 (session_id, participant.participant_id, "running", time.time(), os.getpid(), os.uname().nodename,
-                 json.dumps(config, sort_keys=True), recording_path, time.time()),
+                 json.dumps(config, sort_keys=True), self._stored_path(recording_path)),
             )
 
-    @_locked
-    def heartbeat(self, session_id: str) -> None:
-        self._write("UPDATE sessions SET heartbeat_wall=? WHERE session_id=?", (time.time(), session_id))
+    def _stored_path(self, path: str | Path | None) -> str | None:
+        if path is None:
+            return None
+        absolute = Path(path).expanduser().resolve()
+        return absolute.relative_to(self.data_dir).as_posix() if absolute.is_relative_to(self.data_dir) else str(absolute)
 
     @_locked
     def set_status(self, session_id: str, status: str) -> None:
         if status not in SESSION_STATUSES:
             raise StorageError(f"session status {status!r} unknown")
-        with self._committed():
-            ended = None if status == "running" else time.time()
-            self._write("UPDATE sessions SET status=?, ended_wall=? WHERE session_id=?", (status, ended, session_id))
+        ended = None if status in ("running", "suspended") else time.time()
+        self._write("UPDATE sessions SET status=?, ended_wall=? WHERE session_id=?", (status, ended, session_id))
+
+    @_locked
+    def mark_recording(self, session_id: str, needs_repair: bool) -> None:
+        """Whether the session's recording still lacks its footer (repaired by sessions.recovery)."""
+        self._write("UPDATE sessions SET recording_needs_repair=? WHERE session_id=?", (int(needs_repair), session_id))
+
+    @_locked
+    def reopen_session(self, session_id: str) -> None:
+        """A suspended (or interrupted) session runs again in this process (``session resume``)."""
+        self._write("UPDATE sessions SET status='running', ended_wall=NULL, pid=?, hostname=? WHERE session_id=?",
+                    (os.getpid(), os.uname().nodename, session_id))
 
     @_locked
     def session(self, session_id: str) -> SessionRow:
@@ -312,33 +384,33 @@ class Store:
     def _sessions(self, where: str, params: tuple[object, ...]) -> list[SessionRow]:
         rows = self._db.execute(
             "SELECT s.session_id, s.participant_id, s.status, s.started_wall, s.ended_wall, s.pid, s.hostname,"
-            " s.config_json, s.recording_path, s.heartbeat_wall, p.consent, p.ordinal, p.simulated"
+            " s.config_json, s.recording_path, s.heartbeat_wall, p.consent, p.ordinal, p.simulated, s.recording_needs_repair"
             f" FROM sessions s JOIN participants p USING (participant_id) {where} ORDER BY s.started_wall",
             params,
         ).fetchall()
-        return [
-            SessionRow(r[0], r[1], r[2], r[3], r[4], r[5], r[6], json.loads(r[7]), r[8], r[9], r[10], r[11], bool(r[12]))
-            for r in rows
-        ]
+        return [self._row(r) for r in rows]
+
+    def _row(self, r: tuple[Any, ...]) -> SessionRow:
+        config, error = read_config(r[7])
+        recording = None if r[8] is None else str(self.data_dir / r[8]) if not Path(r[8]).is_absolute() else r[8]
+        return SessionRow(r[0], r[1], r[2], r[3], r[4], r[5], r[6], config, recording, r[9], r[10], r[11], bool(r[12]), error,
+                          bool(r[13]))
 
     # -- phases, transitions, surveys
     @_locked
     def add_phase(self, session_id: str, name: str, ordinal: int, intent: str, planned_seconds: float) -> None:
-        with self._committed():
-            self._write(
-                "INSERT OR IGNORE INTO phases (session_id, name, ordinal, intent, planned_seconds) VALUES (?,?,?,?,?)",
-                (session_id, name, ordinal, intent, planned_seconds),
-            )
+        self._write("INSERT OR IGNORE INTO phases (session_id, name, ordinal, intent, planned_seconds) VALUES (?,?,?,?,?)",
+                    (session_id, name, ordinal, intent, planned_seconds))
 
     @_locked
     def mark_phase(self, session_id: str, name: str, started_s: float | None = None, ended_s: float | None = None,
                    end_reason: str | None = None) -> None:
-        if started_s is not None:
-            self._write("UPDATE phases SET started_s=? WHERE session_id=? AND name=?", (started_s, session_id, name))
-        if ended_s is not None:
-            self._write("UPDATE phases SET ended_s=?, end_reason=? WHERE session_id=? AND name=?",
-                        (ended_s, end_reason, session_id, name))
-        self.commit()
+        with self._transaction() as db:
+            if started_s is not None:
+                db.execute("UPDATE phases SET started_s=? WHERE session_id=? AND name=?", (started_s, session_id, name))
+            if ended_s is not None:
+                db.execute("UPDATE phases SET ended_s=?, end_reason=? WHERE session_id=? AND name=?",
+                           (ended_s, end_reason, session_id, name))
 
     @_locked
     def phases(self, session_id: str) -> list[dict[str, Any]]:
@@ -351,7 +423,6 @@ class Store:
             (session_id, transition.seq, transition.event, transition.from_state, transition.to_state,
              transition.phase, transition.time_s, transition.wall_time, transition.detail),
         )
-        self.commit()
 
     @_locked
     def transitions(self, session_id: str) -> list[dict[str, Any]]:
@@ -359,9 +430,8 @@ class Store:
 
     @_locked
     def add_survey(self, session_id: str, phase: str, answers: SurveyAnswers) -> None:
-        with self._committed():
-            self._write("INSERT OR REPLACE INTO survey_answers VALUES (?,?,?,?,?,?)",
-                        (session_id, phase, answers.q1, answers.q2, answers.q3, int(answers.simulated)))
+        self._write("INSERT OR REPLACE INTO survey_answers VALUES (?,?,?,?,?,?)",
+                    (session_id, phase, answers.q1, answers.q2, answers.q3, int(answers.simulated)))
 
     @_locked
     def surveys(self, session_id: str | None = None) -> list[dict[str, Any]]:
@@ -373,23 +443,20 @@ class Store:
     # -- steps
     @_locked
     def add_step(self, session_id: str, record: StepRecord) -> None:
-        """Buffer one step; committed with the next commit (at most ``commit_interval_s`` later)."""
-        self._write(
-            "INSERT OR REPLACE INTO steps (session_id, phase, step, time_s, robot_behaviour, person_behaviour,"
-            " measured_robot_behaviour, action, observation, origin, stage, exploration_probability,"
-            " predicted_observation_json, naive_observation, core_test_predictions_json, simulated, frame_labels_json, test)"
-            " VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
-            (session_id, record.phase, record.step, record.time_s, record.robot_behaviour, record.person_behaviour,
-             record.measured_robot_behaviour, record.action, record.observation, record.origin, record.stage,
-             record.exploration_probability, json.dumps([float(p) for p in record.predicted_observation]),
-             record.naive_observation, json.dumps({k: float(v) for k, v in record.core_test_predictions.items()}),
-             int(record.simulated_participant), json.dumps(list(record.frame_labels)), record.test),
-        )
+        """Buffer one step; written with the next commit (at most ``commit_interval_s`` later)."""
+        self._pending_steps.append((
+            session_id, record.phase, record.step, record.time_s, record.robot_behaviour, record.person_behaviour,
+            record.measured_robot_behaviour, record.action, record.observation, record.origin, record.stage,
+            record.exploration_probability, json.dumps([float(p) for p in record.predicted_observation]),
+            record.naive_observation, json.dumps({k: float(v) for k, v in record.core_test_predictions.items()}),
+            int(record.simulated_participant), json.dumps(list(record.frame_labels)), record.test,
+        ))
         self.maybe_commit()
 
     @_locked
     def steps(self, session_id: str, phase: str | None = None) -> list[StepRecord]:
         """The stored steps as :class:`StepRecord` (in phase then step order)."""
+        self.commit()
         sql = ("SELECT s.step, s.time_s, s.phase, s.robot_behaviour, s.person_behaviour, s.measured_robot_behaviour,"
                " s.action, s.observation, s.origin, s.stage, s.exploration_probability, s.predicted_observation_json,"
                " s.naive_observation, s.core_test_predictions_json, s.frame_labels_json, s.simulated, s.test"
@@ -407,12 +474,19 @@ class Store:
 
     @_locked
     def step_count(self, session_id: str) -> int:
+        self.commit()
         return int(self._db.execute("SELECT COUNT(*) FROM steps WHERE session_id=?", (session_id,)).fetchone()[0])
 
     @_locked
     def last_step_time(self, session_id: str) -> float | None:
+        self.commit()
         row = self._db.execute("SELECT MAX(time_s) FROM steps WHERE session_id=?", (session_id,)).fetchone()
         return None if row[0] is None else float(row[0])
+
+    @_locked
+    def integrity_check(self) -> str:
+        """``PRAGMA integrity_check``: "ok" or SQLite's first complaint."""
+        return str(self._db.execute("PRAGMA integrity_check").fetchone()[0])
 
     def _dicts(self, sql: str, params: tuple[object, ...]) -> list[dict[str, Any]]:
         cursor = self._db.execute(sql, params)
@@ -420,20 +494,7 @@ class Store:
         return [dict(zip(names, row, strict=True)) for row in cursor.fetchall()]
 
 
-def ensure_writable_dir(path: Path) -> Path:
-    """Create ``path`` if needed and check that files can be written in it (one clear error if not)."""
-    if path.exists() and not path.is_dir():
-        raise StorageError(f"data directory {path} is not a directory")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise StorageError(f"data directory {path} cannot be created ({error.strerror})") from None
-    if not path.is_dir():
-        raise StorageError(f"data directory {path} is not a directory")
-    probe = path / f".write-probe-{os.getpid()}"
-    try:
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError:
-        raise StorageError(f"data directory {path} is not writable") from None
-    return path
+
+
+__all__ = ["DB_NAME", "MIGRATIONS", "SCHEMA_VERSION", "SESSION_STATUSES", "DatabaseFullError", "SessionRow", "StorageError",
+           "Store", "UnknownSessionError", "ensure_writable_dir"]
