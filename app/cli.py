@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
+import threading
+import warnings
 from collections.abc import Sequence
 
-from app.errors import USER_ERRORS
+from app.errors import USER_ERRORS, Terminated, quiet_native_logs, raise_terminated
 
 # Modules that each define ``register(subparsers) -> None``; a module adds its
 # subcommands and sets ``func`` (a callable taking the parsed namespace and returning
@@ -44,14 +47,43 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run one ``shadowpsr`` command; returns the process exit status."""
+    """Run one ``shadowpsr`` command; returns the process exit status.
+
+    SIGTERM ends a command like Ctrl-C does (its files are finished or removed; exit 143).
+    Python warnings raised by a command that then fails on bad input are dropped: the one
+    error line says what is wrong; a command that succeeds shows them as usual."""
+    quiet_native_logs()
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, raise_terminated)
+    try:
+        if getattr(args, "serves", False):  # a server runs until stopped: its warnings show as they come
+            return _run(args, [])
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("default")
+            status = _run(args, caught)
+        for warning in caught:
+            warnings.showwarning(warning.message, warning.category, warning.filename, warning.lineno)
+        return status
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run(args: argparse.Namespace, caught: list[warnings.WarningMessage]) -> int:
+    """The command, its user errors as one line (warnings it raised meanwhile dropped)."""
     try:
         status = args.func(args)
     except USER_ERRORS as error:
-        print(f"shadowpsr {args.command}: error: {error}", file=sys.stderr)
+        message = " ".join(str(error).split()) or type(error).__name__
+        print(f"shadowpsr {args.command}: error: {message}", file=sys.stderr)
+        caught.clear()
         return 2
+    except Terminated:
+        print(f"shadowpsr {args.command}: terminated", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print(f"shadowpsr {args.command}: interrupted", file=sys.stderr)
         return 130

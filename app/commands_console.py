@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import sys
 import threading
 from pathlib import Path
 
 from app.errors import CommandError
+from app.network import check_bound_port, check_listen_address
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -22,7 +24,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "Binding any address other than loopback requires an access token (printed, or --token).",
     )
     parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    parser.add_argument("--port", type=int, default=8080, help="port (default 8080)")
+    parser.add_argument("--port", type=int, default=8080, help="port (default 8080; 0: any free port)")
     parser.add_argument("--token", default=None, help="access token browsers must give (default: generated "
                         "when --host is not loopback)")
     parser.add_argument("--data-dir", type=Path, default=None, help="session data (default $SHADOWPSR_DATA "
@@ -31,7 +33,31 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument("--robot", default="wam4", help="wam4 (default), wam7, panda, ur5 or a URDF path")
     parser.add_argument("--phase-seconds", type=float, default=300.0, help="length of each phase [s] (300)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated participant")
-    parser.set_defaults(func=run_console)
+    parser.set_defaults(func=run_console, serves=True)
+
+
+def check_startup_options(args: argparse.Namespace) -> str | None:
+    """Every start-up option, checked before the data folder is touched or anything served:
+    the address and port can be listened on, the camera opens, the robot loads, the numbers
+    make sense. Returns the access token (None on loopback without --token)."""
+    from app.commands_robot import load_robot
+    from app.console.access import resolve_token
+    from app.errors import native_stderr_captured
+    from perception.sources import open_source
+
+    if not (math.isfinite(args.phase_seconds) and args.phase_seconds > 0):
+        raise CommandError(f"--phase-seconds {args.phase_seconds}: must be a positive number of seconds")
+    if not 0 <= args.seed < 2**63:
+        raise CommandError(f"--seed {args.seed}: must be a whole number from 0 to 2**63 - 1")
+    token = resolve_token(args.host, args.token)
+    check_listen_address(args.host, args.port)
+    if args.data_dir is not None and args.data_dir.exists() and not args.data_dir.is_dir():
+        raise CommandError(f"--data-dir {args.data_dir}: exists and is not a folder")
+    load_robot(args.robot)
+    if args.camera != "synthetic":
+        with native_stderr_captured(replay_on_success=False), open_source(args.camera):
+            pass  # SourceError: no such file or device, not a video
+    return token
 
 
 def run_console(args: argparse.Namespace, ready: threading.Event | None = None,
@@ -40,18 +66,13 @@ def run_console(args: argparse.Namespace, ready: threading.Event | None = None,
 
     The study data folder is opened first and sessions a killed console (or command) left
     running are recovered (sessions.recovery), as every command does."""
-    from app.console.access import resolve_token
     from app.console.config import ConsoleConfig
     from app.console.controller import ConsoleController
     from app.console.server import ConsoleServer
     from sessions.files import data_dir
 
-    if not 0 < args.port < 65536:
-        raise CommandError(f"--port: {args.port} is not a port number (1-65535)")
-    if not args.phase_seconds > 0:
-        raise CommandError("--phase-seconds: must be positive")
+    token = check_startup_options(args)  # before anything is created or served
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    token = resolve_token(args.host, args.token)
     config = ConsoleConfig(host=args.host, port=args.port, token=token, camera=args.camera, robot=args.robot)
     controller = ConsoleController(data_dir(args.data_dir), camera=args.camera, robot=args.robot, seed=args.seed,
                                    phase_seconds=args.phase_seconds)
@@ -63,6 +84,10 @@ def run_console(args: argparse.Namespace, ready: threading.Event | None = None,
     except OSError as error:
         controller.close()
         raise CommandError(f"--port {args.port}: cannot listen on {args.host} ({error})") from error
+    if args.port and console.port != args.port:  # taken between the check and the start
+        bound = console.port
+        console.stop()
+        check_bound_port(args.port, bound)
     console.start()
     print(f"shadowpsr console: open {console.url}", flush=True)
     if token is not None:

@@ -6,7 +6,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from app.errors import CommandError
 
 
 def default_reproduce_dir() -> Path:
@@ -30,9 +29,9 @@ def _run_reproduce(args: argparse.Namespace) -> int:
     from sessions.reproduce import ReproduceConfig, run_reproduce
     from sessions.reproduce_report import write_report
 
-    out_dir = Path(args.out) if args.out else default_reproduce_dir()
-    if out_dir.exists() and not out_dir.is_dir():
-        raise CommandError(f"--out {out_dir}: exists and is not a folder")
+    from sessions.files import check_output_folder
+
+    out_dir = check_output_folder(Path(args.out) if args.out else default_reproduce_dir())  # before the work
     config = ReproduceConfig(
         seed=args.seed, n_pairs=args.pairs, n_steps=args.steps, max_lengths=args.lengths, csv_paths=tuple(args.csv or ()),
         misread=args.misread,

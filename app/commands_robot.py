@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from app.network import check_bound_port, check_listen_address
+
 if TYPE_CHECKING:
     import viser
 
@@ -27,17 +29,47 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     show = commands.add_parser("show", help="serve a viser view of the arm cycling through Nod, Talk and None")
     show.add_argument("--robot", default="wam4", help=f"{ROBOT_CHOICES_HELP} (default wam4)")
     show.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
-    show.add_argument("--port", type=int, default=8080, help="port (default 8080)")
+    show.add_argument("--port", type=int, default=8080, help="port (default 8080; 0: any free port)")
     show.add_argument("--behaviour", choices=("Nod", "Talk", "None"), help="hold one behaviour instead of cycling")
     show.add_argument("--cycle-rate", type=float, help="gesture cycles per second (default: the arm's safe default)")
     show.add_argument("--seconds", type=float, help="stop after this many seconds (default: until Ctrl-C)")
-    show.set_defaults(func=run_show_command)
+    show.set_defaults(func=run_show_command, serves=True)
 
     check = commands.add_parser("check", help="limit report of every gesture: position margin, velocity, acceleration")
     check.add_argument("--robot", action="append", help=f"{ROBOT_CHOICES_HELP}; repeat for several (default: all four)")
     check.add_argument("--cycle-rate", type=float, help="gesture cycles per second (default: each arm's default)")
     check.add_argument("--json", action="store_true", help="print the report as JSON")
     check.set_defaults(func=run_check_command)
+
+
+def load_robot(spec: str) -> Any:
+    """``RobotModel.load`` with what urdfdom prints held back: a bad name or file is one line
+    (quoting urdfdom's first complaint), a good one prints nothing extra."""
+    from app.errors import native_stderr_captured
+    from robot.exceptions import RobotError
+    from robot.model import RobotModel
+
+    try:
+        with native_stderr_captured() as native:
+            return RobotModel.load(spec)
+    except RobotError as error:
+        detail = native.first_error()
+        if detail and detail not in str(error):
+            raise type(error)(f"{error}: {detail}") from None
+        raise
+
+
+def _check_rate_and_seconds(args: argparse.Namespace) -> None:
+    import math
+
+    from app.errors import CommandError
+
+    rate = getattr(args, "cycle_rate", None)
+    if rate is not None and not (math.isfinite(rate) and rate > 0):
+        raise CommandError(f"--cycle-rate {rate}: must be a positive number of cycles per second")
+    seconds = getattr(args, "seconds", None)
+    if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
+        raise CommandError(f"--seconds {seconds}: must be a positive number of seconds")
 
 
 # ---- robot check ------------------------------------------------------------------------------
@@ -49,9 +81,8 @@ def limit_report(spec: str, cycle_rate_hz: float | None = None) -> dict[str, Any
     """
     from robot.gesture_library import BEHAVIOURS
     from robot.gestures import GesturePlayer, max_safe_cycle_rate, motion_bounds
-    from robot.model import RobotModel
 
-    model = RobotModel.load(spec)
+    model = load_robot(spec)
     player = GesturePlayer(model, cycle_rate_hz=cycle_rate_hz)
     limits = player.limits
     omega = 2 * np.pi * player.cycle_rate_hz
@@ -112,6 +143,7 @@ def format_report(report: dict[str, Any]) -> str:
 
 
 def run_check_command(args: argparse.Namespace) -> int:
+    _check_rate_and_seconds(args)
     specs = args.robot or ["wam4", "wam7", "panda", "ur5"]
     reports = [limit_report(spec, args.cycle_rate) for spec in specs]
     if args.json:
@@ -131,12 +163,15 @@ class RobotShow:
         from pinocchio.visualize import ViserVisualizer
 
         from robot.gestures import GesturePlayer
-        from robot.model import RobotModel
         from robot.shadow import DEFAULT_LIGHT, DEFAULT_WALL, wall_placement
 
-        self.model = RobotModel.load(spec)
+        self.model = load_robot(spec)
         self.player = GesturePlayer(self.model, cycle_rate_hz=cycle_rate_hz)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        if port and self.server.get_port() != port:  # viser moved on to another port
+            bound = self.server.get_port()
+            self.server.stop()
+            check_bound_port(port, bound)
         self.server.scene.set_up_direction("+z")
         self.server.scene.add_grid("/floor", width=3.0, height=3.0, cell_size=0.25, position=(0.3, 0.3, 0.0))
         self.visualizer = self._visualizer(ViserVisualizer)
@@ -226,11 +261,12 @@ class RobotShow:
 
 
 def run_show_command(args: argparse.Namespace) -> int:
-    from robot.model import RobotModel
-
-    RobotModel.load(args.robot)  # a bad name or path is one line before a server starts
+    _check_rate_and_seconds(args)
+    check_listen_address(args.host, args.port)  # before anything is served: viser would wait for ever
+    load_robot(args.robot)  # a bad name or path is one line before a server starts
     show = RobotShow(args.robot, host=args.host, port=args.port, cycle_rate_hz=args.cycle_rate)
-    print(f"shadowpsr robot show: {show.model.name} at http://{args.host}:{args.port} (Ctrl-C to stop)", flush=True)
+    print(f"shadowpsr robot show: {show.model.name} at http://{args.host}:{show.server.get_port()} (Ctrl-C to stop)",
+          flush=True)
     if args.behaviour:
         show.hold(args.behaviour)
     try:

@@ -1,9 +1,12 @@
 """``shadowpsr`` subcommands of the study: `session`, `sessions`, `replay`, `reanalyze`, `report`.
 
 Every command takes ``--data-dir`` (default $SHADOWPSR_DATA, else ~/.local/share/shadowpsr)
-and first recovers sessions killed mid-run (sessions.recovery). Bad input - an unknown
-session ID, a corrupt recording, a newer-schema database, an out-of-range survey answer,
-a data directory that is not writable - is one line on stderr and exit status 2.
+and first recovers sessions killed mid-run (sessions.recovery; a live session is never
+touched). The commands that only read (`sessions`, `replay`, `reanalyze`, `report`) never
+create a data folder or a database. Bad input - an unknown session ID, a corrupt recording,
+a newer-schema database, a data directory that is not writable, a full disk - is one line
+on stderr and exit status 2. A survey answer out of range is asked again; without a
+terminal (stdin closed) the session is suspended and `session resume ID` goes on with it.
 """
 
 from __future__ import annotations
@@ -20,7 +23,8 @@ from app.errors import CommandError
 if TYPE_CHECKING:
     from sessions.events import Event
     from sessions.loop import InteractionLoop
-    from sessions.protocol import PhaseSpec
+    from sessions.protocol import PhaseSpec, SurveyAnswers
+    from sessions.session import Session
     from sessions.storage import Store
 
 
@@ -53,6 +57,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--no-counterbalance", action="store_true", help="every participant gets the base phase order")
     _data_dir_argument(p)
     p.set_defaults(func=_session_run)
+    p = run_sub.add_parser("resume", help="go on with a session suspended (or killed) between phases: its survey, then the rest")
+    p.add_argument("session_id")
+    p.add_argument("--headless", action="store_true", help="as fast as the CPU allows by default, no progress lines")
+    p.add_argument("--speed", default=None, choices=("realtime", "max"), help="default: max when headless, else realtime")
+    p.add_argument("--camera", default=None, help="a session with a real camera: the camera spec again")
+    p.add_argument("--calibration", default=None, help="with --camera: the person's calibration file again")
+    _data_dir_argument(p)
+    p.set_defaults(func=_session_resume)
 
     many = subparsers.add_parser("sessions", help="list, show or export stored sessions")
     many_sub = many.add_subparsers(dest="sessions_command", metavar="SUBCOMMAND")
@@ -95,16 +107,25 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 # ---- shared -------------------------------------------------------------------------------
 
-def _open_store(args: argparse.Namespace) -> Store:
-    """The store in the chosen data folder, after recovering sessions killed mid-run."""
+def _open_store(args: argparse.Namespace, create: bool = False) -> Store:
+    """The store in the chosen data folder, after recovering sessions killed mid-run (``create``:
+    a new data folder and database are made if needed; the reading commands make none)."""
     from sessions.files import data_dir
     from sessions.recovery import recover_interrupted
     from sessions.storage import Store
 
-    store = Store(data_dir(args.data_dir))
+    store = Store(data_dir(args.data_dir), create=create)
     for item in recover_interrupted(store):
-        print(f"recovered session {item.session_id}: interrupted, {item.steps_kept} steps kept, {item.message}", file=sys.stderr)
+        if item.recording_verified or item.message == "no recording":
+            print(f"recovered session {item.session_id}: interrupted, {item.steps_kept} steps kept, {item.message}", file=sys.stderr)
+        else:
+            print(f"session {item.session_id}: {item.message}", file=sys.stderr)
     return store
+
+
+def _check_seed(seed: int | None) -> None:
+    if seed is not None and not 0 <= seed < 2**63:
+        raise CommandError(f"--seed must be a whole number from 0 to 2**63 - 1, got {seed}")
 
 
 def _build_loop(sensing: str, seed: int, mimic: float) -> tuple[InteractionLoop, str]:
@@ -123,20 +144,46 @@ def _build_live_loop(camera: str, calibration_path: str, seed: int) -> Interacti
     return build_live_loop(camera, Calibration.load(calibration_path), seed=seed)
 
 
-def _ask_survey(phase: str) -> dict[str, object]:
-    from sessions.protocol import SURVEY_QUESTIONS
+def _ask_survey(phase: str) -> SurveyAnswers:
+    """The IV-B survey on the terminal; an answer that is not valid is asked again. EOFError
+    when stdin is closed (the caller suspends the session)."""
+    from sessions.protocol import SURVEY_QUESTIONS, ProtocolError, SurveyAnswers, validate_rating
 
-    print(f"Survey after phase {phase} (1 = not true .. 6 = very true)")
+    print(f"Survey after phase {phase} (1 = not true .. 6 = very true)", flush=True)
     answers: dict[str, object] = {}
     for key, question in SURVEY_QUESTIONS.items():
-        answers[key] = input(f"  {key.upper()}. {question}: ").strip()
-    return answers
+        while True:
+            text = input(f"  {key.upper()}. {question}: ").strip()
+            try:
+                answers[key] = validate_rating(key, text) if key != "q3" else SurveyAnswers(1, 1, text).q3
+                break
+            except ProtocolError as error:
+                print(f"  {error}; please answer again", flush=True)
+    return SurveyAnswers.from_mapping(answers)
+
+
+def _run_answering(session: Session, speed: str) -> str:
+    """``session.run_protocol`` with the terminal survey for a real participant; closed stdin
+    (or Ctrl-C) while the survey waits suspends the session, kept for `session resume`."""
+    from sessions.protocol import SURVEY
+
+    answer = None if session.participant.simulated else _ask_survey
+    try:
+        return session.run_protocol(speed=speed, answer=answer)
+    except (EOFError, KeyboardInterrupt) as error:
+        if session.state != SURVEY:
+            raise
+        why = "stdin closed" if isinstance(error, EOFError) else "interrupted"
+        phase = session.protocol.current_phase
+        session.suspend(f"{why} during the survey")
+        raise CommandError(f"{why} during the survey of phase {phase.name if phase else '?'}: session {session.session_id} is "
+                           f"kept (suspended); go on with `shadowpsr session resume {session.session_id}`") from None
 
 
 # ---- session run ---------------------------------------------------------------------------
 
 def _session_run(args: argparse.Namespace) -> int:
-    from sessions.protocol import ProtocolConfig, StudyProtocol
+    from sessions.protocol import ProtocolConfig, StudyProtocol, validate_participant_id
     from sessions.session import Session, open_participant
 
     if args.count < 1:
@@ -149,9 +196,12 @@ def _session_run(args: argparse.Namespace) -> int:
         raise CommandError(f"--calibration {args.calibration}: file not found")
     if not 0.0 <= args.mimic <= 1.0:
         raise CommandError(f"--mimic must be in [0, 1], got {args.mimic}")
+    _check_seed(args.seed)
+    if args.participant != "simulated":
+        validate_participant_id(args.participant)
     speed = args.speed or ("max" if args.headless else "realtime")
     phases = _phases(args.phase_order, args.phase_seconds)  # validated before any file is touched
-    store = _open_store(args)
+    store = _open_store(args, create=True)
     for _ in range(args.count):
         participant = open_participant(store, args.participant, args.consent)
         config = ProtocolConfig(phases=phases, counterbalance=not args.no_counterbalance)
@@ -166,9 +216,8 @@ def _session_run(args: argparse.Namespace) -> int:
               f"phases {' then '.join(p.name for p in protocol.phase_order)}, {sensing} sensing, speed {speed}", flush=True)
         if not args.headless:
             session.events.subscribe(_print_progress)
-        answer = None if participant.simulated else _ask_survey
         try:
-            state = session.run_protocol(speed=speed, answer=answer)
+            state = _run_answering(session, speed)
         finally:
             session.close()
         steps = store.step_count(session.session_id)
@@ -181,7 +230,45 @@ def _phases(order: str, seconds: float) -> tuple[PhaseSpec, ...]:
     from sessions.protocol import PhaseSpec
 
     names = [name.strip() for name in order.split(",") if name.strip()]
+    if not names:
+        raise CommandError(f"--phase-order {order!r}: give at least one phase (imitate, non-imitate)")
     return tuple(PhaseSpec(name, name, seconds) for name in names)
+
+
+def _session_resume(args: argparse.Namespace) -> int:
+    """`session resume ID`: the suspended session's survey, then its remaining phases."""
+    from sessions.resume import rebuild_protocol
+    from sessions.session import Session
+
+    if args.camera is not None and args.calibration is None:
+        raise CommandError("--camera needs --calibration FILE (the person's calibration)")
+    if args.calibration is not None and not Path(args.calibration).is_file():
+        raise CommandError(f"--calibration {args.calibration}: file not found")
+    store = _open_store(args)
+    row = store.session(args.session_id)
+    protocol = rebuild_protocol(store, row)
+    config = row.config
+    seed, sensing = int(config.get("seed", row.ordinal)), str(config.get("sensing", "behaviour"))
+    if sensing == "camera":
+        if args.camera is None:
+            raise CommandError(f"session {row.session_id} used a camera: give --camera and --calibration again")
+        loop = _build_live_loop(args.camera, args.calibration, seed)
+    else:
+        loop, _ = _build_loop(sensing, seed, float(config.get("mimic", 0.0)))
+    speed = args.speed or ("max" if args.headless else "realtime")
+    session = Session(store, protocol, loop, session_id=row.session_id, video_fps=float(config.get("video_fps", 15.0)),
+                      jpeg_quality=int(config.get("jpeg_quality", 75)), resuming=True)
+    print(f"session {session.session_id}: resumed at {session.now_s:.1f} s ({protocol.state}), participant "
+          f"{row.participant_id}", flush=True)
+    if not args.headless:
+        session.events.subscribe(_print_progress)
+    try:
+        state = _run_answering(session, speed)
+    finally:
+        session.close()
+    print(f"session {session.session_id}: {state}, {store.step_count(session.session_id)} steps, recording "
+          f"{session.recording_path}", flush=True)
+    return 0
 
 
 def _print_progress(event: Event) -> None:
@@ -254,6 +341,9 @@ def _replay(args: argparse.Namespace) -> int:
 
     store = _open_store(args)
     row = store.session(args.session_id)
+    if row.recording_needs_repair:
+        raise CommandError(f"session {row.session_id}: its recording waits for repair (the disk was full); free space and "
+                           "run any shadowpsr command")
     if not row.recording_path or not Path(row.recording_path).is_file():
         raise CommandError(f"session {row.session_id}: recording {row.recording_path} is missing")
     if args.check:
@@ -266,18 +356,23 @@ def _replay(args: argparse.Namespace) -> int:
     command = rerun_command() + [row.recording_path]
     if shutil.which(command[0]) is None and command[0] != sys.executable:
         raise CommandError("the rerun viewer is not installed (pip install rerun-sdk)")
-    return subprocess.call(command)
+    from app.errors import viewer_environment
+
+    return subprocess.call(command, env=viewer_environment())
 
 
 # ---- reanalyze and report -------------------------------------------------------------------
 
 def _reanalyze(args: argparse.Namespace) -> int:
     from sessions.analysis import reanalyze
+    from sessions.files import check_output_folder
 
     if args.max_length < 1 or args.max_length > 4:
         raise CommandError(f"--max-length must be 1-4, got {args.max_length}")
     if not 0.0 <= args.discovery_at < 1.0:
         raise CommandError(f"--discovery-at must be in [0, 1), got {args.discovery_at}")
+    if args.out:
+        check_output_folder(Path(args.out))
     store = _open_store(args)
     store.session(args.session_id)
     results = reanalyze(store.steps(args.session_id), args.learner, args.max_length, args.discovery_at)
@@ -293,9 +388,13 @@ def _reanalyze(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
+    from sessions.files import check_output_folder
     from sessions.report import write_report
 
     store = _open_store(args)
+    if args.out:
+        check_output_folder(Path(args.out))
     out = Path(args.out) if args.out else store.data_dir / "report"
     print(write_report(store, out))
     return 0
+

@@ -52,6 +52,34 @@ def data_dir(value: str | Path | None = None) -> Path:
     return Path(env).expanduser() if env else Path.home() / ".local" / "share" / "shadowpsr"
 
 
+class OutputPathError(SessionError):
+    """An output folder that cannot be made or written."""
+
+
+def check_output_folder(folder: Path, option: str = "--out") -> Path:
+    """Fail before any work if ``folder`` cannot be written or made (nothing is left behind):
+    it must be a writable folder, or not exist below a writable folder; a probe file is made
+    and removed at once (permission bits alone do not tell, e.g. for root or /proc)."""
+    folder = Path(folder).expanduser()
+    if folder.exists() and not folder.is_dir():
+        raise OutputPathError(f"{option} {folder}: exists and is not a folder")
+    nearest = folder.absolute()
+    while not nearest.exists():
+        nearest = nearest.parent
+    if not nearest.is_dir():
+        raise OutputPathError(f"{option} {folder}: {nearest} is not a folder")
+    try:
+        descriptor, probe = tempfile.mkstemp(dir=nearest, prefix=".write-probe-")
+        os.close(descriptor)
+        os.unlink(probe)
+    except OSError as error:
+        if is_disk_full(error):
+            raise OutputPathError(disk_full_message(nearest, f"{option} {folder} cannot be written")) from None
+        where = "the folder is not writable" if nearest == folder.absolute() else f"cannot be made in {nearest}"
+        raise OutputPathError(f"{option} {folder}: {where} ({error.strerror})") from None
+    return folder
+
+
 def make_private_dir(path: Path) -> Path:
     """Create ``path`` (and missing parents) as 0700; an existing folder is left as it is."""
     if not path.is_dir():

@@ -121,24 +121,33 @@ def load_behaviour_csv(path: str | Path) -> BehaviourStream:
         raise SessionError(f"{path}: no such file")
     xs: list[str] = []
     ys: list[str] = []
-    with path.open(newline="", encoding="utf-8") as handle:
-        reader = csv.reader(handle)
-        header = next(reader, None)
-        if header is None:
-            raise SessionError(f"{path}:1: empty file, expected header 'x,y'")
-        if [cell.strip() for cell in header] != ["x", "y"]:
-            raise SessionError(f"{path}:1: header is {','.join(header)!r}, expected 'x,y'")
-        for line_number, row in enumerate(reader, start=2):
-            if not row or all(not cell.strip() for cell in row):
-                continue
-            if len(row) != 2:
-                raise SessionError(f"{path}:{line_number}: expected 2 fields x,y, got {len(row)}")
-            x, y = row[0].strip(), row[1].strip()
-            for name in (x, y):
-                if name not in BEHAVIOURS:
-                    raise SessionError(f"{path}:{line_number}: unknown behaviour {name!r}; known: {', '.join(BEHAVIOURS)}")
-            xs.append(x)
-            ys.append(y)
+    line_number = 1
+    try:
+        with path.open(newline="", encoding="utf-8") as handle:
+            reader = csv.reader(handle)
+            header = next(reader, None)
+            if header is None:
+                raise SessionError(f"{path}:1: empty file, expected header 'x,y'")
+            if [cell.strip() for cell in header] != ["x", "y"]:
+                shown = ",".join(header)[:60]
+                raise SessionError(f"{path}:1: header is {shown!r}, expected 'x,y'")
+            for line_number, row in enumerate(reader, start=2):
+                if not row or all(not cell.strip() for cell in row):
+                    continue
+                if len(row) != 2:
+                    raise SessionError(f"{path}:{line_number}: expected 2 fields x,y, got {len(row)}")
+                x, y = row[0].strip(), row[1].strip()
+                for name in (x, y):
+                    if name not in BEHAVIOURS:
+                        raise SessionError(f"{path}:{line_number}: unknown behaviour {name[:40]!r}; known: {', '.join(BEHAVIOURS)}")
+                xs.append(x)
+                ys.append(y)
+    except csv.Error as error:  # a field over the csv module's limit, a NUL byte
+        raise SessionError(f"{path}:{line_number + 1}: not a CSV of behaviours ({error})") from None
+    except UnicodeDecodeError:
+        raise SessionError(f"{path}:{line_number + 1}: not UTF-8 text (a CSV with header x,y is expected)") from None
+    except OSError as error:
+        raise SessionError(f"{path}: cannot be read ({error.strerror})") from None
     if not xs:
         raise SessionError(f"{path}: no steps after the header")
     actions, observations = code_sequence(xs, ys)

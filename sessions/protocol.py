@@ -102,6 +102,11 @@ def _rating(name: str, value: object) -> int:
     return int(number)
 
 
+def validate_rating(name: str, value: object) -> int:
+    """One rating (q1 or q2) on the paper's 1-6 scale; ProtocolError names the question otherwise."""
+    return _rating(name, value)
+
+
 @dataclass(frozen=True)
 class SurveyAnswers:
     """The answers after one phase (validated on construction)."""

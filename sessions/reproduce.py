@@ -43,6 +43,8 @@ class ReproduceConfig:
     misread: float = 0.0  # per player and step, the recogniser reports another behaviour (sessions.pair_noise)
 
     def __post_init__(self) -> None:
+        if not 0 <= self.seed < 2**63:
+            raise SessionError(f"seed must be a whole number from 0 to 2**63 - 1, got {self.seed}")
         if self.n_pairs < 1:
             raise SessionError(f"n_pairs must be at least 1, got {self.n_pairs}")
         if self.n_steps < 20:

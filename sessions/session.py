@@ -175,6 +175,10 @@ class Session:
         store.reopen_session(self.session_id)
         self._log_model()
         self._subscribe_storage()
+        person = self._loop.person
+        if self.protocol.state == SURVEY and person is not None:
+            self._suggested = person.survey()
+        self._emit(self.protocol.note("resumed", self.now_s, detail=f"by process {os.getpid()}"))
 
     def _log_model(self) -> None:
         model = self._loop.robot_model
@@ -501,11 +505,13 @@ class Session:
     def run_protocol(self, speed: str = "max", answer: Callable[[str], SurveyAnswers | Mapping[str, object]] | None = None,
                      calibration: Callable[[], object] | None = None) -> str:
         """The whole protocol headless: calibration, each phase, its survey (``answer(phase)`` or the
-        simulated participant's own). Returns the final state."""
+        simulated participant's own). Returns the final state. A resumed session goes on from
+        where it stopped (a survey first, if that is where)."""
         if self.protocol.state == "created":
             self.calibrate(calibration)
         while not self.protocol.is_terminal:
-            self.run_phase(speed)
+            if self.protocol.state != SURVEY:
+                self.run_phase(speed)
             if self.protocol.is_terminal:
                 break
             phase = self.protocol.current_phase
