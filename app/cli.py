@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import signal
 import sys
 import threading
@@ -60,16 +61,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         previous = signal.signal(signal.SIGTERM, raise_terminated)
     try:
         if getattr(args, "serves", False):  # a server runs until stopped: its warnings show as they come
-            return _run(args, [])
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("default")
-            status = _run(args, caught)
-        for warning in caught:
-            warnings.showwarning(warning.message, warning.category, warning.filename, warning.lineno)
-        return status
+            status = _run(args, [])
+        else:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("default")
+                status = _run(args, caught)
+            for warning in caught:
+                warnings.showwarning(warning.message, warning.category, warning.filename, warning.lineno)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+    if argv is None:  # the program itself (not a caller in the same process)
+        _exit_now_if_stuck(status)
+    return status
+
+
 
 
 def _run(args: argparse.Namespace, caught: list[warnings.WarningMessage]) -> int:
@@ -88,6 +94,16 @@ def _run(args: argparse.Namespace, caught: list[warnings.WarningMessage]) -> int
         print(f"shadowpsr {args.command}: interrupted", file=sys.stderr)
         return 130
     return int(status or 0)
+
+
+def _exit_now_if_stuck(status: int) -> None:
+    """A recording whose file writer died on a full disk keeps the Rerun SDK waiting at interpreter
+    exit; the command's files are all closed by now, so the process leaves at once."""
+    recording = sys.modules.get("sessions.recording")
+    if recording is not None and recording.needs_hard_exit():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
 
 
 if __name__ == "__main__":  # pragma: no cover

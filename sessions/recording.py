@@ -17,6 +17,7 @@ on (every later log call does nothing) and is left without its footer for recove
 from __future__ import annotations
 
 import os
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -35,6 +36,17 @@ from sessions.protocol import CONSENT_TIERS, SurveyAnswers, Transition
 from sessions.records import BEHAVIOURS, FrameRecord, StepRecord
 
 APP_ID = "shadowpsr"
+LOW_SPACE_FOR_RECORDING = 16 << 20  # [bytes] a failed flush with less free than this is a full disk
+DISCONNECT_TIMEOUT_S = 10.0  # [s] finishing the file; the SDK can wait for ever on a file writer that died
+STUCK_STREAMS: list[rr.RecordingStream] = []
+"""Streams whose file could not be finished in time (a dead file writer): kept referenced, and the
+SDK's exit handler is unregistered, so the process can still exit (see ``needs_hard_exit``)."""
+
+
+def needs_hard_exit() -> bool:
+    """True when a recording stream got stuck: the command should end with ``os._exit`` after its
+    files are closed, because the SDK would wait for ever at interpreter exit."""
+    return bool(STUCK_STREAMS)
 
 
 class RecordingError(SessionError):
@@ -249,21 +261,35 @@ class SessionRecording:
         return False
 
     def flush(self) -> None:
-        """Everything logged so far to the file; :class:`RecordingFullError` (once) if the disk is full."""
+        """Everything logged so far to the file; :class:`RecordingFullError` (once) if the disk is
+        full, :class:`RecordingError` for any other write failure (the recording is broken then)."""
         self._last_flush = self._clock()
         if self.broken:
             return
         try:
             self.stream.flush(timeout_sec=5.0)
-        except Exception as error:  # the SDK's RuntimeError: its file writer stopped
-            if not is_disk_full(error, self.path.parent):
-                raise RecordingError(f"{self.path}: the recording could not be written ({error})") from None
+        except Exception as error:  # the SDK's RuntimeError: its file writer stopped or is stuck
             self.broken = True
-            raise RecordingFullError(disk_full_message(self.path.parent, f"{self.path.name} could not be written")) from None
+            if is_disk_full(error, self.path.parent, below_bytes=LOW_SPACE_FOR_RECORDING):
+                raise RecordingFullError(disk_full_message(self.path.parent, f"{self.path.name} could not be written")) from None
+            raise RecordingError(f"{self.path}: the recording could not be written ({error})") from None
 
     def close(self) -> None:
-        """Flush and finish the file (writes its footer; a broken recording is left as it is)."""
+        """Flush and finish the file (writes its footer; a broken recording is left as it is).
+
+        The SDK's disconnect runs on a helper thread with a timeout: with a file writer that died
+        on a full disk it can wait for ever; the stream is then kept in ``STUCK_STREAMS``."""
         try:
             self.flush()
         finally:
-            self.stream.disconnect()
+            done = threading.Event()
+
+            def finish() -> None:
+                self.stream.disconnect()
+                done.set()
+
+            threading.Thread(target=finish, name="recording-close", daemon=True).start()
+            if not done.wait(DISCONNECT_TIMEOUT_S if not self.broken else 2.0):
+                self.broken = True
+                STUCK_STREAMS.append(self.stream)
+                rr.unregister_shutdown()

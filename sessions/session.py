@@ -50,7 +50,7 @@ from sessions.loop import InteractionLoop
 from sessions.protocol import (
     COMPLETED, PAUSED, READY, RUNNING, SURVEY, Participant, ProtocolError, StudyProtocol, SurveyAnswers, Transition,
 )
-from sessions.recording import SessionRecording
+from sessions.recording import RecordingError, SessionRecording
 from sessions.records import FrameRecord, StepRecord
 from sessions.sensing import CameraLost
 from sessions.storage import Store
@@ -464,13 +464,13 @@ class Session:
         """End the session for a full disk (``error`` None: below the low-water mark, nothing
         failed yet): the reserve is given back, the end recorded, then SessionDiskFullError."""
         del error  # what failed is in the recording's and the store's state
+        self._disk.release_reserve()  # first: the room to record the end
         phase = self.protocol.current_phase
         where = f"phase {phase.name} ended at {self.now_s:.1f} s" if phase is not None else f"ended at {self.now_s:.1f} s"
         what = f"{where}, the session kept and marked aborted"
         if self.recording.broken:
             what += "; its recording is repaired by the next command once there is room"
         self.disk_full = self._disk.message(what, self.recording.path, self.now_s, self._seconds_left())
-        self._disk.release_reserve()
         try:
             self.events.publish(Alert("disk full", self.disk_full, self.now_s))
         except DiskFullError:
@@ -572,9 +572,13 @@ class Session:
                     pass  # the lock is released below: the next command's recovery marks the session
                 try:
                     self.recording.close()
-                except DiskFullError:
-                    self.store.mark_recording(self.session_id, needs_repair=True)
+                except (DiskFullError, RecordingError):
+                    pass  # broken: kept as flushed, marked below, repaired by the next command's recovery
                 if self.recording.broken:
+                    try:
+                        self.store.mark_recording(self.session_id, needs_repair=True)
+                    except DiskFullError:
+                        pass
                     return
                 try:
                     if self._resumed_part is not None:

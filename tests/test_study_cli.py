@@ -97,17 +97,20 @@ def test_newer_schema_database(data_dir: Path, capsys: pytest.CaptureFixture[str
 def test_out_of_range_survey_answer(tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr("sys.stdin", io.StringIO("7\n3\nled\n"))
     folder = tmp_path / "data"
-    status, _, err = _run(["session", "run", "--participant", "P01", "--headless", "--phase-seconds", "1",
-                           "--sensing", "behaviour", "--data-dir", str(folder)], capsys)
-    assert status == 2 and err.count("\n") == 1 and "survey q1: '7' is not an integer 1-6" in err
+    status, out, err = _run(["session", "run", "--participant", "P01", "--headless", "--phase-seconds", "1",
+                             "--sensing", "behaviour", "--data-dir", str(folder)], capsys)
+    assert "survey q1: '7' is not an integer 1-6; please answer again" in out  # asked again, not aborted
+    assert status == 2 and err.count("\n") == 1 and "stdin closed during the survey of phase" in err
     (row,) = Store(folder).sessions()
-    assert row.status == "aborted" and Store(folder).step_count(row.session_id) == 8  # kept, marked
+    assert row.status == "suspended" and Store(folder).step_count(row.session_id) == 8  # kept, resumable
 
 
 def test_unwritable_data_dir_and_bad_participant(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("x")
     status, _, err = _run(["sessions", "list", "--data-dir", str(blocker / "data")], capsys)
+    assert status == 2 and err.count("\n") == 1 and "does not exist" in err  # a reading command makes nothing
+    status, _, err = _run(["session", "run", "--headless", "--data-dir", str(blocker / "data")], capsys)
     assert status == 2 and err.count("\n") == 1 and "cannot be created" in err
     status, _, err = _run(["session", "run", "--participant", "../etc", "--headless", "--data-dir", str(tmp_path / "d")], capsys)
     assert status == 2 and err.count("\n") == 1 and "participant ID" in err
