@@ -17,6 +17,7 @@ import sys
 import threading
 import warnings
 from collections.abc import Sequence
+from typing import NoReturn
 
 from app.errors import USER_ERRORS, Terminated, quiet_native_logs, raise_terminated
 
@@ -33,9 +34,18 @@ COMMAND_MODULES: tuple[str, ...] = (
 )
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with its usage errors as one line (which argument, what is wrong, where the help
+    is), exit status 2, like every other bad input; ``--help`` is unchanged. Subcommands'
+    parsers are of the same class."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see `{self.prog} --help`)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser with every capability's subcommands."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="shadowpsr",
         description="Human-robot shadow puppetry with an online predictive state representation.",
     )

@@ -144,6 +144,17 @@ def _build_live_loop(camera: str, calibration_path: str, seed: int) -> Interacti
     return build_live_loop(camera, Calibration.load(calibration_path), seed=seed)
 
 
+def _check_live_sources(camera: str, calibration_path: str) -> None:
+    """The calibration reads and the camera opens, before any file is touched."""
+    from app.errors import native_stderr_captured
+    from perception.calibration import Calibration
+    from perception.sources import open_source
+
+    Calibration.load(calibration_path)
+    with native_stderr_captured(replay_on_success=False), open_source(camera):
+        pass
+
+
 def _ask_survey(phase: str) -> SurveyAnswers:
     """The IV-B survey on the terminal; an answer that is not valid is asked again. EOFError
     when stdin is closed (the caller suspends the session)."""
@@ -201,10 +212,12 @@ def _session_run(args: argparse.Namespace) -> int:
         validate_participant_id(args.participant)
     speed = args.speed or ("max" if args.headless else "realtime")
     phases = _phases(args.phase_order, args.phase_seconds)  # validated before any file is touched
+    config = ProtocolConfig(phases=phases, counterbalance=not args.no_counterbalance)
+    if args.camera is not None:
+        _check_live_sources(args.camera, args.calibration)
     store = _open_store(args, create=True)
     for _ in range(args.count):
         participant = open_participant(store, args.participant, args.consent)
-        config = ProtocolConfig(phases=phases, counterbalance=not args.no_counterbalance)
         protocol = StudyProtocol(participant, config)
         seed = participant.ordinal if args.seed is None else args.seed
         if args.camera is not None:
@@ -244,6 +257,8 @@ def _session_resume(args: argparse.Namespace) -> int:
         raise CommandError("--camera needs --calibration FILE (the person's calibration)")
     if args.calibration is not None and not Path(args.calibration).is_file():
         raise CommandError(f"--calibration {args.calibration}: file not found")
+    if args.camera is not None:
+        _check_live_sources(args.camera, args.calibration)
     store = _open_store(args)
     row = store.session(args.session_id)
     protocol = rebuild_protocol(store, row)
