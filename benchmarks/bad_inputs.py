@@ -21,7 +21,8 @@ from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT), str(ROOT / "tests")]  # this checkout's shadowpsr and the case list
 
 from bad_inputs.cases import CASES, Case  # noqa: E402
 from bad_inputs.harness import Outcome, Workspace, build_workspace, busy_port, copy_workspace, expand, live_session  # noqa: E402
