@@ -128,16 +128,25 @@ def _clock_at(data: Path, session_id: str, wall: float) -> float:
 
 
 def loss(data: Path, session_id: str, clock_s: float, report: Report, label: str) -> None:
+    """What the session had produced by ``clock_s`` and did not keep: the last step due by then
+    (steps every 1 / step rate) minus the last step stored, the last frame due (camera rate)
+    minus the last time in the recording."""
+    import math
+
     store = Store(data)
     row = store.session(session_id)
     kept_db = store.last_step_time(session_id) or 0.0
     store.close()
     kept_rec = (max_time_s(row.recording_path) or 0.0) if row.recording_path else 0.0
-    lost = max(clock_s - kept_db, clock_s - kept_rec, 0.0)
+    step_rate, frame_rate = float(row.config["step_rate_hz"]), float(row.config["frame_rate_hz"])
+    due_step = math.floor(clock_s * step_rate + 1e-6) / step_rate
+    due_frame = math.floor(clock_s * frame_rate + 1e-6) / frame_rate
+    lost_db, lost_rec = max(0.0, due_step - kept_db), max(0.0, due_frame - kept_rec)
+    lost = max(lost_db, lost_rec)
     report.losses.append(lost)
     report.check(lost <= GOAL_LOSS_S, f"{label}: lost {lost:.3f} s")
-    print(f"  {label}: session clock {clock_s:.2f} s; kept {kept_db:.2f} s in the database, {kept_rec:.2f} s in the "
-          f"recording; lost {lost:.3f} s", flush=True)
+    print(f"  {label}: session clock {clock_s:.2f} s; kept {kept_db:.2f} s of steps (lost {lost_db:.3f} s), "
+          f"{kept_rec:.2f} s in the recording (lost {lost_rec:.3f} s)", flush=True)
 
 
 # ---- 1. kills -----------------------------------------------------------------------------------

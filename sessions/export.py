@@ -22,6 +22,7 @@ import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 
 from sessions import entities as E
+from sessions.files import PRIVATE_FILE_MODE, DiskFullError, check_output_folder, disk_full_message, is_disk_full
 from sessions.recovery import RecoveryError, run_rerun
 from sessions.storage import StorageError, Store, ensure_writable_dir
 
@@ -56,6 +57,7 @@ def export_session(store: Store, session_id: str, out_dir: Path, fmt: str = "csv
     out_dir = Path(out_dir)
     if out_dir.exists():
         raise StorageError(f"export folder {out_dir} already exists; choose another with -o")
+    check_output_folder(out_dir, "-o")
     ensure_writable_dir(out_dir.parent)
     staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     try:
@@ -78,7 +80,14 @@ def export_session(store: Store, session_id: str, out_dir: Path, fmt: str = "csv
                     raise RecoveryError(f"{row.recording_path}: rerun rrd filter failed")
             else:
                 shutil.copyfile(row.recording_path, target)
+        for written in staging.iterdir():  # participant data: private (sessions.files)
+            os.chmod(written, PRIVATE_FILE_MODE)
         os.replace(staging, out_dir)
+    except OSError as error:
+        shutil.rmtree(staging, ignore_errors=True)
+        if is_disk_full(error, out_dir.parent):
+            raise DiskFullError(disk_full_message(out_dir.parent, f"the export to {out_dir} was not written")) from None
+        raise StorageError(f"export to {out_dir}: {error.strerror or error}") from None
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise

@@ -56,10 +56,14 @@ class OutputPathError(SessionError):
     """An output folder that cannot be made or written."""
 
 
-def check_output_folder(folder: Path, option: str = "--out") -> Path:
+OUTPUT_FREE_BYTES = 4 << 20  # [bytes] free space an output folder needs before the work starts
+
+
+def check_output_folder(folder: Path, option: str = "--out", free_needed: int = OUTPUT_FREE_BYTES) -> Path:
     """Fail before any work if ``folder`` cannot be written or made (nothing is left behind):
-    it must be a writable folder, or not exist below a writable folder; a probe file is made
-    and removed at once (permission bits alone do not tell, e.g. for root or /proc)."""
+    it must be a writable folder, or not exist below a writable folder, with ``free_needed``
+    bytes free; a probe file is made and removed at once (permission bits alone do not tell,
+    e.g. for root or /proc)."""
     folder = Path(folder).expanduser()
     if folder.exists() and not folder.is_dir():
         raise OutputPathError(f"{option} {folder}: exists and is not a folder")
@@ -77,6 +81,8 @@ def check_output_folder(folder: Path, option: str = "--out") -> Path:
             raise OutputPathError(disk_full_message(nearest, f"{option} {folder} cannot be written")) from None
         where = "the folder is not writable" if nearest == folder.absolute() else f"cannot be made in {nearest}"
         raise OutputPathError(f"{option} {folder}: {where} ({error.strerror})") from None
+    if free_bytes(nearest) < free_needed:
+        raise OutputPathError(disk_full_message(nearest, f"{option} {folder} cannot be written", free_needed))
     return folder
 
 

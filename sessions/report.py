@@ -152,14 +152,14 @@ def write_report(store: Store, out_dir: Path) -> Path:
             table2_lines.append(f"| {row.participant_id} | {phase} | " + _table2_cells(phase_steps, ideal) + " |")
         if panels:
             name = f"errors-{row.session_id}.png"
-            save_figure(error_figure(f"{row.participant_id}: online prediction error (Fig. 3 style)", panels), out_dir / name, dpi=80)
+            save_figure(error_figure(f"{row.participant_id}: online prediction error (Fig. 3 style)", panels), out_dir / name, dpi=80, private=True)
             figures.append(name)
     lines.append("")
     for (simulated, phase), values in sorted(by_phase.items(), key=lambda kv: (kv[0][0], kv[0][1] != "imitate")):
         lines.append(f"- {'simulated' if simulated else 'real'} participants, {phase}: mean match rate "
                      f"{np.mean(values):.3f} (sd {np.std(values):.3f}, n={len(values)})")
     if rates:
-        save_figure(rates_figure(rates), out_dir / "match-rates.png", dpi=80)
+        save_figure(rates_figure(rates), out_dir / "match-rates.png", dpi=80, private=True)
         lines += ["", "![match rates](match-rates.png)"]
     table2_lines += ["", f"Ideal (most likely sequence all [0 0] in the imitate phase, all [1 1] in the non-imitate "
                          f"phase; the paper: subjects 1, 2, 4, 5 in both phases): {sum(ideal)} of {len(ideal)} phases."]
@@ -168,7 +168,7 @@ def write_report(store: Store, out_dir: Path) -> Path:
               "predictor (O_t = O_{t-1}); the vertical line marks the half-way point.", ""]
     lines += [f"![{name}]({name})" for name in figures]
     report = out_dir / "report.md"
-    write_atomically(report, ("\n".join(lines) + "\n").encode("utf-8"))
+    write_atomically(report, ("\n".join(lines) + "\n").encode("utf-8"), private=True)
     return report
 
 
@@ -177,11 +177,11 @@ def write_reanalysis(out_dir: Path, session_id: str, learner: str, results: Sequ
     out_dir = ensure_writable_dir(Path(out_dir))
     name = f"reanalysis-{session_id}-{learner}.png"
     panels = [(r.phase, {"PSR (online)": r.recorded, f"{learner} (re-run)": r.rerun, "naive": r.naive}) for r in results]
-    save_figure(error_figure(f"{session_id}: {learner} over the recorded a/o stream", panels), out_dir / name, dpi=80)
+    save_figure(error_figure(f"{session_id}: {learner} over the recorded a/o stream", panels), out_dir / name, dpi=80, private=True)
     lines = [f"# Counterfactual: {learner} over session {session_id}", "",
              "| phase | steps | recorded PSR | re-run | naive |", "|---|---|---|---|---|"]
     lines += [f"| {r.phase} | {r.n_steps} | {r.recorded_error:.3f} | {r.rerun_error:.3f} | {r.naive_error:.3f} |" for r in results]
     lines += ["", "Second-half mean 0/1 errors.", "", f"![errors]({name})"]
     path = out_dir / f"reanalysis-{session_id}-{learner}.md"
-    write_atomically(path, ("\n".join(lines) + "\n").encode("utf-8"))
+    write_atomically(path, ("\n".join(lines) + "\n").encode("utf-8"), private=True)
     return path
