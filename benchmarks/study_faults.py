@@ -22,6 +22,7 @@ Figures on a loaded machine are indicative (the kill moment is measured on the w
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import random
 import shutil
@@ -30,6 +31,7 @@ import sqlite3
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -87,7 +89,7 @@ def command(args: list[str], home: Path, report: Report, stdin: str = "") -> sub
 
 def _steps(data: Path, session_id: str | None = None) -> int:
     try:
-        with sqlite3.connect(data / DB_NAME, timeout=30) as db:
+        with contextlib.closing(sqlite3.connect(data / DB_NAME, timeout=30)) as db:
             where, params = ("WHERE session_id=?", (session_id,)) if session_id else ("", ())
             return int(db.execute(f"SELECT COUNT(*) FROM steps {where}", params).fetchone()[0])
     except sqlite3.OperationalError:
@@ -102,8 +104,41 @@ def _wait_steps(data: Path, n: int, process: subprocess.Popen[str], timeout_s: f
         time.sleep(0.05)
 
 
+class ClockWatch:
+    """Polls the newest stored step of a session every 20 ms: the session clock at a wall time is
+    then (wall time) - min(wall - newest step time) over the last 3 s of polls. A step is stored
+    within the commit interval of being made, and right after a commit the gap is nearly the true
+    offset, so the minimum is within about one poll of it; unlike an anchor at the phase's start
+    it stays right when the session clock slips behind the wall clock on a busy machine (the
+    pacer drops its schedule when it is more than five frames late)."""
+
+    def __init__(self, data: Path, session_id: str | None = None) -> None:
+        self.data, self.session_id = data, session_id
+        self.samples: list[tuple[float, float]] = []  # (wall time [s], newest stored step time [s])
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, daemon=True)
+        self._thread.start()
+
+    def _poll(self) -> None:
+        while not self._stop.wait(0.02):
+            try:
+                with contextlib.closing(sqlite3.connect(self.data / DB_NAME, timeout=5)) as db:
+                    where, params = ("WHERE session_id=?", (self.session_id,)) if self.session_id else ("", ())
+                    newest = db.execute(f"SELECT MAX(time_s) FROM steps {where}", params).fetchone()[0]
+            except sqlite3.Error:
+                continue
+            if newest is not None:
+                self.samples.append((time.time(), float(newest)))
+
+    def clock_at(self, wall: float) -> float:
+        self._stop.set()
+        self._thread.join()
+        recent = [(w, t) for w, t in self.samples if wall - 3.0 <= w <= wall]
+        return wall - min(w - t for w, t in recent)
+
+
 def integrity(data: Path, report: Report) -> None:
-    with sqlite3.connect(data / DB_NAME) as db:
+    with contextlib.closing(sqlite3.connect(data / DB_NAME)) as db:
         result = db.execute("PRAGMA integrity_check").fetchone()[0]
     report.check(result == "ok", f"{data}: integrity_check says {result}")
 
@@ -157,7 +192,7 @@ def kill_trial(i: int, folder: Path, home: Path, sensing: str, rng: random.Rando
                   str(PHASE_S), "--sensing", sensing, "--consent", "no-video", "--data-dir", str(data)], home)
     try:
         _wait_steps(data, 1, run)
-        first = time.time()
+        watch = ClockWatch(data)
         wait = rng.uniform(0.5, PHASE_S + 4.0)  # past PHASE_S: the survey is waiting on stdin
         time.sleep(wait)
         killed_at = time.time()
@@ -177,8 +212,12 @@ def kill_trial(i: int, folder: Path, home: Path, sensing: str, rng: random.Rando
     report.check(f"recovered session {row.session_id}" in result.stderr, f"kill {i + 1}: not recovered")
     integrity(data, report)
     verify_all(data, report)
+    clock = watch.clock_at(killed_at)
     if where == "mid-phase":
-        loss(data, row.session_id, _clock_at(data, row.session_id, killed_at), report, f"kill {i + 1}")
+        anchored = _clock_at(data, row.session_id, killed_at)
+        print(f"  kill {i + 1}: session clock at the kill {clock:.2f} s (anchored at the phase's start: {anchored:.2f} s)",
+              flush=True)
+        loss(data, row.session_id, clock, report, f"kill {i + 1}")
     else:
         store = Store(data)
         expected = int(PHASE_S * float(store.session(row.session_id).config["step_rate_hz"]))  # the whole phase
@@ -192,7 +231,6 @@ def kill_trial(i: int, folder: Path, home: Path, sensing: str, rng: random.Rando
         report.check(resumed.returncode == 0 and "completed" in resumed.stdout, f"kill {i + 1}: resume did not complete")
         integrity(data, report)
         verify_all(data, report)
-    del first
 
 
 # ---- 2. two at once -----------------------------------------------------------------------------
@@ -214,8 +252,12 @@ def two_at_once(folder: Path, home: Path, sensing: str, rng: random.Random, repo
             if time.monotonic() > deadline or any(r.poll() is not None for r in runs):
                 raise SystemExit("two at once: the sessions did not start")
             time.sleep(0.1)
-        time.sleep(rng.uniform(0.5, 3.0))
         victim = runs[1]
+        store = Store(data)
+        victim_id = next(r.session_id for r in store.sessions() if r.pid == victim.pid)
+        store.close()
+        watch = ClockWatch(data, victim_id)
+        time.sleep(rng.uniform(0.5, 3.0))
         killed_at = time.time()
         os.kill(victim.pid, signal.SIGKILL)
         victim.communicate(timeout=30)
@@ -240,7 +282,8 @@ def two_at_once(folder: Path, home: Path, sensing: str, rng: random.Random, repo
     integrity(data, report)
     verify_all(data, report)
     dead = next(r for r in rows if r.status == "interrupted")
-    loss(data, dead.session_id, _clock_at(data, dead.session_id, killed_at), report, "two at once, the killed one")
+    report.check(dead.session_id == victim_id, "two at once: another session than the killed one was marked interrupted")
+    loss(data, dead.session_id, watch.clock_at(killed_at), report, "two at once, the killed one")
     alive = next(r for r in rows if r.status == "completed")
     expected = 2 * int(PHASE_S * float(alive.config["step_rate_hz"]))
     report.check(_steps(data, alive.session_id) == expected, "two at once: the survivor lost steps")

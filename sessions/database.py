@@ -68,8 +68,9 @@ class SessionRow:
 
 def schema_version_of(db_path: Path) -> int:
     """user_version of an existing database, read without writing anything: from the file's
-    header when no write-ahead log is beside it, else through a read-only connection (whose
-    -wal/-shm files are removed again if the probe made them)."""
+    header when no write-ahead log is beside it (nothing is created), else through a
+    read-only connection (SQLite may then add the -shm index it keeps itself; SQLite's side
+    files are never removed here: another process may be opening them)."""
     try:
         with open(db_path, "rb") as handle:
             header = handle.read(100)
@@ -79,20 +80,14 @@ def schema_version_of(db_path: Path) -> int:
         return 0  # an empty file is a new database
     if len(header) < 100 or not header.startswith(_SQLITE_HEADER):
         raise StorageError(f"{db_path}: not a shadowpsr database (not an SQLite file)")
-    side_files = [db_path.with_name(db_path.name + suffix) for suffix in ("-wal", "-shm")]
-    if not side_files[0].exists():
+    if not db_path.with_name(db_path.name + "-wal").exists():
         return int.from_bytes(header[60:64], "big", signed=True)
-    existed = [p.exists() for p in side_files]
     try:
         uri = "file:" + urllib.parse.quote(str(db_path.resolve())) + "?mode=ro"
         with contextlib.closing(sqlite3.connect(uri, uri=True)) as probe:
             return int(probe.execute("PRAGMA user_version").fetchone()[0])
     except sqlite3.DatabaseError as error:
         raise StorageError(f"{db_path}: not a shadowpsr database ({error})") from None
-    finally:
-        for path, was_there in zip(side_files, existed):
-            if not was_there:
-                path.unlink(missing_ok=True)
 
 
 FILE_ERRORS = ("SQLITE_CORRUPT", "SQLITE_NOTADB", "SQLITE_FULL", "SQLITE_IOERR", "SQLITE_READONLY", "SQLITE_CANTOPEN",

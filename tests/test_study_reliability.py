@@ -168,21 +168,30 @@ def test_newer_schema_is_refused_whatever_the_path(tmp_path: Path, odd: str, cap
     assert sorted(p.name for p in data.iterdir()) == listing
 
 
-def test_a_refused_wal_database_keeps_no_probe_files(tmp_path: Path) -> None:
-    """Item 13: a newer database left with its write-ahead log is refused, and the probe makes no files."""
-    import shutil
+def test_a_refused_database_is_not_written(tmp_path: Path) -> None:
+    """Item 13: a newer database is refused without a byte of it or its write-ahead log changed,
+    and, closed cleanly (no log beside it), without any file made beside it."""
+    import hashlib
 
-    Store(tmp_path / "a").close()
-    writer = sqlite3.connect(tmp_path / "a" / DB_NAME)
+    data = tmp_path / "data"
+    Store(data).close()
+    writer = sqlite3.connect(data / DB_NAME)
     writer.execute(f"PRAGMA user_version = {SCHEMA_VERSION + 1}")
-    writer.commit()
-    shutil.copytree(tmp_path / "a", tmp_path / "b")  # a copy taken while the -wal was there
-    writer.close()
-    (tmp_path / "b" / (DB_NAME + "-shm")).unlink(missing_ok=True)
-    listing = sorted(p.name for p in (tmp_path / "b").iterdir())
+    writer.commit()  # the change is in the -wal while the writer stays open
+
+    def state() -> dict[str, str]:
+        return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in data.iterdir() if not p.name.endswith("-shm")}
+
+    before = state()
     with pytest.raises(Exception, match="is newer than this shadowpsr"):
-        Store(tmp_path / "b")
-    assert sorted(p.name for p in (tmp_path / "b").iterdir()) == listing
+        Store(data)
+    assert state() == before
+    writer.close()  # the last connection: SQLite checkpoints and removes its side files
+    listing = sorted(p.name for p in data.iterdir())
+    assert listing == [DB_NAME]
+    with pytest.raises(Exception, match="is newer than this shadowpsr"):
+        Store(data)
+    assert sorted(p.name for p in data.iterdir()) == listing
 
 
 def test_a_damaged_config_row_breaks_no_command(tmp_path: Path) -> None:
