@@ -193,7 +193,8 @@ def kill_trial(i: int, folder: Path, home: Path, sensing: str, rng: random.Rando
     try:
         _wait_steps(data, 1, run)
         watch = ClockWatch(data)
-        wait = rng.uniform(0.5, PHASE_S + 4.0)  # past PHASE_S: the survey is waiting on stdin
+        # past PHASE_S the survey waits on stdin; the second trial always kills there
+        wait = rng.uniform(PHASE_S + 1.0, PHASE_S + 4.0) if i == 1 else rng.uniform(0.5, PHASE_S + 4.0)
         time.sleep(wait)
         killed_at = time.time()
         os.kill(run.pid, signal.SIGKILL)
