@@ -11,10 +11,15 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
+import threading
+import warnings
 from collections.abc import Sequence
+from typing import NoReturn
 
-from app.errors import USER_ERRORS
+from app.errors import USER_ERRORS, Terminated, quiet_native_logs, raise_terminated
 
 # Modules that each define ``register(subparsers) -> None``; a module adds its
 # subcommands and sets ``func`` (a callable taking the parsed namespace and returning
@@ -29,9 +34,18 @@ COMMAND_MODULES: tuple[str, ...] = (
 )
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with its usage errors as one line (which argument, what is wrong, where the help
+    is), exit status 2, like every other bad input; ``--help`` is unchanged. Subcommands'
+    parsers are of the same class."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see `{self.prog} --help`)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser with every capability's subcommands."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="shadowpsr",
         description="Human-robot shadow puppetry with an online predictive state representation.",
     )
@@ -44,18 +58,62 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run one ``shadowpsr`` command; returns the process exit status."""
+    """Run one ``shadowpsr`` command; returns the process exit status.
+
+    SIGTERM ends a command like Ctrl-C does (its files are finished or removed; exit 143).
+    Python warnings raised by a command that then fails on bad input are dropped: the one
+    error line says what is wrong; a command that succeeds shows them as usual."""
+    quiet_native_logs()
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, raise_terminated)
+    try:
+        if getattr(args, "serves", False):  # a server runs until stopped: its warnings show as they come
+            status = _run(args, [])
+        else:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("default")
+                status = _run(args, caught)
+            for warning in caught:
+                warnings.showwarning(warning.message, warning.category, warning.filename, warning.lineno)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    if argv is None:  # the program itself (not a caller in the same process)
+        _exit_now_if_stuck(status)
+    return status
+
+
+
+
+def _run(args: argparse.Namespace, caught: list[warnings.WarningMessage]) -> int:
+    """The command, its user errors as one line (warnings it raised meanwhile dropped)."""
     try:
         status = args.func(args)
     except USER_ERRORS as error:
-        print(f"shadowpsr {args.command}: error: {error}", file=sys.stderr)
+        message = " ".join(str(error).split()) or type(error).__name__
+        print(f"shadowpsr {args.command}: error: {message}", file=sys.stderr)
+        caught.clear()
         return 2
+    except Terminated:
+        print(f"shadowpsr {args.command}: terminated", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print(f"shadowpsr {args.command}: interrupted", file=sys.stderr)
         return 130
     return int(status or 0)
+
+
+def _exit_now_if_stuck(status: int) -> None:
+    """A recording whose file writer died on a full disk keeps the Rerun SDK waiting at interpreter
+    exit; the command's files are all closed by now, so the process leaves at once."""
+    recording = sys.modules.get("sessions.recording")
+    if recording is not None and recording.needs_hard_exit():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from app.network import check_bound_port, check_listen_address
+
 if TYPE_CHECKING:
     import viser
 
@@ -27,11 +29,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     show = commands.add_parser("show", help="serve a viser view of the arm cycling through Nod, Talk and None")
     show.add_argument("--robot", default="wam4", help=f"{ROBOT_CHOICES_HELP} (default wam4)")
     show.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
-    show.add_argument("--port", type=int, default=8080, help="port (default 8080)")
+    show.add_argument("--port", type=int, default=8080, help="port (default 8080; 0: any free port)")
     show.add_argument("--behaviour", choices=("Nod", "Talk", "None"), help="hold one behaviour instead of cycling")
     show.add_argument("--cycle-rate", type=float, help="gesture cycles per second (default: the arm's safe default)")
     show.add_argument("--seconds", type=float, help="stop after this many seconds (default: until Ctrl-C)")
-    show.set_defaults(func=run_show_command)
+    show.set_defaults(func=run_show_command, serves=True)
 
     check = commands.add_parser("check", help="limit report of every gesture: position margin, velocity, acceleration")
     check.add_argument("--robot", action="append", help=f"{ROBOT_CHOICES_HELP}; repeat for several (default: all four)")
@@ -47,6 +49,36 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     check.set_defaults(func=run_check_command)
 
 
+def load_robot(spec: str) -> Any:
+    """``RobotModel.load`` with what urdfdom prints held back: a bad name or file is one line
+    (quoting urdfdom's first complaint), a good one prints nothing extra."""
+    from app.errors import native_stderr_captured
+    from robot.exceptions import RobotError
+    from robot.model import RobotModel
+
+    try:
+        with native_stderr_captured() as native:
+            return RobotModel.load(spec)
+    except RobotError as error:
+        detail = native.first_error()
+        if detail and detail not in str(error):
+            raise type(error)(f"{error}: {detail}") from None
+        raise
+
+
+def _check_rate_and_seconds(args: argparse.Namespace) -> None:
+    import math
+
+    from app.errors import CommandError
+
+    rate = getattr(args, "cycle_rate", None)
+    if rate is not None and not (math.isfinite(rate) and rate > 0):
+        raise CommandError(f"--cycle-rate {rate}: must be a positive number of cycles per second")
+    seconds = getattr(args, "seconds", None)
+    if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
+        raise CommandError(f"--seconds {seconds}: must be a positive number of seconds")
+
+
 # ---- robot check ------------------------------------------------------------------------------
 def limit_report(spec: str, cycle_rate_hz: float | None = None) -> dict[str, Any]:
     """Per gesture: peak position margin to the stops, peak joint velocity / acceleration, end speed.
@@ -56,9 +88,8 @@ def limit_report(spec: str, cycle_rate_hz: float | None = None) -> dict[str, Any
     """
     from robot.gesture_library import BEHAVIOURS
     from robot.gestures import GesturePlayer, max_safe_cycle_rate, motion_bounds
-    from robot.model import RobotModel
 
-    model = RobotModel.load(spec)
+    model = load_robot(spec)
     player = GesturePlayer(model, cycle_rate_hz=cycle_rate_hz)
     limits = player.limits
     omega = 2 * np.pi * player.cycle_rate_hz
@@ -134,7 +165,6 @@ def parse_joint_map(text: str) -> tuple[tuple[str, str], ...]:
 def run_ros2_check(args: argparse.Namespace) -> int:
     """``robot check --driver ros2[:NAMESPACE]``: what the ROS 2 graph shows of the arm, without moving it."""
     from app.errors import CommandError
-    from robot.model import RobotModel
     from robot.ros2_check import format_ros2_report, inspect_ros2_arm
     from robot.ros2_driver import Ros2DriverConfig
     from robot.ros2_runtime import import_rclpy
@@ -143,7 +173,7 @@ def run_ros2_check(args: argparse.Namespace) -> int:
         raise CommandError("--driver checks one robot: give --robot once")
     if not args.timeout > 0:
         raise CommandError(f"--timeout must be positive, got {args.timeout}")
-    model = RobotModel.load(args.robot[0] if args.robot else "wam4")
+    model = load_robot(args.robot[0] if args.robot else "wam4")
     config = Ros2DriverConfig.from_spec(args.driver, controller=args.controller, joint_map=parse_joint_map(args.joint_map),
                                         domain_id=args.domain_id, discovery=args.discovery)
     config.controller_joint_names(model)  # a bad joint map is one line before anything starts
@@ -154,6 +184,7 @@ def run_ros2_check(args: argparse.Namespace) -> int:
 
 
 def run_check_command(args: argparse.Namespace) -> int:
+    _check_rate_and_seconds(args)
     if args.driver:
         return run_ros2_check(args)
     specs = args.robot or ["wam4", "wam7", "panda", "ur5"]
@@ -175,12 +206,15 @@ class RobotShow:
         from pinocchio.visualize import ViserVisualizer
 
         from robot.gestures import GesturePlayer
-        from robot.model import RobotModel
         from robot.shadow import DEFAULT_LIGHT, DEFAULT_WALL, wall_placement
 
-        self.model = RobotModel.load(spec)
+        self.model = load_robot(spec)
         self.player = GesturePlayer(self.model, cycle_rate_hz=cycle_rate_hz)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        if port and self.server.get_port() != port:  # viser moved on to another port
+            bound = self.server.get_port()
+            self.server.stop()
+            check_bound_port(port, bound)
         self.server.scene.set_up_direction("+z")
         self.server.scene.add_grid("/floor", width=3.0, height=3.0, cell_size=0.25, position=(0.3, 0.3, 0.0))
         self.visualizer = self._visualizer(ViserVisualizer)
@@ -270,11 +304,12 @@ class RobotShow:
 
 
 def run_show_command(args: argparse.Namespace) -> int:
-    from robot.model import RobotModel
-
-    RobotModel.load(args.robot)  # a bad name or path is one line before a server starts
+    _check_rate_and_seconds(args)
+    check_listen_address(args.host, args.port)  # before anything is served: viser would wait for ever
+    load_robot(args.robot)  # a bad name or path is one line before a server starts
     show = RobotShow(args.robot, host=args.host, port=args.port, cycle_rate_hz=args.cycle_rate)
-    print(f"shadowpsr robot show: {show.model.name} at http://{args.host}:{args.port} (Ctrl-C to stop)", flush=True)
+    print(f"shadowpsr robot show: {show.model.name} at http://{args.host}:{show.server.get_port()} (Ctrl-C to stop)",
+          flush=True)
     if args.behaviour:
         show.hold(args.behaviour)
     try:

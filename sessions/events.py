@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from sessions.protocol import SurveyAnswers, Transition
 from sessions.records import FrameRecord, StepRecord
 
-ALERT_KINDS: tuple[str, ...] = ("camera lost", "camera back", "loop error")
+ALERT_KINDS: tuple[str, ...] = ("camera lost", "camera back", "loop error", "disk full")
 NOTE_KINDS: tuple[str, ...] = ("note", "role")
 """note: the experimenter's free text ("participant laughed"); role: who took or left which role,
 who pressed the emergency stop (kept with the session, as the console saw it)."""

@@ -14,10 +14,16 @@ flushed to disk every ``flush_interval_s`` (0.2 s) so a killed process loses lit
 sessions.recovery), and everything flushed can be read while the file is still being written
 (sessions.snapshot). Each flush starts new chunks, so a finished recording is compacted once
 (``rerun rrd optimize``, sessions.recovery.optimize_recording) when the session closes.
+
+The file is private (0600, sessions.files). When the disk fills, the SDK's file writer stops
+for good: :class:`RecordingFullError` is raised once, the recording is ``broken`` from then
+on (every later log call does nothing) and is left without its footer for recovery to repair.
 """
 
 from __future__ import annotations
 
+import os
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -33,6 +39,7 @@ import rerun.blueprint as rrb
 from sessions import entities as E
 from sessions.events import Alert, Event, Note, SessionClosed, SurveySubmitted
 from sessions.exceptions import SessionError
+from sessions.files import PRIVATE_FILE_MODE, DiskFullError, disk_full_message, is_disk_full, make_private_dir
 from sessions.protocol import CONSENT_TIERS, SurveyAnswers, Transition
 from sessions.records import BEHAVIOURS, FrameRecord, StepRecord
 
@@ -43,10 +50,25 @@ if TYPE_CHECKING:
 APP_ID = "shadowpsr"
 SHADOW_HZ = 2.0  # [Hz] shadow images recorded per second of running phase (drawing one costs a few ms)
 PERSON_EYE = ((1.7, -1.1, 1.25), (-0.3, 0.25, 0.55))  # [m] the 3D view from the person's side: eye, target
+LOW_SPACE_FOR_RECORDING = 16 << 20  # [bytes] a failed flush with less free than this is a full disk
+DISCONNECT_TIMEOUT_S = 10.0  # [s] finishing the file; the SDK can wait for ever on a file writer that died
+STUCK_STREAMS: list[rr.RecordingStream] = []
+"""Streams whose file could not be finished in time (a dead file writer): kept referenced, and the
+SDK's exit handler is unregistered, so the process can still exit (see ``needs_hard_exit``)."""
+
+
+def needs_hard_exit() -> bool:
+    """True when a recording stream got stuck: the command should end with ``os._exit`` after its
+    files are closed, because the SDK would wait for ever at interpreter exit."""
+    return bool(STUCK_STREAMS)
 
 
 class RecordingError(SessionError):
     """A recording cannot be written or read as asked."""
+
+
+class RecordingFullError(RecordingError, DiskFullError):
+    """The disk filled while the recording was written: it keeps what was flushed before."""
 
 
 def review_blueprint() -> rrb.Blueprint:
@@ -170,10 +192,14 @@ class SessionRecording:
         batcher = rr.ChunkBatcherConfig(flush_tick=self.flush_interval_s)
         self.stream = rr.RecordingStream(APP_ID, recording_id=session_id, batcher_config=batcher)
         self.stream.set_log_time_enabled(False)  # the `time` timeline is the session clock; wall time is in the DB
+        self.broken = False  # the disk filled: nothing more is written (see the module docstring)
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+            make_private_dir(self.path.parent)
+            os.close(os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, PRIVATE_FILE_MODE))  # the SDK keeps the mode
             self.stream.save(self.path, default_blueprint=review_blueprint())
         except Exception as error:  # the SDK raises its own types for sink failures
+            if is_disk_full(error, self.path.parent):
+                raise RecordingFullError(disk_full_message(self.path.parent, f"{self.path.name} cannot be written")) from None
             raise RecordingError(f"{self.path}: cannot write the recording ({error})") from None
         self.stream.log(E.GESTURE_PROBABILITIES, rr.SeriesLines(names=list(BEHAVIOURS)), static=True)
         self.stream.log(E.LOOP_BEHAVIOURS, rr.SeriesLines(names=["robot X_t", "person Y_t"]), static=True)
@@ -249,6 +275,8 @@ class SessionRecording:
         self.stream.set_time(E.TIMELINE_FRAME, sequence=self._frame_index)
 
     def _log(self, path: str, value: rr.AsComponents) -> None:
+        if self.broken:
+            return
         self.stream.log(path, value)
         self.counts[path] += 1
 
@@ -316,7 +344,7 @@ class SessionRecording:
         """All core-test predictions as one vector (one row per step, not one per test); the order is
         fixed by the first step (the initial core set), NaN where a test was dropped."""
         new = [test for test in predictions if test not in self._core_order]
-        if new:
+        if new and not self.broken:
             self._core_order.extend(new)
             self.stream.log(E.CORE_TESTS, rr.SeriesLines(names=list(self._core_order)), static=True)
         values = [float(predictions.get(test, np.nan)) for test in self._core_order]  # (n_tests,)
@@ -380,17 +408,45 @@ class SessionRecording:
             self._arm_q, self._arm_index = [], []
 
     def flush(self) -> None:
-        """Send the waiting rows and write everything to the file."""
+        """Send the waiting rows and write everything to the file; :class:`RecordingFullError` (once)
+        if the disk is full, :class:`RecordingError` for any other write failure (the recording is
+        broken then, and rows that come later are dropped)."""
+        self._last_flush = self._clock()
         if self.closed:
             return
-        self._send_pending()
-        self.stream.flush(timeout_sec=5.0)
-        self._last_flush = self._clock()
+        if self.broken:
+            self._pending.clear()
+            self._arm_q, self._arm_index = [], []
+            return
+        try:
+            self._send_pending()
+            self.stream.flush(timeout_sec=5.0)
+        except Exception as error:  # the SDK's RuntimeError: its file writer stopped or is stuck
+            self.broken = True
+            if is_disk_full(error, self.path.parent, below_bytes=LOW_SPACE_FOR_RECORDING):
+                raise RecordingFullError(disk_full_message(self.path.parent, f"{self.path.name} could not be written")) from None
+            raise RecordingError(f"{self.path}: the recording could not be written ({error})") from None
 
     def close(self) -> None:
-        """Flush and finish the file (writes its footer)."""
+        """Flush and finish the file (writes its footer; a broken recording is left as it is).
+        Nothing is logged after this.
+
+        The SDK's disconnect runs on a helper thread with a timeout: with a file writer that died
+        on a full disk it can wait for ever; the stream is then kept in ``STUCK_STREAMS``."""
         if self.closed:
             return
-        self.flush()
-        self.stream.disconnect()
-        self.closed = True
+        try:
+            self.flush()
+        finally:
+            self.closed = True
+            done = threading.Event()
+
+            def finish() -> None:
+                self.stream.disconnect()
+                done.set()
+
+            threading.Thread(target=finish, name="recording-close", daemon=True).start()
+            if not done.wait(DISCONNECT_TIMEOUT_S if not self.broken else 2.0):
+                self.broken = True
+                STUCK_STREAMS.append(self.stream)
+                rr.unregister_shutdown()

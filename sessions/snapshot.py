@@ -20,13 +20,18 @@ import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pyarrow.compute as pc
 import rerun as rr
 
 from sessions import entities as E
-from sessions.recovery import RecoveryError, has_footer, is_live, verify_recording
+from sessions.liveness import is_live
+from sessions.recovery import RecoveryError, has_footer, resumed_part, verify_recording
 from sessions.storage import SessionRow, Store
+
+if TYPE_CHECKING:
+    from rerun.chunk import Chunk
 
 FRAME_PREFIXES: tuple[str, ...] = (E.CAMERA, E.PERCEPTION, E.ROBOT_Q_COMMANDED, E.ROBOT_Q_MEASURED, E.WORLD)
 """Entities with one row per camera frame (or fewer): a frame's row carries the time the frame starts."""
@@ -53,15 +58,22 @@ class OpenedRecording:
         return time_s < self.cut_s - 1e-9 if frame_row else time_s <= self.cut_s + 1e-9
 
 
-def _last_times(path: Path) -> tuple[float | None, float | None]:
-    """[s] the last step time and the last transition time in a (possibly unfinished) recording."""
+def _chunks(paths: list[Path]) -> list[Chunk]:
+    """Every chunk of the recordings (possibly unfinished), in file order."""
     from rerun.chunk import RrdReader
 
-    last: dict[str, float] = {}
+    chunks: list[Chunk] = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # "no footer"
-        chunks = RrdReader(str(path)).stream().to_chunks()
-    for chunk in chunks:
+        for path in paths:
+            chunks.extend(RrdReader(str(path)).stream().to_chunks())
+    return chunks
+
+
+def _last_times(paths: list[Path]) -> tuple[float | None, float | None]:
+    """[s] the last step time and the last transition time in (possibly unfinished) recordings."""
+    last: dict[str, float] = {}
+    for chunk in _chunks(paths):
         entity = str(chunk.entity_path).lstrip("/")
         if entity not in (E.LOOP_ACTION, E.PROTOCOL) or chunk.is_static:
             continue
@@ -71,30 +83,28 @@ def _last_times(path: Path) -> tuple[float | None, float | None]:
     return last.get(E.LOOP_ACTION), last.get(E.PROTOCOL)
 
 
-def snapshot_cut(store: Store, row: SessionRow, path: Path) -> float:
-    """[s] the session time up to which both the database and the recording hold everything."""
+def snapshot_cut(store: Store, row: SessionRow, paths: list[Path]) -> float:
+    """[s] the session time up to which both the database and the recording (``paths``: the
+    recording, and the part a resumed session is writing) hold everything."""
     steps_db = store.last_step_time(row.session_id)
     transitions = store.transitions(row.session_id)
     transitions_db = max((t["time_s"] for t in transitions), default=None)
-    steps_rec, transitions_rec = _last_times(path)
+    steps_rec, transitions_rec = _last_times(paths)
     if steps_db is not None and steps_rec is not None:
         return min(steps_db, steps_rec)
     candidates = [t for t in (transitions_db, transitions_rec) if t is not None]
     return min(candidates) if candidates else 0.0
 
 
-def write_snapshot(source: Path, target: Path, session_id: str, cut_s: float) -> None:
-    """Everything ``source`` holds up to ``cut_s`` (see the module docstring), as a complete recording."""
-    from rerun.chunk import Chunk, RrdReader
+def write_snapshot(sources: list[Path], target: Path, session_id: str, cut_s: float) -> None:
+    """Everything ``sources`` hold up to ``cut_s`` (see the module docstring), as one complete recording."""
+    from rerun.chunk import Chunk
 
     from sessions.recording import APP_ID, review_blueprint
 
     limit_ns = int(round(cut_s * 1e9))
     kept: list[Chunk] = []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        chunks = RrdReader(str(source)).stream().to_chunks()
-    for chunk in chunks:
+    for chunk in _chunks(sources):
         entity = str(chunk.entity_path)
         if entity.startswith("/__"):
             continue  # the recording's own properties: the new stream writes its own
@@ -118,22 +128,26 @@ def write_snapshot(source: Path, target: Path, session_id: str, cut_s: float) ->
 
 def open_recording(store: Store, session_id: str, workdir: Path | None = None) -> OpenedRecording:
     """The session's recording as a complete file: itself when closed, else (its process still
-    writing it) a snapshot in ``workdir`` (a new temporary folder by default; the caller removes it).
+    writing it: the session's OS lock is held, sessions.liveness) a snapshot in ``workdir`` (a new
+    temporary folder by default; the caller removes it). A resumed session still running writes
+    its rest beside the recording (sessions.recovery.resumed_part): the snapshot holds both.
 
     RecoveryError when the file is missing, or unfinished although its session no longer runs."""
     row = store.session(session_id)
     path = Path(row.recording_path or "")
-    if not path.is_file():
+    rest = resumed_part(path)
+    if not path.is_file() and not rest.is_file():
         raise RecoveryError(f"{path}: recording not found")
-    if has_footer(path):
+    if has_footer(path) and not rest.is_file():
         return OpenedRecording(path, False, None, f"{path}")
     if not is_live(store, session_id):
-        ok, message = verify_recording(path)
+        ok, message = verify_recording(path if path.is_file() else rest)
         raise RecoveryError(f"{path}: rerun rrd verify failed ({message})")
-    cut = snapshot_cut(store, row, path)
+    sources = [p for p in (path, rest) if p.is_file()]
+    cut = snapshot_cut(store, row, sources)
     folder = Path(workdir) if workdir is not None else Path(tempfile.mkdtemp(prefix="shadowpsr-snapshot-"))
     target = folder / f"{session_id}.snapshot.rrd"
-    write_snapshot(path, target, session_id, cut)
+    write_snapshot(sources, target, session_id, cut)
     ok, message = verify_recording(target)
     if not ok:
         raise RecoveryError(f"{path}: the snapshot of the recording does not verify ({message})")

@@ -274,7 +274,9 @@ def test_a_session_recorded_by_a_running_console_exports_as_a_readable_recording
     console = make_console(loop_factory=arm_loop)
     experimenter = WireClient(console.port)
     experimenter.wait_for(_label("Register participant"))
-    controller, cid = run_first_phase(console, "P-live", steps=2)
+    # a step seen live is in the database and the recording within their flush intervals (0.25 s,
+    # 0.2 s): one step later (1 s at the arm's step rate) both hold the step before it
+    controller, cid = run_first_phase(console, "P-live", steps=3)
     session = controller.session
     assert session is not None and not has_footer(session.recording_path)
     data = ["--data-dir", str(controller.data_dir)]

@@ -37,6 +37,7 @@ from app.console.state import (
 )
 from app.errors import USER_ERRORS
 from sessions.embedded import build_console_loop
+from sessions.files import DiskFullError
 from sessions.loop import InteractionLoop
 from sessions.protocol import (
     CALIBRATION, CONSENT_TIERS, PAUSED, PHASE_INTENTS, READY, RUNNING, SURVEY, TERMINAL_STATES,
@@ -442,6 +443,11 @@ class ConsoleController:
             except CameraLost:
                 with self._lock:
                     self._camera_lost()
+                return TickOutcome(False)
+            except DiskFullError as error:  # the session ended its phase cleanly and is kept (sessions.disk_space)
+                with self._lock:
+                    self.last_error = str(error)
+                    self._done(f"disk full: {error}")
                 return TickOutcome(False)
             if session.status().state == SURVEY:
                 with self._lock:
