@@ -1,4 +1,5 @@
-"""Simulated participants: human-human pairs (paper III-C) and intent-driven players (IV-B).
+"""Simulated participants: human-human pairs (paper III-C: the Fig. 2 model and pairs with
+memory) and intent-driven players (IV-B).
 
 Everything here is simulated and says so (``simulated = True``; survey answers carry the
 flag), so no output can be mistaken for data from people.
@@ -14,6 +15,9 @@ import numpy as np
 
 from sessions.coding import INITIAL_BEHAVIOUR, check_behaviour, code_sequence
 from sessions.exceptions import SessionError
+from sessions.pair_memory import (
+    MemoryPairFilter, MemoryPairParameters, PairKernel, build_kernel, linear_dimension_of, sample_memory_pair,
+)
 from sessions.pair_model import PairFilter, PairParameters, bayes_error_rate, sample_coded
 from sessions.pair_noise import NoisyPairFilter, sample_noisy
 from sessions.records import BEHAVIOURS
@@ -107,6 +111,40 @@ class HumanHumanPair:
         """The long-run Bayes error of the model under its own policy (NaN with misreads:
         measure it on a long stream with ``bayes_predictor`` instead)."""
         return bayes_error_rate(self.parameters) if self.misread == 0 else float("nan")
+
+
+class MemoryHumanPair:
+    """A simulated pair of people with memory (sessions.pair_memory): minimum holds, turn-taking,
+    reaction delays of 1-3 steps, gesture preferences and recogniser errors, drawn per pair
+    from ``seed``. ``bayes_predictor`` is the exact filter of the coded stream (the floor)."""
+
+    simulated = True
+
+    def __init__(self, seed: int, parameters: MemoryPairParameters | None = None) -> None:
+        self.seed = int(seed)
+        self.parameters = parameters if parameters is not None else MemoryPairParameters.draw(np.random.default_rng([self.seed, 11]))
+        self._kernel: PairKernel | None = None
+
+    @property
+    def kernel(self) -> PairKernel:
+        """The pair's step table over its reachable hidden states (built once)."""
+        if self._kernel is None:
+            self._kernel = build_kernel(self.parameters)
+        return self._kernel
+
+    def generate(self, n_steps: int = 1000) -> BehaviourStream:
+        """One interaction of ``n_steps`` steps: the recorded behaviours and their III-B coding."""
+        xs, ys = sample_memory_pair(self.kernel, n_steps, np.random.default_rng([self.seed, 12]))
+        actions, observations = code_sequence(xs, ys)
+        return BehaviourStream(tuple(xs), tuple(ys), actions, observations, None, source=f"simulated memory pair seed {self.seed}")
+
+    def bayes_predictor(self) -> MemoryPairFilter:
+        """A fresh exact filter of this pair's coded stream."""
+        return MemoryPairFilter(self.kernel)
+
+    def linear_dimension(self) -> int:
+        """The linear dimension of the pair's coded process (numerical rank, sessions.pair_memory)."""
+        return linear_dimension_of(self.kernel)
 
 
 def load_behaviour_csv(path: str | Path) -> BehaviourStream:
