@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from psr.discovery import DiscoveryResult, _window_codes, discover_core_tests
+from psr.discovery import DiscoveryResult, discover_core_tests
 from psr.exceptions import PSRError
 from psr.learner import OnlineLearner
 from psr.linear import PROBABILITY_MIN
@@ -74,7 +74,12 @@ class _Counter:
         key = (length, drop_last)
         if key not in self._tables:
             symbols = self.symbols[: self.symbols.size - drop_last] if drop_last else self.symbols
-            self._tables[key] = np.unique(_window_codes(symbols, self.base, length), return_counts=True)
+            if symbols.size < length:
+                codes = np.zeros(0, dtype=np.int64)
+            else:  # window t read as a base-|pairs| number, first symbol most significant
+                powers = self.base ** np.arange(length - 1, -1, -1, dtype=np.int64)
+                codes = np.lib.stride_tricks.sliding_window_view(symbols, length) @ powers
+            self._tables[key] = np.unique(codes, return_counts=True)
         return self._tables[key]
 
     def count(self, length: int, codes: np.ndarray, drop_last: int = 0) -> np.ndarray:
