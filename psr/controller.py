@@ -6,29 +6,50 @@ Each *move* selects a test and then executes its actions one per step:
   exploration utility, the number of distinct tests of the candidate set it contains as a
   contiguous sub-sequence (itself included; footnote 1: executing a test executes all its
   sub-sequences, so they all learn off-policy).
-- EXPLOITATION (otherwise): the test most likely to succeed from the current state, among
-  the learner's core tests by default (``exploitation_tests="core"``: "the reduced
-  representation is used to select tests"; before discovery that is every test) or among
-  all candidate tests (``"all"``). Tests of
-  different lengths are compared by their per-step success probability
-  Pr(q | h)^(1 / |q|) (a plain Pr(q | h) would always favour the shortest tests, since a
-  test never succeeds more often than its prefix). The controller does not know the
-  person's goal: it only follows the pattern it predicts best.
+- EXPLOITATION (otherwise): the test most likely to succeed from the current state ("the
+  reduced representation is used to select tests"), compared by per-step success probability
+  Pr(q | h)^(1 / |q|) (a plain Pr(q | h) would always favour the shortest tests). The
+  controller does not know the person's goal: it only follows the pattern it predicts best.
 
-alpha starts at 1.0 and is multiplied by ``exploration_decay`` after every move (never below
-``minimum_exploration``). The stage is "exploration" until the one-step 0/1 prediction error,
-averaged over consecutive windows of ``error_window`` steps, changes by less than
-``discovery_tolerance`` between two windows (after at least ``min_steps_before_discovery``
-steps); then the learner's discovery runs once (that step's stage is "discovery") and the
-stage is "exploitation" from then on, still mixing moves with the same schedule.
+alpha starts at 1.0 and is multiplied by ``exploration_decay`` after every move. The stage is
+"exploration" until discovery runs (that step's stage is "discovery"), then "exploitation",
+still mixing moves with the same schedule (Algorithm 1's second loop).
 
-Every step's action is reported to the learner with its behaviour probability: the chance the
-move-selection distribution gave to this action given the actions already executed in the
-current move (within a move the plan is fixed, so later actions are near-certain).
+The paper leaves open when the error change is "large", what happens to a core set that
+leaves exploitation no choice, and whether exploration ever stops. Our interpretations
+(each switchable; ``paper_exact=True`` restores the rules as written, docs/paper-departures.md):
+
+1. **Discovery on evidence** (``min_samples``): besides the paper's settled windowed error
+   (two consecutive windows of ``error_window`` steps differ by less than
+   ``discovery_tolerance``), every candidate test's action sequence must have been executed
+   ``min_samples`` times (each execution is a sample of every test with those actions), so a
+   kept test rests on at least that many outcomes. 25 samples bound a frequency's standard
+   error by 0.1.
+2. **A choice for exploitation** (``cover_outcomes``): exploitation chooses among the core tests
+   plus, for every one-step outcome [a o] that begins no core test, the test [a o] itself, so
+   that each action can always be compared with the other.
+3. **Re-discovery** (``rediscover``): after discovery, when a window's error exceeds the
+   lowest window error since discovery by more than ``rise_sigmas`` binomial standard errors,
+   the learner is rebuilt over all candidate tests from the phase's recorded steps (their
+   behaviour probabilities included) and discovery runs again.
+4. **Exploration while wrong** (``exploration_floor``, ``pre_discovery_exploration``): a model is
+   wrong where it errs more often than it expects to (its expected 0/1 error at a step is
+   1 - max_o Pr(o | h, a)); alpha never falls below ``exploration_floor`` times the last
+   window's excess of realised over expected error, so exploration stops only once the
+   model's confidence is earned (a person who answers at random is not a wrong model).
+   Before the first discovery alpha stays at least ``pre_discovery_exploration``, so the
+   evidence for rule 1 keeps coming.
+5. **Importance weights** (``importance_weights``): every step's action is reported to the
+   learner with its behaviour probability (the chance the move-selection distribution gave to
+   this action given the actions already executed in the current move).
+
+The paper's rules are ``min_samples=0``, ``cover_outcomes=False``, ``rediscover=False``,
+``exploration_floor=0``, ``pre_discovery_exploration=0``, ``importance_weights=False``.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,6 +92,15 @@ class Algorithm1Controller:
         discovery_method: str = "qr",
         exploitation_tests: str = "core",
         seed: int | None = None,
+        *,
+        paper_exact: bool = False,
+        min_samples: int = 25,
+        cover_outcomes: bool = True,
+        rediscover: bool = True,
+        rise_sigmas: float = 3.0,
+        exploration_floor: float = 1.0,
+        pre_discovery_exploration: float = 0.2,
+        importance_weights: bool = True,
     ) -> None:
         if not 0.0 < exploration_decay <= 1.0:
             raise PSRError(f"controller: exploration_decay must be in (0, 1], got {exploration_decay}")
@@ -82,6 +112,12 @@ class Algorithm1Controller:
             raise PSRError(f"controller: exploitation_tests must be 'core' or 'all', got {exploitation_tests!r}")
         if error_window < 1 or min_steps_before_discovery < 0:
             raise PSRError("controller: error_window must be >= 1 and min_steps_before_discovery >= 0")
+        if min_samples < 0 or not rise_sigmas > 0 or not 0.0 <= exploration_floor <= 2.0 or not 0.0 <= pre_discovery_exploration <= 1.0:
+            raise PSRError("controller: need min_samples >= 0, rise_sigmas > 0, exploration_floor in [0, 2], "
+                           "pre_discovery_exploration in [0, 1]")
+        if paper_exact:
+            min_samples, cover_outcomes, rediscover, importance_weights = 0, False, False, False
+            exploration_floor = pre_discovery_exploration = 0.0
         self.learner = learner
         if tests is None:
             tests = list(getattr(learner, "tests_", None) or enumerate_tests(learner.n_actions, learner.n_observations, 2))
@@ -96,16 +132,32 @@ class Algorithm1Controller:
         self.discovery_method = discovery_method
         self.exploitation_tests = exploitation_tests
         self.seed = seed
+        self.paper_exact = bool(paper_exact)
+        self.min_samples = int(min_samples)
+        self.cover_outcomes = bool(cover_outcomes)
+        self.rediscover = bool(rediscover)
+        self.rise_sigmas = float(rise_sigmas)
+        self.exploration_floor = float(exploration_floor)
+        self.pre_discovery_exploration = float(pre_discovery_exploration)
+        self.importance_weights = bool(importance_weights)
+        self._fresh_learner = copy.deepcopy(learner) if self.rediscover else None  # rebuilt from at re-discovery
         self._rng = np.random.default_rng(seed)
         self._utility = exploration_utilities(self.tests)
         self._explore_p = self._utility / self._utility.sum()
+        self._action_windows = [tuple(a for a, _ in q) for q in self.tests]
+        self.samples_ = np.zeros(len(self.tests), dtype=np.int64)  # executions of each test's action sequence
         self.exploration_probability_ = 1.0
         self.stage = "exploration"
         self.discovery_result_ = None
+        self.n_discoveries_ = 0
         self.n_steps_ = 0
         self.window_errors_: list[float] = []
+        self.window_excess_: list[float] = []  # realised minus expected 0/1 error per window
+        self._window_expected = 0.0
+        self._best_window_since_discovery = float("inf")
         self._window_sum = 0.0
         self._window_count = 0
+        self._history: list[tuple[int, int, float]] = []  # (a, o, behaviour probability) of the phase
         self._plan: Test = ()
         self._plan_position = 0
         self._plan_origin = "exploration"
@@ -115,35 +167,50 @@ class Algorithm1Controller:
         self._discovery_now = False
 
     # ------------------------------------------------------------------------------ moves
-    def _exploit_candidates(self) -> list[int]:
-        """Indices into ``tests`` the exploitation move chooses among."""
+    def exploitation_candidates(self) -> list[Test]:
+        """The tests the exploitation move chooses among (rule 2 adds the uncovered outcomes)."""
         core = getattr(self.learner, "core_tests_", None)
-        if self.exploitation_tests == "core" and core:
-            position = {q: i for i, q in enumerate(self.tests)}
-            chosen = [position[q] for q in core if q in position]
-            if chosen:
-                return chosen
-        return list(range(len(self.tests)))
+        if self.exploitation_tests == "all" or not core:
+            return list(self.tests)
+        candidates = [tuple(q) for q in core]
+        if self.cover_outcomes:
+            covered = {q[0] for q in candidates}
+            for a in range(self.learner.n_actions):
+                for o in range(self.learner.n_observations):
+                    if (a, o) not in covered:
+                        candidates.append(((a, o),))
+        return candidates
 
-    def _exploit_index(self) -> int:
-        candidates = self._exploit_candidates()
-        scores = np.array([self.learner.predict_test(self.tests[i]) ** (1.0 / len(self.tests[i])) for i in candidates])
+    def _exploit_test(self) -> Test:
+        candidates = self.exploitation_candidates()
+        scores = np.array([self.learner.predict_test(q) ** (1.0 / len(q)) for q in candidates])
         best = np.flatnonzero(scores >= scores.max() - 1e-12)
         return candidates[int(best[0]) if best.size == 1 else int(self._rng.choice(best))]
 
+    def _alpha_floor(self) -> float:
+        """Rule 4: exploration never falls below this while the model is wrong."""
+        floor = self.minimum_exploration
+        if self.stage == "exploration":
+            return max(floor, self.pre_discovery_exploration)
+        if self.window_excess_:
+            floor = max(floor, min(1.0, self.exploration_floor * max(0.0, self.window_excess_[-1])))
+        return floor
+
     def _new_move(self) -> None:
         alpha = self.exploration_probability_
-        exploit = self._exploit_index()
-        selection = alpha * self._explore_p
-        selection[exploit] += 1.0 - alpha
+        exploit = self._exploit_test()
+        # the move-selection distribution over candidate tests (exploitation's test added if new)
+        tests = self.tests if exploit in self.tests else self.tests + [exploit]
+        selection = np.zeros(len(tests))
+        selection[: len(self.tests)] = alpha * self._explore_p
+        selection[tests.index(exploit)] += 1.0 - alpha
         if self._rng.random() <= alpha:
-            index = int(self._rng.choice(len(self.tests), p=self._explore_p))
-            origin = "exploration"
+            plan, origin = self.tests[int(self._rng.choice(len(self.tests), p=self._explore_p))], "exploration"
         else:
-            index, origin = exploit, "exploitation"
-        self._plan, self._plan_position, self._plan_origin = self.tests[index], 0, origin
-        self._plan_alpha, self._selection = alpha, selection
-        self.exploration_probability_ = max(self.minimum_exploration, alpha * self.exploration_decay)
+            plan, origin = exploit, "exploitation"
+        self._plan, self._plan_position, self._plan_origin = plan, 0, origin
+        self._plan_alpha, self._selection, self._selection_tests = alpha, selection, tests
+        self.exploration_probability_ = max(self._alpha_floor(), alpha * self.exploration_decay)
 
     def _behaviour_probability(self) -> float:
         """Pr(this action | actions so far in the move) under the move-selection distribution."""
@@ -151,7 +218,7 @@ class Algorithm1Controller:
         done = tuple(a for a, _ in self._plan[:j])
         action = self._plan[j][0]
         mass_prefix = mass_action = 0.0
-        for q, weight in zip(self.tests, self._selection):
+        for q, weight in zip(self._selection_tests, self._selection):
             if len(q) > j and tuple(a for a, _ in q[:j]) == done:
                 mass_prefix += weight
                 if q[j][0] == action:
@@ -181,28 +248,68 @@ class Algorithm1Controller:
         if not 0 <= int(observation) < len(prediction):
             raise PSRError(f"controller: observation {observation} out of range 0..{len(prediction) - 1}")
         self._pending = None
-        self.learner.update(action, int(observation), behaviour_probability=probability)
+        self.learner.update(action, int(observation), behaviour_probability=probability if self.importance_weights else None)
+        self._history.append((action, int(observation), probability))
+        self._count_samples()
         self._plan_position += 1
         self.n_steps_ += 1
         self._window_sum += 1.0 if prediction[int(observation)] <= 0.5 else 0.0
+        self._window_expected += 1.0 - float(np.max(prediction))
         self._window_count += 1
         if self._window_count == self.error_window:
-            self.window_errors_.append(self._window_sum / self._window_count)
-            self._window_sum, self._window_count = 0.0, 0
-            if self.stage == "exploration" and self._error_settled():
-                self._run_discovery()
+            self._close_window()
+
+    def _count_samples(self) -> None:
+        """Every test whose action sequence the last steps executed gets one more sample."""
+        recent = tuple(a for a, _, _ in self._history[-max(len(w) for w in self._action_windows):])
+        for i, window in enumerate(self._action_windows):
+            if len(recent) >= len(window) and recent[len(recent) - len(window):] == window:
+                self.samples_[i] += 1
+
+    def _close_window(self) -> None:
+        error = self._window_sum / self._window_count
+        self.window_errors_.append(error)
+        self.window_excess_.append(error - self._window_expected / self._window_count)
+        self._window_sum, self._window_count, self._window_expected = 0.0, 0, 0.0
+        if self.stage == "exploration":
+            if self._evidence_enough() and self._error_settled():
+                self._run_discovery(rebuild=False)
+            return
+        self._best_window_since_discovery = min(self._best_window_since_discovery, error)
+        if self.rediscover and self._error_rose(error):
+            self._run_discovery(rebuild=True)
+
+    def _evidence_enough(self) -> bool:
+        """Rule 1: every candidate test has at least ``min_samples`` samples."""
+        return bool(self.samples_.min() >= self.min_samples)
 
     def _error_settled(self) -> bool:
         if self.n_steps_ < self.min_steps_before_discovery or len(self.window_errors_) < 2:
             return False
         return abs(self.window_errors_[-1] - self.window_errors_[-2]) < self.discovery_tolerance
 
-    def _run_discovery(self) -> None:
+    def _error_rose(self, error: float) -> bool:
+        """Rule 3: the window's error is above the best since discovery by rise_sigmas standard errors."""
+        best = self._best_window_since_discovery
+        spread = np.sqrt(max(best * (1.0 - best), 0.25 / self.error_window) / self.error_window)
+        return error > best + self.rise_sigmas * spread
+
+    def _run_discovery(self, rebuild: bool) -> None:
+        if rebuild and self._fresh_learner is not None:
+            fresh = copy.deepcopy(self._fresh_learner)
+            for a, o, p in self._history:  # all of the phase's experience, over every candidate test again
+                fresh.update(a, o, behaviour_probability=p if self.importance_weights else None)
+            self.learner = fresh
         discover = getattr(self.learner, "discover", None)
         if discover is not None:
-            self.discovery_result_ = discover(self.discovery_method)
+            try:
+                self.discovery_result_ = discover(self.discovery_method)
+            except PSRError:  # nothing above noise (e.g. a constant history): keep every test
+                self.discovery_result_ = None
         self.stage = "exploitation"
         self._discovery_now = True
+        self.n_discoveries_ += 1
+        self._best_window_since_discovery = float("inf")
 
     def core_test_predictions(self) -> dict[str, float]:
         """Pr(q | h) of the learner's current core tests, keyed by the paper's notation."""
@@ -211,3 +318,8 @@ class Algorithm1Controller:
         if core is not None and state is not None and len(state) == len(core):
             return {format_test(q): float(p) for q, p in zip(core, state)}
         return {format_test(q): float(self.learner.predict_test(q)) for q in core or self.tests}
+
+    @property
+    def history_(self) -> list[tuple[int, int]]:
+        """The (a, o) pairs of the phase so far (what the learner learned from)."""
+        return [(a, o) for a, o, _ in self._history]
