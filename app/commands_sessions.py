@@ -268,7 +268,8 @@ def _replay(args: argparse.Namespace) -> int:
 # ---- reanalyze and report -------------------------------------------------------------------
 
 def _reanalyze(args: argparse.Namespace) -> int:
-    from sessions.analysis import reanalyze
+    from psr.tests import format_test
+    from sessions.analysis import reanalysis_tables, reanalyze
 
     if args.max_length < 1 or args.max_length > 4:
         raise CommandError(f"--max-length must be 1-4, got {args.max_length}")
@@ -281,6 +282,12 @@ def _reanalyze(args: argparse.Namespace) -> int:
     print(f"{'phase':12} {'steps':>6} {'recorded PSR':>13} {args.learner + ' (re-run)':>18} {'naive':>7}   second-half errors")
     for r in results:
         print(f"{r.phase:12} {r.n_steps:6d} {r.recorded_error:13.3f} {r.rerun_error:18.3f} {r.naive_error:7.3f}")
+    tables = reanalysis_tables(store.steps(args.session_id))
+    print("Table II of the paper's learner re-run over each phase (counterfactual; best test per prefix, * = most likely):")
+    for table in tables:
+        cells = "  ".join(f"{format_test(row.prefix)}->{format_test(row.best_test) if row.valid else row.status}"
+                          f"{'*' if row is table.best else ''}" for row in table.rows)
+        print(f"  {table.phase:12} {cells}  [{table.verdict}]")
     if args.out:
         from sessions.report import write_reanalysis
 

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from psr.exceptions import PSRError
+from psr.table2 import ExtensionRow, Table2Inputs, extension_table, most_likely_overall, phase_verdict
 from sessions.exceptions import SessionError
 from sessions.records import StepRecord
 
@@ -23,7 +24,13 @@ LEARNERS = ("gradient", "spectral", "naive")
 
 @dataclass(frozen=True)
 class RatingStats:
-    """Mean, variance (sample, ddof = 1; 0 for one answer) and standard deviation of one rating."""
+    """Mean, sample variance (n - 1) and standard deviation of one rating; the variance and
+    standard deviation are NaN for fewer than two answers (undefined, not 0).
+
+    Sample variance is what the paper's Table I reports: phase 2's figures are reproduced
+    exactly by seven whole-number ratings (Q1: mean 4.43, variance 3.29, sd 1.81, e.g.
+    1, 3, 5, 5, 5, 6, 6; Q2: 3.86, 3.48, 1.86, e.g. 1, 2, 3, 5, 5, 5, 6), which the
+    population variance (n) cannot give."""
 
     n: int
     mean: float
@@ -32,10 +39,11 @@ class RatingStats:
 
 
 def rating_stats(values: Sequence[int]) -> RatingStats:
+    """Table I statistics of one question's answers (see :class:`RatingStats`)."""
     array = np.asarray(values, dtype=float)
     if array.size == 0:
         return RatingStats(0, float("nan"), float("nan"), float("nan"))
-    variance = float(array.var(ddof=1)) if array.size > 1 else 0.0
+    variance = float(array.var(ddof=1)) if array.size > 1 else float("nan")
     return RatingStats(int(array.size), float(array.mean()), variance, float(np.sqrt(variance)))
 
 
@@ -166,44 +174,39 @@ def reanalyze(steps: Sequence[StepRecord], learner: str = "gradient", max_length
 # ---- Table II -------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class Table2Row:
-    """The most likely test after one extension prefix (paper Table II)."""
+class PhaseTable2:
+    """Table II of one phase (psr.table2 rules): its rows, the bold row, the verdict and where
+    the learner came from ("final learner": the robot's own; "refit": a counterfactual re-run)."""
 
-    prefix: str  # e.g. "[0 1]"
-    best_test: str  # e.g. "[1 1]" or "[0 0][0 0]"
-    pseudo_probability: float
+    phase: str
+    rows: list[ExtensionRow]
+    best: ExtensionRow | None
+    verdict: str
+    source: str
 
 
-def table2_for(pairs: Sequence[tuple[int, int]], max_length: int = 2, discovery_at: float = 0.5) -> list[Table2Row]:
-    """Re-run the paper's learner over a phase's (A_t, O_t), then Table II of what it learned
-    (psr.table2.extension_table: Pr(q | ao) with h = empty history, IV-C)."""
+def refit_learner(pairs: Sequence[tuple[int, int]], max_length: int = 2, discovery_at: float = 0.5) -> Any:
+    """The paper's learner re-run over a phase's (A_t, O_t) with discovery at ``discovery_at``
+    (a counterfactual: not the robot's own learner, which saw the steps as they were chosen)."""
     learner = make_learner("gradient", max_length)
     discover = int(discovery_at * len(pairs)) if discovery_at > 0 and len(pairs) > 20 else None
     online_errors(learner, pairs, discover)
-    try:
-        from psr.table2 import extension_table
-    except ImportError:
-        return _extension_table_from_predictions(learner, max_length)
-    return [Table2Row(_fmt(row.prefix), _fmt(row.best_test), float(row.pseudo_probability))
-            for row in extension_table(learner)]
+    return learner
 
 
-def _fmt(test: Any) -> str:
-    from psr.tests import format_test
+def phase_table2(phase: str, pairs: Sequence[tuple[int, int]], final: Table2Inputs | None = None,
+                 max_length: int = 2, discovery_at: float = 0.5) -> PhaseTable2:
+    """Table II of a phase from the robot's final learner's stored inputs (``final``, psr.table2.
+    table2_inputs of the learner at the end of the phase) or, without them, from a refit."""
+    if final is not None:
+        rows, source = extension_table(final, pairs), "final learner"
+    else:
+        rows, source = extension_table(refit_learner(pairs, max_length, discovery_at), pairs), "refit"
+    return PhaseTable2(phase, rows, most_likely_overall(rows), phase_verdict(phase, rows), source)
 
-    return test if isinstance(test, str) else format_test(tuple(test))
 
-
-def _extension_table_from_predictions(learner: Any, max_length: int) -> list[Table2Row]:
-    """Pr(q | ao) = Pr(ao q) / Pr(ao) at the empty history, from the learner's test predictions."""
-    from psr.tests import enumerate_tests, format_test
-
-    learner.reset_history()
-    candidates = enumerate_tests(2, 2, max_length)
-    rows = []
-    for prefix in [((a, o),) for a in (0, 1) for o in (0, 1)]:
-        denominator = max(float(learner.predict_test(prefix)), 1e-12)
-        scores = [float(learner.predict_test(prefix + q)) / denominator for q in candidates]
-        best = int(np.argmax(scores))
-        rows.append(Table2Row(format_test(prefix), format_test(candidates[best]), scores[best]))
-    return rows
+def reanalysis_tables(steps: Sequence[StepRecord], max_length: int = 2, discovery_at: float = 0.5) -> list[PhaseTable2]:
+    """Table II of the paper's learner re-run over each phase's stored steps (the counterfactual
+    of ``shadowpsr reanalyze``; the robot's own table comes from its final learner)."""
+    return [phase_table2(phase, [(s.action, s.observation) for s in phase_steps], None, max_length, discovery_at)
+            for phase, phase_steps in phases_of(steps).items()]

@@ -11,9 +11,11 @@ from pathlib import Path
 import numpy as np
 
 from sessions.analysis import (
-    Reanalysis, copy_rate, match_rate, naive_errors, phases_of, recorded_errors, running_average, second_half,
-    table1, table2_for,
+    RatingStats, Reanalysis, copy_rate, match_rate, naive_errors, phases_of, recorded_errors, running_average, second_half,
+    PhaseTable2, phase_table2, table1,
 )
+from psr.table2 import ExtensionRow
+from psr.tests import format_test
 from sessions.files import save_figure, write_atomically
 from sessions.storage import Store, ensure_writable_dir
 
@@ -71,30 +73,29 @@ def rates_figure(rates: dict[str, dict[str, float]]) -> object:
     return figure
 
 
-def _fmt_stats(stats: object) -> str:
-    return "-" if stats.n == 0 else f"{stats.mean:.2f} / {stats.variance:.2f} / {stats.std:.2f} (n={stats.n})"  # type: ignore[attr-defined]
+def _fmt_stats(stats: RatingStats) -> str:
+    """mean / variance / sd (n); one answer has no spread: "n = 1", not a variance of 0."""
+    if stats.n == 0:
+        return "-"
+    if stats.n == 1:
+        return f"{stats.mean:.2f} / - / - (n = 1: no variance)"
+    return f"{stats.mean:.2f} / {stats.variance:.2f} / {stats.std:.2f} (n = {stats.n})"
 
 
-def _is_ideal(phase: str, prefix: str, test: str) -> bool:
-    """Paper IV-C: "ideal" when the phase's most likely sequence is all [0 0] (imitate) or all [1 1]."""
-    wanted = {"imitate": "[0 0]", "non-imitate": "[1 1]"}.get(phase)
-    sequence = prefix + test
-    return wanted is not None and sequence.replace(wanted, "") == ""
+def _table2_cell(row: ExtensionRow, bold: bool) -> str:
+    """A Table II cell: best test (pseudo-probability; marks), bold for the phase's most likely."""
+    if row.status == "unseen":
+        return "unseen"
+    if not row.valid:
+        return "no valid entry"
+    marks = f", {len(row.invalid_tests)} marked" if row.invalid_tests else ""
+    text = f"{format_test(row.best_test)} ({row.pseudo_probability:.2f}{marks})"
+    return f"**{text}**" if bold else text
 
 
-def _table2_cells(steps: Sequence, ideal: list[bool]) -> str:
-    """Best test (pseudo-probability) per prefix; the phase's most likely one in bold, as in the paper.
-    Appends to ``ideal`` whether that most likely sequence is the ideal one for the phase."""
-    rows = {r.prefix: r for r in table2_for([(s.action, s.observation) for s in steps])}
-    finite = [r for r in rows.values() if np.isfinite(r.pseudo_probability)]
-    top = max(finite, key=lambda r: r.pseudo_probability) if finite else None
-    ideal.append(top is not None and _is_ideal(steps[0].phase, top.prefix, top.best_test))
-    cells = []
-    for prefix in ("[0 0]", "[0 1]", "[1 0]", "[1 1]"):
-        r = rows.get(prefix)
-        text = "-" if r is None else f"{r.best_test} ({r.pseudo_probability:.2f})"
-        cells.append(f"**{text}**" if r is not None and r is top else text)
-    return " | ".join(cells)
+def _table2_line(participant: str, table: PhaseTable2) -> str:
+    cells = " | ".join(_table2_cell(row, row is table.best) for row in table.rows)
+    return f"| {participant} | {table.phase} | {cells} | {table.verdict} | {table.source} |"
 
 
 def write_report(store: Store, out_dir: Path) -> Path:
@@ -127,12 +128,17 @@ def write_report(store: Store, out_dir: Path) -> Path:
     rates: dict[str, dict[str, float]] = {}
     by_phase: dict[tuple[bool, str], list[float]] = {}
     table2_lines = ["## Table II: most likely test after each extension prefix", "",
-                    "The paper's learner re-run over each phase's stored a/o stream (discovery half-way), then "
-                    "the pseudo-probability Pr(q | ao) = sum m_aoq / sum m_ao at the empty history (IV-C); bold: the phase's "
-                    "most likely test over all prefixes.", "",
-                    "| participant | phase | [0 0] | [0 1] | [1 0] | [1 1] |", "|---|---|---|---|---|---|"]
+                    "Pr(q | ao) = sum m_aoq / sum m_ao at the empty history (IV-C); entries with a NaN or negative value "
+                    "or a non-positive denominator are marked and never chosen, prefixes that never occurred are 'unseen'. "
+                    "Bold: the phase's most likely sequence, the row maximising freq(prefix) x min(1, Pr(q | ao)) "
+                    "(bounded, so rare prefixes cannot win). Verdict 'ideal': that sequence is a run of [0 0] in the "
+                    "imitate phase, of [1 1] in the non-imitate phase (docs/paper-departures.md). Source 'refit': the "
+                    "paper's learner re-run over the stored steps (discovery half-way), a counterfactual until the "
+                    "robot's final learner is stored with the session.", "",
+                    "| participant | phase | [0 0] | [0 1] | [1 0] | [1 1] | verdict | source |",
+                    "|---|---|---|---|---|---|---|---|"]
     figures: list[str] = []
-    ideal: list[bool] = []  # per phase run: is its most likely sequence the ideal one (IV-C)?
+    verdicts: list[str] = []  # per phase run: the Table II verdict (IV-C)
     for row in sessions:
         steps = store.steps(row.session_id)
         panels = []
@@ -145,7 +151,9 @@ def write_report(store: Store, out_dir: Path) -> Path:
                          f"{len(phase_steps)} | {rate:.3f} | {copy_rate(phase_steps):.3f} | {second_half(psr_e):.3f} | "
                          f"{second_half(naive_e):.3f} |")
             panels.append((f"{phase} ({len(phase_steps)} steps)", {"PSR (online)": psr_e, "naive": naive_e}))
-            table2_lines.append(f"| {row.participant_id} | {phase} | " + _table2_cells(phase_steps, ideal) + " |")
+            table = phase_table2(phase, [(s.action, s.observation) for s in phase_steps])
+            verdicts.append(table.verdict)
+            table2_lines.append(_table2_line(row.participant_id, table))
         if panels:
             name = f"errors-{row.session_id}.png"
             save_figure(error_figure(f"{row.participant_id}: online prediction error (Fig. 3 style)", panels), out_dir / name, dpi=80)
@@ -157,8 +165,8 @@ def write_report(store: Store, out_dir: Path) -> Path:
     if rates:
         save_figure(rates_figure(rates), out_dir / "match-rates.png", dpi=80)
         lines += ["", "![match rates](match-rates.png)"]
-    table2_lines += ["", f"Ideal (most likely sequence all [0 0] in the imitate phase, all [1 1] in the non-imitate "
-                         f"phase; the paper: subjects 1, 2, 4, 5 in both phases): {sum(ideal)} of {len(ideal)} phases."]
+    table2_lines += ["", f"Ideal (paper: subjects 1, 2, 4, 5 of 7 in both phases): {verdicts.count('ideal')} of "
+                         f"{len(verdicts)} phases."]
     lines += ["", *table2_lines, "", "## Online prediction error per session (Fig. 3 style)", "",
               "Running average of the 0/1 error per time-step; solid: the robot's PSR as it ran, dashed: the naive "
               "predictor (O_t = O_{t-1}); the vertical line marks the half-way point.", ""]

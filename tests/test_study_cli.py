@@ -60,6 +60,7 @@ def test_list_show_check_export_reanalyze_report(data_dir: Path, tmp_path: Path,
     assert pq.read_table(tmp_path / "export-parquet" / "steps.parquet").num_rows == 64
     assert len((tmp_path / "export-csv" / "steps.csv").read_text().strip().splitlines()) == 65
     status, out, _ = _run(["reanalyze", session_id, "--learner", "naive", "--data-dir", str(data_dir)], capsys)
+    assert "Table II of the paper's learner re-run" in out and "->" in out
     assert status == 0 and "imitate" in out and "non-imitate" in out
     status, out, _ = _run(["report", "--out", str(tmp_path / "report"), "--data-dir", str(data_dir)], capsys)
     report = (tmp_path / "report" / "report.md").read_text()
