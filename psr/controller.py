@@ -7,9 +7,8 @@ Each *move* selects a test and then executes its actions one per step:
   contiguous sub-sequence (itself included; footnote 1: executing a test executes all its
   sub-sequences, so they all learn off-policy).
 - EXPLOITATION (otherwise): the test most likely to succeed from the current state ("the
-  reduced representation is used to select tests"), compared by per-step success probability
-  Pr(q | h)^(1 / |q|) (a plain Pr(q | h) would always favour the shortest tests). The
-  controller does not know the person's goal: it only follows the pattern it predicts best.
+  reduced representation is used to select tests"; rule 5 below). The controller does not
+  know the person's goal: it only follows the pattern it predicts best.
 
 alpha starts at 1.0 and is multiplied by ``exploration_decay`` after every move. The stage is
 "exploration" until discovery runs (that step's stage is "discovery"), then "exploitation",
@@ -39,12 +38,16 @@ leaves exploitation no choice, and whether exploration ever stops. Our interpret
    model's confidence is earned (a person who answers at random is not a wrong model).
    Before the first discovery alpha stays at least ``pre_discovery_exploration``, so the
    evidence for rule 1 keeps coming.
-5. **Importance weights** (``importance_weights``): every step's action is reported to the
+5. **Per-step comparison** (``per_step_scores``): tests of different lengths are compared by
+   Pr(q | h)^(1 / |q|); the literal "most likely to succeed", Pr(q | h), always prefers the
+   shortest tests (a test never succeeds more often than its prefix).
+6. **Importance weights** (``importance_weights``): every step's action is reported to the
    learner with its behaviour probability (the chance the move-selection distribution gave to
    this action given the actions already executed in the current move).
 
 The paper's rules are ``min_samples=0``, ``cover_outcomes=False``, ``rediscover=False``,
-``exploration_floor=0``, ``pre_discovery_exploration=0``, ``importance_weights=False``.
+``exploration_floor=0``, ``pre_discovery_exploration=0``, ``per_step_scores=False``,
+``importance_weights=False``.
 """
 
 from __future__ import annotations
@@ -100,6 +103,7 @@ class Algorithm1Controller:
         rise_sigmas: float = 3.0,
         exploration_floor: float = 1.0,
         pre_discovery_exploration: float = 0.2,
+        per_step_scores: bool = True,
         importance_weights: bool = True,
     ) -> None:
         if not 0.0 < exploration_decay <= 1.0:
@@ -116,7 +120,7 @@ class Algorithm1Controller:
             raise PSRError("controller: need min_samples >= 0, rise_sigmas > 0, exploration_floor in [0, 2], "
                            "pre_discovery_exploration in [0, 1]")
         if paper_exact:
-            min_samples, cover_outcomes, rediscover, importance_weights = 0, False, False, False
+            min_samples, cover_outcomes, rediscover, importance_weights, per_step_scores = 0, False, False, False, False
             exploration_floor = pre_discovery_exploration = 0.0
         self.learner = learner
         if tests is None:
@@ -139,6 +143,7 @@ class Algorithm1Controller:
         self.rise_sigmas = float(rise_sigmas)
         self.exploration_floor = float(exploration_floor)
         self.pre_discovery_exploration = float(pre_discovery_exploration)
+        self.per_step_scores = bool(per_step_scores)
         self.importance_weights = bool(importance_weights)
         self._fresh_learner = copy.deepcopy(learner) if self.rediscover else None  # rebuilt from at re-discovery
         self._rng = np.random.default_rng(seed)
@@ -183,7 +188,7 @@ class Algorithm1Controller:
 
     def _exploit_test(self) -> Test:
         candidates = self.exploitation_candidates()
-        scores = np.array([self.learner.predict_test(q) ** (1.0 / len(q)) for q in candidates])
+        scores = np.array([self.learner.predict_test(q) ** (1.0 / len(q) if self.per_step_scores else 1.0) for q in candidates])
         best = np.flatnonzero(scores >= scores.max() - 1e-12)
         return candidates[int(best[0]) if best.size == 1 else int(self._rng.choice(best))]
 

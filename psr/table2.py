@@ -160,22 +160,29 @@ def overall_score(row: ExtensionRow, total: int) -> float:
     return float(weight * min(1.0, max(0.0, row.pseudo_probability)))
 
 
-def most_likely_overall(rows: Sequence[ExtensionRow]) -> ExtensionRow | None:
-    """The paper's bold entry by the bounded rule of the module docstring (ties: the earlier row)."""
+OVERALL_RULES = ("frequency", "pseudo-probability")
+
+
+def most_likely_overall(rows: Sequence[ExtensionRow], rule: str = "frequency") -> ExtensionRow | None:
+    """The paper's bold entry (ties: the earlier row). ``rule="frequency"``: the bounded rule of
+    the module docstring; ``"pseudo-probability"``: the largest valid pseudo-probability of any
+    row, the literal comparison across prefixes (unbounded: a rare prefix can win)."""
+    if rule not in OVERALL_RULES:
+        raise PSRError(f"Table II: rule must be one of {', '.join(OVERALL_RULES)}, got {rule!r}")
     total = sum(row.count or 0 for row in rows)
     best, best_score = None, 0.0
     for row in rows:
-        score = overall_score(row, total)
+        score = overall_score(row, total) if rule == "frequency" else (row.pseudo_probability if row.valid else 0.0)
         if row.valid and (best is None or score > best_score):
             best, best_score = row, score
     return best
 
 
-def phase_verdict(phase: str, rows: Sequence[ExtensionRow]) -> str:
+def phase_verdict(phase: str, rows: Sequence[ExtensionRow], rule: str = "frequency") -> str:
     """The phase verdict: "ideal", "not ideal", or "undetermined" (no valid row, or a phase other
-    than imitate / non-imitate)."""
+    than imitate / non-imitate); ``rule`` as in :func:`most_likely_overall`."""
     wanted = IDEAL_PAIR.get(phase)
-    best = most_likely_overall(rows)
+    best = most_likely_overall(rows, rule)
     if wanted is None or best is None:
         return "undetermined"
     sequence = best.prefix + best.best_test

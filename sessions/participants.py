@@ -23,6 +23,12 @@ from sessions.pair_noise import NoisyPairFilter, sample_noisy
 from sessions.records import BEHAVIOURS
 
 INTENTS: tuple[str, ...] = ("imitate", "non-imitate")
+REACTION_WINDOW_S = 5.0
+"""[s] an intent participant waits at most this long to see the robot react to her change."""
+REACTION_PRIOR_S = 2.0
+"""[s] the time she allows the robot before she has seen it react: the longest robot response
+delay users still found acceptable (Shiwa et al. 2008, "How quickly should communication robots
+respond?": 1 s preferred, 2 s acceptable)."""
 
 
 @dataclass(frozen=True)
@@ -208,6 +214,18 @@ class IntentParticipant:
     gesture after a geometric wait of mean ``lead_mean_s``), to see whether the robot follows.
     ``tendency_to_mimic`` is the per-step probability of copying the robot whatever her
     intent (the paper's subject 7 habituated to mimicking).
+
+    She allows the robot the time it takes to react (``adapt_to_partner``): after each change
+    of hers she notes how many steps pass until she sees the robot take up her new gesture
+    (within ``REACTION_WINDOW_S``); after her next change she does not count the robot as
+    ignoring her until the longest of her last five such reaction times has passed (before she
+    has seen one, ``REACTION_PRIOR_S``). A slow robot thus earns a longer allowance step by
+    step: an answer just after the allowance raises it. People
+    judge a response against the time the partner needs to give it (users expect a robot's
+    answer within about 1-2 s and wait that long, Shiwa et al. 2008); a person whose patience
+    is shorter than any answer of the partner could not be satisfied even by a perfect
+    partner (measured with a simulated arm: docs/sessions-loop.md). With
+    ``adapt_to_partner=False`` she judges at once, as before.
     """
 
     simulated = True
@@ -222,6 +240,7 @@ class IntentParticipant:
         patience_s: float = 0.5,
         lead_mean_s: float = 3.0,
         copy_when_ignored: float = 0.7,
+        adapt_to_partner: bool = True,
     ) -> None:
         if intent not in INTENTS:
             raise SessionError(f"intent must be one of {', '.join(INTENTS)}, got {intent!r}")
@@ -242,6 +261,8 @@ class IntentParticipant:
         self.patience_steps = int(patience_steps)
         self.lead_mean_steps = float(lead_mean_steps)
         self.copy_when_ignored = float(copy_when_ignored)
+        self.adapt_to_partner = bool(adapt_to_partner)
+        self.reaction_steps_: list[int] = []  # steps the robot took to react to her changes, as she saw
         self._rng = np.random.default_rng([self.seed, 3])
         self._surveys = 0
         self.behaviour: str = _other(self._rng, INITIAL_BEHAVIOUR)  # she starts with a gesture
@@ -255,6 +276,9 @@ class IntentParticipant:
         self.changes_ = 0
         self.changes_answered_ = 0
         self._waiting_answer: int | None = None  # steps since her last change, until the robot moves
+        self._since_change = 10**9  # steps since her last change
+        self._awaiting: str | None = None  # the gesture she changed to, until the robot takes it up
+        self._robot_last: str | None = None  # the robot's behaviour as she last saw it
 
     def set_intent(self, intent: str) -> None:
         """A new phase with a new goal; the survey counts restart."""
@@ -282,7 +306,11 @@ class IntentParticipant:
             met = self.intent_met(robot)
             self.steps_seen_ += 1
             self.steps_met_ += int(met)
-            self._unmet_steps = 0 if met else self._unmet_steps + 1
+            self._since_change += 1
+            self._note_reaction(robot)
+            self._robot_last = robot
+            judged = not self.adapt_to_partner or self._since_change > self.grace_steps()
+            self._unmet_steps = 0 if met else self._unmet_steps + int(judged)
             if self._waiting_answer is not None:
                 self._waiting_answer += 1
                 if met:
@@ -299,9 +327,31 @@ class IntentParticipant:
                 self._change_to(robot)
             else:
                 self._change_to(_new_gesture(self._rng, self.behaviour, None))
-        elif self.intent == "imitate" and self._rng.random() < 1.0 / self.lead_mean_steps:
-            self._change_to(_new_gesture(self._rng, self.behaviour, robot))
+        elif self.intent == "imitate" and self._satisfied(robot) and self._rng.random() < 1.0 / self.lead_mean_steps:
+            self._change_to(_new_gesture(self._rng, self.behaviour, robot))  # satisfied, she leads now and then
         return self.behaviour
+
+    def _satisfied(self, robot: str | None) -> bool:
+        """Whether the robot, as she sees it, gives the wanted response (with ``adapt_to_partner``;
+        without it she leads whatever the robot does, as before)."""
+        return not self.adapt_to_partner or (robot is not None and self.intent_met(robot))
+
+    def _note_reaction(self, robot: str) -> None:
+        """When the robot takes up the gesture she is showing (within REACTION_WINDOW_S of her
+        change to it), record how long it took."""
+        if self._awaiting is None:
+            return
+        if robot == self.behaviour:
+            self.reaction_steps_.append(self._since_change)
+            self._awaiting = None
+        elif self._since_change > REACTION_WINDOW_S * self.step_rate_hz:
+            self._awaiting = None
+
+    def grace_steps(self) -> int:
+        """Steps after her change that she allows the robot before judging it: the longest of its
+        last five reactions as she saw them, REACTION_PRIOR_S before she has seen any."""
+        recent = self.reaction_steps_[-5:]
+        return int(max(recent)) if recent else int(round(REACTION_PRIOR_S * self.step_rate_hz))
 
     def _change_to(self, behaviour: str) -> None:
         self.behaviour = behaviour
@@ -309,6 +359,8 @@ class IntentParticipant:
         self._unmet_steps = 0
         self.changes_ += 1
         self._waiting_answer = 0
+        self._since_change = 0
+        self._awaiting = behaviour if behaviour != self._robot_last else None  # copying the robot needs no answer
 
     def satisfaction(self) -> float:
         """Fraction of watched steps on which the robot gave the wanted response."""

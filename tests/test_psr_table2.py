@@ -145,3 +145,12 @@ def test_learned_table_reflects_the_partner(imitating: bool) -> None:
 def test_needs_a_linear_psr() -> None:
     with pytest.raises(PSRError):
         extension_table(NaivePredictor())
+
+
+def test_the_literal_overall_rule_lets_a_rare_prefix_win() -> None:
+    """The switch back to comparing pseudo-probabilities across prefixes (unbounded)."""
+    rows = extension_table(IMITATING)
+    assert most_likely_overall(rows, "pseudo-probability").prefix == parse_test("[1 0]")  # 3 of 263 steps
+    assert phase_verdict("imitate", rows, "pseudo-probability") == "not ideal"
+    with pytest.raises(PSRError, match="rule"):
+        most_likely_overall(rows, "largest")

@@ -100,7 +100,9 @@ def test_intent_participant_changes_when_unsatisfied_and_answers_the_survey() ->
     # imitate intent: a copying robot keeps her calm, a contrary robot makes her change often
     calm = _play_against(IntentParticipant("imitate", seed=1), robot_copies=True)
     restless = _play_against(IntentParticipant("imitate", seed=1), robot_copies=False)
-    assert restless > 2 * calm
+    assert restless > 1.2 * calm
+    impatient = _play_against(IntentParticipant("imitate", seed=1, adapt_to_partner=False), robot_copies=False)
+    assert impatient > 2 * restless  # without allowing the robot its reaction time she changes far sooner
     # non-imitate: the other way round
     happy = IntentParticipant("non-imitate", seed=2)
     calm_n = _play_against(happy, robot_copies=False)
@@ -111,6 +113,28 @@ def test_intent_participant_changes_when_unsatisfied_and_answers_the_survey() ->
     answers = unhappy.survey()
     assert 1 <= answers.q1 <= 6 and 1 <= answers.q2 <= 6 and answers.simulated
     assert "simulated" in answers.q3
+
+
+def _slow_copier(participant: IntentParticipant, delay: int, n: int = 600) -> float:
+    """A robot that shows her gesture ``delay`` steps after she shows it; her satisfaction."""
+    shown = [participant.behaviour] * delay
+    robot = "None"
+    for _ in range(n):
+        shown.append(participant.behaviour)
+        robot = shown.pop(0) if len(shown) > delay else robot
+        participant.step(robot)
+    return participant.satisfaction()
+
+
+def test_she_allows_a_slow_robot_its_reaction_time() -> None:
+    """A robot that shows her gesture three steps after her change (1 Hz): she learns to wait
+    that long and is satisfied far more often than if she judged at once (docs/sessions-loop.md)."""
+    patient = IntentParticipant("imitate", seed=3, step_rate_hz=1.0)
+    assert patient.grace_steps() == 2  # REACTION_PRIOR_S before any answer
+    satisfied = _slow_copier(patient, delay=2)
+    assert patient.grace_steps() == 3 and set(patient.reaction_steps_) == {3}
+    impatient = IntentParticipant("imitate", seed=3, step_rate_hz=1.0, adapt_to_partner=False)
+    assert satisfied > _slow_copier(impatient, delay=2) + 0.2
 
 
 def test_tendency_to_mimic_makes_her_copy_the_robot() -> None:
