@@ -6,17 +6,18 @@ Each *move* selects a test and then executes its actions one per step:
   exploration utility, the number of distinct tests of the candidate set it contains as a
   contiguous sub-sequence (itself included; footnote 1: executing a test executes all its
   sub-sequences, so they all learn off-policy).
-- EXPLOITATION (otherwise): the test most likely to succeed from the current state ("the
-  reduced representation is used to select tests"; rule 5 below). The controller does not
-  know the person's goal: it only follows the pattern it predicts best.
+- EXPLOITATION (otherwise): the test most likely to succeed from the current state, Pr(q | h)
+  ("the reduced representation is used to select tests"). The controller does not know the
+  person's goal: it only follows the pattern it predicts best.
 
 alpha starts at 1.0 and is multiplied by ``exploration_decay`` after every move. The stage is
 "exploration" until discovery runs (that step's stage is "discovery"), then "exploitation",
 still mixing moves with the same schedule (Algorithm 1's second loop).
 
 The paper leaves open when the error change is "large", what happens to a core set that
-leaves exploitation no choice, and whether exploration ever stops. Our interpretations
-(each switchable; ``paper_exact=True`` restores the rules as written, docs/paper-departures.md):
+leaves exploitation no choice, and whether exploration ever stops. Our interpretations, on
+by default (each switchable; ``paper_exact=True`` restores the rules as written,
+docs/paper-departures.md):
 
 1. **Discovery on evidence** (``min_samples``): besides the paper's settled windowed error
    (two consecutive windows of ``error_window`` steps differ by less than
@@ -29,25 +30,23 @@ leaves exploitation no choice, and whether exploration ever stops. Our interpret
    that each action can always be compared with the other.
 3. **Re-discovery** (``rediscover``): after discovery, when a window's error exceeds the
    lowest window error since discovery by more than ``rise_sigmas`` binomial standard errors,
-   the learner is rebuilt over all candidate tests from the phase's recorded steps (their
-   behaviour probabilities included) and discovery runs again.
-4. **Exploration while wrong** (``exploration_floor``, ``pre_discovery_exploration``): a model is
-   wrong where it errs more often than it expects to (its expected 0/1 error at a step is
-   1 - max_o Pr(o | h, a)); alpha never falls below ``exploration_floor`` times the last
-   window's excess of realised over expected error, so exploration stops only once the
-   model's confidence is earned (a person who answers at random is not a wrong model).
-   Before the first discovery alpha stays at least ``pre_discovery_exploration``, so the
-   evidence for rule 1 keeps coming.
-5. **Per-step comparison** (``per_step_scores``): tests of different lengths are compared by
-   Pr(q | h)^(1 / |q|); the literal "most likely to succeed", Pr(q | h), always prefers the
-   shortest tests (a test never succeeds more often than its prefix).
-6. **Importance weights** (``importance_weights``): every step's action is reported to the
-   learner with its behaviour probability (the chance the move-selection distribution gave to
-   this action given the actions already executed in the current move).
+   the learner is rebuilt over all candidate tests from the phase's recorded steps and
+   discovery runs again.
+4. **Exploration while wrong** (``exploration_floor``): a model is wrong where it errs more
+   often than it expects to (its expected 0/1 error at a step is 1 - max_o Pr(o | h, a));
+   alpha never falls below ``exploration_floor`` times the last window's excess of realised
+   over expected error, so exploration stops only once the model's confidence is earned (a
+   person who answers at random is not a wrong model).
+
+Options, off by default (measured worse in the simulated study, docs/paper-departures.md):
+``pre_discovery_exploration`` (alpha kept at least this high until the first discovery),
+``per_step_scores`` (compare tests by Pr(q | h)^(1 / |q|) instead of the literal Pr(q | h),
+which always prefers the shortest tests) and ``importance_weights`` (every step's action is
+reported to the learner with its behaviour probability: the chance the move-selection
+distribution gave to this action given the actions already executed in the current move).
 
 The paper's rules are ``min_samples=0``, ``cover_outcomes=False``, ``rediscover=False``,
-``exploration_floor=0``, ``pre_discovery_exploration=0``, ``per_step_scores=False``,
-``importance_weights=False``.
+``exploration_floor=0`` (and the three options off).
 """
 
 from __future__ import annotations
@@ -102,9 +101,9 @@ class Algorithm1Controller:
         rediscover: bool = True,
         rise_sigmas: float = 3.0,
         exploration_floor: float = 1.0,
-        pre_discovery_exploration: float = 0.2,
-        per_step_scores: bool = True,
-        importance_weights: bool = True,
+        pre_discovery_exploration: float = 0.0,
+        per_step_scores: bool = False,
+        importance_weights: bool = False,
     ) -> None:
         if not 0.0 < exploration_decay <= 1.0:
             raise PSRError(f"controller: exploration_decay must be in (0, 1], got {exploration_decay}")
