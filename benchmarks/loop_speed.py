@@ -1,6 +1,6 @@
 """Speed of the loop and of `shadowpsr reproduce` (figures printed; not a timed test).
 
-- the whole reproduce run (6 pairs x 1000 steps, tests of length <= 2, 3, 4);
+- the whole reproduce run (its defaults: 6 pairs with memory x 2000 steps, six predictors);
 - a headless two-phase run of 2 x 5 minutes of simulated interaction (18000 camera frames),
   behaviour level, with the quick arm at 8 Hz (4800 steps) and with the simulated WAM at
   its embodied rate (sessions.embedded.EMBODIED_STEP_RATE_HZ; goal < 30 s each);
@@ -51,7 +51,7 @@ def main() -> None:
         started, cpu = time.perf_counter(), time.process_time()
         run_reproduce(ReproduceConfig())
         print(
-            f"reproduce (6 pairs x 1000 steps, lengths 2, 3, 4): {time.perf_counter() - started:.1f} s wall, "
+            f"reproduce (defaults: 6 pairs with memory x 2000 steps): {time.perf_counter() - started:.1f} s wall, "
             f"{time.process_time() - cpu:.1f} s CPU (goal < 30 s)"
         )
     for robot, label in ((None, "quick behaviour-level arm"), ("wam4", "simulated WAM (player, driver, recognition)")):

@@ -110,3 +110,63 @@ def test_decisions_are_well_formed(seed: int, responses: list[int]) -> None:
         previous_alpha = decision.exploration_probability
         controller.observe(observation)
     assert controller.n_steps_ == len(responses)
+
+
+def test_discovery_waits_for_evidence_of_every_test() -> None:
+    """Discovery runs only once every candidate test's action sequence was executed min_samples times."""
+    rng = np.random.default_rng(4)
+    stats = {}
+    for needed in (0, 80):
+        controller = Algorithm1Controller(GradientPSR(), error_window=50, min_steps_before_discovery=50,
+                                          min_samples=needed, seed=1)
+        for _ in range(3000):
+            decision = controller.act()
+            controller.observe(int(rng.random() < (0.1 if decision.action == 0 else 0.8)))
+            if decision.stage == "discovery":
+                break
+        stats[needed] = (controller.n_steps_, int(controller.samples_.min()))
+    assert stats[80][1] >= 80 and stats[80][0] > stats[0][0]
+
+
+def test_exploitation_keeps_a_choice_for_every_outcome() -> None:
+    narrow = GradientPSR(tests=[parse_test("[1 1]")])  # a core set of one test
+    covered = Algorithm1Controller(narrow, tests=enumerate_tests(2, 2, 2), seed=0)
+    assert set(covered.exploitation_candidates()) == {parse_test(t) for t in ("[1 1]", "[0 0]", "[0 1]", "[1 0]")}
+    literal = Algorithm1Controller(narrow, tests=enumerate_tests(2, 2, 2), seed=0, paper_exact=True)
+    assert literal.exploitation_candidates() == [parse_test("[1 1]")]
+
+
+def _switching_partner(rng: np.random.Generator, switch_at: int):  # type: ignore[no-untyped-def]
+    """Matches the robot (o = 0) 95 % of the time, then after ``switch_at`` steps never again."""
+    count = [0]
+
+    def respond(action: int) -> int:
+        count[0] += 1
+        matched = rng.random() < 0.95
+        return (0 if matched else 1) if count[0] <= switch_at else (1 if matched else 0)
+
+    return respond
+
+
+def test_rediscovery_and_exploration_when_the_person_changes() -> None:
+    """A person who changes strategy makes the model wrong: its windowed error rises, the
+    learner is rebuilt and re-discovered, and exploration comes back; as written (paper_exact)
+    neither happens."""
+    outcomes = {}
+    for exact in (False, True):
+        controller = Algorithm1Controller(GradientPSR(), exploration_decay=0.98, error_window=50,
+                                          min_steps_before_discovery=50, seed=2, paper_exact=exact)
+        first_learner = controller.learner
+        decisions = run(controller, 1500, _switching_partner(np.random.default_rng(9), 700))
+        alpha_late = [d.exploration_probability for d in decisions[700:900]]
+        outcomes[exact] = (controller.n_discoveries_, controller.learner is first_learner, max(alpha_late))
+    discoveries, same_learner, alpha = outcomes[False]
+    assert discoveries >= 2 and not same_learner and alpha > 0.05
+    assert outcomes[True][0] == 1 and outcomes[True][1] and outcomes[True][2] < 1e-3
+
+
+def test_paper_exact_switches_every_interpretation_off() -> None:
+    controller = Algorithm1Controller(GradientPSR(), paper_exact=True)
+    assert (controller.min_samples, controller.cover_outcomes, controller.rediscover, controller.exploration_floor,
+            controller.pre_discovery_exploration, controller.per_step_scores, controller.importance_weights) == (
+        0, False, False, 0.0, 0.0, False, False)
