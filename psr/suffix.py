@@ -108,7 +108,6 @@ class SuffixHistoryPSR(OnlineLearner):
         first_fit: int = 20,
         refit_every: int = 50,
         state: str = "suffix",
-        combine: str = "best",
     ) -> None:
         if n_actions < 1 or n_observations < 1:
             raise PSRError(f"suffix PSR: need at least one action and one observation, got {n_actions}, {n_observations}")
@@ -134,7 +133,6 @@ class SuffixHistoryPSR(OnlineLearner):
         self.first_fit = int(first_fit)
         self.refit_every = int(refit_every)
         self.state = state
-        self.combine = combine
         self._lengths = tuple(int(L) for L in lengths)
         self._n_pairs = n_pairs
         self._tests = [(length, code) for length in range(1, self.max_test_length + 1) for code in range(n_pairs**length)]
@@ -153,11 +151,10 @@ class SuffixHistoryPSR(OnlineLearner):
         lengths = np.array([length for length, _ in tests])
         codes = np.array([code for _, code in tests], dtype=np.int64)
         n_total = counter.symbols.size
-        root_counts = np.array([counter.count(int(k), codes[lengths == k]) for k in np.unique(lengths)], dtype=object)
         root = np.zeros(len(tests))
-        for k, values in zip(np.unique(lengths), root_counts):
-            windows = max(n_total - int(k) + 1, 0)
-            root[lengths == k] = (values + s * float(base) ** -int(k)) / (windows + s)
+        for k in np.unique(lengths).tolist():
+            hits = counter.count(k, codes[lengths == k])
+            root[lengths == k] = (hits + s * float(base) ** -k) / (max(n_total - k + 1, 0) + s)
         histories: list[tuple[int, int]] = [(0, 0)]
         rows = [root]
         counts = [float(n_total)]
@@ -273,14 +270,6 @@ class SuffixHistoryPSR(OnlineLearner):
         i = self._best()
         if self._models[i] is None:
             return np.full(self.n_observations, 1.0 / self.n_observations)
-        if self.combine == "mixture":
-            weights = np.exp(-(self._losses - self._losses.min()))
-            total = np.zeros(self.n_observations)
-            for j, w in enumerate(weights):
-                joint = self._joint(j, self._state_of(j))
-                values = joint[action * self.n_observations : (action + 1) * self.n_observations]
-                total += w * values / values.sum()
-            return total / weights.sum()
         joint = self._joint(i, self._state_of(i))
         values = joint[action * self.n_observations : (action + 1) * self.n_observations]
         return values / values.sum()
@@ -304,7 +293,7 @@ class SuffixHistoryPSR(OnlineLearner):
             self._next_fit += self.refit_every
 
     def advance(self, action: int, observation: int) -> None:
-        """Move to h a o without learning (the pair is remembered for the suffix but not counted)."""
+        """Not supported: the state is read from the suffix of the learned sequence itself."""
         raise PSRError("suffix PSR: advancing without learning is not supported (its state is the history's suffix)")
 
     def _advance_states(self, sigma: int) -> None:
@@ -337,7 +326,7 @@ class SuffixHistoryPSR(OnlineLearner):
         return probability
 
     def reset_history(self) -> None:
-        """A new sequence: forget the suffix (counts and models are kept)."""
+        """Not supported: the learner models one long sequence (suffix histories need no reset)."""
         raise PSRError("suffix PSR: one long sequence only (suffix histories need no reset)")
 
     # -------------------------------------------------------------------- read-outs
