@@ -81,18 +81,20 @@ def schedule_options(step_rate_hz: float) -> ScheduleOptions:
     }
 
 
-def default_controller_factory(seed: int, max_length: int = 2, step_rate_hz: float | None = None) -> ControllerFactory:
+def default_controller_factory(seed: int, max_length: int = 2, step_rate_hz: float | None = None,
+                               paper_exact: bool = False) -> ControllerFactory:
     """A fresh Algorithm 1 controller over the paper's PSR (all tests of length <= 2) per phase.
 
     ``step_rate_hz`` given: the exploration schedule is the seconds-based one of
-    :func:`schedule_options`; else the controller's step-based defaults.
+    :func:`schedule_options`; else the controller's step-based defaults. ``paper_exact``: the
+    rules of Algorithm 1 as written (psr.controller; docs/paper-departures.md).
     """
 
     def make() -> Algorithm1Controller:
         learner = GradientPSR(n_actions=2, n_observations=2, max_length=max_length)
         if step_rate_hz is None:
-            return Algorithm1Controller(learner, seed=seed)
-        return Algorithm1Controller(learner, seed=seed, **schedule_options(step_rate_hz))
+            return Algorithm1Controller(learner, seed=seed, paper_exact=paper_exact)
+        return Algorithm1Controller(learner, seed=seed, paper_exact=paper_exact, **schedule_options(step_rate_hz))
 
     return make
 
