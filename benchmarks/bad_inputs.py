@@ -3,7 +3,7 @@ its own process, 60 s at most each, judged by tests/bad_inputs/harness.py (exit 
 stderr, no traceback, nothing written or changed, no hang). Prints each case that is not
 handled, with why, and the count handled per area and in all.
 
-    python benchmarks/bad_inputs.py [--area study|psr|perception|live] [--match TEXT] [--jobs 2]
+    python benchmarks/bad_inputs.py [--area study|psr|perception] [--match TEXT] [--jobs 2]
 
 The workspace (a data folder with one session and good inputs of every kind) is built once in
 a temporary folder; the default data folder and HOME point into it, so nothing outside is
@@ -40,7 +40,7 @@ def run_case(case: Case, prepared: Workspace, folder: Path, port: int) -> Outcom
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--area", choices=("study", "psr", "perception", "live"))
+    parser.add_argument("--area", choices=("study", "psr", "perception"))
     parser.add_argument("--match", default="", help="only cases whose name contains this")
     parser.add_argument("--jobs", type=int, default=2, help="cases run at once (default 2)")
     args = parser.parse_args()

@@ -3,7 +3,7 @@ no traceback, nothing written or changed, no hang. In-process (app.cli.main on a
 file descriptors captured) for speed; ``benchmarks/bad_inputs.py`` runs every case, the slow
 ones too, as a separate process and prints the count handled.
 
-Cases of the psr, perception and live areas are handled by their own parts of shadowpsr; until
+Cases of the psr and perception areas are handled by their own parts of shadowpsr; until
 those parts handle all of them they are expected failures here (not strict). Set
 SHADOWPSR_BAD_INPUTS_STRICT=1 to hold every area to the rule.
 """

@@ -25,6 +25,7 @@ from sessions import entities as E
 from sessions.embedded import build_behaviour_loop
 from sessions.protocol import ABORTED, PAUSED, READY, RUNNING, SURVEY
 from sessions.recovery import entity_row_counts, has_footer, verify_recording
+from sessions.storage import Store
 
 SESSION_MESSAGES = {"GuiImageMessage", "GuiPanelMessage", "GridMessage", "MeshMessage", "ImageMessage"}
 
@@ -269,6 +270,15 @@ def test_notes_from_the_console(make_console) -> None:
     experimenter.close()
 
 
+def _stored_steps(data_dir: Path, session_id: str) -> int:
+    """Steps of this session another process would read from the database now."""
+    store = Store(data_dir, create=False)
+    try:
+        return store.step_count(session_id)
+    finally:
+        store.close()
+
+
 def test_a_session_recorded_by_a_running_console_exports_as_a_readable_recording(make_console, tmp_path: Path,
                                                                                  capsys: pytest.CaptureFixture[str]) -> None:
     console = make_console(loop_factory=arm_loop)
@@ -279,6 +289,7 @@ def test_a_session_recorded_by_a_running_console_exports_as_a_readable_recording
     controller, cid = run_first_phase(console, "P-live", steps=3)
     session = controller.session
     assert session is not None and not has_footer(session.recording_path)
+    wait_until(lambda: _stored_steps(controller.data_dir, session.session_id) >= 2)  # however loaded the machine
     data = ["--data-dir", str(controller.data_dir)]
     assert main(["sessions", "export", session.session_id, "-o", str(tmp_path / "live"), *data]) == 0
     err = capsys.readouterr().err

@@ -16,5 +16,7 @@ def test_the_psr_page_example_prints_what_it_promises(pomdp_dir: Path, capsys: p
     promised = re.search(r"This prints `(.*?)`", text)
     assert code and promised, "docs/psr.md lost its example or the line saying what it prints"
     source = code.group(1).replace('"../shared/data/pomdp/', f'"{pomdp_dir.as_posix()}/')
+    capsys.readouterr()  # drop what an earlier test's server thread may still print ("(viser) Server stopped")
     exec(compile(source, str(DOC), "exec"), {"__name__": "docs_psr_example"})
-    assert capsys.readouterr().out.strip() == promised.group(1)
+    printed = [line for line in capsys.readouterr().out.splitlines() if not line.startswith("(viser)")]
+    assert "\n".join(printed).strip() == promised.group(1)

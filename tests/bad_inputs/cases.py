@@ -3,14 +3,17 @@
 Each must give exit 2, one line on stderr, no traceback, nothing written or changed, and no
 hang (tests/bad_inputs/harness.py judges). ``area`` says which part of shadowpsr handles the
 case: ``study`` (sessions/ and the study, robot and console commands), ``psr`` (the psr
-commands and their readers), ``perception`` (calibrate, perceive, render), ``live`` (a
-session that is still running, seen by export and replay). ``slow`` cases take more than a
-few seconds even when handled (they run in the benchmark script, not in the test suite).
+commands and their readers), ``perception`` (calibrate, perceive, render). ``slow`` cases
+take more than a few seconds even when handled (they run in the benchmark script, not in
+the test suite). A session that is still running is not bad input for the readers: `sessions
+export` and `replay --check` read a consistent snapshot of it (tests/test_study_replay.py);
+only going on with it from another process (`session resume`) is refused.
 
 Fields in arguments: {ws} workspace, {data} a data folder with one completed session {sid},
 {model} a good .POMDP, {seq} a good action,observation CSV, {pairs} a good x,y CSV,
 {labels} a good segment CSV, {calib} a good calibration, {clip} a good video, {busy_port} a
-port another program listens on. Bad files are named in harness._write_bad_files.
+port another program listens on; {ws}/live-data holds {sid} marked running, its OS lock held
+by another process (the harness). Bad files are named in harness._write_bad_files.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from dataclasses import dataclass
 @dataclass(frozen=True)
 class Case:
     name: str
-    area: str  # study | psr | perception | live
+    area: str  # study | psr | perception
     argv: tuple[str, ...]
     stdin: str | None = None
     slow: bool = False
@@ -86,6 +89,8 @@ CASES: tuple[Case, ...] = (
     _c("resume: camera without calibration", "study", "session", "resume", "{sid}", "--camera", "0", "--data-dir", "{data}"),
     _c("resume: calibration missing", "study", "session", "resume", "{sid}", "--camera", "0", "--calibration", "{ws}/n.json",
        "--data-dir", "{data}"),
+    _c("resume: a session another process runs", "study", "session", "resume", "{sid}", "--headless",
+       "--data-dir", "{ws}/live-data"),
     _c("resume: unknown speed", "study", "session", "resume", "{sid}", "--speed", "warp", "--data-dir", "{data}"),
     # ---- sessions list / show / export
     _c("list: missing data dir", "study", "sessions", "list", "--data-dir", "{ws}/no-such-data"),
@@ -107,7 +112,6 @@ CASES: tuple[Case, ...] = (
     _c("export: output below a file", "study", "sessions", "export", "{sid}", "-o", "{ws}/afile/e", "--data-dir", "{data}"),
     _c("export: output under /proc", "study", "sessions", "export", "{sid}", "-o", "/proc/shadowpsr-export", "--data-dir", "{data}"),
     _c("export: missing data dir", "study", "sessions", "export", "{sid}", "-o", "{ws}/e", "--data-dir", "{ws}/no-such-data"),
-    _c("export: a running session", "live", "sessions", "export", "{sid}", "-o", "{ws}/e", "--data-dir", "{ws}/live-data"),
     # ---- replay
     _c("replay: unknown session", "study", "replay", "nope", "--data-dir", "{data}"),
     _c("replay --check: unknown session", "study", "replay", "nope", "--check", "--data-dir", "{data}"),
@@ -115,7 +119,6 @@ CASES: tuple[Case, ...] = (
     _c("replay: recording truncated", "study", "replay", "{sid}", "--check", "--data-dir", "{ws}/cutrec-data"),
     _c("replay: recording not Rerun", "study", "replay", "{sid}", "--data-dir", "{ws}/junkrec-data"),
     _c("replay: missing data dir", "study", "replay", "{sid}", "--data-dir", "{ws}/no-such-data"),
-    _c("replay --check: a running session", "live", "replay", "{sid}", "--check", "--data-dir", "{ws}/live-data"),
     # ---- reanalyze
     _c("reanalyze: unknown session", "study", "reanalyze", "nope", "--data-dir", "{data}"),
     _c("reanalyze: unknown learner", "study", "reanalyze", "{sid}", "--learner", "oracle", "--data-dir", "{data}"),
