@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from app.errors import CommandError
 
 
 def default_reproduce_dir() -> Path:

@@ -72,6 +72,7 @@ class Decision:
     stage: str  # "exploration" | "discovery" | "exploitation": Algorithm 1's stage
     exploration_probability: float  # alpha when the move was chosen
     test: Test  # the test being executed
+    predicted_observation: tuple[float, ...] = ()  # Pr(o | h, a) for each o at this action, before it is taken; () unknown
 
 
 def exploration_utilities(tests: list[Test]) -> np.ndarray:
@@ -241,8 +242,10 @@ class Algorithm1Controller:
             self._new_move()
         action = self._plan[self._plan_position][0]
         probability = self._behaviour_probability()
-        self._pending = (action, probability, self.learner.predict(action))
-        return Decision(action, self._plan_origin, stage, self._plan_alpha, self._plan)
+        prediction = self.learner.predict(action)  # (n_observations,) Pr(o | h, a): scored in observe, recorded by the loop
+        self._pending = (action, probability, prediction)
+        return Decision(action, self._plan_origin, stage, self._plan_alpha, self._plan,
+                        tuple(float(p) for p in prediction))
 
     def observe(self, observation: int) -> None:
         """Learn from (a, o) of the last :meth:`act`, track the error, run discovery when due."""

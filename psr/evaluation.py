@@ -108,18 +108,37 @@ def evaluate_online(learner: OnlineLearner, actions: np.ndarray, observations: n
                 progress(begin + progress_every, n)
         predictions = np.concatenate(pieces) if pieces else np.empty((0, learner.n_observations))
         return summarise(predictions, observations, truth)
-    predictions = np.empty((n, learner.n_observations))
-    step = learner.update if learn else advance_without_learning(learner)
+    advance = learner.update if learn else advance_without_learning(learner)
     probabilities = behaviour_probabilities.tolist() if behaviour_probabilities is not None else None
-    for t, (a, o) in enumerate(zip(actions.tolist(), observations.tolist())):
-        predictions[t] = learner.predict(a)
+
+    def step(t: int, a: int, o: int) -> None:
         if learn and probabilities is not None:
             learner.update(a, o, probabilities[t])
         else:
-            step(a, o)
+            advance(a, o)
         if progress is not None and (t + 1) % progress_every == 0:
             progress(t + 1, n)
-    return summarise(predictions, observations, truth)
+
+    return summarise(online_predictions(learner, actions, observations, step=step), observations, truth)
+
+
+def online_predictions(learner: OnlineLearner, actions: np.ndarray, observations: np.ndarray, *,
+                       step: Callable[[int, int, int], None] | None = None,
+                       before: Callable[[int], None] | None = None) -> np.ndarray:
+    """Pr(o | h_t, a_t) for every o at each step, strictly online: predict, then learn.  # (N, O)
+
+    The one online loop of the project (III-C). ``step(t, a, o)`` learns from step t (default
+    ``learner.update(a, o)``); ``before(t)`` runs before step t is predicted (e.g. discovery
+    half-way, as in III-C).
+    """
+    learn = step if step is not None else (lambda t, a, o: learner.update(a, o))
+    predictions = np.empty((len(actions), learner.n_observations))  # (N, O)
+    for t, (a, o) in enumerate(zip(np.asarray(actions).tolist(), np.asarray(observations).tolist())):
+        if before is not None:
+            before(t)
+        predictions[t] = learner.predict(a)
+        learn(t, a, o)
+    return predictions
 
 
 def summarise(predictions: np.ndarray, observations: np.ndarray, truth: np.ndarray | None = None) -> Evaluation:

@@ -11,10 +11,10 @@ from typing import Any
 
 import numpy as np
 
+from psr.evaluation import online_predictions
 from psr.exceptions import PSRError
 from psr.gradient import GradientPSR
 from psr.learner import OnlineLearner
-from psr.tests import format_test
 from psr.table2 import ExtensionRow, Table2Inputs, extension_table, most_likely_overall, phase_verdict
 from sessions.exceptions import SessionError
 from sessions.records import StepRecord
@@ -122,16 +122,18 @@ def make_learner(name: str, max_length: int = 2) -> OnlineLearner:
 
 def online_errors(learner: OnlineLearner, pairs: Sequence[tuple[int, int]], discover_step: int | None = None) -> np.ndarray:
     """0/1 errors of ``learner`` run online over (a, o) pairs; discovery before ``discover_step``."""
-    errors = np.zeros(len(pairs))
-    for t, (a, o) in enumerate(pairs):
-        if discover_step is not None and t == discover_step and isinstance(learner, GradientPSR):
+    actions = np.array([a for a, _ in pairs], dtype=np.int64)  # (T,)
+    observations = np.array([o for _, o in pairs], dtype=np.int64)  # (T,)
+
+    def before(t: int) -> None:
+        if t == discover_step and isinstance(learner, GradientPSR):
             try:
                 learner.discover("qr")
             except PSRError:  # too little or too uniform data to find core tests: keep them all
                 pass
-        errors[t] = float(learner.predict(a)[o] <= 0.5)
-        learner.update(a, o)
-    return errors
+
+    predictions = online_predictions(learner, actions, observations, before=before)  # (T, 2)
+    return (predictions[np.arange(len(pairs)), observations] <= 0.5).astype(float)
 
 
 @dataclass(frozen=True)

@@ -254,7 +254,8 @@ class InteractionLoop:
         """Ask the controller for A_{t+1}, turn it into X_{t+1} and command the rig."""
         decision = self._controller.act()
         self._decision: Decision = decision
-        self._predicted = tuple(float(p) for p in self._controller.learner.predict(int(decision.action)))
+        self._predicted = decision.predicted_observation or tuple(
+            float(p) for p in self._controller.learner.predict(int(decision.action)))  # a controller that gave none
         self._x_t = robot_behaviour_for(int(decision.action), self._y_prev, self._rng, current=self._x_t)
         self._rig.set_behaviour(self._x_t)
 

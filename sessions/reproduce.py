@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from scipy.stats import binomtest
 
+from psr.evaluation import LOG_FLOOR, online_predictions
 from psr.gradient import GradientPSR
 from psr.markov import MarkovPredictor
 from psr.naive import NaivePredictor
@@ -229,15 +230,14 @@ def _errors_of(learner: Any, actions: np.ndarray, observations: np.ndarray, disc
                method: str = "qr") -> tuple[np.ndarray, np.ndarray]:
     """Online 0/1 errors (T,) and log-losses -ln Pr(o_t) (T,) of ``learner``; discovery before
     step ``discover_step``."""
-    errors = np.zeros(actions.size, dtype=np.int8)
-    losses = np.zeros(actions.size)
-    for t, (a, o) in enumerate(zip(actions.tolist(), observations.tolist())):
-        if discover_step is not None and t == discover_step:
+    def before(t: int) -> None:
+        if t == discover_step:
             learner.discover(method)
-        probability = float(learner.predict(a)[o])
-        errors[t] = probability <= 0.5
-        losses[t] = -np.log(max(probability, 1e-12))
-        learner.update(a, o)
+
+    predictions = online_predictions(learner, actions, observations, before=before)  # (T, 2)
+    observed = predictions[np.arange(actions.size), observations]  # (T,) Pr(o_t)
+    errors = (observed <= 0.5).astype(np.int8)  # III-C: an error when Pr(o_t) <= 0.5
+    losses = -np.log(np.maximum(observed, LOG_FLOOR))
     return errors, losses
 
 
@@ -348,11 +348,11 @@ def run_reproduce(config: ReproduceConfig, progress: Progress | None = None) -> 
     return result
 
 
-def summary_rows(result: ReproduceResult, max_length: int) -> list[dict[str, object]]:
+def summary_rows(result: ReproduceResult, max_length: int) -> list[dict[str, Any]]:
     """One row per pair for the report table (and for tests): second-half errors and verdicts."""
     rows = []
     for run in result.runs[max_length]:
-        row: dict[str, object] = {name: run.second_half(run.errors.get(name)) for name in PREDICTORS}
+        row: dict[str, Any] = {name: run.second_half(run.errors.get(name)) for name in PREDICTORS}
         floor = row["floor"]
         row.update(
             pair=run.pair_index,

@@ -3,14 +3,11 @@ no traceback, nothing written or changed, no hang. In-process (app.cli.main on a
 file descriptors captured) for speed; ``benchmarks/bad_inputs.py`` runs every case, the slow
 ones too, as a separate process and prints the count handled.
 
-Cases of the psr and perception areas are handled by their own parts of shadowpsr; until
-those parts handle all of them they are expected failures here (not strict). Set
-SHADOWPSR_BAD_INPUTS_STRICT=1 to hold every area to the rule.
+Every area (study, psr, perception) is held to the rule.
 """
 
 from __future__ import annotations
 
-import os
 import shutil
 from collections.abc import Iterator
 
@@ -22,7 +19,6 @@ from bad_inputs.harness import (
 
 from sessions.liveness import SessionLock
 
-STRICT = os.environ.get("SHADOWPSR_BAD_INPUTS_STRICT") == "1"
 FAST = [case for case in CASES if not case.slow]
 
 
@@ -55,13 +51,7 @@ def workspace(shared: tuple[Workspace, SessionLock], prepared: Workspace) -> Ite
         lock.acquire()
 
 
-def _marks(case: Case) -> list[pytest.MarkDecorator]:
-    if case.area == "study" or STRICT:
-        return []
-    return [pytest.mark.xfail(reason=f"handled by the {case.area} part", strict=False)]
-
-
-@pytest.mark.parametrize("case", [pytest.param(c, id=c.name, marks=_marks(c)) for c in FAST])
+@pytest.mark.parametrize("case", [pytest.param(c, id=c.name) for c in FAST])
 def test_bad_input_is_refused_in_one_line(case: Case, workspace: Workspace, capfd: pytest.CaptureFixture[str]) -> None:
     outcome = run_in_process(expand(case.argv, workspace), workspace, case.stdin, capfd)
     assert outcome.problems() == [], f"{case.name}: {outcome.problems()} stderr: {outcome.stderr[-600:]!r}"
