@@ -209,8 +209,8 @@ CASES: tuple[Case, ...] = (
     # ---- psr sample
     _c("psr sample: steps 0", "psr", "psr", "sample", "{model}", "--steps", "0", "--seed", "1", "-o", "{ws}/s.csv"),
     _c("psr sample: steps -5", "psr", "psr", "sample", "{model}", "--steps", "-5", "--seed", "1", "-o", "{ws}/s.csv"),
-    _c("psr sample: steps 1e8", "psr", "psr", "sample", "{model}", "--steps", "100000000", "--seed", "1", "-o", "{ws}/s.csv",
-       slow=True),
+    # 10^8 steps is work, not a bomb: sampled and written in chunks of 10^6 (bounded memory); above 10^9 is refused
+    _c("psr sample: steps 1e10", "psr", "psr", "sample", "{model}", "--steps", "10000000000", "--seed", "1", "-o", "{ws}/s.csv"),
     _c("psr sample: negative seed", "psr", "psr", "sample", "{model}", "--steps", "10", "--seed", "-1", "-o", "{ws}/s.csv"),
     _c("psr sample: unknown policy", "psr", "psr", "sample", "{model}", "--steps", "10", "--seed", "1", "--policy", "greedy",
        "-o", "{ws}/s.csv"),
