@@ -19,8 +19,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from app.errors import CommandError
+from app.ros_options import SIMULATED, RosHardware, add_ros_arguments, check_ros_arguments, open_ros_hardware, uses_ros_driver
 
 if TYPE_CHECKING:
+    from robot.drivers import RobotDriver
     from sessions.events import Event
     from sessions.loop import InteractionLoop
     from sessions.protocol import PhaseSpec, SurveyAnswers
@@ -47,8 +49,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--phase-seconds", type=float, default=300.0, help="length of each phase [s] (paper: 300)")
     p.add_argument("--sensing", default="auto", choices=("auto", "pixels", "behaviour"),
                    help="pixels: synthetic camera + perception (embedded default); behaviour: no pixels (fast)")
-    p.add_argument("--camera", default=None, help="a real person: camera spec for perception (device index, video file, URL)")
+    p.add_argument("--camera", default=None, help="a real person: camera spec for perception (device index, video file, URL, ros2:/TOPIC)")
     p.add_argument("--calibration", default=None, help="with --camera: the person's calibration file (shadowpsr perception calibrate)")
+    p.add_argument("--robot", default=None, help="wam4 (default), wam7, panda, ur5 or a URDF path")
+    add_ros_arguments(p)
     p.add_argument("--seed", type=int, default=None, help="seed of the simulated participant (default: its ordinal)")
     p.add_argument("--mimic", type=float, default=0.0, help="simulated participant's tendency to mimic (0-1)")
     p.add_argument("--count", type=int, default=1, help="run this many sessions in a row (simulated participants)")
@@ -63,6 +67,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--speed", default=None, choices=("realtime", "max"), help="default: max when headless, else realtime")
     p.add_argument("--camera", default=None, help="a session with a real camera: the camera spec again")
     p.add_argument("--calibration", default=None, help="with --camera: the person's calibration file again")
+    add_ros_arguments(p)
     _data_dir_argument(p)
     p.set_defaults(func=_session_resume)
 
@@ -136,20 +141,50 @@ def _check_seed(seed: int | None) -> None:
         raise CommandError(f"--seed must be a whole number from 0 to 2**63 - 1, got {seed}")
 
 
-def _build_loop(sensing: str, seed: int, mimic: float) -> tuple[InteractionLoop, str]:
+def _build_loop(sensing: str, seed: int, mimic: float, robot: str | None = None,
+                driver: RobotDriver | None = None) -> tuple[InteractionLoop, str]:
+    """The simulated participant's loop: pixels on ``robot`` (default wam4) driven by ``driver``
+    (default the simulated arm), or behaviour level (the arm simulated when ``robot`` is given)."""
     from sessions.embedded import build_behaviour_loop, build_embedded_loop
 
     if sensing in ("auto", "pixels"):
-        return build_embedded_loop(seed=seed, intent="imitate", tendency_to_mimic=mimic), "pixels"
-    return build_behaviour_loop(seed=seed, tendency_to_mimic=mimic), "behaviour"
+        return build_embedded_loop(seed=seed, intent="imitate", tendency_to_mimic=mimic, robot=robot or "wam4",
+                                   driver=driver), "pixels"
+    return build_behaviour_loop(seed=seed, tendency_to_mimic=mimic, robot=robot), "behaviour"
 
 
-def _build_live_loop(camera: str, calibration_path: str, seed: int) -> InteractionLoop:
+def _build_live_loop(camera: str, calibration_path: str, seed: int, robot: str | None = None,
+                     driver: RobotDriver | None = None) -> InteractionLoop:
     """A real person in front of ``camera``, classified with their calibration (IV-B)."""
     from perception.calibration import Calibration
     from sessions.embedded import build_live_loop
 
-    return build_live_loop(camera, Calibration.load(calibration_path), seed=seed)
+    return build_live_loop(camera, Calibration.load(calibration_path), robot or "wam4", seed=seed, driver=driver)
+
+
+def _check_hardware_options(args: argparse.Namespace, sensing: str) -> str | None:
+    """The ROS options against the others (before anything opens); returns the speed asked for.
+
+    A real arm (or a real camera) runs the loop in real time at the camera rate: "max" is refused
+    with a ROS driver, and the default is "realtime" whenever a camera or a ROS driver is used."""
+    check_ros_arguments(args)
+    if uses_ros_driver(args):
+        if sensing == "behaviour":
+            raise CommandError("--robot-driver ros2 needs pixel sensing (the synthetic camera, or --camera)")
+        if args.speed == "max":
+            raise CommandError("--speed max with --robot-driver ros2: a real arm needs the loop in real time")
+        return "realtime"
+    if args.camera is not None:
+        return args.speed or "realtime"
+    return args.speed
+
+
+def _open_hardware(args: argparse.Namespace, robot: str) -> tuple[RosHardware, object]:
+    """The robot model and the ROS parts the options ask for, connected (CommandError: one line)."""
+    from app.commands_robot import load_robot
+
+    model = load_robot(robot)
+    return open_ros_hardware(args, model), model
 
 
 def _check_live_sources(camera: str, calibration_path: str) -> None:
@@ -218,31 +253,41 @@ def _session_run(args: argparse.Namespace) -> int:
     _check_seed(args.seed)
     if args.participant != "simulated":
         validate_participant_id(args.participant)
-    speed = args.speed or ("max" if args.headless else "realtime")
+    speed = _check_hardware_options(args, args.sensing) or ("max" if args.headless else "realtime")
     phases = _phases(args.phase_order, args.phase_seconds)  # validated before any file is touched
     config = ProtocolConfig(phases=phases, counterbalance=not args.no_counterbalance)
     if args.camera is not None:
         _check_live_sources(args.camera, args.calibration)
-    store = _open_store(args, create=True)
-    for _ in range(args.count):
-        participant = open_participant(store, args.participant, args.consent)
-        protocol = StudyProtocol(participant, config)
-        seed = participant.ordinal if args.seed is None else args.seed
-        if args.camera is not None:
-            loop, sensing = _build_live_loop(args.camera, args.calibration, seed), "camera"
-        else:
-            loop, sensing = _build_loop(args.sensing, seed, args.mimic)
-        session = Session(store, protocol, loop, extra_config={"seed": seed, "sensing": sensing, "speed": speed, "mimic": args.mimic})
-        print(f"session {session.session_id}: participant {participant.participant_id} (ordinal {participant.ordinal}), "
-              f"phases {' then '.join(p.name for p in protocol.phase_order)}, {sensing} sensing, speed {speed}", flush=True)
-        if not args.headless:
-            session.events.subscribe(_print_progress)
-        try:
-            state = _run_answering(session, speed)
-        finally:
-            session.close()
-        steps = store.step_count(session.session_id)
-        print(f"session {session.session_id}: {state}, {steps} steps, recording {session.recording_path}", flush=True)
+    robot = args.robot or "wam4"
+    hardware, model = _open_hardware(args, robot)  # the arm connected before any file is touched
+    try:
+        store = _open_store(args, create=True)
+        for _ in range(args.count):
+            participant = open_participant(store, args.participant, args.consent)
+            protocol = StudyProtocol(participant, config)
+            seed = participant.ordinal if args.seed is None else args.seed
+            if args.camera is not None:
+                loop, sensing = _build_live_loop(args.camera, args.calibration, seed, robot, hardware.driver), "camera"
+            else:
+                loop, sensing = _build_loop(args.sensing, seed, args.mimic, args.robot, hardware.driver)
+            hardware.ready_arm(model)  # type: ignore[arg-type]  # re-armed after a stop, at rest: just before the phases
+            session = Session(store, protocol, loop, extra_config={
+                "seed": seed, "sensing": sensing, "speed": speed, "mimic": args.mimic, "robot": args.robot,
+                "robot_driver": args.robot_driver, "camera": args.camera, "ros_publish": args.ros_publish})
+            hardware.subscribe(session.events.subscribe)
+            print(f"session {session.session_id}: participant {participant.participant_id} (ordinal {participant.ordinal}), "
+                  f"phases {' then '.join(p.name for p in protocol.phase_order)}, {sensing} sensing, speed {speed}"
+                  + (f", {hardware.label}" if hardware.driver is not None else ""), flush=True)
+            if not args.headless:
+                session.events.subscribe(_print_progress)
+            try:
+                state = _run_answering(session, speed)
+            finally:
+                session.close()
+            steps = store.step_count(session.session_id)
+            print(f"session {session.session_id}: {state}, {steps} steps, recording {session.recording_path}", flush=True)
+    finally:
+        hardware.close()
     return 0
 
 
@@ -272,23 +317,33 @@ def _session_resume(args: argparse.Namespace) -> int:
     protocol = rebuild_protocol(store, row)
     config = row.config
     seed, sensing = int(config.get("seed", row.ordinal)), str(config.get("sensing", "behaviour"))
-    if sensing == "camera":
-        if args.camera is None:
-            raise CommandError(f"session {row.session_id} used a camera: give --camera and --calibration again")
-        loop = _build_live_loop(args.camera, args.calibration, seed)
-    else:
-        loop, _ = _build_loop(sensing, seed, float(config.get("mimic", 0.0)))
-    speed = args.speed or ("max" if args.headless else "realtime")
-    session = Session(store, protocol, loop, session_id=row.session_id, video_fps=float(config.get("video_fps", 15.0)),
-                      jpeg_quality=int(config.get("jpeg_quality", 75)), resuming=True)
-    print(f"session {session.session_id}: resumed at {session.now_s:.1f} s ({protocol.state}), participant "
-          f"{row.participant_id}", flush=True)
-    if not args.headless:
-        session.events.subscribe(_print_progress)
+    robot = config.get("robot")
+    if str(config.get("robot_driver", SIMULATED)) != SIMULATED and not uses_ros_driver(args):
+        raise CommandError(f"session {row.session_id} drove a real arm: give --robot-driver "
+                           f"{config.get('robot_driver')} again")
+    if sensing == "camera" and args.camera is None:
+        raise CommandError(f"session {row.session_id} used a camera: give --camera and --calibration again")
+    speed = _check_hardware_options(args, sensing) or ("max" if args.headless else "realtime")
+    hardware, model = _open_hardware(args, str(robot or "wam4"))  # connected before the session is reopened
     try:
-        state = _run_answering(session, speed)
+        if sensing == "camera":
+            loop = _build_live_loop(args.camera, args.calibration, seed, robot, hardware.driver)  # type: ignore[arg-type]
+        else:
+            loop, _ = _build_loop(sensing, seed, float(config.get("mimic", 0.0)), robot, hardware.driver)  # type: ignore[arg-type]
+        hardware.ready_arm(model)  # type: ignore[arg-type]
+        session = Session(store, protocol, loop, session_id=row.session_id, video_fps=float(config.get("video_fps", 15.0)),
+                          jpeg_quality=int(config.get("jpeg_quality", 75)), resuming=True)
+        hardware.subscribe(session.events.subscribe)
+        print(f"session {session.session_id}: resumed at {session.now_s:.1f} s ({protocol.state}), participant "
+              f"{row.participant_id}" + (f", {hardware.label}" if hardware.driver is not None else ""), flush=True)
+        if not args.headless:
+            session.events.subscribe(_print_progress)
+        try:
+            state = _run_answering(session, speed)
+        finally:
+            session.close()
     finally:
-        session.close()
+        hardware.close()
     print(f"session {session.session_id}: {state}, {store.step_count(session.session_id)} steps, recording "
           f"{session.recording_path}", flush=True)
     return 0

@@ -197,11 +197,15 @@ def check_loopback_sockets() -> int:
 # ---- a node on its own thread ------------------------------------------------------------
 def import_rclpy() -> Any:
     """``rclpy`` (with the message packages the project uses), or Ros2UnavailableError with the install hint."""
+    import warnings
+
     try:
-        import rclpy
-        import sensor_msgs.msg  # noqa: F401
-        import std_msgs.msg  # noqa: F401
-        import trajectory_msgs.msg  # noqa: F401
+        with warnings.catch_warnings():  # the message packages' parser imports deprecated sre modules
+            warnings.simplefilter("ignore", DeprecationWarning)
+            import rclpy
+            import sensor_msgs.msg  # noqa: F401
+            import std_msgs.msg  # noqa: F401
+            import trajectory_msgs.msg  # noqa: F401
     except ImportError as error:
         raise Ros2UnavailableError(f"ROS 2 is not available ({error}); {ROS_EXTRA_HINT}") from None
     return rclpy

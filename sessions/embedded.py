@@ -158,9 +158,13 @@ def build_embedded_loop(
     camera_size: tuple[int, int] = (640, 480),
     calibration_seconds: float = CALIBRATION_SECONDS,
     read_timeout_s: float = 2.0,
+    driver: RobotDriver | None = None,
 ) -> InteractionLoop:
     """The embedded default loop (see the module docstring).
 
+    ``driver``: a connected hardware driver for ``robot`` (e.g. robot.ros2_driver's) instead of
+    the simulated one: the simulated participant then reacts to the real arm's measured
+    joints; run it in real time (speed="realtime").
     ``config`` defaults to embodied_config(seed, intent) (EMBODIED_STEP_RATE_HZ);
     ``controller_factory`` to a fresh Algorithm 1 controller over GradientPSR(max_length=2)
     each phase, scheduled in seconds at the config's step rate; ``person`` to an
@@ -175,7 +179,7 @@ def build_embedded_loop(
     appearance = PersonAppearance.random(np.random.default_rng([seed, 21]))
     calibration = calibrate_synthetic_person(appearance, seed, config.frame_rate_hz, camera_size, calibration_seconds)
     camera = SyntheticCamera(appearance, seed=seed * 7919 + 2, width=camera_size[0], height=camera_size[1], fps=config.frame_rate_hz)
-    rig, _ = build_arm_rig(robot, seed=seed)
+    rig, _ = build_arm_rig(robot, seed=seed, driver=driver)
     return InteractionLoop(
         config,
         _person(seed, intent, tendency_to_mimic, config, person),
@@ -254,14 +258,16 @@ CONSOLE_READ_TIMEOUT_S = 0.25
 """[s] the console's camera wait: a lost camera must not hold the loop (and the controls) long."""
 
 
-def build_console_loop(seed: int, intent: str, robot: str, camera: str) -> InteractionLoop:
+def build_console_loop(seed: int, intent: str, robot: str, camera: str, driver: RobotDriver | None = None) -> InteractionLoop:
     """The console's loop for one participant: the embedded default on ``robot`` with the
-    synthetic camera ("synthetic"), else a real person in front of ``camera`` (a webcam index
-    or a video file), classified first with the embedded default's calibration until the
-    calibration wizard installs the person's own."""
+    synthetic camera ("synthetic"), else a real person in front of ``camera`` (a webcam index,
+    a video file or ``ros2:/TOPIC``), classified first with the embedded default's calibration
+    until the calibration wizard installs the person's own. ``driver``: a connected hardware
+    driver for ``robot`` (default: the simulated arm)."""
     if camera == "synthetic":
-        return build_embedded_loop(seed=seed, intent=intent, robot=robot, read_timeout_s=CONSOLE_READ_TIMEOUT_S)
+        return build_embedded_loop(seed=seed, intent=intent, robot=robot, read_timeout_s=CONSOLE_READ_TIMEOUT_S, driver=driver)
     config = embodied_config(seed, intent)
     appearance = PersonAppearance.random(np.random.default_rng([seed, 21]))
     calibration = calibrate_synthetic_person(appearance, seed, config.frame_rate_hz, (640, 480))
-    return build_live_loop(camera, calibration, robot, seed=seed, config=config, read_timeout_s=CONSOLE_READ_TIMEOUT_S)
+    return build_live_loop(camera, calibration, robot, seed=seed, config=config, read_timeout_s=CONSOLE_READ_TIMEOUT_S,
+                           driver=driver)

@@ -3,7 +3,7 @@
 The events are the loop's records (:class:`~sessions.records.FrameRecord` per camera frame,
 :class:`~sessions.records.StepRecord` per step), protocol transitions
 (:class:`~sessions.protocol.Transition`), survey answers (:class:`SurveySubmitted`), alerts
-(:class:`Alert`: the camera lost or back, a failure inside the loop), notes on the session's
+(:class:`Alert`: the camera lost or back, a failure inside the loop, the robot driver stopping the arm), notes on the session's
 timeline (:class:`Note`: the experimenter's, and the console's record of who held which role)
 and the end (:class:`SessionClosed`). Storage (SQLite), the Rerun recording, the command line's progress
 and the console each subscribe once and pick the kinds they keep; each event is made once,
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from sessions.protocol import SurveyAnswers, Transition
 from sessions.records import FrameRecord, StepRecord
 
-ALERT_KINDS: tuple[str, ...] = ("camera lost", "camera back", "loop error", "disk full")
+ALERT_KINDS: tuple[str, ...] = ("camera lost", "camera back", "loop error", "disk full", "robot stopped")
 NOTE_KINDS: tuple[str, ...] = ("note", "role")
 """note: the experimenter's free text ("participant laughed"); role: who took or left which role,
 who pressed the emergency stop (kept with the session, as the console saw it)."""

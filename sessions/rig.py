@@ -19,6 +19,7 @@ from typing import Protocol
 import numpy as np
 
 from robot.drivers import DriverStateError, RobotDriver
+from robot.exceptions import LimitError
 from robot.gestures import GesturePlayer
 from robot.model import RobotModel
 from sessions.coding import check_behaviour
@@ -29,6 +30,16 @@ _NO_JOINTS = np.zeros(0)
 
 Recogniser = Callable[[np.ndarray, float], str]
 """(measured q (k, n_joints) [rad] sampled every dt [s], dt) -> the behaviour the arm showed."""
+
+
+class RobotHalted(SessionError):
+    """The driver stopped the arm by itself (its watchdog: stale joint states, a joint that does
+    not follow; or it refused a command): the rig has halted, and the session handles it as an
+    emergency stop (sessions.session.Session.tick)."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(f"the robot driver stopped the arm: {reason}")
+        self.reason = reason
 
 
 class RobotRig(Protocol):
@@ -106,16 +117,21 @@ class ArmRig:
         self.player.set_behaviour(check_behaviour(name, "robot behaviour"))
 
     def advance(self, dt_s: float, time_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """One frame; :class:`RobotHalted` (after halting the arm) when the driver stopped it or
+        refused the command (DriverStateError, LimitError): never a crash of the loop."""
         if self.stopped and self._q_commanded is not None:  # halted: no more commands
-            return self._q_commanded, np.asarray(self.driver.measured_positions(), dtype=float)
+            return self._q_commanded, self._measured_or(self._q_commanded)
         q_commanded = np.asarray(self.player.step(dt_s), dtype=float)
         try:
             self.driver.command(q_commanded, time_s + dt_s)
-        except DriverStateError:
-            if not self.stopped:  # an emergency stop from another thread may halt the driver mid-frame
-                raise
+            q_measured = np.asarray(self.driver.measured_positions(), dtype=float)
+        except (DriverStateError, LimitError) as error:
+            if self.stopped:  # an emergency stop from another thread halted the driver mid-frame
+                self._q_commanded = q_commanded
+                return q_commanded, self._measured_or(q_commanded)
+            self.emergency_stop()
+            raise RobotHalted(str(error)) from error
         self._q_commanded = q_commanded
-        q_measured = np.asarray(self.driver.measured_positions(), dtype=float)
         self._dt = dt_s
         self._measured.append(q_measured)
         keep = max(3, int(round(self.window_s / dt_s)))
@@ -123,13 +139,23 @@ class ArmRig:
             self._measured.popleft()
         return q_commanded, q_measured
 
+    def _measured_or(self, fallback: np.ndarray) -> np.ndarray:
+        """The driver's latest measurement, or ``fallback`` when it has none (no joint states)."""
+        try:
+            return np.asarray(self.driver.measured_positions(), dtype=float)
+        except DriverStateError:
+            return fallback
+
     def measured_behaviour(self) -> str | None:
         if len(self._measured) < 3:
             return None
         return self.recognise(np.stack(list(self._measured)), self._dt)
 
     def emergency_stop(self) -> None:
-        """Halt the arm where it is (driver) and drop the gesture (player)."""
+        """Halt the arm where it is (driver) and drop the gesture (player); once (a later call
+        would replace the hold with one at a pose measured while the arm decelerates)."""
+        if self.stopped:
+            return
         self.stopped = True
         self.player.emergency_stop()
         self.driver.emergency_stop()

@@ -13,8 +13,10 @@ Topics under ``namespace`` (default ``/shadowpsr``), all ``std_msgs``, reliable,
 | ``step`` | String | the whole step as one JSON object (the above plus step, time_s, phase, origin, stage, exploration_probability, test) |
 
 The publisher takes plain values (``publish_step``) or anything with the fields of
-sessions.records.StepRecord (``publish_record``), and ``on_event(kind, payload)`` is a
-session listener. Nothing imports ``rclpy`` until a publisher is made.
+sessions.records.StepRecord (``publish_record``), and ``on_event`` subscribes it to a
+session's event stream (``session.events.subscribe(publisher.on_event)``: FrameRecord ->
+gesture, StepRecord -> step; other events are not published). Nothing imports ``rclpy``
+until a publisher is made.
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ from typing import Any
 
 from robot.ros2_runtime import RosNodeThread, import_rclpy
 from sessions.exceptions import SessionError
-from sessions.records import BEHAVIOURS
+from sessions.events import Event
+from sessions.records import BEHAVIOURS, FrameRecord, StepRecord
 
 DEFAULT_NAMESPACE = "/shadowpsr"
 TOPICS = ("gesture", "person_behaviour", "robot_behaviour", "action", "observation", "prediction", "step")
@@ -112,13 +115,13 @@ class Ros2StudyPublisher:
             test=getattr(record, "test", ""),
         )
 
-    def on_event(self, kind: str, payload: Any) -> None:
-        """A session listener: "frame" publishes the gesture, "step" the step; other kinds are ignored."""
-        if kind == "step" and payload is not None:
-            self.publish_record(payload)
-        elif kind == "frame" and payload is not None:
-            perception = getattr(payload, "perception", None)
-            self.publish_gesture(getattr(perception, "label", None))
+    def on_event(self, event: Event) -> None:
+        """A subscriber of ``Session.events``: each frame's gesture and each step; the rest is ignored."""
+        if isinstance(event, StepRecord):
+            self.publish_record(event)
+        elif isinstance(event, FrameRecord):
+            perception = event.perception
+            self.publish_gesture(getattr(perception, "label", None) if perception is not None else None)
 
     def close(self) -> None:
         self._ros.close()

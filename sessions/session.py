@@ -51,6 +51,7 @@ from sessions.protocol import (
     COMPLETED, PAUSED, READY, RUNNING, SURVEY, Participant, ProtocolError, StudyProtocol, SurveyAnswers, Transition,
 )
 from sessions.recording import RecordingError, SessionRecording
+from sessions.rig import RobotHalted
 from sessions.records import FrameRecord, StepRecord
 from sessions.sensing import CameraLost
 from sessions.storage import Store
@@ -443,8 +444,10 @@ class Session:
     def tick(self) -> bool:
         """One camera frame of the loop while a phase runs; True if a frame ran.
 
-        A lost camera publishes an alert and raises :class:`~sessions.sensing.CameraLost`; any
-        other failure inside the loop publishes a "loop error" alert and propagates."""
+        A lost camera publishes an alert and raises :class:`~sessions.sensing.CameraLost`; the robot
+        driver stopping the arm (:class:`~sessions.rig.RobotHalted`) publishes a "robot stopped"
+        alert and is the session's emergency stop (aborted, kept; returns False); any other
+        failure inside the loop publishes a "loop error" alert and propagates."""
         with self._lock:
             ran = False
             if self.protocol.state == RUNNING and not self._loop.stopped:  # stopped: the abort is on its way
@@ -454,6 +457,12 @@ class Session:
                     if not self._camera_lost:
                         self._set_camera_lost(True, str(error))
                     raise
+                except RobotHalted as error:
+                    self._emit(Alert("robot stopped", str(error), self.now_s))
+                    self._loop.emergency_stop()
+                    self.abort(reason=f"emergency stop (robot driver: {error.reason})")
+                    self._keep_durable()
+                    return False
                 except Exception as error:
                     self._emit(Alert("loop error", f"{type(error).__name__}: {error}", self.now_s))
                     raise

@@ -13,6 +13,7 @@ from ros2_support import DOMAIN_ID, require_ros, unique_namespace, wait_until
 require_ros()
 
 from robot.ros2_runtime import RosNodeThread  # noqa: E402
+from sessions.events import Note  # noqa: E402
 from sessions.exceptions import SessionError  # noqa: E402
 from sessions.records import FrameRecord, StepRecord  # noqa: E402
 from sessions.ros2_publisher import TOPICS, Ros2StudyPublisher  # noqa: E402
@@ -52,12 +53,12 @@ def test_steps_and_gestures_arrive_on_their_topics() -> None:
         wait_until(lambda: all(p.get_subscription_count() > 0 for p in publisher._publishers.values()), 5.0,
                    "every topic to match")
         for step in range(3):
-            publisher.on_event("step", record(step, action=step % 2, observation=1))
+            publisher.on_event(record(step, action=step % 2, observation=1))
         frame = FrameRecord(frame_index=0, time_s=0.0, step=0, image=None, perception=type("P", (), {"label": None})(),
                             truth_label=None, robot_q_commanded=np.zeros(4), robot_q_measured=np.zeros(4))
-        publisher.on_event("frame", frame)
+        publisher.on_event(frame)
         publisher.publish_gesture("Nod")
-        publisher.on_event("transition", object())  # other kinds are ignored
+        publisher.on_event(Note(0, "note", "experimenter", "ignored", 0.0, 0.0))  # other events are not published
         wait_until(lambda: len(listener.received["step"]) == 3 and len(listener.received["gesture"]) == 2, 5.0,
                    "the messages")
         received = listener.received
