@@ -9,9 +9,14 @@ import signal
 import sys
 import threading
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from app.errors import CommandError
 from app.network import check_bound_port, check_listen_address
+from app.ros_options import RosHardware, add_ros_arguments, check_ros_arguments, open_ros_hardware
+
+if TYPE_CHECKING:
+    from sessions.loop import InteractionLoop
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -31,8 +36,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                         "when --host is not loopback)")
     parser.add_argument("--data-dir", type=Path, default=None, help="session data (default $SHADOWPSR_DATA "
                         "or ~/.local/share/shadowpsr)")
-    parser.add_argument("--camera", default="synthetic", help="synthetic, a webcam INDEX or a video FILE")
+    parser.add_argument("--camera", default="synthetic", help="synthetic, a webcam INDEX, a video FILE or ros2:/TOPIC "
+                        "(a sensor_msgs/Image topic)")
     parser.add_argument("--robot", default="wam4", help="wam4 (default), wam7, panda, ur5 or a URDF path")
+    add_ros_arguments(parser)
     parser.add_argument("--phase-seconds", type=float, default=300.0, help="length of each phase [s] (300)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated participant")
     parser.set_defaults(func=run_console, serves=True)
@@ -55,6 +62,7 @@ def check_startup_options(args: argparse.Namespace) -> str | None:
     check_listen_address(args.host, args.port)
     if args.data_dir is not None and args.data_dir.exists() and not args.data_dir.is_dir():
         raise CommandError(f"--data-dir {args.data_dir}: exists and is not a folder")
+    check_ros_arguments(args)
     load_robot(args.robot)
     if args.camera != "synthetic":
         with native_stderr_captured(replay_on_success=False), open_source(args.camera):
@@ -68,16 +76,42 @@ def run_console(args: argparse.Namespace, ready: threading.Event | None = None,
 
     The study data folder is opened first and sessions a killed console (or command) left
     running are recovered (sessions.recovery), as every command does."""
+    from app.commands_robot import load_robot
+
+    token = check_startup_options(args)  # before anything is created or served
+    hardware = open_ros_hardware(args, load_robot(args.robot))  # the arm connected before the data folder is touched
+    try:
+        return _serve(args, token, hardware, ready, stop)
+    finally:
+        hardware.close()
+
+
+def _serve(args: argparse.Namespace, token: str | None, hardware: RosHardware, ready: threading.Event | None,
+           stop: threading.Event | None) -> int:
+    from app.commands_robot import load_robot
     from app.console.config import ConsoleConfig
     from app.console.controller import ConsoleController
     from app.console.server import ConsoleServer
+    from app.console.state import LoopFactory
+    from sessions.embedded import build_console_loop
     from sessions.files import data_dir
 
-    token = check_startup_options(args)  # before anything is created or served
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     config = ConsoleConfig(host=args.host, port=args.port, token=token, camera=args.camera, robot=args.robot)
+    model = load_robot(args.robot)
+
+    def driven(seed: int, intent: str, robot: str, camera: str) -> InteractionLoop:
+        """The console's loop on the connected arm."""
+        loop = build_console_loop(seed, intent, robot, camera, driver=hardware.driver)
+        hardware.ready_arm(model)  # re-armed after an emergency stop, at rest: just before the session
+        return loop
+
+    factory: LoopFactory = build_console_loop if hardware.driver is None else driven
+
     controller = ConsoleController(data_dir(args.data_dir), camera=args.camera, robot=args.robot, seed=args.seed,
-                                   phase_seconds=args.phase_seconds)
+                                   phase_seconds=args.phase_seconds, loop_factory=factory,
+                                   robot_driver=None if hardware.driver is None else hardware.label,
+                                   event_subscribers=() if hardware.publisher is None else (hardware.publisher.on_event,))
     for item in controller.recovered:
         print(f"recovered session {item.session_id}: interrupted, {item.steps_kept} steps kept, {item.message}",
               file=sys.stderr, flush=True)

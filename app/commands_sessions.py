@@ -23,6 +23,7 @@ from app.ros_options import SIMULATED, RosHardware, add_ros_arguments, check_ros
 
 if TYPE_CHECKING:
     from robot.drivers import RobotDriver
+    from robot.model import RobotModel
     from sessions.events import Event
     from sessions.loop import InteractionLoop
     from sessions.protocol import PhaseSpec, SurveyAnswers
@@ -179,7 +180,7 @@ def _check_hardware_options(args: argparse.Namespace, sensing: str) -> str | Non
     return args.speed
 
 
-def _open_hardware(args: argparse.Namespace, robot: str) -> tuple[RosHardware, object]:
+def _open_hardware(args: argparse.Namespace, robot: str) -> tuple[RosHardware, RobotModel]:
     """The robot model and the ROS parts the options ask for, connected (CommandError: one line)."""
     from app.commands_robot import load_robot
 
@@ -270,7 +271,7 @@ def _session_run(args: argparse.Namespace) -> int:
                 loop, sensing = _build_live_loop(args.camera, args.calibration, seed, robot, hardware.driver), "camera"
             else:
                 loop, sensing = _build_loop(args.sensing, seed, args.mimic, args.robot, hardware.driver)
-            hardware.ready_arm(model)  # type: ignore[arg-type]  # re-armed after a stop, at rest: just before the phases
+            hardware.ready_arm(model)  # re-armed after a stop, at rest: just before the phases
             session = Session(store, protocol, loop, extra_config={
                 "seed": seed, "sensing": sensing, "speed": speed, "mimic": args.mimic, "robot": args.robot,
                 "robot_driver": args.robot_driver, "camera": args.camera, "ros_publish": args.ros_publish})
@@ -317,7 +318,7 @@ def _session_resume(args: argparse.Namespace) -> int:
     protocol = rebuild_protocol(store, row)
     config = row.config
     seed, sensing = int(config.get("seed", row.ordinal)), str(config.get("sensing", "behaviour"))
-    robot = config.get("robot")
+    robot = None if config.get("robot") is None else str(config.get("robot"))
     if str(config.get("robot_driver", SIMULATED)) != SIMULATED and not uses_ros_driver(args):
         raise CommandError(f"session {row.session_id} drove a real arm: give --robot-driver "
                            f"{config.get('robot_driver')} again")
@@ -327,10 +328,10 @@ def _session_resume(args: argparse.Namespace) -> int:
     hardware, model = _open_hardware(args, str(robot or "wam4"))  # connected before the session is reopened
     try:
         if sensing == "camera":
-            loop = _build_live_loop(args.camera, args.calibration, seed, robot, hardware.driver)  # type: ignore[arg-type]
+            loop = _build_live_loop(args.camera, args.calibration, seed, robot, hardware.driver)
         else:
-            loop, _ = _build_loop(sensing, seed, float(config.get("mimic", 0.0)), robot, hardware.driver)  # type: ignore[arg-type]
-        hardware.ready_arm(model)  # type: ignore[arg-type]
+            loop, _ = _build_loop(sensing, seed, float(config.get("mimic", 0.0)), robot, hardware.driver)
+        hardware.ready_arm(model)
         session = Session(store, protocol, loop, session_id=row.session_id, video_fps=float(config.get("video_fps", 15.0)),
                           jpeg_quality=int(config.get("jpeg_quality", 75)), resuming=True)
         hardware.subscribe(session.events.subscribe)

@@ -300,10 +300,14 @@ class Ros2TrajectoryDriver(RobotDriver):
 
     # ---- stops -------------------------------------------------------------------------------
     def emergency_stop(self, reason: str = "emergency stop") -> None:
-        """Hold the arm at its current measured pose at once; refuse commands until resume()."""
+        """Hold the arm at its current measured pose at once; refuse commands until resume().
+
+        Once per stop: while stopped nothing else is sent, so the arm keeps the first hold (a second
+        one would hold a pose measured while it decelerates, or a stale one after the watchdog's)."""
         with self._lock:
+            already_held = not self._armed and bool(self.stops)
             self._armed = False
-            if self._ros is None:
+            if self._ros is None or already_held:
                 return
             measurement = self._measurement
             fresh = measurement is not None and measurement.age_s() <= self.config.stale_after_s

@@ -37,6 +37,7 @@ from app.console.state import (
 )
 from app.errors import USER_ERRORS
 from sessions.embedded import build_console_loop
+from sessions.events import Event
 from sessions.files import DiskFullError
 from sessions.loop import InteractionLoop
 from sessions.protocol import (
@@ -60,12 +61,19 @@ class ConsoleController:
     """
 
     def __init__(self, data_dir: Path, camera: str = "synthetic", robot: str = "wam4", seed: int = 0,
-                 phase_seconds: float = 300.0, loop_factory: LoopFactory = build_console_loop) -> None:
+                 phase_seconds: float = 300.0, loop_factory: LoopFactory = build_console_loop,
+                 robot_driver: str | None = None, event_subscribers: tuple[Callable[[Event], None], ...] = ()) -> None:
+        """``robot_driver``: a hardware driver's description (the loop factory drives it; the robot
+        can then not be changed from the console); ``event_subscribers`` get every session's events
+        (e.g. the ROS 2 study publisher)."""
         if not phase_seconds > 0:
             raise ValueError(f"phase_seconds must be positive, got {phase_seconds}")
         self.data_dir = Path(data_dir)
         self.store = Store(self.data_dir)
         self.camera, self.robot, self.seed = camera, robot, int(seed)
+        self.robot_driver = robot_driver or "simulated driver"
+        self._robot_fixed = robot_driver is not None
+        self._event_subscribers = tuple(event_subscribers)
         self.phase_seconds = float(phase_seconds)
         self.loop_factory = loop_factory
         self.live = LiveView()
@@ -213,6 +221,9 @@ class ConsoleController:
 
         with self._lock:
             self._require(client_id, "choose_sources")
+            if self._robot_fixed and robot != self.robot:
+                raise InvalidField("Robot", f"the {self.robot_driver} drives {self.robot}: restart the console with "
+                                   "another --robot to change it")
             try:
                 RobotModel.load(robot)  # a bad robot fails here, not at the next participant
             except USER_ERRORS as error:
@@ -276,8 +287,11 @@ class ConsoleController:
         phases = tuple(PhaseSpec(name, name, self.phase_seconds) for name in phase_order)
         protocol = StudyProtocol(participant, ProtocolConfig(phases=phases, counterbalance=False))
         session = Session(self.store, protocol, loop,
-                          extra_config={"console": True, "camera": self.camera, "robot": self.robot})
+                          extra_config={"console": True, "camera": self.camera, "robot": self.robot,
+                                        "robot_driver": self.robot_driver})
         session.events.subscribe(self.live.on_event)
+        for subscriber in self._event_subscribers:
+            session.events.subscribe(subscriber)
         session.begin_calibration()
         self.session = session
         self.wizard = CalibrationWizard(session)
@@ -449,6 +463,11 @@ class ConsoleController:
                     self.last_error = str(error)
                     self._done(f"disk full: {error}")
                 return TickOutcome(False)
+            if session.robot_stopped and not self.emergency_stopped:  # the robot driver stopped the arm itself
+                with self._lock:
+                    self.emergency_stopped = True
+                    self.paused_by = None
+                    self._done(f"EMERGENCY STOP by the robot driver: {session.status().end_detail}")
             if session.status().state == SURVEY:
                 with self._lock:
                     self._done(f"phase {session.status().current_phase} time is up; survey")
@@ -529,6 +548,8 @@ class ConsoleController:
                 next_phase_order=next_order,
                 recent_sessions=self._recent,
                 robot=self.robot,
+                camera=self.camera,
+                robot_driver=self.robot_driver,
             )
 
     def _suggest_next(self) -> None:

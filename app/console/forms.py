@@ -28,7 +28,7 @@ log = logging.getLogger(__name__)
 
 PHASE_ORDERS = {"imitate, then non-imitate": ("imitate", "non-imitate"),
                 "non-imitate, then imitate": ("non-imitate", "imitate")}
-CAMERA_KINDS = ("synthetic", "webcam index", "video file")
+CAMERA_KINDS = ("synthetic", "webcam index", "video file", "ROS 2 topic")
 ROBOTS = ("wam4", "wam7", "panda", "ur5")
 
 
@@ -178,7 +178,7 @@ class ExperimenterForms:
 
         with gui.add_folder("Camera and robot", order=8, expand_by_default=False) as self.sources_folder:
             self.camera_kind = gui.add_dropdown("Camera source", CAMERA_KINDS, initial_value=_camera_kind(default_camera))
-            self.camera_arg = gui.add_text("Index or file", "" if default_camera == "synthetic" else default_camera)
+            self.camera_arg = gui.add_text("Index, file or topic", _camera_argument(default_camera))
             self.robot = gui.add_dropdown("Robot", ROBOTS if default_robot in ROBOTS else (*ROBOTS, default_robot),
                                           initial_value=default_robot)
             self.source_errors = {"Camera source": gui.add_markdown(""), "Robot": gui.add_markdown("")}
@@ -240,6 +240,10 @@ class ExperimenterForms:
             if not arg.isdigit():
                 raise InvalidField("Camera source", "a webcam index is a whole number such as 0")
             camera = arg
+        elif kind == "ROS 2 topic":
+            if not arg.startswith("/") or len(arg) < 2:
+                raise InvalidField("Camera source", "a ROS 2 image topic starts with '/', such as /camera/image_raw")
+            camera = f"ros2:{arg}"
         else:
             if not arg:
                 raise InvalidField("Camera source", "give the path of the video file")
@@ -352,4 +356,13 @@ def _clock(seconds: float) -> str:
 def _camera_kind(camera: str) -> str:
     if camera == "synthetic":
         return "synthetic"
+    if camera.startswith("ros2:"):
+        return "ROS 2 topic"
     return "webcam index" if camera.isdigit() else "video file"
+
+
+def _camera_argument(camera: str) -> str:
+    """What the "Index, file or topic" field shows for a camera spec."""
+    if camera == "synthetic":
+        return ""
+    return camera[len("ros2:"):] if camera.startswith("ros2:") else camera

@@ -159,6 +159,7 @@ def status_markdown(status: ControllerStatus, steps: int, role: str) -> str:
         f"{_clock(status.phase_length_s)} (left {_clock(remaining)}) &nbsp; step {shown_steps} &nbsp; "
         f"session clock {_clock(status.session_clock_s)}",
     ]
+    lines += ["", f"<small>camera `{status.camera}` &nbsp; robot `{status.robot}` ({status.robot_driver})</small>"]
     if status.last_error:
         lines += ["", f"⚠ last error: {status.last_error}"]
     if status.events:

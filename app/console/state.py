@@ -76,6 +76,8 @@ class ControllerStatus:
     next_phase_order: tuple[str, ...]  # the counterbalanced order for the next ordinal
     recent_sessions: tuple[tuple[str, str], ...]  # (session ID, completed / aborted / interrupted), newest first
     robot: str  # the robot shown in the 3D view
+    camera: str = "synthetic"  # the camera source of the next (or open) session
+    robot_driver: str = "simulated driver"  # how the robot is driven, in words
 
 
 @dataclass(frozen=True)
