@@ -80,16 +80,17 @@ class RosHardware:
             subscribe(self.publisher.on_event)
 
     def ready_arm(self, model: RobotModel) -> None:
-        """Before a session: re-arm a driver an emergency stop (or its watchdog) disarmed, and
-        bring the arm to the rest pose slowly when it is not there (the gestures start from it)."""
+        """Before a session: (re-)arm the driver, which checks again that joint states and the
+        controller are there and starts a fresh command stream (each session's clock starts
+        anew), and bring the arm to the rest pose slowly when it is not there (the gestures
+        start from it)."""
         from robot.drivers import DriverStateError
 
         driver = self.driver
         if driver is None:
             return
         try:
-            if not driver.armed:
-                driver.resume()
+            driver.resume()
             if float(np.abs(driver.measured_positions() - model.rest).max()) > REST_TOLERANCE:
                 self.moves.append(driver.move_to(model.rest, speed_fraction=REST_SPEED_FRACTION))
         except DriverStateError as error:

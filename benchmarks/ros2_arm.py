@@ -61,14 +61,8 @@ def tracking(model, namespace: str, domain_id: int, seconds: float, dt: float, l
         except DriverStateError:  # the watchdog stopped the arm (reported as the fault)
             spans.append((behaviour, first, len(driver.sent_history())))
         time.sleep(lead_s + 0.3)
-        history = driver.measurement_history()
-        stamps = np.array([m.stamp_s for m in history])
-        measured = np.array([m.positions for m in history])
         sent = driver.sent_history()
-        errors = np.full((len(sent), model.nq), np.nan)
-        for k, (_, when, q) in enumerate(sent):
-            if stamps[0] <= when <= stamps[-1]:
-                errors[k] = np.abs([np.interp(when, stamps, measured[:, j]) for j in range(model.nq)] - q)
+        errors = command_errors(sent, driver.measurement_history(), model.nq)
         result = {"lead_s": lead_s, "dt": dt, "commands": len(sent), "slips": driver.slips, "fault": driver.fault}
         commanded = np.array([q for _, _, q in sent])
         moving = np.ptp(commanded, axis=0) > 1e-3  # joints the gestures move (WAM: joints 2 and 4)
@@ -83,6 +77,18 @@ def tracking(model, namespace: str, domain_id: int, seconds: float, dt: float, l
         return result
     finally:
         driver.close()
+
+
+def command_errors(sent: list, history: list, nq: int) -> np.ndarray:
+    """|measured - commanded| (commands, nq) [rad]: each sent command against the measured joints
+    (/joint_states) interpolated at the ROS time it was scheduled on the arm (NaN outside them)."""
+    stamps = np.array([m.stamp_s for m in history])
+    measured = np.array([m.positions for m in history])
+    errors = np.full((len(sent), nq), np.nan)
+    for k, (_, when, q) in enumerate(sent):
+        if stamps[0] <= when <= stamps[-1]:
+            errors[k] = np.abs([np.interp(when, stamps, measured[:, j]) for j in range(nq)] - q)
+    return errors
 
 
 def peak_nod_speed(model, dt: float) -> float:
@@ -148,6 +154,12 @@ def one_stop(driver, model, rng: random.Random, dt: float, fast: float, player_c
         previous = q
     called = time.monotonic()
     driver.emergency_stop()
+    return stop_figures(driver, called)
+
+
+def stop_figures(driver, called: float) -> dict:
+    """After an emergency stop called at ``called`` (time.monotonic()): wait 1 s, then the figures
+    of ``stopping`` from the driver's joint-state history."""
     published = driver.last_sent()[0]
     time.sleep(1.0)
     history = driver.measurement_history()
