@@ -50,19 +50,27 @@ def main() -> int:
     work = tempfile.TemporaryDirectory(prefix="shadowpsr-ros2-console-")
     env = dict(os.environ, HOME=work.name)
     port = free_port()
-    console = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "console", "--port", str(port), "--data-dir", str(Path(work.name) / "data"),
-         "--camera", f"ros2:{namespace}/image_raw", "--robot-driver", f"ros2:{namespace}", "--ros-domain-id",
-         str(domain_id), "--ros-publish", "--phase-seconds", "120"],
-        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    command = [sys.executable, "-m", "app.cli", "console", "--port", str(port), "--data-dir", str(Path(work.name) / "data"),
+               "--camera", f"ros2:{namespace}/image_raw", "--robot-driver", f"ros2:{namespace}", "--ros-domain-id",
+               str(domain_id), "--ros-publish", "--phase-seconds", "120"]
+    console = None
     try:
-        line = ""
-        deadline = time.monotonic() + 90
-        while "open http" not in line:
-            line = console.stdout.readline()  # type: ignore[union-attr]
-            if not line or time.monotonic() > deadline:
-                raise RuntimeError(f"the console did not start: {line!r}")
-        print(line.strip(), flush=True)
+        for _ in range(6):  # the camera node renders its frames first: the console may find no publisher yet
+            console = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            output = []
+            while True:
+                line = console.stdout.readline()  # type: ignore[union-attr]
+                output.append(line)
+                if not line or "open http" in line:
+                    break
+            if "open http" in line:
+                print(line.strip(), flush=True)
+                break
+            console.wait()
+            print("console did not start:", "".join(output).strip(), flush=True)
+            time.sleep(5)
+        else:
+            raise RuntimeError("the console did not start")
         raw = str(Path(work.name) / "console.png")
         subprocess.run([sys.executable, str(ROOT / "benchmarks" / "console_screenshot.py"), f"http://127.0.0.1:{port}", raw,
                         "--seconds", str(args.seconds), "--participant", "P01"], check=True, env=env)
@@ -74,11 +82,12 @@ def main() -> int:
             cv2.imwrite(target, small, [cv2.IMWRITE_PNG_COMPRESSION, 9])
             print(f"saved {target} ({args.width}x{height})", flush=True)
     finally:
-        console.terminate()
-        try:
-            console.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            console.kill()
+        if console is not None and console.poll() is None:
+            console.terminate()
+            try:
+                console.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                console.kill()
         lab.stop()
         work.cleanup()
     return 0

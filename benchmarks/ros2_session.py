@@ -44,7 +44,7 @@ print = functools.partial(print, flush=True)  # noqa: A001  (progress as it happ
 
 
 def load() -> str:
-    return " ".join(open("/proc/loadavg").read().split()[:3])
+    return " ".join(Path("/proc/loadavg").read_text().split()[:3])
 
 
 def make_session(store, seed: int, phases, driver, hardware, model):

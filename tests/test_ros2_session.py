@@ -113,3 +113,16 @@ def test_a_driver_that_stops_the_arm_is_the_sessions_emergency_stop(fake_arm, tm
         store.close()
     finally:
         driver.close()
+
+
+def test_no_controller_on_the_topic_is_one_line_and_nothing_is_written(tmp_path: Path,
+                                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    namespace = unique_namespace("absent")
+    for command in (["session", "run", "--headless"], ["console", "--port", "0"]):
+        data = tmp_path / command[0]
+        status = main([*command, "--robot-driver", f"ros2:{namespace}", "--ros-domain-id", str(DOMAIN_ID),
+                       "--data-dir", str(data)])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert status == 2 and len(err) == 1, err
+        assert f"--robot-driver ros2:{namespace}" in err[0] and f"no message on {namespace}/joint_states" in err[0]
+        assert not data.exists()
