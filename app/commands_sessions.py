@@ -307,6 +307,7 @@ def _session_resume(args: argparse.Namespace) -> int:
     from sessions.resume import rebuild_protocol
     from sessions.session import Session
 
+    check_ros_arguments(args)
     if args.camera is not None and args.calibration is None:
         raise CommandError("--camera needs --calibration FILE (the person's calibration)")
     if args.calibration is not None and not Path(args.calibration).is_file():

@@ -16,6 +16,7 @@ ROS unless one of these options asks for it.
 from __future__ import annotations
 
 import argparse
+import os
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -48,14 +49,17 @@ def uses_ros_driver(args: argparse.Namespace) -> bool:
 
 
 def check_ros_arguments(args: argparse.Namespace) -> None:
-    """The option values alone (no ROS yet): a clear one-line error for a bad spec."""
+    """The option values alone (no ROS yet): a clear one-line error for a bad spec. A
+    ``--ros-domain-id`` becomes this process's ROS_DOMAIN_ID (the camera topic's node included)."""
     spec = args.robot_driver
     if spec != SIMULATED and spec.partition(":")[0] != "ros2":
         raise CommandError(f"--robot-driver {spec!r}: expected 'simulated', 'ros2' or 'ros2:/NAMESPACE'")
     if args.joint_map and spec == SIMULATED:
         raise CommandError("--joint-map is for --robot-driver ros2")
-    if args.ros_domain_id is not None and not 0 <= args.ros_domain_id <= 232:
-        raise CommandError(f"--ros-domain-id {args.ros_domain_id}: must be 0-232")
+    if args.ros_domain_id is not None:
+        if not 0 <= args.ros_domain_id <= 232:
+            raise CommandError(f"--ros-domain-id {args.ros_domain_id}: must be 0-232")
+        os.environ["ROS_DOMAIN_ID"] = str(args.ros_domain_id)  # every node of this process: the camera's too
 
 
 @dataclass

@@ -55,7 +55,7 @@ def main() -> int:
                str(domain_id), "--ros-publish", "--phase-seconds", "120"]
     console = None
     try:
-        for _ in range(6):  # the camera node renders its frames first: the console may find no publisher yet
+        for _ in range(20):  # the camera node renders its frames first: the console may find no publisher yet
             console = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             output = []
             while True:
@@ -73,9 +73,12 @@ def main() -> int:
             raise RuntimeError("the console did not start")
         raw = str(Path(work.name) / "console.png")
         subprocess.run([sys.executable, str(ROOT / "benchmarks" / "console_screenshot.py"), f"http://127.0.0.1:{port}", raw,
-                        "--seconds", str(args.seconds), "--participant", "P01"], check=True, env=env)
+                        "--seconds", str(args.seconds), "--participant", "P01"], env=env)
         for source, target in ((raw, args.out), (raw.removesuffix(".png") + "-calibration.png",
                                                  args.out.removesuffix(".png") + "-calibration.png")):
+            if not Path(source).is_file():  # a later stage failed (printed above): keep what was taken
+                print(f"not taken: {target}", flush=True)
+                continue
             image = cv2.imread(source)
             height = int(round(image.shape[0] * args.width / image.shape[1]))
             small = cv2.resize(image, (args.width, height), interpolation=cv2.INTER_AREA)
