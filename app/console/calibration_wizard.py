@@ -8,8 +8,12 @@ Finishing installs the fitted calibration in the session (``Session.install_cali
 and saves it. Every camera read goes through the session's operations.
 
 ``warnings`` is what the experimenter must act on before the phases (the console shows it in
-the wizard's warning slot): a marker colour found in no frame, a gesture the fitted classifier
-does not recognise. Perception's own calibration quality report belongs in this list too.
+the wizard's warning slot): a marker colour found in no frame, and perception's calibration
+quality report (perception.quality, the same report ``shadowpsr calibrate`` prints: per-class
+cross-validated accuracy on the recorded clip, the share of frames with the marker and the
+hand, and what to redo). A new calibration worse than the one in use is never installed
+silently: the first Finish keeps the one in use and says so; a second Finish, with nothing
+recorded in between, installs the new one anyway.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from perception.exceptions import PerceptionError
 from perception.hand import SegmentationParams, locate_hand
 from perception.masks import MarkerColour
 from perception.pipeline import GesturePipeline
+from perception.quality import CalibrationQuality
 from sessions.records import BEHAVIOURS
 from sessions.session import Session
 
@@ -41,6 +46,8 @@ class CalibrationWizard:
         self.marker: MarkerColour | None = None
         self.fitted: Calibration | None = None
         self.warnings: list[str] = []
+        self.report: list[str] = []  # the fitted calibration's quality report, as `shadowpsr calibrate` prints it
+        self._worse_held_back = False  # Finish kept the calibration in use once: the next Finish installs anyway
 
     @property
     def available(self) -> bool:
@@ -69,6 +76,7 @@ class CalibrationWizard:
         if not self.available:
             return "behaviour-level sensing: no camera to calibrate"
         self.frames[gesture] = self.session.capture_frames(int(RECORD_SECONDS * self.frame_rate_hz), gesture)
+        self._worse_held_back = False
         missing = [g for g in BEHAVIOURS if g not in self.frames]
         if missing:
             return f"{gesture}: {len(self.frames[gesture])} frames recorded; still to record: {', '.join(missing)}"
@@ -85,6 +93,14 @@ class CalibrationWizard:
             return f"calibration could not be fitted ({error}); record the gestures again"
         lines = []
         self.warnings = [w for w in self.warnings if w.startswith("marker")]
+        quality = self.fitted.quality
+        self.report = quality.lines() if quality is not None else []
+        if quality is not None:
+            self.warnings += list(quality.warnings)
+            if self._worse_than_in_use():
+                self.warnings.append(f"this calibration is worse than the one in use ({_summary(quality)} against "
+                                     f"{_summary(self._in_use_quality())}): Finish keeps the one in use; record the "
+                                     "gestures again, or press Finish twice to install this one anyway")
         for gesture in BEHAVIOURS:
             pipeline = GesturePipeline(self.fitted)
             labelled = [pipeline.process(image).label for image in self.frames[gesture]]
@@ -92,10 +108,18 @@ class CalibrationWizard:
             right = sum(label == gesture for label in counted)
             share = right / len(counted) if counted else 0.0
             verdict = "good" if share >= 0.8 else "record again" if share < 0.5 else "fair"
-            if share < 0.5:
+            if share < 0.5 and (quality is None or quality.ok):
                 self.warnings.append(f"{gesture} is recognised in only {share:.0%} of its frames: record it again")
             lines.append(f"{gesture}: {right}/{len(counted)} frames recognised ({share:.0%}, {verdict})")
-        return "; ".join(lines)
+        return "; ".join(lines + [line for line in self.report if not line.startswith("warning:")])
+
+    def _in_use_quality(self) -> CalibrationQuality | None:
+        calibration = self.session.calibration
+        return None if calibration is None else calibration.quality
+
+    def _worse_than_in_use(self) -> bool:
+        quality = None if self.fitted is None else self.fitted.quality
+        return quality is not None and quality.worse_than(self._in_use_quality())
 
     def finish(self, save_to: Path | None) -> str:
         """Install the fitted calibration in the session (kept as it was if none was fitted)."""
@@ -103,8 +127,28 @@ class CalibrationWizard:
             return "behaviour-level sensing: nothing to calibrate"
         if self.fitted is None:
             return "no new calibration fitted: the loop keeps its current one"
+        if self._worse_than_in_use() and not self._worse_held_back:
+            self._worse_held_back = True
+            return ("kept the calibration in use: the new one is worse (" + _summary(self.fitted.quality) + "); "
+                    "record the gestures again, or press Finish again to install it anyway")
+        forced = self._worse_than_in_use()
         self.session.install_calibration(self.fitted)
         if save_to is not None:
             save_to.parent.mkdir(parents=True, exist_ok=True)
             self.fitted.save(save_to)
-        return "calibration installed" + (f" and saved to {save_to.name}" if save_to is not None else "")
+        self.fitted, self._worse_held_back = None, False
+        return (("worse " if forced else "") + "calibration installed"
+                + (f" and saved to {save_to.name}" if save_to is not None else ""))
+
+    @property
+    def holding_back(self) -> bool:
+        """Finish kept the calibration in use (the new one is worse); the calibration stays open."""
+        return self._worse_held_back
+
+
+def _summary(quality: CalibrationQuality | None) -> str:
+    """Worst cross-validated class and the hand-found share, for comparing two calibrations in words."""
+    if quality is None:
+        return "no report"
+    worst = min(quality.class_accuracy, key=quality.class_accuracy.get)
+    return f"worst class {worst} {quality.class_accuracy[worst]:.0%}, hand found in {quality.hand_found_share:.0%}"
