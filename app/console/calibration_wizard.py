@@ -23,10 +23,11 @@ from pathlib import Path
 import numpy as np
 
 from perception.calibration import Calibration, fit_calibration
-from perception.colours import marker_from_pixel
-from perception.exceptions import PerceptionError
+from perception.colours import find_marker_colour, marker_from_pixel
+from perception.exceptions import CalibrationError, PerceptionError
+from perception.fitting import MARKER_HUE_AGREEMENT
 from perception.hand import SegmentationParams, locate_hand
-from perception.masks import MarkerColour
+from perception.masks import MarkerColour, balanced, clip_gains
 from perception.pipeline import GesturePipeline
 from perception.quality import CalibrationQuality
 from sessions.records import BEHAVIOURS
@@ -57,19 +58,32 @@ class CalibrationWizard:
         """Use the picked colour as the wrist marker and say in how many frames it is found."""
         if not self.available:
             return "behaviour-level sensing: no camera to calibrate"
+        frames = self.session.capture_frames(MARKER_CHECK_FRAMES, "None")
+        gains = clip_gains(frames)
         patch = np.empty((7, 7, 3), np.uint8)
         patch[:] = (rgb[2], rgb[1], rgb[0])  # BGR
-        self.marker = marker_from_pixel(patch, 3, 3)
+        mean_gains = np.mean(gains, axis=0) if gains else None  # colours are compared on normalised frames
+        self.marker = marker_from_pixel(balanced(patch, mean_gains), 3, 3)
         calibration = self.session.calibration
         assert calibration is not None  # a session with a camera has one
         current = calibration.segmentation
-        params = SegmentationParams(marker=self.marker, skin=current.skin, downscale=current.downscale)
-        frames = self.session.capture_frames(MARKER_CHECK_FRAMES, "None")
-        found = sum(locate_hand(image, params).state != "no marker" for image in frames)
+        params = SegmentationParams(marker=self.marker, skin=current.skin, downscale=current.downscale, white_balance=True)
+        found = sum(locate_hand(image, params, gain).state != "no marker" for image, gain in zip(frames, gains))
+        try:
+            band = find_marker_colour(frames, gains)  # the clip's own band, as calibration finds it
+        except CalibrationError:
+            band = None
+        other = band is not None and abs((self.marker.hue - band.hue + 90.0) % 180.0 - 90.0) > MARKER_HUE_AGREEMENT
         self.warnings = [w for w in self.warnings if not w.startswith("marker")]
         if not found:
             self.warnings.append(f"marker colour found in none of {len(frames)} frames: pick the band's colour")
-        return f"marker: found in {found}/{len(frames)} frames" + ("" if found else " - pick the band's colour")
+            return f"marker: found in 0/{len(frames)} frames - pick the band's colour"
+        if other:
+            self.warnings.append(f"marker colour (hue {self.marker.hue:.0f}) is not the band's in view (hue {band.hue:.0f}): "
+                                 "pick the band's colour")
+            return (f"marker: the colour matches something in {found}/{len(frames)} frames, but not the band "
+                    f"(hue {band.hue:.0f}) - pick the band's colour")
+        return f"marker: found in {found}/{len(frames)} frames"
 
     def record(self, gesture: str) -> str:
         """Record the gesture; per-class feedback once every class has frames."""
