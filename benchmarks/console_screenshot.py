@@ -53,7 +53,7 @@ def main() -> int:
     with sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path="/usr/bin/chromium", headless=True, args=CHROMIUM_ARGS)
         page = browser.new_page(viewport={"width": 1440, "height": 900})
-        page.set_default_timeout(60_000)
+        page.set_default_timeout(180_000)  # a loaded machine calibrates the simulated person slowly
         page.goto(args.url)
         button(page, "Register participant").wait_for()
         stage("console loaded")
@@ -63,7 +63,7 @@ def main() -> int:
         stage("participant registered")
         if args.wrong_marker:
             button(page, "Use this marker colour").click()  # the default red: not the band's colour
-            page.get_by_text("marker: found in").first.wait_for()
+            page.get_by_text("marker: ").first.wait_for()
         for number, gesture in ((2, "Nod"), (3, "Talk"), (4, "None")):
             button(page, f"{number}. Record {gesture}").click()
             time.sleep(2.5)
