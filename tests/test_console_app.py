@@ -20,6 +20,7 @@ from app.console.config import ConsoleConfig
 from app.console.controller import SETUP, ConsoleController, ControlError, InvalidField, NotConnected, NotExperimenter
 from app.console.panels import robot_scene
 from app.console.server import ConsoleServer
+from app.console.state import NO_ANSWER
 from app.errors import CommandError
 from sessions.embedded import build_behaviour_loop, default_controller_factory
 from sessions.loop import InteractionLoop, LoopConfig
@@ -238,6 +239,8 @@ def test_every_transition_of_the_session_controls(controller: ConsoleController)
         controller.submit_survey(1, 7, 3, "copied it")
     with pytest.raises(InvalidField, match="Q3"):
         controller.submit_survey(1, 5, 3, "  ")
+    with pytest.raises(InvalidField, match="Q2"):  # a rating left at "no answer" is never stored as one
+        controller.submit_survey(1, "5", NO_ANSWER, "copied it")
     assert controller.status().suggested_survey is not None  # the simulated participant's own answers
     controller.submit_survey(1, 5, 4, "I led and it followed")
     assert controller.state == READY and controller.status().current_phase == "non-imitate"
@@ -348,8 +351,12 @@ def test_a_second_browser_answers_the_survey_for_the_participant(make_console) -
         controller.stop_phase(participant_id)  # the participant's screen only answers the survey
     controller.stop_phase(cid)
     participant.wait_for(lambda m: "A few questions (part 1 of 2)" in str(m.get("updates", "")))
-    participant.set_value("Q1 The robot could recognize my actions", 5.0)
+    participant.set_value("Q1 The robot could recognize my actions", "5")
     participant.set_value("Q3 Briefly describe your strategy for this phase", "I nodded and it nodded back")
+    participant.click("Submit survey")  # Q2 still shows "no answer": refused, the survey stays open
+    participant.wait_for(lambda m: "choose an answer" in str(m))
+    assert controller.state == SURVEY
+    participant.set_value("Q2 The robot could understand my intent", "3")
     participant.click("Submit survey")
     wait_until(lambda: controller.state == READY)
     assert console.controller.session is not None

@@ -117,6 +117,13 @@ def _kill_browser(marker: str) -> None:
             pass
 
 
+
+def _choose(page, label: str, value: str) -> None:
+    """Choose ``value`` in the console's dropdown labelled ``label`` as a person would (open, click)."""
+    SCREENSHOT.field(page, label).click()
+    page.get_by_role("option", name=value, exact=True).click()
+
+
 def test_the_whole_protocol_with_the_experimenter_page_killed_mid_phase(tmp_path: Path) -> None:
     _require_browser()
     from playwright.sync_api import sync_playwright
@@ -168,6 +175,8 @@ def test_the_whole_protocol_with_the_experimenter_page_killed_mid_phase(tmp_path
             button("Stop the phase").click()
             _wait(lambda: controller.state == SURVEY)
             participant.get_by_text("A few questions (part 1 of 2)").wait_for()
+            _choose(participant, "Q1 The robot could recognize", "5")
+            _choose(participant, "Q2 The robot could understand", "4")
             SCREENSHOT.field(participant, "Q3 Briefly describe").fill("I led with Nod and waited for it to follow")
             _snap(participant, shots / "console-participant-survey.png")
             assert "imitate" not in participant.inner_text("body")
@@ -199,6 +208,11 @@ def test_the_whole_protocol_with_the_experimenter_page_killed_mid_phase(tmp_path
             _wait(lambda: controller.state == SURVEY, timeout_s=90)  # the phase ends by its time
             participant.get_by_text("A few questions (part 2 of 2)").wait_for()
             SCREENSHOT.field(participant, "Q3 Briefly describe").fill("I did something else each time")
+            SCREENSHOT.button(participant, "Submit survey").click()  # the ratings still say "no answer": refused
+            participant.get_by_text("choose an answer from 1 to 6").first.wait_for()
+            assert controller.state == SURVEY
+            _choose(participant, "Q1 The robot could recognize", "2")
+            _choose(participant, "Q2 The robot could understand", "3")
             SCREENSHOT.button(participant, "Submit survey").click()
             _wait(lambda: controller.state == COMPLETED)
             participant.get_by_text("Thank you!").wait_for()
@@ -208,6 +222,7 @@ def test_the_whole_protocol_with_the_experimenter_page_killed_mid_phase(tmp_path
         assert session is not None
         surveys = controller.store.surveys(session.session_id)
         assert [s["q3"] for s in surveys] == ["I led with Nod and waited for it to follow", "I did something else each time"]
+        assert [(s["q1"], s["q2"]) for s in surveys] == [(5, 4), (2, 3)]  # what was chosen, nothing preset
         phases = controller.store.phases(session.session_id)
         assert [p["end_reason"] for p in phases] == ["stopped by the experimenter", "elapsed"]
         events = [t["event"] for t in controller.store.transitions(session.session_id)]

@@ -158,6 +158,8 @@ def test_the_participant_screen_shows_only_the_survey_or_please_wait(make_consol
     assert "imitate" not in after_switch() and "prefilled" not in after_switch()
     assert "EMERGENCY STOP (Esc)" in participant.texts()
     participant.set_value("Q3 Briefly describe your strategy for this phase", "I copied it")
+    participant.set_value("Q1 The robot could recognize my actions", "6")
+    participant.set_value("Q2 The robot could understand my intent", "5")
     participant.click("Submit survey")
     wait_until(lambda: controller.state == READY)
     participant.wait_for(_shown("Please wait"))

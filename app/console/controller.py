@@ -383,7 +383,7 @@ class ConsoleController:
             self.paused_by = None
             self._done(f"phase {phase} stopped by the experimenter; survey")
 
-    def submit_survey(self, client_id: int, q1: int | float, q2: int | float, q3: str) -> None:
+    def submit_survey(self, client_id: int, q1: int | float | str, q2: int | float | str, q3: str) -> None:
         """Store the survey of the phase just ended (IV-B Q1-Q3); the next phase opens."""
         with self._lock:
             self._require(client_id, "submit_survey")

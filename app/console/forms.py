@@ -21,6 +21,7 @@ from app.console.keys import (
     ESTOP_LABEL, NOTE_BUTTON, NOTE_FIELD, PAUSE_LABEL, RESUME_LABEL, START_LABEL, STOP_LABEL, install_shortcuts,
 )
 from app.console.render import SHORTCUTS_EXPERIMENTER, SHORTCUTS_OBSERVER, participant_markdown
+from app.console.state import NO_ANSWER, SCALE_CHOICES
 from sessions.protocol import CONSENT_TIERS
 from sessions.records import BEHAVIOURS
 
@@ -299,8 +300,9 @@ class SurveyForm:
         self.participant = participant
         with gui.add_folder("Survey", order=order, visible=False) as self.folder:
             self.title = gui.add_markdown("")
-            self.q1 = gui.add_slider("Q1 The robot could recognize my actions", 1, 6, 1, 4)
-            self.q2 = gui.add_slider("Q2 The robot could understand my intent", 1, 6, 1, 4)
+            # dropdowns that start at "no answer": an untouched field is never stored as a rating
+            self.q1 = gui.add_dropdown("Q1 The robot could recognize my actions", SCALE_CHOICES, initial_value=NO_ANSWER)
+            self.q2 = gui.add_dropdown("Q2 The robot could understand my intent", SCALE_CHOICES, initial_value=NO_ANSWER)
             self.q3 = gui.add_text("Q3 Briefly describe your strategy for this phase", "", multiline=True)
             self.errors = {"Q1": gui.add_markdown(""), "Q2": gui.add_markdown(""), "Q3": gui.add_markdown("")}
             self.submit = gui.add_button("Submit survey")
@@ -321,13 +323,13 @@ class SurveyForm:
                                       "(paper IV-B)")
             if status.suggested_survey is not None and not self.participant:  # the simulated participant's own answers
                 q1, q2, q3 = status.suggested_survey
-                set_value(self.q1, q1)
-                set_value(self.q2, q2)
+                set_value(self.q1, str(q1))
+                set_value(self.q2, str(q2))
                 set_value(self.q3, q3)
                 self.title.content += " — prefilled with the simulated participant's answers"
             else:
-                set_value(self.q1, 4)
-                set_value(self.q2, 4)
+                set_value(self.q1, NO_ANSWER)
+                set_value(self.q2, NO_ANSWER)
                 set_value(self.q3, "")
         self._open = opened
 

@@ -88,12 +88,28 @@ class TickOutcome:
     preview: FrameRecord | None = None
 
 
-def validate_survey(q1: int | float, q2: int | float, q3: str, simulated: bool = False) -> SurveyAnswers:
-    """Q1, Q2 on the paper's 1-6 scale (IV-B), Q3 a non-empty description of the strategy."""
+NO_ANSWER = "–"
+"""What the survey's rating fields show until the participant chooses: no answer is ever preset."""
+
+SCALE_CHOICES = (NO_ANSWER, *(str(v) for v in range(SCALE_MIN, SCALE_MAX + 1)))
+"""The rating fields' options (the paper's 1-6 scale, IV-B)."""
+
+
+def validate_survey(q1: int | float | str, q2: int | float | str, q3: str, simulated: bool = False) -> SurveyAnswers:
+    """Q1, Q2 on the paper's 1-6 scale (IV-B), chosen (never the untouched field), Q3 a non-empty
+    description of the strategy."""
+    ratings = []
     for name, value in (("Q1", q1), ("Q2", q2)):
-        if value is None or int(value) != value or not SCALE_MIN <= int(value) <= SCALE_MAX:
+        if value is None or value == NO_ANSWER or value == "":
+            raise InvalidField(name, f"choose an answer from {SCALE_MIN} to {SCALE_MAX}")
+        try:
+            number = float(value)
+        except ValueError:
+            raise InvalidField(name, f"choose a whole number from {SCALE_MIN} to {SCALE_MAX}") from None
+        if int(number) != number or not SCALE_MIN <= int(number) <= SCALE_MAX:
             raise InvalidField(name, f"choose a whole number from {SCALE_MIN} to {SCALE_MAX}")
+        ratings.append(int(number))
     strategy = q3.strip()
     if not strategy:
         raise InvalidField("Q3", "please describe the strategy in a few words")
-    return SurveyAnswers(int(q1), int(q2), strategy, simulated=simulated)
+    return SurveyAnswers(ratings[0], ratings[1], strategy, simulated=simulated)
