@@ -25,7 +25,6 @@ import json
 import math
 import threading
 from collections.abc import Sequence
-from typing import Any
 
 from robot.ros2_runtime import RosNodeThread, import_rclpy
 from sessions.exceptions import SessionError
@@ -104,15 +103,13 @@ class Ros2StudyPublisher:
             self._publishers["step"].publish(self._String(data=json.dumps(record, sort_keys=True)))
             self.published_steps += 1
 
-    def publish_record(self, record: Any) -> None:
-        """A StepRecord (or anything with its fields)."""
+    def publish_record(self, record: StepRecord) -> None:
+        """One step of the loop on the step topic."""
         self.publish_step(
             step=record.step, time_s=record.time_s, phase=record.phase, person_behaviour=record.person_behaviour,
             robot_behaviour=record.robot_behaviour, action=record.action, observation=record.observation,
-            predicted_observation=record.predicted_observation, origin=getattr(record, "origin", ""),
-            stage=getattr(record, "stage", ""),
-            exploration_probability=getattr(record, "exploration_probability", float("nan")),
-            test=getattr(record, "test", ""),
+            predicted_observation=record.predicted_observation, origin=record.origin, stage=record.stage,
+            exploration_probability=record.exploration_probability, test=record.test,
         )
 
     def on_event(self, event: Event) -> None:
@@ -121,7 +118,7 @@ class Ros2StudyPublisher:
             self.publish_record(event)
         elif isinstance(event, FrameRecord):
             perception = event.perception
-            self.publish_gesture(getattr(perception, "label", None) if perception is not None else None)
+            self.publish_gesture(perception.label if perception is not None else None)
 
     def close(self) -> None:
         self._ros.close()
