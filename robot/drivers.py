@@ -57,7 +57,7 @@ class RobotDriver(ABC):
     def close(self) -> None:
         """Release the arm."""
 
-    def __enter__(self) -> "RobotDriver":
+    def __enter__(self) -> RobotDriver:
         self.connect()
         return self
 

@@ -26,6 +26,7 @@ import weakref
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from robot.exceptions import RobotConfigError
 from robot.ik import IKError, solve_ik
@@ -63,7 +64,7 @@ class Gesture:
         # d^n/dphi^n of cos(k phi) = k^n cos(k phi + n pi / 2); same shift for sin.
         shift = order * np.pi / 2
         scale = k.astype(float) ** order
-        values = (np.cos(angle + shift) * scale) @ self.cosine + (np.sin(angle + shift) * scale) @ self.sine
+        values: npt.NDArray[np.float64] = (np.cos(angle + shift) * scale) @ self.cosine + (np.sin(angle + shift) * scale) @ self.sine
         return values[0] if np.ndim(phase) == 0 else values
 
     def offset(self, phase: float | np.ndarray) -> np.ndarray:
@@ -157,7 +158,7 @@ def transferred_gesture(target: RobotModel, reference: RobotModel, gesture: Gest
 
 
 _REFERENCE: list[RobotModel] = []
-_CACHE: "weakref.WeakKeyDictionary[RobotModel, dict[str, Gesture]]" = weakref.WeakKeyDictionary()
+_CACHE: weakref.WeakKeyDictionary[RobotModel, dict[str, Gesture]] = weakref.WeakKeyDictionary()
 
 
 def wam4_reference() -> RobotModel:

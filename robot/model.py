@@ -12,8 +12,10 @@ import sys
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
+import numpy.typing as npt
 import pinocchio as pin
 
 from robot.exceptions import RobotConfigError, RobotDescriptionError
@@ -47,7 +49,7 @@ BUILTIN_ROBOTS: dict[str, BuiltinRobot] = {
 }
 
 
-_SHARED: dict[str, "RobotModel"] = {}
+_SHARED: dict[str, RobotModel] = {}
 _SHARED_LOCK = threading.Lock()
 
 
@@ -55,7 +57,8 @@ def example_robots_folder() -> Path:
     """The ``robots`` folder of the installed example-robot-data wheel (its URDFs and meshes)."""
     try:
         distribution = importlib.metadata.distribution("example-robot-data")
-        candidate = Path(distribution.locate_file(EXAMPLE_ROBOTS_SUBDIR))
+        # An installed wheel's distribution locates files as paths; typeshed says only SimplePath.
+        candidate = Path(cast(Path, distribution.locate_file(EXAMPLE_ROBOTS_SUBDIR)))
         if candidate.is_dir():
             return candidate
     except importlib.metadata.PackageNotFoundError:
@@ -138,7 +141,7 @@ class RobotModel:
 
     # ---- construction -------------------------------------------------------------------
     @classmethod
-    def load(cls, spec: str, shared: bool = True) -> "RobotModel":
+    def load(cls, spec: str, shared: bool = True) -> RobotModel:
         """Load ``"wam4"``, ``"wam7"``, ``"panda"``, ``"ur5"`` or a path to a ``.urdf`` file.
 
         Named robots are loaded once and shared (``shared=False`` builds a fresh object):
@@ -209,7 +212,8 @@ class RobotModel:
         q = self.check_configuration(q)
         with self._lock:
             pin.framesForwardKinematics(self.model, self._data, q)
-            return self._data.oMf[self._end_id].homogeneous.copy()
+            pose: npt.NDArray[np.float64] = self._data.oMf[self._end_id].homogeneous.copy()
+            return pose
 
     def end_point(self, q: np.ndarray) -> np.ndarray:
         """World position (3,) [m] of the end point."""
@@ -222,12 +226,15 @@ class RobotModel:
         with self._lock:
             pin.computeJointJacobians(self.model, self._data, q)
             pin.framesForwardKinematics(self.model, self._data, q)
-            return pin.getFrameJacobian(self.model, self._data, frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).copy()
+            jacobian: npt.NDArray[np.float64] = pin.getFrameJacobian(
+                self.model, self._data, frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).copy()
+            return jacobian
 
     def _frame_id(self, frame: str) -> int:
         if not self.model.existFrame(frame):
             raise RobotConfigError(f"{self.name}: no frame named {frame!r}")
-        return self.model.getFrameId(frame)
+        frame_id: int = self.model.getFrameId(frame)
+        return frame_id
 
     def __repr__(self) -> str:
         return f"RobotModel({self.name!r}, nq={self.nq}, end_frame={self.end_frame!r})"

@@ -63,7 +63,7 @@ class Ros2DriverConfig:
             raise RobotConfigError(f"ROS namespace must start with '/', got {self.namespace!r}")
 
     @classmethod
-    def from_spec(cls, spec: str, **overrides: Any) -> "Ros2DriverConfig":
+    def from_spec(cls, spec: str, **overrides: Any) -> Ros2DriverConfig:
         """``"ros2"`` or ``"ros2:/NAMESPACE"`` (the ``--driver`` syntax) plus keyword overrides."""
         kind, _, namespace = spec.partition(":")
         if kind != "ros2":

@@ -32,6 +32,7 @@ from collections import deque
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from robot.drivers import DriverStateError, RobotDriver
 from robot.exceptions import LimitError, RobotConfigError
@@ -296,7 +297,8 @@ class Ros2TrajectoryDriver(RobotDriver):
         if k == 0:
             return schedule[0][1].copy()
         (t0, q0), (t1, q1) = schedule[k - 1], schedule[k]
-        return q0 + (q1 - q0) * ((when_s - t0) / (t1 - t0))
+        commanded: npt.NDArray[np.float64] = q0 + (q1 - q0) * ((when_s - t0) / (t1 - t0))
+        return commanded
 
     # ---- stops -------------------------------------------------------------------------------
     def emergency_stop(self, reason: str = "emergency stop") -> None:
@@ -357,7 +359,7 @@ class Ros2TrajectoryDriver(RobotDriver):
             self.monitor.check_position(q)
             distance = float(np.abs(q - start).max())
             # Minimum jerk: peak speed 1.875 d / T, peak acceleration 5.774 d / T^2.
-            duration = max(1.875 * distance / (speed_fraction * self.limits.velocity),
+            duration: float = max(1.875 * distance / (speed_fraction * self.limits.velocity),
                            np.sqrt(5.774 * distance / (speed_fraction * self.limits.acceleration)), 0.2)
             samples = max(2, int(np.ceil(duration * 20)) + 1)
             s = np.linspace(0.0, 1.0, samples)

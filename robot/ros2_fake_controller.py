@@ -36,7 +36,9 @@ from robot.ros2_runtime import RosNodeThread, import_rclpy
 
 
 def _seconds(stamp: Any) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
+    seconds: int = stamp.sec
+    nanoseconds: int = stamp.nanosec
+    return seconds + nanoseconds * 1e-9
 
 
 class FakeTrajectoryController:
@@ -138,6 +140,7 @@ class FakeTrajectoryController:
         if not self._trajectory:
             return self._desired.copy(), np.zeros_like(self._desired)
         points = self._trajectory
+        v0: np.ndarray | None
         if when >= points[-1][0]:
             return points[-1][1].copy(), np.zeros_like(self._desired)
         if when < points[0][0]:
@@ -192,7 +195,7 @@ class FakeTrajectoryController:
     def close(self) -> None:
         self._ros.close()
 
-    def __enter__(self) -> "FakeTrajectoryController":
+    def __enter__(self) -> FakeTrajectoryController:
         return self
 
     def __exit__(self, *exc_info: object) -> None:

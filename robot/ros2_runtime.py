@@ -126,6 +126,7 @@ def _decode_address(text: str) -> tuple[str, int]:
     """An address of /proc/net/{udp,tcp}[6] ("0100007F:1F90") as (ip, port)."""
     host, port = text.split(":")
     raw = bytes.fromhex(host)
+    ip: ipaddress.IPv4Address | ipaddress.IPv6Address
     if len(raw) == 4:
         ip = ipaddress.IPv4Address(raw[::-1])
     else:  # four little-endian 32-bit words
@@ -260,7 +261,8 @@ class RosNodeThread:
 
     def now_s(self) -> float:
         """The node's clock (ROS time; system time unless use_sim_time) [s]."""
-        return self.node.get_clock().now().nanoseconds * 1e-9
+        nanoseconds: int = self.node.get_clock().now().nanoseconds
+        return nanoseconds * 1e-9
 
     def close(self) -> None:
         if self._closed:

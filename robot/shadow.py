@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 import pinocchio as pin
 from scipy.spatial import ConvexHull
 
@@ -58,7 +59,8 @@ def wall_placement(wall: Wall, size: tuple[int, int]) -> tuple[tuple[float, floa
     rotation = np.column_stack([right, down, np.cross(right, down)])
     quaternion = pin.Quaternion(rotation)
     height = wall.width_m * size[1] / size[0]
-    return (quaternion.w, quaternion.x, quaternion.y, quaternion.z), tuple(float(v) for v in wall.centre), wall.width_m, height
+    centre_x, centre_y, centre_z = (float(v) for v in wall.centre)
+    return (quaternion.w, quaternion.x, quaternion.y, quaternion.z), (centre_x, centre_y, centre_z), wall.width_m, height
 
 
 DEFAULT_LIGHT: tuple[float, float, float] = (2.6, 0.35, 1.05)  # [m] behind the person, across the table
@@ -71,7 +73,7 @@ def geometry_points(geometry_object: pin.GeometryObject) -> np.ndarray:
     kind = type(shape).__name__
     ring = np.linspace(0.0, 2 * np.pi, 16, endpoint=False)
     if kind == "Box":
-        half = np.asarray(shape.halfSide)
+        half: npt.NDArray[np.float64] = np.asarray(shape.halfSide)
         corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
         return corners * half
     if kind in ("Cylinder", "Capsule"):
@@ -85,7 +87,7 @@ def geometry_points(geometry_object: pin.GeometryObject) -> np.ndarray:
     if kind == "Sphere":
         return fibonacci_sphere(48) * float(shape.radius)
     if hasattr(shape, "vertices"):
-        vertices = np.asarray(shape.vertices(), dtype=float) * np.asarray(geometry_object.meshScale)
+        vertices: npt.NDArray[np.float64] = np.asarray(shape.vertices(), dtype=float) * np.asarray(geometry_object.meshScale)
         if len(vertices) > 8:
             vertices = vertices[ConvexHull(vertices).vertices]
         if len(vertices) > 80:
@@ -125,7 +127,7 @@ class ShadowCaster:
         return [pts @ rotation.T + translation for pts, (rotation, translation) in zip(self.points, placements)]
 
 
-_CASTERS: "weakref.WeakKeyDictionary[RobotModel, ShadowCaster]" = weakref.WeakKeyDictionary()
+_CASTERS: weakref.WeakKeyDictionary[RobotModel, ShadowCaster] = weakref.WeakKeyDictionary()
 _CASTERS_LOCK = threading.Lock()
 
 
@@ -199,5 +201,6 @@ def render_shadow(
             cv2.fillConvexPoly(image, cv2.convexHull(keep), SHADOW_GREY, lineType=cv2.LINE_AA, shift=shift)
     if bgr:
         tint = np.array([0.93, 0.98, 1.0])  # a warm lamp-lit wall
-        return (image[:, :, None] * tint).astype(np.uint8)
+        tinted: npt.NDArray[np.uint8] = (image[:, :, None] * tint).astype(np.uint8)
+        return tinted
     return image

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -79,7 +80,7 @@ ALONG_Y = rot_x(np.pi / 2)  # a URDF cylinder's z axis turned onto world y
 ALONG_X = rot_y(np.pi / 2)
 
 
-def homogeneous(rotation: np.ndarray, position) -> np.ndarray:
+def homogeneous(rotation: np.ndarray, position: Sequence[float] | np.ndarray) -> np.ndarray:
     transform = np.eye(4)
     transform[:3, :3] = rotation
     transform[:3, 3] = position
@@ -175,7 +176,7 @@ def geometry_xml(shape: Shape) -> str:
     return '<sphere radius="{:.6g}"/>'.format(*shape.size)
 
 
-def inertial_xml(mass: float, centre: np.ndarray, rotation: np.ndarray, diagonal) -> str:
+def inertial_xml(mass: float, centre: np.ndarray, rotation: np.ndarray, diagonal: Sequence[float] | np.ndarray) -> str:
     ixx, iyy, izz = diagonal
     return (
         f"    <inertial>\n      {origin_xml(homogeneous(rotation, centre))}\n"
