@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 from perception.person import PersonAppearance
 
@@ -52,14 +53,16 @@ class _Frame:
 
     def points(self, uv: np.ndarray) -> np.ndarray:
         """(k, 2) image points [px] of (k, 2) local points."""
-        return uv @ self.matrix.T + self.origin
+        points: npt.NDArray[np.float64] = uv @ self.matrix.T + self.origin
+        return points
 
 
 def _ellipse_uv(centre: tuple[float, float], half_u: float, half_v: float, angle: float = 0.0, count: int = 28) -> np.ndarray:
     t = np.linspace(0, 2 * math.pi, count, endpoint=False)
     local = np.stack([half_u * np.cos(t), half_v * np.sin(t)], axis=1)
     c, s = math.cos(angle), math.sin(angle)
-    return local @ np.array([[c, s], [-s, c]]) + np.array(centre)
+    uv: npt.NDArray[np.float64] = local @ np.array([[c, s], [-s, c]]) + np.array(centre)
+    return uv
 
 
 def _jaw_uv(base: np.ndarray, angle: float, length: float, width: float, style: str) -> np.ndarray:

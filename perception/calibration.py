@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from perception.exceptions import CalibrationError
 from perception.features import FEATURE_NAMES, N_FEATURES
@@ -61,12 +62,14 @@ class Calibration:
         """(3,) log(prior * Gaussian density) of a (d,) feature vector under each class."""
         delta = features[None, :] - self.means  # (3, d)
         mahalanobis = np.einsum("ci,cij,cj->c", delta, self._precision, delta)
-        return self._log_norm - 0.5 * mahalanobis
+        log_joint: npt.NDArray[np.float64] = self._log_norm - 0.5 * mahalanobis
+        return log_joint
 
     def mahalanobis(self, features: np.ndarray) -> np.ndarray:
         """(3,) squared Mahalanobis distance of a (d,) feature vector to each class."""
         delta = features[None, :] - self.means  # (3, d)
-        return np.einsum("ci,cij,cj->c", delta, self._precision, delta)
+        distances: npt.NDArray[np.float64] = np.einsum("ci,cij,cj->c", delta, self._precision, delta)
+        return distances
 
     def is_outlier(self, features: np.ndarray) -> bool:
         """True when the features lie farther from every class than calibration frames ever did."""
@@ -78,7 +81,8 @@ class Calibration:
         if not np.all(np.isfinite(log_joint)):
             return np.full(3, 1.0 / 3.0)
         shifted = np.exp(log_joint - log_joint.max())
-        return shifted / shifted.sum()
+        posterior: npt.NDArray[np.float64] = shifted / shifted.sum()
+        return posterior
 
     # ------------------------------------------------------------------ files
     def to_dict(self) -> dict[str, Any]:
@@ -162,8 +166,8 @@ class Calibration:
             marker = MarkerColour(**_mapping(data, "marker", source))
             skin_data = _mapping(data, "skin", source)
             skin = SkinColour(
-                low=tuple(_array(skin_data, "low", (3,), source, "skin.low")),  # type: ignore[arg-type]
-                high=tuple(_array(skin_data, "high", (3,), source, "skin.high")),  # type: ignore[arg-type]
+                low=tuple(_array(skin_data, "low", (3,), source, "skin.low")),
+                high=tuple(_array(skin_data, "high", (3,), source, "skin.high")),
                 table=_table(skin_data.get("table"), source),
             )
             downscale = data.get("downscale", 4)

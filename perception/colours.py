@@ -144,7 +144,8 @@ def seed_skin(frames: Sequence[np.ndarray], marker: MarkerColour, gains: Sequenc
     width_cell = 256 // CHROMA_BINS
     low, high = LOOSE_SKIN.low, LOOSE_SKIN.high
     rows, columns = np.divmod(np.arange(cells), CHROMA_BINS)
-    grid.flat[(rows * width_cell + width_cell // 2 >= low[1]) & (rows * width_cell <= high[1])
+    # numpy's stubs omit boolean indexing of flatiter
+    grid.flat[(rows * width_cell + width_cell // 2 >= low[1]) & (rows * width_cell <= high[1])  # type: ignore[index]
               & (columns * width_cell + width_cell // 2 >= low[2]) & (columns * width_cell <= high[2])] = True
     p_frame = everywhere / max(1.0, everywhere.sum())
     if counts.sum() > 0:

@@ -46,7 +46,7 @@ def frames_since_change(truth: Sequence[str]) -> np.ndarray:
 def confusion_matrix(truth: Sequence[str], predicted: Sequence[str | None], mask: np.ndarray) -> np.ndarray:
     """(3, 4) counts: rows truth (Nod, Talk, None), columns predicted (Nod, Talk, None, no hand)."""
     matrix = np.zeros((3, 4), dtype=int)
-    for index in np.flatnonzero(mask):
+    for index in np.flatnonzero(mask).tolist():
         column = GESTURES.index(predicted[index]) if predicted[index] is not None else 3
         matrix[GESTURES.index(truth[index]), column] += 1
     return matrix

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -39,7 +40,7 @@ def base_world(seed: int) -> World:
     return World(person, nuisances)
 
 
-def _sleeve(kind: str, **extra: float) -> Callable[[World, np.random.Generator], World]:
+def _sleeve(kind: str, **extra: Any) -> Callable[[World, np.random.Generator], World]:
     def apply(world: World, rng: np.random.Generator) -> World:
         person = world.person
         colour = sleeve_colour(kind, person.skin_bgr, person.marker_bgr, rng)
@@ -47,11 +48,11 @@ def _sleeve(kind: str, **extra: float) -> Callable[[World, np.random.Generator],
     return apply
 
 
-def _person(**changes: object) -> Callable[[World, np.random.Generator], World]:
+def _person(**changes: Any) -> Callable[[World, np.random.Generator], World]:
     return lambda world, rng: replace(world, person=replace(world.person, **changes))
 
 
-def _room(**changes: object) -> Callable[[World, np.random.Generator], World]:
+def _room(**changes: Any) -> Callable[[World, np.random.Generator], World]:
     return lambda world, rng: replace(world, nuisances=replace(world.nuisances, **changes))
 
 

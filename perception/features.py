@@ -13,6 +13,7 @@ import math
 from collections import deque
 
 import numpy as np
+import numpy.typing as npt
 
 from perception.hand import STATE_OK, HandObservation
 from perception.labels import WINDOW_FRAMES
@@ -82,7 +83,8 @@ def dispersion_features(frames: np.ndarray) -> np.ndarray:
     wrist_spread = math.sqrt(float(wrist.var(axis=0).sum())) / size
     speeds = np.abs(np.diff(series[:, [1, 3]], axis=0)).mean(axis=0)  # (2,)
     raw = np.array([spread[0], spread[1], spread[2], spread[3], spread[4], wrist_spread, speeds[0], speeds[1]])
-    return np.log10(np.nan_to_num(raw, nan=0.0, posinf=1e3) + LOG_FLOOR)
+    logs: npt.NDArray[np.float64] = np.log10(np.nan_to_num(raw, nan=0.0, posinf=1e3) + LOG_FLOOR)
+    return logs
 
 
 def _wrap(angles: np.ndarray) -> np.ndarray:

@@ -98,7 +98,7 @@ def _motion(angles: np.ndarray, areas: np.ndarray, gestures: np.ndarray) -> floa
     return math.log(max(score, 1e-9))
 
 
-def _choose_marker(sample: list[np.ndarray], gains: list[np.ndarray | None], marker: MarkerColour | None,
+def _choose_marker(sample: list[np.ndarray], gains: Sequence[np.ndarray | None], marker: MarkerColour | None,
                    warnings: list[str]) -> MarkerColour:
     try:
         found = find_marker_colour(sample, gains)

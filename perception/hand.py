@@ -17,11 +17,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from perception.fingertips import Point, fingertips
+from perception.fingertips import Point as Point
+from perception.fingertips import fingertips
 from perception.masks import (  # noqa: F401  (re-exported: the colour types live in perception.masks)
     CHROMA_BINS,
-    MarkerColour,
-    SkinColour,
+    MarkerColour as MarkerColour,
+    SkinColour as SkinColour,
     balanced,
     chroma_cells,
     downscaled,
@@ -154,7 +155,7 @@ BAND_CANDIDATES = 3  # largest marker-coloured blobs weighed as the band
 
 def _band_blob(stats: np.ndarray, skin: np.ndarray, min_area: float) -> int | None:
     """The band among the largest marker-coloured blobs: the one with skin around it (the hand, the arm)."""
-    order = 1 + np.argsort(-stats[1:, cv2.CC_STAT_AREA])[:BAND_CANDIDATES]
+    order: np.ndarray | list[int] = 1 + np.argsort(-stats[1:, cv2.CC_STAT_AREA])[:BAND_CANDIDATES]
     order = [int(b) for b in order if stats[b, cv2.CC_STAT_AREA] >= min_area]
     if len(order) <= 1:
         return order[0] if order else None
@@ -182,6 +183,7 @@ def band_candidates(image: np.ndarray, params: SegmentationParams, gains: np.nda
         return []
     area_scale = params.downscale ** 2
     result = []
+    assert coarse.skin_stats is not None and coarse.skin_centroids is not None  # set with touching
     for blob in coarse.touching:
         stats = coarse.skin_stats[blob]
         if stats[cv2.CC_STAT_AREA] * area_scale < 0.5 * params.min_hand_area_px:

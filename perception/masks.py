@@ -39,7 +39,7 @@ class MarkerColour:
         low, high = self.hue - self.hue_tolerance, self.hue + self.hue_tolerance
         s_min, v_min = self.saturation_min, self.value_min
         boxes = []
-        for lo, hi in ((low, high),) if 0 <= low and high <= 179 else _wrapped(low, high):
+        for lo, hi in ((low, high),) if low >= 0 and high <= 179 else _wrapped(low, high):
             boxes.append((np.array([lo, s_min, v_min], np.float64), np.array([hi, 255, 255], np.float64)))
         return boxes
 
@@ -88,7 +88,7 @@ class SkinColour:
 def marker_mask(hsv: np.ndarray, marker: MarkerColour) -> np.ndarray:
     """Binary (H, W) uint8 mask of marker-coloured pixels of an HSV image."""
     boxes = marker.ranges()
-    mask = cv2.inRange(hsv, boxes[0][0], boxes[0][1])
+    mask: np.ndarray = cv2.inRange(hsv, boxes[0][0], boxes[0][1])
     for low, high in boxes[1:]:
         mask |= cv2.inRange(hsv, low, high)
     return mask
@@ -117,6 +117,7 @@ def skin_mask_fast(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
         return _skin_mask_reference(ycrcb, skin)
     if skin._hist is None:
         object.__setattr__(skin, "_hist", skin._lut.reshape(CHROMA_BINS, CHROMA_BINS).astype(np.float32))
+    assert skin._hist is not None
     mask = cv2.calcBackProject([ycrcb], [1, 2], skin._hist, [0, 256, 0, 256], 1.0)
     luma = cv2.inRange(ycrcb[..., 0] if not ycrcb.flags["C_CONTIGUOUS"] else cv2.extractChannel(ycrcb, 0),
                        float(skin.low[0]), 255.0)

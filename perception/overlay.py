@@ -34,14 +34,14 @@ def draw_overlay(image: np.ndarray, result: PerceptionResult, truth: str | None 
                 cv2.polylines(canvas, [points[start : start + step + 1].reshape(-1, 1, 2)], False, UNSURE_BGR, 1, cv2.LINE_AA)
         else:
             cv2.polylines(canvas, [result.contour.reshape(-1, 1, 2)], True, CONTOUR_BGR, 1, cv2.LINE_AA)
-    points = {"w": (result.wrist, WRIST_BGR), "h": (result.hand_centre, CENTRE_BGR),
-              "f1": (result.fingertip1, TIP_BGR), "f2": (result.fingertip2, TIP_BGR)}
+    markers = {"w": (result.wrist, WRIST_BGR), "h": (result.hand_centre, CENTRE_BGR),
+               "f1": (result.fingertip1, TIP_BGR), "f2": (result.fingertip2, TIP_BGR)}
     if result.wrist is not None and result.hand_centre is not None:
         cv2.line(canvas, _pt(result.wrist), _pt(result.hand_centre), CENTRE_BGR, 1, cv2.LINE_AA)
     for tip in (result.fingertip1, result.fingertip2):
         if tip is not None and result.hand_centre is not None:
             cv2.line(canvas, _pt(result.hand_centre), _pt(tip), TIP_BGR, 1, cv2.LINE_AA)
-    for name, (point, colour) in points.items():
+    for name, (point, colour) in markers.items():
         if point is None:
             continue
         cv2.circle(canvas, _pt(point), 4, colour, -1, cv2.LINE_AA)

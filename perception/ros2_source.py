@@ -171,7 +171,7 @@ class Ros2ImageSource(FrameSource):
         self._open()
 
     def _open(self) -> None:
-        self._frames: queue.Queue = queue.Queue(maxsize=self._buffer)
+        self._frames: queue.Queue[FramePacket | str] = queue.Queue(maxsize=self._buffer)
         self._index = 0
         self._had_publisher = False
         self.last_header_stamp_s: float | None = None
@@ -206,7 +206,7 @@ class Ros2ImageSource(FrameSource):
         self._put(FramePacket(image=image, index=self._index, timestamp_s=received - self.opened_monotonic_s))
         self._index += 1
 
-    def _put(self, item: object) -> None:
+    def _put(self, item: FramePacket | str) -> None:
         while True:
             try:
                 self._frames.put_nowait(item)

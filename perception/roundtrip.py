@@ -11,6 +11,7 @@ from __future__ import annotations
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
+from typing import cast
 
 import cv2
 import numpy as np
@@ -59,7 +60,7 @@ def video_round_trip(suffix: str = ".avi", fps: float = 30.0) -> ClipTransform:
     return transform
 
 
-def _file_replay(path: Path, folder: tempfile.TemporaryDirectory) -> Replay:
+def _file_replay(path: Path, folder: tempfile.TemporaryDirectory[str]) -> Replay:
     def replay() -> Iterator[np.ndarray]:
         from perception.sources import open_source
 
@@ -85,7 +86,7 @@ def mjpeg_round_trip(quality: int = 75, fps: float = 30.0) -> ClipTransform:
         writer = None
         for image in frames:
             if writer is None:
-                writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (image.shape[1], image.shape[0]))
+                writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), fps, (image.shape[1], image.shape[0]))
                 if not writer.isOpened():
                     raise PerceptionError("mjpeg_round_trip: cannot write Motion-JPEG here")
                 writer.set(cv2.VIDEOWRITER_PROP_QUALITY, quality)
@@ -148,7 +149,8 @@ def jpeg_round_trip(quality: int = 95) -> ClipTransform:
             if not ok:
                 raise PerceptionError("jpeg_round_trip: cannot encode a frame")
             encoded.append(data)
-        return lambda: (cv2.imdecode(data, cv2.IMREAD_COLOR) for data in encoded)
+        # Frames encoded just above decode to images (imdecode's None is for data it cannot read).
+        return lambda: (cast(np.ndarray, cv2.imdecode(data, cv2.IMREAD_COLOR)) for data in encoded)
 
     return transform
 

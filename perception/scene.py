@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 from perception.person import hsv_to_bgr
 
@@ -126,7 +127,8 @@ def light_field(width: int, height: int, light: str, strength: float, rng: np.ra
     spot_x, spot_y = rng.uniform(-0.4, 0.4, size=2)
     spot = np.exp(-((xs[None, :] - spot_x) ** 2 + (ys[:, None] - spot_y) ** 2) / 0.05)
     gain = 1.0 + strength * (1.1 * ramp + 0.5 * spot - 0.2)
-    return np.clip(gain, 0.25, 2.0).astype(np.float32)[:, :, None]
+    gain_field: npt.NDArray[np.float32] = np.clip(gain, 0.25, 2.0).astype(np.float32)[:, :, None]
+    return gain_field
 
 
 def render_background(

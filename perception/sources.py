@@ -12,6 +12,7 @@ cv2.VideoCapture opens and reads on a worker thread, so no call waits longer tha
 
 from __future__ import annotations
 
+import enum
 import os
 import queue
 import threading
@@ -24,7 +25,13 @@ from perception.exceptions import SourceError
 from perception.frames import FramePacket, FrameSource
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
-_END = object()
+class _End(enum.Enum):
+    """The end of a recording, queued after its last frame."""
+
+    END = 0
+
+
+_END = _End.END
 
 
 class VideoCaptureSource(FrameSource):
@@ -44,7 +51,7 @@ class VideoCaptureSource(FrameSource):
         self._open()
 
     def _open(self) -> None:
-        self._frames: queue.Queue = queue.Queue(maxsize=self._buffer)
+        self._frames: queue.Queue[FramePacket | str | _End] = queue.Queue(maxsize=self._buffer)
         self._stop = threading.Event()
         self._opened = threading.Event()
         self._error: str | None = None
@@ -85,7 +92,7 @@ class VideoCaptureSource(FrameSource):
             capture.release()
             self._opened.set()
 
-    def _put(self, item: object) -> None:
+    def _put(self, item: FramePacket | str | _End) -> None:
         while not self._stop.is_set():
             try:
                 self._frames.put(item, timeout=0.1)

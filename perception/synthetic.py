@@ -121,7 +121,7 @@ class SyntheticCamera(FrameSource):
         self._tint_phase = self._rng.uniform(0, 2 * math.pi, size=3)
         self._occlusion: tuple[int, int, tuple[int, int, int], float] | None = None  # end, length, colour, side
         self._leave: tuple[int, int, np.ndarray] | None = None  # start, length, offset [px]
-        self._passer: tuple[int, int, np.ndarray, np.ndarray, tuple[int, int, int], bool] | None = None
+        self._passer: tuple[int, int, np.ndarray, np.ndarray, PersonAppearance, bool] | None = None
         self._previous_tip: tuple[float, float] | None = None
         self._closed = False
         self.last_pose: HandPose | None = None
@@ -254,7 +254,7 @@ class SyntheticCamera(FrameSource):
                             skin_bgr=skin_tone(float(self._rng.uniform(0, 6))), sleeve="bare", accessory="none",
                             marker_bgr=skin_tone(float(self._rng.uniform(0, 6))), tilt_rad=0.0,
                             arm_direction_rad=angle + float(self._rng.uniform(-1.0, 1.0)))
-            self._passer = (index, length, direction, across, other, bool(self._rng.random() < 0.3))  # type: ignore[assignment]
+            self._passer = (index, length, direction, across, other, bool(self._rng.random() < 0.3))
         if self._passer is None:
             return False
         start, length, direction, across, other, in_front = self._passer
@@ -294,13 +294,13 @@ class SyntheticCamera(FrameSource):
                     smeared = cv2.filter2D(region, -1, kernel)
                     region[moving] = smeared[moving]
         self._previous_tip = pose.fingertip1
-        if self._occlusion is None and nuisance.occlusions_per_min > 0:
-            if self._rng.random() < nuisance.occlusions_per_min / (60.0 * self.fps):
-                low, high = nuisance.occlusion_frames
-                length = int(self._rng.integers(low, high + 1))
-                colour = hsv_to_bgr(float(self._rng.uniform(0, 180)), float(self._rng.uniform(0, 0.4)),
-                                    float(self._rng.uniform(0.15, 0.6)))
-                self._occlusion = (index + length, length, colour, float(self._rng.uniform(-1, 1)))  # type: ignore[assignment]
+        if (self._occlusion is None and nuisance.occlusions_per_min > 0
+                and self._rng.random() < nuisance.occlusions_per_min / (60.0 * self.fps)):
+            low, high = nuisance.occlusion_frames
+            length = int(self._rng.integers(low, high + 1))
+            colour = hsv_to_bgr(float(self._rng.uniform(0, 180)), float(self._rng.uniform(0, 0.4)),
+                                float(self._rng.uniform(0.15, 0.6)))
+            self._occlusion = (index + length, length, colour, float(self._rng.uniform(-1, 1)))
         occluded = self._occlusion is not None
         if self._occlusion is not None:
             end, length, colour, side = self._occlusion

@@ -74,7 +74,7 @@ class AtomicVideoWriter(_AtomicFile):
         super().__init__(path)
         self.size = size
         self._writer: cv2.VideoWriter | None = cv2.VideoWriter(
-            str(self.temp_path), cv2.VideoWriter_fourcc(*fourcc), float(fps), size
+            str(self.temp_path), cv2.VideoWriter.fourcc(*fourcc), float(fps), size
         )
         if not self._writer.isOpened():
             self.discard()
@@ -100,7 +100,8 @@ class AtomicCsvWriter(_AtomicFile):
 
     def __init__(self, path: str | Path, header: list[str]) -> None:
         super().__init__(path)
-        self._handle = open(self.temp_path, "w", encoding="utf-8", newline="")
+        # Open for the writer's lifetime; _finish closes it.
+        self._handle = open(self.temp_path, "w", encoding="utf-8", newline="")  # noqa: SIM115
         self._writer = csv.writer(self._handle)
         self._writer.writerow(header)
 
