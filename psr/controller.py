@@ -298,7 +298,7 @@ class Algorithm1Controller:
     def _error_rose(self, error: float) -> bool:
         """Rule 3: the window's error is above the best since discovery by rise_sigmas standard errors."""
         best = self._best_window_since_discovery
-        spread = np.sqrt(max(best * (1.0 - best), 0.25 / self.error_window) / self.error_window)
+        spread: float = np.sqrt(max(best * (1.0 - best), 0.25 / self.error_window) / self.error_window)
         return error > best + self.rise_sigmas * spread
 
     def _run_discovery(self, rebuild: bool) -> None:

@@ -46,6 +46,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 import scipy.linalg
 
 from psr.exceptions import PSRError
@@ -111,8 +112,10 @@ def reduce_rows(matrix: np.ndarray, threshold: float = 0.0) -> np.ndarray:
     if threshold > 1e-6 * scale:
         gram = matrix.T @ matrix
         eigenvalues, vectors = np.linalg.eigh(gram)
-        return np.sqrt(np.clip(eigenvalues, 0.0, None))[:, None] * vectors.T
-    return scipy.linalg.qr(matrix, mode="r", check_finite=False)[0][:n_cols]
+        scaled: npt.NDArray[np.float64] = np.sqrt(np.clip(eigenvalues, 0.0, None))[:, None] * vectors.T
+        return scaled
+    triangle: npt.NDArray[np.float64] = scipy.linalg.qr(matrix, mode="r", check_finite=False)[0][:n_cols]
+    return triangle
 
 
 def discover_core_tests(
@@ -250,7 +253,8 @@ class DynamicsMatrix:
 def _count_pairs(keys: np.ndarray, wanted: np.ndarray, space: int) -> np.ndarray:
     """How often each of ``wanted`` occurs in ``keys`` (bincount when the key space is small)."""
     if space <= 4_000_000:
-        return np.bincount(keys, minlength=space)[wanted]
+        counts: npt.NDArray[np.intp] = np.bincount(keys, minlength=space)[wanted]
+        return counts
     ordered = np.sort(keys)
     return np.searchsorted(ordered, wanted, side="right") - np.searchsorted(ordered, wanted, side="left")
 

@@ -59,7 +59,7 @@ def advance_without_learning(learner: OnlineLearner) -> Callable[[int, int], Non
     (``linear_psr_`` and ``state_``, e.g. :class:`psr.gradient.GradientPSR`) is advanced with
     that PSR's state update; otherwise PSRError (its ``update`` would learn).
     """
-    advance = getattr(learner, "advance", None)
+    advance: Callable[[int, int], None] | None = getattr(learner, "advance", None)
     if callable(advance):
         return advance
     if hasattr(learner, "linear_psr_") and hasattr(learner, "state_"):

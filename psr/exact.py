@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from psr.exceptions import PSRError
 from psr.learner import OnlineLearner
@@ -42,7 +43,8 @@ class BeliefFilter:
 
     def predict(self, action: int) -> np.ndarray:
         """Pr(o | h, a) for every o.  # (O,)"""
-        return (self.belief_ @ self.pomdp.T[action]) @ self.pomdp.O[action]
+        probabilities: npt.NDArray[np.float64] = (self.belief_ @ self.pomdp.T[action]) @ self.pomdp.O[action]
+        return probabilities
 
     def update(self, action: int, observation: int) -> None:
         """b <- b^T M_ao / Pr(o | h, a); an impossible observation raises PSRError."""
@@ -270,7 +272,7 @@ class ExactPSR(OnlineLearner):
 
     def predict(self, action: int) -> np.ndarray:
         self._check_action(action)
-        probabilities = self.model_.m_ao[action] @ self.state_  # (O,)
+        probabilities: npt.NDArray[np.float64] = self.model_.m_ao[action] @ self.state_  # (O,)
         return np.clip(probabilities, 0.0, 1.0)
 
     def update(self, action: int, observation: int, behaviour_probability: float | None = None) -> None:

@@ -31,8 +31,10 @@ with p0^T m_x = |O|^-|x|.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any, cast
 
 import numpy as np
+import numpy.typing as npt
 
 from psr.discovery import DiscoveryResult
 from psr.exceptions import PSRError
@@ -55,8 +57,10 @@ MAX_MEMORY = 2 * 2**30  # [bytes] parameters and history a learner may need (ref
 def _matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:
     """matrix @ vector; large ones through einsum (single-threaded: no BLAS thread start-up)."""
     if matrix.shape[-1] > _BLAS_SIZE:
-        return np.einsum("ij,j->i", matrix, vector)
-    return matrix.dot(vector)
+        product: npt.NDArray[np.float64] = np.einsum("ij,j->i", matrix, vector)
+        return product
+    product = matrix.dot(vector)
+    return product
 
 
 class GradientPSR(DiscoveryMixin, OnlineLearner):
@@ -103,7 +107,8 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         if tests is None:
             initial = enumerate_tests(self.n_actions, self.n_observations, self.max_length)
         else:
-            initial = [tuple(tuple(int(x) for x in pair) for pair in q) for q in tests]
+            # Pairs of any length pass here and are refused by the alphabet check below.
+            initial = cast("list[Test]", [tuple(tuple(int(x) for x in pair) for pair in q) for q in tests])
             if not initial or any(len(q) == 0 for q in initial) or len(set(initial)) != len(initial):
                 raise PSRError("gradient PSR: tests must be non-empty, distinct and not the empty test")
             for q in initial:
@@ -164,14 +169,14 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self._observation_bounds = [np.full(self.n_observations, bound) for bound in (_P_MAX, _P_MIN, 1.0)]
         self.reset_history(keep_state=True)
 
-    def __getstate__(self) -> dict:
+    def __getstate__(self) -> dict[str, Any]:
         """Copies and pickles hold the store and counts, not the caches (rebuilt on use)."""
         state = self.__dict__.copy()
         state["_executions"] = self._table.executions()
         del state["_table"], state["_fast"]
         return state
 
-    def __setstate__(self, state: dict) -> None:
+    def __setstate__(self, state: dict[str, Any]) -> None:
         executions = state.pop("_executions")
         self.__dict__.update(state)
         self._table = CompletionTable(self._s)
@@ -338,7 +343,8 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self._learn(actions, observations, behaviour_probabilities, predictions)
         return predictions
 
-    def _learn(self, actions, observations, behaviour_probabilities, predictions: np.ndarray | None) -> None:
+    def _learn(self, actions: Sequence[int] | np.ndarray, observations: Sequence[int] | np.ndarray,
+               behaviour_probabilities: Sequence[float] | np.ndarray | None, predictions: np.ndarray | None) -> None:
         actions = np.asarray(actions, dtype=np.intp)
         observations = np.asarray(observations, dtype=np.intp)
         if actions.shape != observations.shape or actions.ndim != 1:

@@ -9,17 +9,53 @@ This mixin holds that step for :class:`psr.gradient.GradientPSR`, which provides
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
 from psr.discovery import DiscoveryResult, DynamicsMatrix, discover_core_tests
 from psr.exceptions import PSRError
 from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN
 
+if TYPE_CHECKING:
+    from psr.gradient_state import GradientState
+    from psr.gradient_tables import CompletionTable
+    from psr.tests import Test
+
 NOISE_FACTORS = (0.5, 1.0, 2.0, 4.0, 8.0)  # candidates of select_noise_factor
 
 
 class DiscoveryMixin:
     """``dynamics_matrix`` and ``discover`` of the gradient PSR."""
+
+    discovery_: DiscoveryResult | None
+    discovery_selection_: dict[str, Any] | None
+
+    if TYPE_CHECKING:  # provided by psr.gradient.GradientPSR
+        n_actions: int
+        n_observations: int
+        history_limit: int
+        initial_state_: np.ndarray
+        _s: GradientState
+        _table: CompletionTable
+
+        @property
+        def prediction_history(self) -> np.ndarray: ...
+        @property
+        def recent_pairs(self) -> np.ndarray: ...
+        @property
+        def executions_(self) -> np.ndarray: ...
+        @property
+        def core_tests_(self) -> list[Test]: ...
+        @property
+        def extension_tests_(self) -> list[Test]: ...
+        @property
+        def extension_parameters_(self) -> np.ndarray: ...
+        @property
+        def state_(self) -> np.ndarray: ...
+        def _extension_tests(self, core: Sequence[Test]) -> list[Test]: ...
+        def _install(self, core: Sequence[Test], parameters: np.ndarray, state: np.ndarray, steps: int = 0) -> None: ...
 
     def dynamics_matrix(self) -> tuple[np.ndarray, np.ndarray]:
         """The learner's system-dynamics matrix D (rows: the later half of the recorded
@@ -38,7 +74,7 @@ class DiscoveryMixin:
         error = np.sqrt(np.clip(matrix * (1.0 - matrix), 0.0, None) / executions[None, :])
         return matrix, error
 
-    def select_noise_factor(self, method: str = "qr") -> dict:
+    def select_noise_factor(self, method: str = "qr") -> dict[str, Any]:
         """Discovery's threshold chosen from the learner's own data: for each candidate
         noise factor, core tests and the transfer W are found on the earlier three quarters of
         D's rows and the reduced model is scored by the log-likelihood of the steps of the last

@@ -158,7 +158,7 @@ def fits(state: GradientState) -> bool:
     group_rows = [0] * lags  # most extension rows completed at each lag
     for actions, (rows, _) in state.by_actions.items():
         group_rows[len(actions) - 1] = max(group_rows[len(actions) - 1], rows.size)
-    windows = min(NODE_LIMIT, state.base**lags * lags)
+    windows: int = min(NODE_LIMIT, state.base**lags * lags)
     return windows * sum(group_rows) * (k + 3) * 8 <= FAST_MEMORY_LIMIT
 
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 from scipy.linalg.blas import dger
 
 from psr.exceptions import PSRError
@@ -54,7 +55,7 @@ class SparseGradientPSR(OnlineLearner):
         self.n_actions, self.n_observations, self.max_length = A, O, L
         self.learning_rate_scale, self.learning_rate_offset = float(learning_rate_scale), float(learning_rate_offset)
         P = A * O
-        self._offsets = [sum(P**j for j in range(1, length)) for length in range(1, L + 2)]  # first index per length
+        self._offsets: list[int] = [sum(P**j for j in range(1, length)) for length in range(1, L + 2)]  # first index per length
         groups, middles, support = A ** (L - 1), O ** (L - 1), sum(O**j for j in range(1, L + 1))
         needed = 8 * A * groups * A * O * middles * O * support
         if needed > MAX_MEMORY:
@@ -133,7 +134,7 @@ class SparseGradientPSR(OnlineLearner):
             return cached[1]
         if self._last is None:
             assert self._full is not None  # the whole state is known until the first step
-            values = self._full[self._members[a_next]]
+            values: npt.NDArray[np.float64] = self._full[self._members[a_next]]
         else:
             previous, a, o = self._last
             values = self._from(previous, a, o, a_next)
@@ -163,7 +164,8 @@ class SparseGradientPSR(OnlineLearner):
         """Pr(o | h, a) = p(a o | h), restricted to [1e-4, 1] and normalised.  # (n_observations,)"""
         self._check_action(action)
         values = np.clip(self._partial(action)[: self.n_observations], PROBABILITY_MIN, PROBABILITY_MAX)
-        return values / values.sum()
+        probabilities: npt.NDArray[np.float64] = values / values.sum()
+        return probabilities
 
     def predict_test(self, test: Test) -> float:
         """Pr(test | h) through the linear PSR (unnormalised forward chain), in [1e-4, 1]."""

@@ -11,6 +11,7 @@ its markers.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -88,10 +89,10 @@ class GradientState:
         """alpha_t = scale / (offset + t) (paper III-C)."""
         return self.rate_scale / (self.rate_offset + t)
 
-    def __getstate__(self) -> dict:
+    def __getstate__(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self.__slots__ if name not in ("parameters", "ring_pairs", "ring")}
 
-    def __setstate__(self, values: dict) -> None:
+    def __setstate__(self, values: dict[str, Any]) -> None:
         for name, value in values.items():
             setattr(self, name, value)
         self.make_views()

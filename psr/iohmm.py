@@ -26,6 +26,7 @@ learner's b_*: a test sequence need not start where training started).
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from psr.exceptions import PSRError
 from psr.learner import OnlineLearner
@@ -152,7 +153,8 @@ class InputOutputHMM(OnlineLearner):
         """Pr(o | h, a) = belief^T T[a] E[a].  # (n_observations,)"""
         self._check_action(action)
         T, E, _, belief = self._fitted()
-        return (belief @ T[action]) @ E[action]
+        probabilities: npt.NDArray[np.float64] = (belief @ T[action]) @ E[action]
+        return probabilities
 
     def advance(self, action: int, observation: int) -> None:
         """Bayes' rule on the belief; an (almost) impossible step restarts from the occupancy."""

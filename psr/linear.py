@@ -15,8 +15,10 @@ as in III-C, which keeps the state update's denominator away from zero.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
+import numpy.typing as npt
 
 from psr.exceptions import PSRError
 from psr.tests import Test
@@ -33,7 +35,8 @@ def clip_probability(values: np.ndarray | float) -> np.ndarray | float:
 def normalise_observation_probabilities(values: np.ndarray) -> np.ndarray:
     """Clip to [1e-4, 1] and rescale to sum to one over observations.  # (n_observations,)"""
     clipped = np.clip(values, PROBABILITY_MIN, PROBABILITY_MAX)
-    return clipped / clipped.sum()
+    normalised: npt.NDArray[np.float64] = clipped / clipped.sum()
+    return normalised
 
 
 class LinearPSR:
@@ -50,7 +53,8 @@ class LinearPSR:
         M_ao: np.ndarray,
         initial_state: np.ndarray,
     ) -> None:
-        self.core_tests: list[Test] = [tuple(tuple(p) for p in q) for q in core_tests]
+        # Copies of the given tests, whose pairs are (action, observation).
+        self.core_tests: list[Test] = cast("list[Test]", [tuple(tuple(p) for p in q) for q in core_tests])
         k = len(self.core_tests)
         if k == 0:
             raise PSRError("linear PSR: at least one core test is needed")
@@ -93,7 +97,8 @@ class LinearPSR:
     def next_state(self, state: np.ndarray, action: int, observation: int) -> np.ndarray:
         """p(Q | h a o) = p^T M_ao / p^T m_ao, restricted to [1e-4, 1].  # (k,)"""
         denominator = max(float(state @ self.m_ao[action, observation]), PROBABILITY_MIN)
-        return np.clip(state @ self.M_ao[action, observation] / denominator, PROBABILITY_MIN, PROBABILITY_MAX)
+        next_state: npt.NDArray[np.float64] = np.clip(state @ self.M_ao[action, observation] / denominator, PROBABILITY_MIN, PROBABILITY_MAX)
+        return next_state
 
     def filter(self, pairs: Sequence[tuple[int, int]], state: np.ndarray | None = None) -> np.ndarray:
         """The state after the history ``pairs`` from ``state`` (default: the initial state)."""
@@ -107,7 +112,7 @@ class LinearPSR:
         if len(test) == 0:
             raise PSRError("linear PSR: the empty test has probability 1 and no projection vector")
         a_last, o_last = test[-1]
-        vector = self.m_ao[a_last, o_last]
+        vector: npt.NDArray[np.float64] = self.m_ao[a_last, o_last]
         for a, o in reversed(test[:-1]):
             vector = self.M_ao[a, o] @ vector
         return vector

@@ -12,6 +12,7 @@ prediction uses only the counts of earlier steps.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from psr.exceptions import PSRError
 from psr.learner import OnlineLearner
@@ -20,6 +21,8 @@ from psr.tests import Test
 
 class MarkovPredictor(OnlineLearner):
     """Counts of o after (last ``order`` pairs, a), with a Krichevsky-Trofimov prior."""
+
+    _context: tuple[int, ...]  # the last ``order`` pair codes (start symbols before the first)
 
     def __init__(self, n_actions: int = 2, n_observations: int = 2, order: int = 1, prior: float = 0.5) -> None:
         if n_actions < 1 or n_observations < 1:
@@ -45,7 +48,8 @@ class MarkovPredictor(OnlineLearner):
 
     def _distribution(self, context: tuple[int, ...], action: int) -> np.ndarray:
         counts = self.counts_[self._row(context, action)] + self.prior
-        return counts / counts.sum()
+        distribution: npt.NDArray[np.float64] = counts / counts.sum()
+        return distribution
 
     def predict(self, action: int) -> np.ndarray:
         """Pr(o | last ``order`` pairs, a).  # (n_observations,)"""
@@ -84,7 +88,7 @@ class MarkovPredictor(OnlineLearner):
 
     def reset_history(self) -> None:
         """A new sequence: the context is the start symbol (counts are kept)."""
-        self._context: tuple[int, ...] = (self._base - 1,) * self.order
+        self._context = (self._base - 1,) * self.order
 
 
 def _max_order(n_pairs: int) -> int:

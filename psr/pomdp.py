@@ -22,6 +22,7 @@ import re
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 from psr.exceptions import PSRError
 
@@ -92,7 +93,8 @@ class POMDP:
 
     def observable_operator(self, action: int, observation: int) -> np.ndarray:
         """M_ao[s, s'] = Pr(s', o | s, a) = T[a, s, s'] O[a, s', o].  # (S, S)"""
-        return self.T[action] * self.O[action, :, observation][None, :]
+        operator: npt.NDArray[np.float64] = self.T[action] * self.O[action, :, observation][None, :]
+        return operator
 
 
 _TOKEN = re.compile(r":|[^\s:]+")
@@ -156,7 +158,7 @@ class _Reader:
         return token == "start" and self.peek(1) in ("include", "exclude")
 
     def numbers(self, count: int, what: str) -> np.ndarray:
-        values = []
+        values: list[float] = []
         for _ in range(count):
             line = self.line() if self.position < len(self.tokens) else None
             if self.position >= len(self.tokens) or self.at_section():
@@ -332,6 +334,7 @@ def parse_pomdp(text: str, name: str = "<text>") -> POMDP:
         if not reader.at_section():
             raise reader.error(f"unexpected {reader.peek()!r}")
         keyword = reader.peek()
+        assert keyword is not None  # at_section() saw it
         if keyword in ("T", "O", "R", "E", "start") and (
             parsed.states is None or parsed.actions is None or parsed.observations is None
         ):
@@ -360,7 +363,7 @@ def parse_pomdp(text: str, name: str = "<text>") -> POMDP:
                 if token not in ("reward", "rewards", "cost", "costs"):
                     raise reader.error(f"values: expected reward or cost, found {token!r}")
             else:
-                symbols, named = _symbols(reader, keyword)  # type: ignore[arg-type]
+                symbols, named = _symbols(reader, keyword)
                 setattr(parsed, keyword, symbols)
                 parsed.named[keyword] = named
     return _finish(reader, parsed)

@@ -23,6 +23,7 @@ noisier than a maximum-likelihood one. This learner refines it:
 from __future__ import annotations
 
 import warnings
+from typing import Any
 
 import numpy as np
 import scipy.cluster.vq
@@ -57,7 +58,7 @@ class RefinedPSR(OnlineLearner):
                                      max_validation=max_validation, **spectral_options)  # type: ignore[arg-type]
         self.model_: OnlineLearner | None = None
         self.n_states_: int | None = None
-        self.report_: dict | None = None
+        self.report_: dict[str, Any] | None = None
 
     def _hmm(self, n_states: int, n_init: int, max_iter: int) -> InputOutputHMM:
         return InputOutputHMM(self.n_actions, self.n_observations, n_states, n_init=n_init, max_iter=max_iter,
@@ -67,6 +68,7 @@ class RefinedPSR(OnlineLearner):
                  n_states: int) -> tuple[np.ndarray, np.ndarray]:
         """Transition and emission counts of the k-means groups of the spectral states."""
         pairs = actions * self.n_observations + observations
+        assert spectral.model_ is not None  # fitted: fit checks it before calling here
         states = filter_states(spectral.model_, pairs)[1:]  # (N, k): the state after each step
         rng = np.random.default_rng(self.seed)
         with warnings.catch_warnings():  # an empty group only means fewer distinct starting states
@@ -90,12 +92,13 @@ class RefinedPSR(OnlineLearner):
         spectral = SpectralPSR(self.n_actions, self.n_observations, validation_fraction=self.validation_fraction,
                                max_validation=self.max_validation, **self.spectral_options)  # type: ignore[arg-type]
         spectral.fit(actions[head], observations[head])
-        candidates: list[dict] = []
+        candidates: list[dict[str, Any]] = []
         if spectral.model_ is None or held < 50:
             self.spectral_.fit(actions, observations)
             self.model_, self.n_states_ = self.spectral_, None
             self.report_ = {"method": "spectral only (too few steps to hold back)", "chosen": "spectral"}
             return self
+        assert spectral.rank_ is not None  # the model is fitted
         tail = (actions[n - held :], observations[n - held :])
         spectral.reset_history()
         candidates.append({"model": "spectral", "rank": spectral.rank_,
@@ -117,6 +120,7 @@ class RefinedPSR(OnlineLearner):
         else:
             size = best["n_states"]
             start = fitted[size]
+            assert start.T_ is not None and start.E_ is not None  # fitted above
             final = self._hmm(size, 0, max(20, self.max_iter // 4))
             final.fit(actions, observations, initial=(start.T_, start.E_))
             self.model_, self.n_states_ = final, size
@@ -125,7 +129,7 @@ class RefinedPSR(OnlineLearner):
                         "chosen": best, "spectral": self.spectral_.selection_report()}
         return self
 
-    def selection_report(self) -> dict | None:
+    def selection_report(self) -> dict[str, Any] | None:
         return self.report_
 
     @property

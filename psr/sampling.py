@@ -34,7 +34,8 @@ def _cumulative_rows(matrix: np.ndarray) -> list[list[list[float]]]:
     """Per (first, second) index a cumulative distribution over the last axis, ending at 1."""
     cumulative = np.cumsum(matrix, axis=-1)
     cumulative[..., -1] = 1.0 + 1e-12  # guard rounding: every u in [0, 1) lands in the row
-    return cumulative.tolist()
+    rows: list[list[list[float]]] = cumulative.tolist()
+    return rows
 
 
 def sample_chunks(pomdp: POMDP, steps: int, seed: int | None = None, policy: str = "uniform",

@@ -23,6 +23,8 @@ steps from b_* after each refit; before the first fit it predicts uniformly.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from psr.exceptions import PSRError
@@ -190,7 +192,7 @@ class SpectralPSR(OnlineLearner):
     def observation_history_length_(self) -> int | None:
         return None if self.config_ is None else self.config_.observation_history_length
 
-    def selection_report(self) -> dict | None:
+    def selection_report(self) -> dict[str, Any] | None:
         """What was chosen and why (JSON-ready): the chosen configuration and rank, and every
         candidate's held-out log-likelihood by rank; None before a fit."""
         if self.config_ is None:

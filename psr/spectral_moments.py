@@ -47,8 +47,9 @@ class Config:
         return sum(base**length for length in range(1, self.test_length + 1))
 
     def n_history_features(self, base: int, n_observations: int) -> int:
-        count = 1 + sum(base**length for length in range(1, self.history_length + 1))
-        return count + (n_observations**self.observation_history_length if self.observation_history_length else 0)
+        count: int = 1 + sum(base**length for length in range(1, self.history_length + 1))
+        observation_features: int = n_observations**self.observation_history_length if self.observation_history_length else 0
+        return count + observation_features
 
     def as_dict(self) -> dict[str, int]:
         return {"test_length": self.test_length, "history_length": self.history_length,

@@ -16,6 +16,7 @@ was chosen and why.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -34,10 +35,10 @@ class Selection:
     method: str
     fit_steps: int
     validation_steps: int
-    chosen: dict
-    candidates: list[dict] = field(default_factory=list)
+    chosen: dict[str, Any]
+    candidates: list[dict[str, Any]] = field(default_factory=list)
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         return {"method": self.method, "fit_steps": self.fit_steps, "validation_steps": self.validation_steps,
                 "chosen": self.chosen, "candidates": self.candidates}
 
@@ -137,7 +138,7 @@ def select(pairs: np.ndarray, weights: np.ndarray, n_actions: int, n_observation
     if not models:
         return None
     best: tuple[float, Config, int] | None = None
-    report: list[dict] = []
+    report: list[dict[str, Any]] = []
     for config, model, scores in zip(tried, models, rank_scores(models, tail, n_observations, warmup)):
         candidates = range(model.rank) if rank is None else [model.rank - 1]
         r = max(candidates, key=lambda i: (scores[i] - TIE_TOLERANCE * i))

@@ -39,6 +39,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from psr.discovery import DiscoveryResult, discover_core_tests
 from psr.exceptions import PSRError
@@ -259,7 +260,8 @@ class SuffixHistoryPSR(OnlineLearner):
 
     def _joint(self, i: int, state: np.ndarray) -> np.ndarray:
         """Pr(a o | h) for every pair, clipped to [1e-4, 1].  # (n_pairs,)"""
-        return np.clip(self._models[i].m @ state, PROBABILITY_MIN, 1.0)  # type: ignore[union-attr]
+        joint: npt.NDArray[np.float64] = np.clip(self._models[i].m @ state, PROBABILITY_MIN, 1.0)  # type: ignore[union-attr]
+        return joint
 
     def _best(self) -> int:
         return int(np.argmin(self._losses))
@@ -272,7 +274,8 @@ class SuffixHistoryPSR(OnlineLearner):
             return np.full(self.n_observations, 1.0 / self.n_observations)
         joint = self._joint(i, self._state_of(i))
         values = joint[action * self.n_observations : (action + 1) * self.n_observations]
-        return values / values.sum()
+        probabilities: npt.NDArray[np.float64] = values / values.sum()
+        return probabilities
 
     def update(self, action: int, observation: int, behaviour_probability: float | None = None) -> None:
         """Score every candidate on (a, o), record the pair, advance and refit when due."""

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -74,7 +75,7 @@ class Table2Inputs:
 
     def to_dict(self) -> dict[str, object]:
         """A JSON-able record (tests in the paper's notation; NaN as None)."""
-        def clean(values: np.ndarray) -> list:
+        def clean(values: np.ndarray) -> list[Any]:
             return [clean(v) for v in values] if values.ndim > 1 else [None if not np.isfinite(x) else float(x) for x in values]
 
         return {
@@ -85,10 +86,10 @@ class Table2Inputs:
         }
 
     @classmethod
-    def from_dict(cls, data: dict[str, object]) -> Table2Inputs:
+    def from_dict(cls, data: dict[str, Any]) -> Table2Inputs:
         """Inverse of :meth:`to_dict`; a clear PSRError names what is malformed."""
         try:
-            core = tuple(parse_test(str(q)) for q in data["core_tests"])  # type: ignore[union-attr]
+            core = tuple(parse_test(str(q)) for q in data["core_tests"])
             numerators = np.array(data["numerators"], dtype=float)
             denominators = np.array(data["denominators"], dtype=float)
             counts = None if data.get("counts") is None else np.array(data["counts"], dtype=int)
