@@ -46,7 +46,7 @@ def neutral_estimate(pixels: np.ndarray) -> np.ndarray:
     if not keep.any():
         return np.full(3, TARGET_GREY)
     informative = values[keep].astype(np.float32)
-    estimate = np.maximum(informative.mean(axis=0), 1.0)
+    estimate: np.ndarray = np.maximum(informative.mean(axis=0), 1.0)
     balanced = informative / estimate
     level = balanced.mean(axis=1)
     spread = (balanced.max(axis=1) - balanced.min(axis=1)) / np.maximum(level, 1e-3)
