@@ -247,12 +247,77 @@ class SparseGradientPSR(OnlineLearner):
         O = self.n_observations
         predictions = np.empty((actions.size, O))
         learn, partial = self._learn_step, self._partial
-        for t, (a, o, w) in enumerate(zip(actions.tolist(), observations.tolist(), weights)):
+        action_list, observation_list = actions.tolist(), observations.tolist()
+        fast = self.max_length == 2 and actions.size >= 4
+        head = 2 if fast else actions.size
+        for t, (a, o, w) in enumerate(zip(action_list[:head], observation_list[:head], weights[:head])):
             predictions[t] = partial(a)[:O]
             learn(a, o, w)
+        if fast:
+            self._fit_known_actions(action_list, observation_list, weights, predictions)
+            t = actions.size - 1
+            predictions[t] = partial(action_list[t])[:O]
+            learn(action_list[t], observation_list[t], weights[t])
         np.clip(predictions, PROBABILITY_MIN, PROBABILITY_MAX, out=predictions)
         predictions /= predictions.sum(axis=1, keepdims=True)
         return predictions
+
+    def _fit_known_actions(self, actions: list[int], observations: list[int], weights: list[float],
+                           predictions: np.ndarray) -> None:
+        """Steps 2 .. N-2 of :meth:`fit_predict` at L = 2, where the next action is known.
+
+        The only entries of p(T_a | h_t) that later steps use are r_t = p(S(a_t, a_{t+1}) | h_t),
+        S(a, a') = support[a, a'] (the tests (a o) and (a o)(a' o')): the prediction is its first
+        |O| entries, the features of step t + 2 are r_t, and r_{t+1} needs only r_t:
+        p(a' o' | h a o) = r_t[(o, o')] / r_t[o] and p(a' o' a'' o'' | h a o) =
+        weights_[a, a', a'', o] r_t / r_t[o]. So a step computes |O|^2 learned rows, not
+        |A| |O|^2, with the same arithmetic as :meth:`_partial` and :meth:`_learn_step` (the
+        state between calls stays the whole-T_a form those use).
+        """
+        O, n = self.n_observations, len(actions)
+        support, W, recent = self._support, self.weights_, self._recent
+        low, high = PROBABILITY_MIN, PROBABILITY_MAX
+        scale, offset = self.learning_rate_scale, self.learning_rate_offset
+        a2, o2, w2 = actions[0], observations[0], weights[0]  # step t - 2
+        a1, o1, w1 = actions[1], observations[1], weights[1]  # step t - 1
+        r2 = recent[-2][0].take(support[a2, a1])  # (s,) r_{t-2}
+        r1 = recent[-1][0].take(support[a1, actions[2]])  # (s,) r_{t-1}
+        s = r1.size
+        steps = self.n_steps_
+        for t in range(2, n - 1):
+            a, o, w, a_next = actions[t], observations[t], weights[t], actions[t + 1]
+            denominator = r1[o1]
+            if not denominator > low:
+                denominator = low
+            r = np.empty(s)
+            r[:O] = r1[O + o1 * O : O + (o1 + 1) * O]
+            np.matmul(W[a1, a, a_next, o1], r1[:, None], out=r[O:].reshape(O, O, 1))  # as _from does
+            r /= denominator
+            np.maximum(r, low, out=r)
+            np.minimum(r, high, out=r)
+            predictions[t] = r[:O]
+            rows = W[a2, a1, a].reshape(-1, s)  # (O^3, s) the rows this step completes
+            alpha = scale / (offset + steps)
+            if w != 1.0 or w2 != 1.0 or w1 != 1.0:
+                alpha = min(alpha * (w2 * w1 * w), 1.0 / float(r2 @ r2))
+            error = rows @ r2
+            error *= -alpha
+            error[(o2 * O + o1) * O + o] += alpha
+            dger(1.0, r2, error, a=rows.T, overwrite_a=1)
+            steps += 1
+            a2, o2, w2, r2 = a1, o1, w1, r1
+            a1, o1, w1, r1 = a, o, w, r
+        self.n_steps_ = steps
+        # back to the whole-T_a form for the last step (entries outside S(a, a') are never read)
+        state2, state1 = self._scatter(r2, a2, a1), self._scatter(r1, a1, actions[n - 1])
+        self._recent = [(state2, a2, o2, w2), (state1, a1, o1, w1)]
+        self._last, self._cached = (state1, a1, o1), None
+
+    def _scatter(self, values: np.ndarray, a: int, a_next: int) -> np.ndarray:
+        """A p(T_a | h) vector holding ``values`` on S(a, a_next) (NaN elsewhere).  # (|T_a|,)"""
+        state = np.full(self._members[a].size, np.nan)
+        state[self._support[a, a_next]] = values
+        return state
 
     # ------------------------------------------------------------------- dense view
     @property

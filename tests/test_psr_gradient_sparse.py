@@ -42,10 +42,38 @@ def test_fit_predict_equals_the_step_loop_and_refusals() -> None:
     for t, (a, o) in enumerate(zip(actions.tolist(), observations.tolist())):
         assert np.allclose(predictions[t], stepped.predict(a))
         stepped.update(a, o)
-    assert np.array_equal(batch.weights_, stepped.weights_)
+    assert np.allclose(batch.weights_, stepped.weights_, rtol=0, atol=1e-12)
     with pytest.raises(PSRError):
         batch.update(2, 0)
     with pytest.raises(PSRError):
         batch.discover()
     with pytest.raises(PSRError, match="GiB"):
         SparseGradientPSR(8, 8, 3)
+
+
+@pytest.mark.parametrize(("n_actions", "n_observations"), [(3, 4), (1, 3)])
+def test_the_known_action_loop_equals_the_step_loop_in_pieces_and_with_weights(n_actions: int,
+                                                                               n_observations: int) -> None:
+    """fit_predict's length-2 loop (which computes only the state the next action uses) gives
+    the predictions, weights and state of predict + update step by step, across calls of any
+    length (1 to 400 steps) and with importance weights."""
+    rng = np.random.default_rng(4)
+    n = 900
+    actions, observations = rng.integers(0, n_actions, n), rng.integers(0, n_observations, n)
+    probabilities = rng.uniform(0.2, 1.0, n)
+    for behaviour in (None, probabilities):
+        batch, stepped = SparseGradientPSR(n_actions, n_observations), SparseGradientPSR(n_actions, n_observations)
+        pieces, begin = [], 0
+        for length in (1, 3, 2, 400, 4, 5, 485):
+            part = slice(begin, begin + length)
+            pieces.append(batch.fit_predict(actions[part], observations[part],
+                                            None if behaviour is None else behaviour[part]))
+            begin += length
+        assert begin == n
+        predictions = np.vstack(pieces)
+        for t, (a, o) in enumerate(zip(actions.tolist(), observations.tolist())):
+            assert np.allclose(predictions[t], stepped.predict(a), rtol=0, atol=1e-12)
+            stepped.update(a, o, None if behaviour is None else float(behaviour[t]))
+        assert np.allclose(batch.weights_, stepped.weights_, rtol=0, atol=1e-12)
+        assert np.allclose(batch.state_, stepped.state_, rtol=0, atol=1e-12)
+        assert not np.isnan(batch.state_).any() and batch.n_steps_ == stepped.n_steps_
