@@ -18,6 +18,14 @@ Learners:
   own EM: hmmlearn's CategoricalHMM would have to emit the actions, and with the true
   number of states it cannot make transitions depend on them.
 
+Two ways to choose systems: by seed (``--systems N``: sizes and kind drawn from each seed)
+or ``--grid``: one system per cell of states x actions x observations x kind (default
+3, 7, 12 states; 1, 2, 3 actions; 2, 3, 4 observations; deterministic and noisy: 54
+systems), cell i of the grid drawn from seed base + i. ``--out results.jsonl`` appends one
+line per finished system (a long run can be stopped and resumed: systems already in the
+file are not run again), and ``--table results.jsonl`` prints the tables of whatever
+finished.
+
 Seeds: the systems numbered 0-99 (``--split tune``) are the ones the learners' settings
 were developed on; the reported figures use systems 1000 onwards (``--split report``,
 the default). Printed: per size, one row per system (MSE of each learner, chosen rank and
@@ -26,11 +34,15 @@ the peer's. Timings go to stderr.
 
     python benchmarks/psr_random_family.py                          # 12 report systems, all sizes (hours)
     python benchmarks/psr_random_family.py --sizes 10000 100000 --systems 6 --jobs 2
+    python benchmarks/psr_random_family.py --grid --steps 10000 100000 --jobs 2 --out grid.jsonl
+    python benchmarks/psr_random_family.py --table grid.jsonl
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
+import json
 import os
 import sys
 import time
@@ -44,6 +56,7 @@ import numpy as np  # noqa: E402
 from psr.evaluation import evaluate_online  # noqa: E402
 from psr.exact import belief_predictions, linear_dimension  # noqa: E402
 from psr.gradient import GradientPSR  # noqa: E402
+from psr.gradient_sparse import SparseGradientPSR  # noqa: E402
 from psr.iohmm import InputOutputHMM  # noqa: E402
 from psr.naive import NaivePredictor  # noqa: E402
 from psr.random_systems import random_pomdp  # noqa: E402
@@ -57,12 +70,23 @@ LEARNERS = ("spectral", "refined", "gradient", "naive", "hmm")
 TEST_STEPS = 10_000
 
 
-def system(seed: int):
-    """The system of a seed: sizes and kind from the seed, then the POMDP."""
+SPARSE_PAIRS = 8  # above this many action-observation pairs the gradient learner is the sparse one (as psr evaluate)
+
+
+def system(seed: int, cell: tuple[int, int, int, str] | None = None):
+    """The system of a seed: sizes and kind from the seed (or the grid ``cell``), then the POMDP."""
     rng = np.random.default_rng(seed)
     n_states, n_actions, n_observations = int(rng.integers(3, 13)), int(rng.integers(1, 4)), int(rng.integers(2, 5))
     kind = "deterministic" if seed % 2 == 0 else "noisy"
+    if cell is not None:
+        n_states, n_actions, n_observations, kind = cell
     return random_pomdp(rng, n_states, n_actions, n_observations, kind, name=f"system-{seed}"), kind
+
+
+def grid_cells(states: list[int], actions: list[int], observations: list[int],
+               kinds: list[str]) -> list[tuple[int, int, int, str]]:
+    """Every (states, actions, observations, kind) of the grid, in a fixed order."""
+    return list(itertools.product(states, actions, observations, kinds))
 
 
 def measure(learner, test, truth) -> float:
@@ -70,9 +94,11 @@ def measure(learner, test, truth) -> float:
     return float(evaluate_online(learner, test.actions, test.observations, truth, learn=False).mse)
 
 
-def run_system(seed: int, sizes: list[int], learners: list[str], hmm_starts: int) -> dict:
+def run_system(seed: int, sizes: list[int], learners: list[str], hmm_starts: int,
+               cell: tuple[int, int, int, str] | None = None) -> dict:
     """Every learner on every size of one system: {"rows": {size: {...}}, ...}."""
-    pomdp, kind = system(seed)
+    begun = time.perf_counter()
+    pomdp, kind = system(seed, cell)
     train = sample_trajectory(pomdp, max(sizes), seed=seed + 10**6)
     test = sample_trajectory(pomdp, TEST_STEPS, seed=seed + 2 * 10**6)
     truth = belief_predictions(pomdp, test.actions, test.observations)
@@ -92,7 +118,8 @@ def run_system(seed: int, sizes: list[int], learners: list[str], hmm_starts: int
                 chosen = model.report_["chosen"]
                 row["refined_choice"] = chosen.get("n_states", "spectral") if isinstance(chosen, dict) else chosen
             elif name == "gradient":
-                model = GradientPSR(n_a, n_o, max_length=2).fit(a, o)
+                kind_of = SparseGradientPSR if n_a * n_o > SPARSE_PAIRS else GradientPSR
+                model = kind_of(n_a, n_o, max_length=2).fit(a, o)
             elif name == "naive":
                 model = NaivePredictor(n_a, n_o)
             else:
@@ -101,17 +128,21 @@ def run_system(seed: int, sizes: list[int], learners: list[str], hmm_starts: int
             print(f"system {seed} ({kind} {n_s}/{n_a}/{n_o}) {size}: {name} {row[name]:.2e} "
                   f"{time.perf_counter() - start:.1f} s", file=sys.stderr, flush=True)
         info["rows"][size] = row
+    info["seconds"] = round(time.perf_counter() - begun, 1)
     return info
 
 
 def report(results: list[dict], sizes: list[int], learners: list[str]) -> str:
     lines = []
     for size in sizes:
-        lines.append(f"\n### {size:,} training steps\n")
+        present = [info for info in results if size in info["rows"]]
+        if not present:
+            continue
+        lines.append(f"\n### {size:,} training steps ({len(present)} systems)\n")
         lines.append("| system | kind | S/A/O | lin. dim | spectral choice (Lt, Lh, Lo, rank) | refined states | "
                      + " | ".join(learners) + " |")
         lines.append("|" + "---|" * (6 + len(learners)))
-        for info in results:
+        for info in present:
             row = info["rows"][size]
             choice = row.get("spectral_choice")
             chosen = (f"{choice['test_length']}, {choice['history_length']}, {choice['observation_history_length']}, "
@@ -124,10 +155,23 @@ def report(results: list[dict], sizes: list[int], learners: list[str]) -> str:
             lines.append("| learner | median MSE / HMM | worst MSE / HMM | worst MSE |")
             lines.append("|---|---|---|---|")
             for name in learners:
-                ratios = [info["rows"][size][name] / max(info["rows"][size]["hmm"], 1e-300) for info in results]
-                worst = max(info["rows"][size][name] for info in results)
+                ratios = [info["rows"][size][name] / max(info["rows"][size]["hmm"], 1e-300) for info in present]
+                worst = max(info["rows"][size][name] for info in present)
                 lines.append(f"| {name} | {np.median(ratios):.2f} | {max(ratios):.2f} | {worst:.2e} |")
+
     return "\n".join(lines)
+
+
+def _load(path: str) -> list[dict]:
+    """Finished systems of a results file (sizes as ints again)."""
+    results = []
+    with open(path) as stream:
+        for line in stream:
+            if line.strip():
+                info = json.loads(line)
+                info["rows"] = {int(size): row for size, row in info["rows"].items()}
+                results.append(info)
+    return results
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -136,22 +180,67 @@ def main(argv: list[str] | None = None) -> int:
                         help="report: systems 1000+ (the figures); tune: systems 0-99 (development)")
     parser.add_argument("--systems", type=int, default=12, help="how many systems of the split")
     parser.add_argument("--offset", type=int, default=0, help="skip this many systems of the split first")
-    parser.add_argument("--sizes", type=int, nargs="*", default=[10**4, 10**5, 10**6])
+    parser.add_argument("--sizes", "--steps", dest="sizes", type=int, nargs="*", default=[10**4, 10**5, 10**6],
+                        help="training lengths (steps)")
+    parser.add_argument("--grid", action="store_true", help="one system per grid cell (see --states etc.)")
+    parser.add_argument("--states", type=int, nargs="*", default=[3, 7, 12])
+    parser.add_argument("--actions", type=int, nargs="*", default=[1, 2, 3])
+    parser.add_argument("--observations", type=int, nargs="*", default=[2, 3, 4])
+    parser.add_argument("--kinds", nargs="*", default=["deterministic", "noisy"], choices=("deterministic", "noisy"))
+    parser.add_argument("--out", help="append one JSON line per finished system here; skip systems already in it")
+    parser.add_argument("--table", help="print the tables of a results file and stop")
     parser.add_argument("--learners", nargs="*", default=list(LEARNERS), choices=LEARNERS)
     parser.add_argument("--hmm-starts", type=int, default=2, help="random EM starts of the HMM peer")
     parser.add_argument("--jobs", type=int, default=1, help="systems run in parallel (processes)")
     args = parser.parse_args(argv)
-    seeds = list(REPORT_SEEDS if args.split == "report" else TUNING_SEEDS)[args.offset : args.offset + args.systems]
+    if args.table:
+        results = _load(args.table)
+        sizes = sorted({size for info in results for size in info["rows"]})
+        learners = [name for name in LEARNERS if all(name in info["rows"][size] for info in results
+                                                        for size in info["rows"])]
+        print(f"MSE of Pr(o | h, a) vs the exact filter on a separate {TEST_STEPS}-step test sequence; "
+              f"{len(results)} systems of {args.table} (seeds {', '.join(str(i['seed']) for i in results)})")
+        print(report(results, sizes, learners))
+        return 0
+    pool_seeds = list(REPORT_SEEDS if args.split == "report" else TUNING_SEEDS)
+    if args.grid:
+        cells = grid_cells(args.states, args.actions, args.observations, args.kinds)
+        if len(cells) > len(pool_seeds) - args.offset:
+            parser.error(f"the grid has {len(cells)} cells; the {args.split} split has {len(pool_seeds)} seeds")
+        jobs = list(zip(pool_seeds[args.offset : args.offset + len(cells)], cells))
+    else:
+        jobs = [(seed, None) for seed in pool_seeds[args.offset : args.offset + args.systems]]
     sizes = sorted(args.sizes)
+    done: dict[int, dict] = {}
+    if args.out and os.path.exists(args.out):
+        done = {info["seed"]: info for info in _load(args.out) if set(info["rows"]) >= set(sizes)}
+    todo = [(seed, cell) for seed, cell in jobs if seed not in done]
+    print(f"{len(jobs)} systems, {len(jobs) - len(todo)} already in {args.out}; running {len(todo)} "
+          f"with {args.jobs} process(es)", file=sys.stderr, flush=True)
+    results = [done[seed] for seed, _ in jobs if seed in done]
+
+    def finished(info: dict) -> None:
+        results.append(info)
+        print(f"finished system {info['seed']} ({len(results)}/{len(jobs)}) in {info['seconds']} s",
+              file=sys.stderr, flush=True)
+        if args.out:
+            with open(args.out, "a") as stream:
+                stream.write(json.dumps(info) + "\n")
+
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
-            results = list(pool.map(run_system, seeds, [sizes] * len(seeds), [args.learners] * len(seeds),
-                                    [args.hmm_starts] * len(seeds)))
+            futures = [pool.submit(run_system, seed, sizes, args.learners, args.hmm_starts, cell) for seed, cell in todo]
+            for future in futures:
+                finished(future.result())
     else:
-        results = [run_system(seed, sizes, args.learners, args.hmm_starts) for seed in seeds]
+        for seed, cell in todo:
+            finished(run_system(seed, sizes, args.learners, args.hmm_starts, cell))
+    order = {seed: i for i, (seed, _) in enumerate(jobs)}
+    results.sort(key=lambda info: order[info["seed"]])
     load = os.getloadavg()[0]
     print(f"MSE of Pr(o | h, a) vs the exact filter on a separate {TEST_STEPS}-step test sequence; "
-          f"{args.split} systems {seeds[0]}..{seeds[-1]}; load average at the end {load:.2f}")
+          f"{args.split} systems {jobs[0][0]}..{jobs[-1][0]}{' (grid)' if args.grid else ''}; "
+          f"load average at the end {load:.2f}")
     print(report(results, sizes, args.learners))
     return 0
 
