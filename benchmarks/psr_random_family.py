@@ -30,7 +30,8 @@ Seeds: the systems numbered 0-99 (``--split tune``) are the ones the learners' s
 were developed on; the reported figures use systems 1000 onwards (``--split report``,
 the default). Printed: per size, one row per system (MSE of each learner, chosen rank and
 lengths, true linear dimension), then the median and worst ratio of each learner's MSE to
-the peer's. Timings go to stderr.
+the peer's (MSEs below 1e-8 count as 1e-8 there: on deterministic systems two exact
+learners would otherwise differ by factors of 10^20). Timings go to stderr.
 
     python benchmarks/psr_random_family.py                          # 12 report systems, all sizes (hours)
     python benchmarks/psr_random_family.py --sizes 10000 100000 --systems 6 --jobs 2
@@ -68,6 +69,7 @@ TUNING_SEEDS = range(0, 100)  # systems the settings were developed on
 REPORT_SEEDS = range(1000, 2000)  # systems the figures are reported on
 LEARNERS = ("spectral", "refined", "gradient", "naive", "hmm")
 TEST_STEPS = 10_000
+RATIO_FLOOR = 1e-8  # MSEs below this count as this in the ratios (both exact for any use)
 
 
 SPARSE_PAIRS = 8  # above this many action-observation pairs the gradient learner is the sparse one (as psr evaluate)
@@ -155,7 +157,8 @@ def report(results: list[dict], sizes: list[int], learners: list[str]) -> str:
             lines.append("| learner | median MSE / HMM | worst MSE / HMM | worst MSE |")
             lines.append("|---|---|---|---|")
             for name in learners:
-                ratios = [info["rows"][size][name] / max(info["rows"][size]["hmm"], 1e-300) for info in present]
+                ratios = [max(info["rows"][size][name], RATIO_FLOOR) / max(info["rows"][size]["hmm"], RATIO_FLOOR)
+                          for info in present]
                 worst = max(info["rows"][size][name] for info in present)
                 lines.append(f"| {name} | {np.median(ratios):.2f} | {max(ratios):.2f} | {worst:.2e} |")
 
@@ -215,6 +218,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.out and os.path.exists(args.out):
         done = {info["seed"]: info for info in _load(args.out) if set(info["rows"]) >= set(sizes)}
     todo = [(seed, cell) for seed, cell in jobs if seed not in done]
+    if args.grid:  # a fixed shuffle, so that a run stopped early still covers the grid
+        todo = [todo[i] for i in np.random.default_rng(0).permutation(len(todo))]
     print(f"{len(jobs)} systems, {len(jobs) - len(todo)} already in {args.out}; running {len(todo)} "
           f"with {args.jobs} process(es)", file=sys.stderr, flush=True)
     results = [done[seed] for seed, _ in jobs if seed in done]

@@ -94,6 +94,8 @@ class FastTables:
         self.unit_rate = np.zeros((k + 1, k + 1))  # R_t / alpha_t
         self.unit_rate[:k, :k] = -1.0
         self.unit_rate[k, :k] = 1.0
+        self.rate_buffer = np.empty((0, k + 1, k + 1))  # R_t of the current chunk of steps
+        self.rate_views: list[np.ndarray] = []
         # n rows -> (gathered [m_x ; p], products, spread): shared by all windows so they stay in cache
         self.buffers: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self.flat_rows: dict[int, np.ndarray] = {}  # window code -> scatter index (rows do not depend on pos)
@@ -112,7 +114,11 @@ class FastTables:
         if offset < 0 or offset + count > len(self.rates):
             steps = np.arange(t, t + max(count, _RATE_CHUNK), dtype=float)
             alphas = self.state.rate_scale / (self.state.rate_offset + steps)
-            self.rates_start, self.rates, offset = t, list(alphas[:, None, None] * self.unit_rate), 0
+            if self.rate_buffer.shape[0] != steps.size:  # one buffer, rewritten: no fresh pages per chunk
+                self.rate_buffer = np.empty((steps.size,) + self.unit_rate.shape)
+                self.rate_views = list(self.rate_buffer)
+            np.multiply(alphas[:, None, None], self.unit_rate, out=self.rate_buffer)
+            self.rates_start, self.rates, offset = t, self.rate_views, 0
         return self.rates[offset : offset + count]
 
     def node(self, window: Window, pos: int) -> Node:
