@@ -26,7 +26,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.linalg.blas import dger
+from scipy.linalg.blas import dgemm
 
 from psr.exceptions import PSRError
 from psr.learner import OnlineLearner
@@ -210,7 +210,7 @@ class SparseGradientPSR(OnlineLearner):
             error = rows @ features
             error *= -alpha
             error[(o0 * self.n_observations ** (L - 1) + m) * self.n_observations + o] += alpha
-            dger(1.0, features, error, a=rows.T, overwrite_a=1)  # rows += error features^T, in place
+            _rank_one(rows, error, features)
         self._last, self._cached = (before, a, o), None
         self.n_steps_ += 1
 
@@ -303,7 +303,7 @@ class SparseGradientPSR(OnlineLearner):
             error = rows @ r2
             error *= -alpha
             error[(o2 * O + o1) * O + o] += alpha
-            dger(1.0, r2, error, a=rows.T, overwrite_a=1)
+            _rank_one(rows, error, r2)
             steps += 1
             a2, o2, w2, r2 = a1, o1, w1, r1
             a1, o1, w1, r1 = a, o, w, r
@@ -353,6 +353,16 @@ class SparseGradientPSR(OnlineLearner):
     def discover(self, method: str = "qr", threshold: float | None = None) -> None:
         raise PSRError("sparse gradient PSR: discovery runs on the dense learner (GradientPSR with the "
                        "parameters of linear_psr_); large alphabets keep every test")
+
+
+def _rank_one(rows: np.ndarray, error: np.ndarray, features: np.ndarray) -> None:
+    """rows += error features^T in place (rows C-contiguous (n, s)).
+
+    A k = 1 matrix product rather than BLAS ger: OpenBLAS runs ger on several threads from
+    about 10^4 entries, which on a busy 2-core machine made a step a hundred times slower;
+    its matrix product stays on one thread at these sizes and costs the same.
+    """
+    dgemm(1.0, features[:, None], error[None, :], 1.0, rows.T, overwrite_c=1)
 
 
 def _digits(code: int, base: int, count: int) -> tuple[int, ...]:
