@@ -129,21 +129,25 @@ def test_selection_finds_the_rank_of_a_random_system() -> None:
 
 
 def test_selection_never_reads_the_test_file(pomdp_dir: Path, tmp_path: Path, capsys) -> None:
-    """The same training file with two different test files: the same choice of rank and lengths."""
+    """The same training file with two different test files: the same choice of rank and
+    lengths, and the same training figures."""
+    learner, train_steps = "spectral", 6_000
     import json
 
     from app.cli import main
 
     model = str(pomdp_dir / "tiger.95.POMDP")
     files = {}
-    for name, steps, seed in (("train", 6_000, 1), ("test_a", 2_000, 2), ("test_b", 500, 3)):
+    for name, steps, seed in (("train", train_steps, 1), ("test_a", 2_000, 2), ("test_b", 500, 3)):
         files[name] = tmp_path / f"{name}.csv"
         assert main(["psr", "sample", model, "--steps", str(steps), "--seed", str(seed), "-o", str(files[name])]) == 0
     capsys.readouterr()
     reports = []
     for test in ("test_a", "test_b"):
-        assert main(["psr", "evaluate", str(files["train"]), "--learner", "spectral", "--model", model,
+        assert main(["psr", "evaluate", str(files["train"]), "--learner", learner, "--model", model,
                      "--test", str(files[test]), "--json"]) == 0
         reports.append(json.loads(capsys.readouterr().out))
     assert reports[0]["test"]["steps"] == 2_000 and reports[1]["test"]["steps"] == 500
     assert reports[0]["selection"] == reports[1]["selection"] and reports[0]["rank"] == reports[1]["rank"]
+    assert reports[0]["selection"] is not None and reports[0]["train"] == reports[1]["train"]
+    assert reports[0]["test"]["mse"] != reports[1]["test"]["mse"]  # the test files did differ
