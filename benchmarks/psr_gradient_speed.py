@@ -70,7 +70,8 @@ def systems_speed(data_dir: Path, steps: int, repeat: int) -> list[str]:
             rates.append(steps / max(time.process_time() - start, 1e-9))
         median = statistics.median(rates)
         lines.append(f"  {name:12} {len(learner.tests_):4} tests: median {median:9,.0f} steps/s of {repeat} runs "
-                     f"(goal {SYSTEMS_GOAL:,}: {'met' if median >= SYSTEMS_GOAL else 'NOT met'})")
+                     f"(goal {SYSTEMS_GOAL:,}: {'met' if median >= SYSTEMS_GOAL else 'NOT met'}; "
+                     f"load average {os.getloadavg()[0]:.1f})")
     return lines
 
 
@@ -97,7 +98,8 @@ def end_to_end(steps: int, repeat: int) -> list[str]:
             cpus.append(steps / (after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime))
     wall, cpu = statistics.median(walls), statistics.median(cpus)
     return [f"  psr evaluate, 20 tests, {steps:,} steps: median {wall:,.0f} steps/s wall, {cpu:,.0f} steps/s CPU "
-            f"of {repeat} runs (goal {END_TO_END_GOAL:,}: {'met' if min(wall, cpu) >= END_TO_END_GOAL else 'NOT met'} by wall)"]
+            f"of {repeat} runs (goal {END_TO_END_GOAL:,}: wall {'met' if wall >= END_TO_END_GOAL else 'NOT met'}, "
+            f"CPU {'met' if cpu >= END_TO_END_GOAL else 'NOT met'}; load average {os.getloadavg()[0]:.1f})"]
 
 
 def segment_rates(learn, n_steps: int, segment: int) -> tuple[float, list[float]]:
