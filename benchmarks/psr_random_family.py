@@ -47,7 +47,7 @@ import json
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -235,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
             futures = [pool.submit(run_system, seed, sizes, args.learners, args.hmm_starts, cell) for seed, cell in todo]
-            for future in futures:
+            for future in as_completed(futures):  # recorded as they finish, whatever the order
                 finished(future.result())
     else:
         for seed, cell in todo:
