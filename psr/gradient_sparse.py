@@ -274,39 +274,49 @@ class SparseGradientPSR(OnlineLearner):
         |A| |O|^2, with the same arithmetic as :meth:`_partial` and :meth:`_learn_step` (the
         state between calls stays the whole-T_a form those use).
         """
-        O, n = self.n_observations, len(actions)
+        O, A, n = self.n_observations, self.n_actions, len(actions)
         support, W, recent = self._support, self.weights_, self._recent
         low, high = PROBABILITY_MIN, PROBABILITY_MAX
         scale, offset = self.learning_rate_scale, self.learning_rate_offset
+        s = support.shape[2]
+        rows_of = [[[W[x, y, z].reshape(-1, s) for z in range(A)] for y in range(A)] for x in range(A)]  # (O^3, s)
+        columns_of = [[[rows.T for rows in by_z] for by_z in by_y] for by_y in rows_of]  # the same, Fortran order
+        blocks_of = [[[[W[x, y, z, u] for u in range(O)] for z in range(A)] for y in range(A)] for x in range(A)]
+        # three state buffers in turn (r_t, r_{t-1}, r_{t-2}): (s, 1) column, its (s,) view, the learned part
+        ring = [np.empty((s, 1)) for _ in range(3)]
+        views = [(column, column[:, 0], column[O:].reshape(O, O, 1)) for column in ring]
+        error_row = np.empty((1, O ** 3))  # (1, O^3)
+        error = error_row[0]
         a2, o2, w2 = actions[0], observations[0], weights[0]  # step t - 2
         a1, o1, w1 = actions[1], observations[1], weights[1]  # step t - 1
-        r2 = recent[-2][0].take(support[a2, a1])  # (s,) r_{t-2}
-        r1 = recent[-1][0].take(support[a1, actions[2]])  # (s,) r_{t-1}
-        s = r1.size
+        c2, r2, _ = views[0]
+        c1, r1, _ = views[1]
+        r2[:] = recent[-2][0].take(support[a2, a1])  # r_{t-2}
+        r1[:] = recent[-1][0].take(support[a1, actions[2]])  # r_{t-1}
         steps = self.n_steps_
         for t in range(2, n - 1):
             a, o, w, a_next = actions[t], observations[t], weights[t], actions[t + 1]
+            c, r, learned = views[t % 3]
             denominator = r1[o1]
             if not denominator > low:
                 denominator = low
-            r = np.empty(s)
             r[:O] = r1[O + o1 * O : O + (o1 + 1) * O]
-            np.matmul(W[a1, a, a_next, o1], r1[:, None], out=r[O:].reshape(O, O, 1))  # as _from does
+            np.matmul(blocks_of[a1][a][a_next][o1], c1, out=learned)  # as _from does
             r /= denominator
             np.maximum(r, low, out=r)
             np.minimum(r, high, out=r)
             predictions[t] = r[:O]
-            rows = W[a2, a1, a].reshape(-1, s)  # (O^3, s) the rows this step completes
+            rows = rows_of[a2][a1][a]  # (O^3, s) the rows this step completes
             alpha = scale / (offset + steps)
             if w != 1.0 or w2 != 1.0 or w1 != 1.0:
                 alpha = min(alpha * (w2 * w1 * w), 1.0 / float(r2 @ r2))
-            error = rows @ r2
+            np.matmul(rows, r2, out=error)
             error *= -alpha
             error[(o2 * O + o1) * O + o] += alpha
-            _rank_one(rows, error, r2)
+            dgemm(1.0, c2, error_row, 1.0, columns_of[a2][a1][a], overwrite_c=1)  # as _rank_one does
             steps += 1
-            a2, o2, w2, r2 = a1, o1, w1, r1
-            a1, o1, w1, r1 = a, o, w, r
+            a2, o2, w2, r2, c2 = a1, o1, w1, r1, c1
+            a1, o1, w1, r1, c1 = a, o, w, r, c
         self.n_steps_ = steps
         # back to the whole-T_a form for the last step (entries outside S(a, a') are never read)
         state2, state1 = self._scatter(r2, a2, a1), self._scatter(r1, a1, actions[n - 1])
