@@ -16,7 +16,7 @@
     Pr(o | h, a) against it, mean over steps and observations; ``exact`` needs it. Without
     ``--model`` the alphabet is the sorted symbols of seq.csv. ``--max-length K``: tests up to
     length K (gradient: the initial core tests, default 2; with more than 8 action-observation
-    pairs and no discovery, the co-executed form of psr.gradient_sparse; spectral, refined:
+    pairs, K >= 2 and no discovery, the co-executed form of psr.gradient_sparse; spectral, refined:
     tests and suffix histories, chosen from the training data when not given; ``--rank`` the
     same for the dimension). ``refined`` fits in batch (the train figures are in-sample).
     ``--discover-at F`` (gradient): QR discovery after the fraction F of the training steps
@@ -179,7 +179,7 @@ def _make_learner(args: argparse.Namespace, n_actions: int, n_observations: int,
         from psr.gradient import GradientPSR
         from psr.gradient_sparse import SparseGradientPSR
 
-        if n_actions * n_observations > SPARSE_PAIRS and args.discover_at is None:
+        if n_actions * n_observations > SPARSE_PAIRS and args.discover_at is None and (max_length or 2) >= 2:
             return SparseGradientPSR(n_actions, n_observations, max_length=max_length or 2)
         return GradientPSR(n_actions, n_observations, max_length=max_length or 2)
     if name in ("spectral", "refined"):

@@ -117,3 +117,17 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(pomdp_dir: Path, tmp_p
     if "invalid int" not in fragment:
         assert len(err.strip().splitlines()) == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written, no temp files
+
+
+@pytest.mark.parametrize(("length", "tests"), [(1, 9), (2, 90)])
+def test_gradient_on_a_large_alphabet_takes_any_length(tmp_path: Path, capsys, length: int, tests: int) -> None:
+    """Nine action-observation pairs: length 1 is the dense learner over 9 tests, length 2 the
+    co-executed (sparse) learner over all 9 + 81 tests; both run."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    sequence = tmp_path / "seq.csv"
+    sequence.write_text("action,observation\n" + "".join(f"a{a},o{o}\n" for a, o in rng.integers(0, 3, (500, 2))))
+    assert main(["psr", "evaluate", str(sequence), "--max-length", str(length), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["train"]["steps"] == 500 and len(report["core_tests"]) == tests
