@@ -45,7 +45,7 @@ NODE_LIMIT = 4096  # nodes kept; beyond it they are dropped and remade (large al
 _RATE_CHUNK = 256  # rate matrices made at once (steps); small enough to stay in cache
 _RECORD_CHUNK = 1024  # steps whose online predictions are turned into probabilities at once
 
-_clip: Any = np.clip if not hasattr(np, "_core") else getattr(getattr(np, "_core"), "umath").clip
+_clip: Any = np.clip if not hasattr(np, "_core") else getattr(getattr(np, "_core"), "umath").clip  # noqa: B009 (numpy's private module is not in its type stubs)
 """The clip ufunc: one call where np.clip's Python wrapper costs several."""
 
 

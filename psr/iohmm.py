@@ -104,7 +104,7 @@ class InputOutputHMM(OnlineLearner):
         backward_end = np.ones((chunks, S))
         previous, iteration, log_likelihood = -np.inf, 0, -np.inf
         occupancy = np.full(S, 1.0 / S)
-        for iteration in range(1, self.max_iter + 1):
+        for iteration in range(1, self.max_iter + 1):  # noqa: B007 (read after the loop: the iterations run)
             T_pad = np.concatenate([T, np.eye(S)[None]], axis=0)
             E_pad = np.concatenate([E, np.ones((1, S, O))], axis=0)
             emission = E_pad[a_grid, :, o_grid]  # (C, L, S)

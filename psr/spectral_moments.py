@@ -28,7 +28,6 @@ import scipy.linalg
 import scipy.sparse
 
 from psr.exceptions import PSRError
-from psr.symbols import window_codes
 
 
 @dataclass(frozen=True)
