@@ -53,8 +53,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--mimic", type=float, default=0.0, help="simulated participant's tendency to mimic (0-1)")
     p.add_argument("--count", type=int, default=1, help="run this many sessions in a row (simulated participants)")
     p.add_argument("--phase-order", default="imitate,non-imitate",
-                   help="base order of the phases (comma-separated; reversed for even participant ordinals)")
-    p.add_argument("--no-counterbalance", action="store_true", help="every participant gets the base phase order")
+                   help="base order of the phases (comma-separated; default the paper's)")
+    p.add_argument("--order", default="paper", choices=("paper", "counterbalanced", "reversed"),
+                   help="paper: every participant gets the base order (IV-B, default); counterbalanced: reversed for "
+                        "even participant ordinals; reversed: reversed for everyone (stored with the session)")
+    p.add_argument("--no-counterbalance", action="store_true", help=argparse.SUPPRESS)  # the older spelling of --order paper
+    p.add_argument("--paper-exact", action="store_true",
+                   help="Algorithm 1 as the paper writes it (no interpretations: docs/paper-departures.md); stored with the session")
     _data_dir_argument(p)
     p.set_defaults(func=_session_run)
     p = run_sub.add_parser("resume", help="go on with a session suspended (or killed) between phases: its survey, then the rest")
@@ -136,20 +141,21 @@ def _check_seed(seed: int | None) -> None:
         raise CommandError(f"--seed must be a whole number from 0 to 2**63 - 1, got {seed}")
 
 
-def _build_loop(sensing: str, seed: int, mimic: float) -> tuple[InteractionLoop, str]:
+def _build_loop(sensing: str, seed: int, mimic: float, intent: str = "imitate",
+                paper_exact: bool = False) -> tuple[InteractionLoop, str]:
     from sessions.embedded import build_behaviour_loop, build_embedded_loop
 
     if sensing in ("auto", "pixels"):
-        return build_embedded_loop(seed=seed, intent="imitate", tendency_to_mimic=mimic), "pixels"
-    return build_behaviour_loop(seed=seed, tendency_to_mimic=mimic), "behaviour"
+        return build_embedded_loop(seed=seed, intent=intent, tendency_to_mimic=mimic, paper_exact=paper_exact), "pixels"
+    return build_behaviour_loop(seed=seed, intent=intent, tendency_to_mimic=mimic, paper_exact=paper_exact), "behaviour"
 
 
-def _build_live_loop(camera: str, calibration_path: str, seed: int) -> InteractionLoop:
+def _build_live_loop(camera: str, calibration_path: str, seed: int, paper_exact: bool = False) -> InteractionLoop:
     """A real person in front of ``camera``, classified with their calibration (IV-B)."""
     from perception.calibration import Calibration
     from sessions.embedded import build_live_loop
 
-    return build_live_loop(camera, Calibration.load(calibration_path), seed=seed)
+    return build_live_loop(camera, Calibration.load(calibration_path), seed=seed, paper_exact=paper_exact)
 
 
 def _check_live_sources(camera: str, calibration_path: str) -> None:
@@ -220,7 +226,7 @@ def _session_run(args: argparse.Namespace) -> int:
         validate_participant_id(args.participant)
     speed = args.speed or ("max" if args.headless else "realtime")
     phases = _phases(args.phase_order, args.phase_seconds)  # validated before any file is touched
-    config = ProtocolConfig(phases=phases, counterbalance=not args.no_counterbalance)
+    config = ProtocolConfig(phases=phases, order="paper" if args.no_counterbalance else args.order)
     if args.camera is not None:
         _check_live_sources(args.camera, args.calibration)
     store = _open_store(args, create=True)
@@ -228,13 +234,16 @@ def _session_run(args: argparse.Namespace) -> int:
         participant = open_participant(store, args.participant, args.consent)
         protocol = StudyProtocol(participant, config)
         seed = participant.ordinal if args.seed is None else args.seed
+        first = protocol.phase_order[0].intent
         if args.camera is not None:
-            loop, sensing = _build_live_loop(args.camera, args.calibration, seed), "camera"
+            loop, sensing = _build_live_loop(args.camera, args.calibration, seed, args.paper_exact), "camera"
         else:
-            loop, sensing = _build_loop(args.sensing, seed, args.mimic)
-        session = Session(store, protocol, loop, extra_config={"seed": seed, "sensing": sensing, "speed": speed, "mimic": args.mimic})
+            loop, sensing = _build_loop(args.sensing, seed, args.mimic, first, args.paper_exact)
+        session = Session(store, protocol, loop, extra_config={"seed": seed, "sensing": sensing, "speed": speed,
+                                                               "mimic": args.mimic, "paper_exact": args.paper_exact})
         print(f"session {session.session_id}: participant {participant.participant_id} (ordinal {participant.ordinal}), "
-              f"phases {' then '.join(p.name for p in protocol.phase_order)}, {sensing} sensing, speed {speed}", flush=True)
+              f"phases {' then '.join(p.name for p in protocol.phase_order)} ({config.order} order), {sensing} sensing, "
+              f"speed {speed}, {'paper-exact' if args.paper_exact else 'improved'} Algorithm 1", flush=True)
         if not args.headless:
             session.events.subscribe(_print_progress)
         try:
@@ -272,12 +281,13 @@ def _session_resume(args: argparse.Namespace) -> int:
     protocol = rebuild_protocol(store, row)
     config = row.config
     seed, sensing = int(config.get("seed", row.ordinal)), str(config.get("sensing", "behaviour"))
+    paper_exact = bool(config.get("paper_exact", False))
     if sensing == "camera":
         if args.camera is None:
             raise CommandError(f"session {row.session_id} used a camera: give --camera and --calibration again")
-        loop = _build_live_loop(args.camera, args.calibration, seed)
+        loop = _build_live_loop(args.camera, args.calibration, seed, paper_exact)
     else:
-        loop, _ = _build_loop(sensing, seed, float(config.get("mimic", 0.0)))
+        loop, _ = _build_loop(sensing, seed, float(config.get("mimic", 0.0)), paper_exact=paper_exact)
     speed = args.speed or ("max" if args.headless else "realtime")
     session = Session(store, protocol, loop, session_id=row.session_id, video_fps=float(config.get("video_fps", 15.0)),
                       jpeg_quality=int(config.get("jpeg_quality", 75)), resuming=True)

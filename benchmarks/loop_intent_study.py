@@ -127,8 +127,11 @@ def main() -> None:
     started = time.perf_counter()
     rows = []
     for i in range(1, args.participants + 1):
-        rows += run_participant(i, args.seed, args.minutes, args.pixels, args.arm, args.step_rate, args.controller)
-        print(f"  participant {i} done ({time.perf_counter() - started:.0f} s)", flush=True)
+        done = run_participant(i, args.seed, args.minutes, args.pixels, args.arm, args.step_rate, args.controller)
+        rows += done
+        a, b = done
+        print(f"  participant {i} done ({time.perf_counter() - started:.0f} s): imitation {a['imitation']:.2f} vs "
+              f"{b['imitation']:.2f}, Table II {a['verdict']} / {b['verdict']}", flush=True)
     elapsed = time.perf_counter() - started
     if args.pixels:
         mode = "pixels (synthetic camera + GesturePipeline + simulated WAM)"

@@ -155,6 +155,7 @@ def build_embedded_loop(
     tendency_to_mimic: float = 0.0,
     person: SimulatedPerson | None = None,
     controller_factory: ControllerFactory | None = None,
+    paper_exact: bool = False,
     camera_size: tuple[int, int] = (640, 480),
     calibration_seconds: float = CALIBRATION_SECONDS,
     read_timeout_s: float = 2.0,
@@ -163,8 +164,9 @@ def build_embedded_loop(
 
     ``config`` defaults to embodied_config(seed, intent) (EMBODIED_STEP_RATE_HZ);
     ``controller_factory`` to a fresh Algorithm 1 controller over GradientPSR(max_length=2)
-    each phase, scheduled in seconds at the config's step rate; ``person`` to an
-    IntentParticipant(intent, tendency_to_mimic, seed).
+    each phase, scheduled in seconds at the config's step rate (``paper_exact``: Algorithm 1
+    as written, docs/paper-departures.md); ``person`` to an IntentParticipant(intent,
+    tendency_to_mimic, seed).
     """
     from perception.pipeline import GesturePipeline
     from perception.synthetic import SyntheticCamera
@@ -179,7 +181,7 @@ def build_embedded_loop(
     return InteractionLoop(
         config,
         _person(seed, intent, tendency_to_mimic, config, person),
-        controller_factory or default_controller_factory(seed, step_rate_hz=config.step_rate_hz),
+        controller_factory or default_controller_factory(seed, step_rate_hz=config.step_rate_hz, paper_exact=paper_exact),
         PixelSensor(camera, GesturePipeline(calibration), read_timeout_s=read_timeout_s),
         rig,
     )
@@ -193,6 +195,7 @@ def build_behaviour_loop(
     tendency_to_mimic: float = 0.0,
     person: SimulatedPerson | None = None,
     controller_factory: ControllerFactory | None = None,
+    paper_exact: bool = False,
     perception_accuracy: float = 0.9,
     robot_latency_frames: int = 4,
     robot: str | None = None,
@@ -213,7 +216,7 @@ def build_behaviour_loop(
     return InteractionLoop(
         config,
         _person(seed, intent, tendency_to_mimic, config, person),
-        controller_factory or default_controller_factory(seed, step_rate_hz=config.step_rate_hz),
+        controller_factory or default_controller_factory(seed, step_rate_hz=config.step_rate_hz, paper_exact=paper_exact),
         ConfusionSensor(accuracy=perception_accuracy, seed=seed),  # lag and no-hand rate: defaults
         BehaviourRig(latency_frames=robot_latency_frames) if robot is None else build_arm_rig(robot, seed=seed)[0],
     )
@@ -227,6 +230,7 @@ def build_live_loop(
     seed: int = 0,
     config: LoopConfig | None = None,
     controller_factory: ControllerFactory | None = None,
+    paper_exact: bool = False,
     driver: RobotDriver | None = None,
     read_timeout_s: float = 2.0,
 ) -> InteractionLoop:
@@ -244,7 +248,7 @@ def build_live_loop(
     return InteractionLoop(
         config,
         None,
-        controller_factory or default_controller_factory(seed, step_rate_hz=config.step_rate_hz),
+        controller_factory or default_controller_factory(seed, step_rate_hz=config.step_rate_hz, paper_exact=paper_exact),
         PixelSensor(camera, GesturePipeline(calibration), read_timeout_s=read_timeout_s),
         rig,
     )
@@ -254,14 +258,16 @@ CONSOLE_READ_TIMEOUT_S = 0.25
 """[s] the console's camera wait: a lost camera must not hold the loop (and the controls) long."""
 
 
-def build_console_loop(seed: int, intent: str, robot: str, camera: str) -> InteractionLoop:
+def build_console_loop(seed: int, intent: str, robot: str, camera: str, paper_exact: bool = False) -> InteractionLoop:
     """The console's loop for one participant: the embedded default on ``robot`` with the
     synthetic camera ("synthetic"), else a real person in front of ``camera`` (a webcam index
     or a video file), classified first with the embedded default's calibration until the
-    calibration wizard installs the person's own."""
+    calibration wizard installs the person's own. ``paper_exact``: Algorithm 1 as written."""
     if camera == "synthetic":
-        return build_embedded_loop(seed=seed, intent=intent, robot=robot, read_timeout_s=CONSOLE_READ_TIMEOUT_S)
+        return build_embedded_loop(seed=seed, intent=intent, robot=robot, read_timeout_s=CONSOLE_READ_TIMEOUT_S,
+                                   paper_exact=paper_exact)
     config = embodied_config(seed, intent)
     appearance = PersonAppearance.random(np.random.default_rng([seed, 21]))
     calibration = calibrate_synthetic_person(appearance, seed, config.frame_rate_hz, (640, 480))
-    return build_live_loop(camera, calibration, robot, seed=seed, config=config, read_timeout_s=CONSOLE_READ_TIMEOUT_S)
+    return build_live_loop(camera, calibration, robot, seed=seed, config=config, read_timeout_s=CONSOLE_READ_TIMEOUT_S,
+                           paper_exact=paper_exact)

@@ -8,10 +8,11 @@ with ``abort`` allowed from every state that is not terminal. Every transition i
 with its session time (given by the caller: the session's clock, sessions.clock) and
 wall-clock time, and returned to the caller (sessions.session.Session publishes it).
 
-Counterbalancing rule (documented, deterministic): participants with an odd ordinal
-(1, 3, 5, ...) get the phases in the configured order (the paper's: imitate, then
-non-imitate); participants with an even ordinal get them reversed. Turn it off with
-``ProtocolConfig(counterbalance=False)``.
+Phase order (``ProtocolConfig.order``, stored with each session): ``"paper"`` (the default)
+gives every participant the configured phases in their order, the paper's imitate, then
+non-imitate (IV-B); ``"counterbalanced"`` (documented, deterministic): participants with an
+odd ordinal (1, 3, 5, ...) get the configured order, those with an even ordinal get it
+reversed; ``"reversed"``: every participant gets the configured order reversed.
 """
 
 from __future__ import annotations
@@ -161,12 +162,20 @@ def paper_phases(seconds: float = 300.0) -> tuple[PhaseSpec, ...]:
     return (PhaseSpec("imitate", "imitate", seconds), PhaseSpec("non-imitate", "non-imitate", seconds))
 
 
+ORDER_RULES: tuple[str, ...] = ("paper", "counterbalanced", "reversed")
+"""How a participant's phase order follows from the configured one (module docstring)."""
+
+
 @dataclass(frozen=True)
 class ProtocolConfig:
-    """Phases in their base order, and whether to counterbalance the order by ordinal parity."""
+    """Phases in their base order and the rule (``order``, one of ORDER_RULES) that gives each
+    participant theirs. ``counterbalance`` is the older switch: True is ``order="counterbalanced"``,
+    False the base order for everyone; after construction it says whether the order is
+    counterbalanced."""
 
     phases: tuple[PhaseSpec, ...] = field(default_factory=paper_phases)
-    counterbalance: bool = True
+    order: str = "paper"
+    counterbalance: bool | None = None
 
     def __post_init__(self) -> None:
         if len(self.phases) == 0:
@@ -174,10 +183,19 @@ class ProtocolConfig:
         names = [p.name for p in self.phases]
         if len(set(names)) != len(names):
             raise ProtocolError(f"protocol phase names repeat: {names}")
+        if self.order not in ORDER_RULES:
+            raise ProtocolError(f"phase order {self.order!r} unknown; use one of {', '.join(ORDER_RULES)}")
+        if self.counterbalance is not None:
+            wanted = "counterbalanced" if self.counterbalance else "paper"
+            if self.order not in ("paper", wanted):
+                raise ProtocolError(f"phase order {self.order!r} contradicts counterbalance={self.counterbalance}")
+            object.__setattr__(self, "order", wanted)
+        object.__setattr__(self, "counterbalance", self.order == "counterbalanced")
 
     def order_for(self, participant: Participant) -> tuple[PhaseSpec, ...]:
-        """The documented rule: odd ordinal -> configured order, even ordinal -> reversed."""
-        if self.counterbalance and participant.ordinal % 2 == 0:
+        """The participant's phases by the rule: "paper" the configured order, "reversed" it
+        reversed, "counterbalanced" reversed for an even ordinal only."""
+        if self.order == "reversed" or (self.order == "counterbalanced" and participant.ordinal % 2 == 0):
             return tuple(reversed(self.phases))
         return self.phases
 

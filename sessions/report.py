@@ -15,7 +15,8 @@ from sessions.analysis import (
     RatingStats, Reanalysis, copy_rate, match_rate, naive_errors, phases_of, recorded_errors, running_average, second_half,
     PhaseTable2, phase_table2, table1,
 )
-from psr.table2 import ExtensionRow
+from psr.exceptions import PSRError
+from psr.table2 import ExtensionRow, Table2Inputs
 from psr.tests import format_test
 from sessions.files import save_figure, write_atomically
 from sessions.storage import Store, ensure_writable_dir
@@ -102,6 +103,34 @@ def _table2_line(participant: str, table: PhaseTable2) -> str:
     return f"| {participant} | {table.phase} | {cells} | {table.verdict} | {table.source} |"
 
 
+def stored_final_learners(store: Store, session_id: str) -> tuple[dict[str, Table2Inputs], dict[str, str]]:
+    """The session's final learner per phase (psr.table2.Table2Inputs), and why for each stored
+    record that cannot be read (its Table II then falls back to the refit)."""
+    finals: dict[str, Table2Inputs] = {}
+    problems: dict[str, str] = {}
+    for phase, record in store.final_learners(session_id).items():
+        if isinstance(record, str):
+            problems[phase] = record
+            continue
+        try:
+            finals[phase] = Table2Inputs.from_dict(record)
+        except PSRError as error:
+            problems[phase] = str(error)
+    return finals, problems
+
+
+def _controller_name(config: dict[str, object]) -> str:
+    return "paper-exact" if config.get("paper_exact") else "improved" if "paper_exact" in config else "improved (not stored)"
+
+
+def _order_rule(config: dict[str, object]) -> str:
+    if "phase_order_rule" in config:
+        return str(config["phase_order_rule"])
+    if "counterbalance" in config:  # sessions stored before the rule was: the old switch
+        return "counterbalanced" if config["counterbalance"] else "paper"
+    return "-"
+
+
 def write_report(store: Store, out_dir: Path) -> Path:
     """Write report.md and its PNGs for every completed or interrupted session; returns report.md."""
     out_dir = ensure_writable_dir(Path(out_dir))
@@ -125,6 +154,16 @@ def write_report(store: Store, out_dir: Path) -> Path:
     lines += ["Paper (7 real subjects): imitate Q1 4.57 / 0.67 / 0.82, Q2 4.86 / 0.40 / 0.63; "
               "non-imitate Q1 4.43 / 3.29 / 1.81, Q2 3.86 / 3.48 / 1.86.", ""]
 
+    lines += ["## Sessions", "",
+              "Phase order as run and the rule that gave it (paper: imitate, then non-imitate for every subject; "
+              "counterbalanced: reversed for even ordinals; reversed: for everyone); controller: Algorithm 1 with our "
+              "interpretations ('improved') or as written ('paper-exact', docs/paper-departures.md).", "",
+              "| participant | sim | session | status | phase order | order rule | controller |", "|---|---|---|---|---|---|---|"]
+    for row in sessions:
+        order = " then ".join(str(p.get("name", "?")) for p in row.config.get("phases", []) if isinstance(p, dict)) or "-"
+        lines.append(f"| {row.participant_id} | {'yes' if row.simulated else 'no'} | {row.session_id} | {row.status} | {order} | "
+                     f"{_order_rule(row.config)} | {_controller_name(row.config)} |")
+    lines.append("")
     lines += ["## Imitation: how often the robot did what the person did", "",
               "Match rate = fraction of steps with X_t = Y_t (O_t = 0); copy rate = fraction with A_t = 0.", "",
               "| participant | sim | session | phase | steps | match rate | copy rate | PSR error (2nd half) | naive error (2nd half) |",
@@ -136,15 +175,18 @@ def write_report(store: Store, out_dir: Path) -> Path:
                     "or a non-positive denominator are marked and never chosen, prefixes that never occurred are 'unseen'. "
                     "Bold: the phase's most likely sequence, the row maximising freq(prefix) x min(1, Pr(q | ao)) "
                     "(bounded, so rare prefixes cannot win). Verdict 'ideal': that sequence is a run of [0 0] in the "
-                    "imitate phase, of [1 1] in the non-imitate phase (docs/paper-departures.md). Source 'refit': the "
-                    "paper's learner re-run over the stored steps (discovery half-way), a counterfactual until the "
-                    "robot's final learner is stored with the session.", "",
+                    "imitate phase, of [1 1] in the non-imitate phase (docs/paper-departures.md). Source 'final learner': "
+                    "the robot's own learner as the phase ended (IV-C), stored with the session; 'refit': for phases "
+                    "recorded before the final learner was stored (or whose record cannot be read), the paper's learner "
+                    "re-run over the stored steps (discovery half-way), a counterfactual.", "",
                     "| participant | phase | [0 0] | [0 1] | [1 0] | [1 1] | verdict | source |",
                     "|---|---|---|---|---|---|---|---|"]
     figures: list[str] = []
     verdicts: list[str] = []  # per phase run: the Table II verdict (IV-C)
+    refits: list[str] = []  # phases whose Table II is a refit, and why
     for row in sessions:
         steps = store.steps(row.session_id)
+        finals, problems = stored_final_learners(store, row.session_id)
         panels = []
         for phase, phase_steps in phases_of(steps).items():
             rate = match_rate(phase_steps)
@@ -155,7 +197,10 @@ def write_report(store: Store, out_dir: Path) -> Path:
                          f"{len(phase_steps)} | {rate:.3f} | {copy_rate(phase_steps):.3f} | {second_half(psr_e):.3f} | "
                          f"{second_half(naive_e):.3f} |")
             panels.append((f"{phase} ({len(phase_steps)} steps)", {"PSR (online)": psr_e, "naive": naive_e}))
-            table = phase_table2(phase, [(s.action, s.observation) for s in phase_steps])
+            table = phase_table2(phase, [(s.action, s.observation) for s in phase_steps], final=finals.get(phase))
+            if table.source != "final learner":
+                why = problems.get(phase, "recorded before the final learner was stored")
+                refits.append(f"{row.participant_id} {phase} ({row.session_id}): {why}")
             verdicts.append(table.verdict)
             table2_lines.append(_table2_line(row.participant_id, table))
         if panels:
@@ -171,6 +216,9 @@ def write_report(store: Store, out_dir: Path) -> Path:
         lines += ["", "![match rates](match-rates.png)"]
     table2_lines += ["", f"Ideal (paper: subjects 1, 2, 4, 5 of 7 in both phases): {verdicts.count('ideal')} of "
                          f"{len(verdicts)} phases."]
+    if refits:
+        table2_lines += ["", f"Refit instead of the robot's final learner ({len(refits)} phases):", "",
+                         *[f"- {item}" for item in refits]]
     lines += ["", *table2_lines, "", "## Online prediction error per session (Fig. 3 style)", "",
               "Running average of the 0/1 error per time-step; solid: the robot's PSR as it ran, dashed: the naive "
               "predictor (O_t = O_{t-1}); the vertical line marks the half-way point.", ""]

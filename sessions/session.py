@@ -148,7 +148,7 @@ class Session:
             "participant": self.participant.participant_id, "consent": self.participant.consent,
             "ordinal": self.participant.ordinal, "simulated": self.participant.simulated,
             "phases": [{"name": p.name, "intent": p.intent, "seconds": p.seconds} for p in protocol.phase_order],
-            "counterbalance": protocol.config.counterbalance, "video_fps": video_fps, "jpeg_quality": jpeg_quality,
+            "counterbalance": protocol.config.counterbalance, "phase_order_rule": protocol.config.order, "video_fps": video_fps, "jpeg_quality": jpeg_quality,
             "pid": os.getpid(), "frame_rate_hz": loop.config.frame_rate_hz, "step_rate_hz": loop.config.step_rate_hz,
             **(extra_config or {}),
         }
@@ -382,7 +382,27 @@ class Session:
             if person is not None:  # asked once per phase: each answer draws its own noise
                 self._suggested = person.survey()
             self._publish(transition)
+            self._keep_final_learner(transition.phase)
             self.flush()
+
+    def _keep_final_learner(self, phase: str | None) -> None:
+        """Store Table II's inputs of the robot's own learner as the phase ends (IV-C: "the final
+        representations learned by the robot"); a learner without a linear PSR keeps none."""
+        from psr.exceptions import PSRError
+        from psr.table2 import table2_inputs
+
+        controller = self._loop.controller
+        if phase is None or phase != self._loop.phase:
+            return
+        try:
+            inputs = table2_inputs(controller.learner, controller.history_)
+        except PSRError:
+            return
+        try:
+            self.store.set_final_learner(self.session_id, phase, inputs.to_dict())
+        except DiskFullError as error:
+            if self.disk_full is None:
+                self._end_for_disk(error)
 
     def simulated_answers(self) -> SurveyAnswers | None:
         """The simulated participant's own answers for the phase just run (None for a person)."""
@@ -407,7 +427,10 @@ class Session:
         with self._lock:
             if self.protocol.is_terminal:
                 return
+            phase = self.protocol.current_phase if self.protocol.state in (RUNNING, PAUSED) else None
             self._publish(self.protocol.abort(self.now_s, reason=reason))
+            if phase is not None:
+                self._keep_final_learner(phase.name)
             self._finish("aborted")
 
     def emergency_stop(self, by: str = "") -> None:

@@ -147,6 +147,11 @@ MIGRATIONS: tuple[str, ...] = (
     # 6: the notes table for a database that passed version 4 while that slot was reserved (an
     #    empty step then); nothing for one that has it already
     _NOTES_TABLE,
+    # 7: the robot's final learner of each phase, as Table II needs it (psr.table2.Table2Inputs
+    #    as JSON; NULL for phases recorded before, whose Table II is a refit)
+    """
+    ALTER TABLE phases ADD COLUMN final_learner_json TEXT;
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
@@ -426,6 +431,25 @@ class Store:
     @_locked
     def phases(self, session_id: str) -> list[dict[str, Any]]:
         return self._dicts("SELECT * FROM phases WHERE session_id=? ORDER BY ordinal", (session_id,))
+
+    @_locked
+    def set_final_learner(self, session_id: str, phase: str, inputs: dict[str, Any]) -> None:
+        """Keep what Table II needs of the robot's learner at the end of ``phase`` (IV-C; a JSON-able
+        record, psr.table2.Table2Inputs.to_dict), with the phase's buffered steps."""
+        self._write("UPDATE phases SET final_learner_json=? WHERE session_id=? AND name=?",
+                    (json.dumps(inputs, sort_keys=True), session_id, phase))
+
+    @_locked
+    def final_learners(self, session_id: str) -> dict[str, dict[str, Any] | str]:
+        """Phase -> the stored final learner record; a string saying why for one that cannot be
+        read; phases without one (recorded before schema 7, or never ended) are left out."""
+        rows = self._db.execute("SELECT name, final_learner_json FROM phases WHERE session_id=? AND final_learner_json IS NOT NULL"
+                                " ORDER BY ordinal", (session_id,)).fetchall()
+        kept: dict[str, dict[str, Any] | str] = {}
+        for name, text in rows:
+            value, error = read_config(text)
+            kept[name] = value if error is None else error.replace("config_json", "final_learner_json")
+        return kept
 
     @_locked
     def add_transition(self, session_id: str, transition: Transition) -> None:

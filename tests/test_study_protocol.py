@@ -82,13 +82,20 @@ def test_terminal_states_allow_nothing(state: str) -> None:
     assert issubclass(ProtocolError, SessionError)
 
 
-def test_counterbalancing_by_ordinal_parity() -> None:
-    odd = StudyProtocol(Participant("A", ordinal=3)).phase_order
-    even = StudyProtocol(Participant("B", ordinal=4)).phase_order
-    assert [p.name for p in odd] == ["imitate", "non-imitate"]
-    assert [p.name for p in even] == ["non-imitate", "imitate"]
-    fixed = ProtocolConfig(counterbalance=False)
-    assert [p.name for p in StudyProtocol(Participant("C", ordinal=2), fixed).phase_order] == ["imitate", "non-imitate"]
+def test_the_paper_order_by_default_counterbalancing_and_reversal_on_request() -> None:
+    def names(ordinal: int, config: ProtocolConfig | None = None) -> list[str]:
+        return [p.name for p in StudyProtocol(Participant("A", ordinal=ordinal), config).phase_order]
+
+    assert names(3) == names(4) == ["imitate", "non-imitate"]  # IV-B: imitation first for every subject
+    balanced = ProtocolConfig(order="counterbalanced")
+    assert names(3, balanced) == ["imitate", "non-imitate"] and names(4, balanced) == ["non-imitate", "imitate"]
+    assert names(3, ProtocolConfig(order="reversed")) == names(4, ProtocolConfig(order="reversed")) == ["non-imitate", "imitate"]
+    assert ProtocolConfig(counterbalance=True).order == "counterbalanced" and balanced.counterbalance is True
+    assert ProtocolConfig(counterbalance=False).order == "paper" and ProtocolConfig().counterbalance is False
+    with pytest.raises(ProtocolError, match="phase order 'random' unknown"):
+        ProtocolConfig(order="random")
+    with pytest.raises(ProtocolError, match="contradicts"):
+        ProtocolConfig(order="reversed", counterbalance=True)
 
 
 def test_phase_lengths_and_order_are_configurable() -> None:
