@@ -370,3 +370,32 @@ def test_camera_and_robot_choice(controller: ConsoleController) -> None:
     controller.new_participant(1, "P08", "full-video", ORDER)
     with pytest.raises(ControlError, match="cannot choose sources"):
         controller.choose_sources(1, "0", "wam4")  # not while a participant's session is open
+
+
+def test_registration_chooses_the_order_rule_and_the_paper_exact_controller(tmp_path: Path) -> None:
+    asked: list[dict[str, object]] = []
+
+    def loop_with_options(seed: int, intent: str, robot: str, camera: str, **options: object) -> InteractionLoop:
+        asked.append({"intent": intent, **options})
+        return build_behaviour_loop(seed=seed, intent=intent, paper_exact=bool(options.get("paper_exact", False)))
+
+    made = ConsoleController(tmp_path / "data", loop_factory=loop_with_options, phase_seconds=60.0)
+    try:
+        made.claim_experimenter(1)
+        made.new_participant(1, "P01", "full-video", "counterbalanced")  # ordinal 1: the paper's order
+        assert made.status().phase_order == ORDER and asked[-1] == {"intent": "imitate"}
+        made.abort(1)
+        made.new_participant(1, "P02", "full-video", "counterbalanced", paper_exact=True)  # ordinal 2: reversed
+        assert made.status().phase_order == ORDER[::-1] and asked[-1] == {"intent": "non-imitate", "paper_exact": True}
+        assert made.session is not None and made.session._loop.controller.paper_exact
+        made.abort(1)
+        made.new_participant(1, "P03", "full-video", "paper")
+        assert made.status().phase_order == ORDER
+        made.abort(1)
+        with pytest.raises(InvalidField, match="Phase order"):
+            made.new_participant(1, "P04", "full-video", "shuffled")
+        rows = made.store.sessions()
+        assert [(r.config["phase_order_rule"], r.config["paper_exact"]) for r in rows] == \
+            [("counterbalanced", False), ("counterbalanced", True), ("paper", False)]
+    finally:
+        made.close()

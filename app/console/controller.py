@@ -40,7 +40,7 @@ from sessions.embedded import build_console_loop
 from sessions.files import DiskFullError
 from sessions.loop import InteractionLoop
 from sessions.protocol import (
-    CALIBRATION, CONSENT_TIERS, PAUSED, PHASE_INTENTS, READY, RUNNING, SURVEY, TERMINAL_STATES,
+    CALIBRATION, CONSENT_TIERS, ORDER_RULES, PAUSED, PHASE_INTENTS, READY, RUNNING, SURVEY, TERMINAL_STATES,
     Participant, PhaseSpec, ProtocolConfig, ProtocolError, StudyProtocol, validate_participant_id,
 )
 from sessions.recovery import recover_interrupted
@@ -51,6 +51,15 @@ from sessions.storage import Store
 from sessions.views import PsrSnapshot
 
 log = logging.getLogger(__name__)
+
+def _order_rule(phase_order: tuple[str, ...] | str) -> str | None:
+    """The order rule a registration asks for (None: not a valid order): a rule by name, or the
+    two phases in the paper's order ("paper") or reversed ("reversed")."""
+    if isinstance(phase_order, str):
+        return phase_order if phase_order in ORDER_RULES else None
+    order = tuple(phase_order)
+    return "paper" if order == PHASE_INTENTS else "reversed" if order == PHASE_INTENTS[::-1] else None
+
 
 class ConsoleController:
     """Roles, validation and the study's sessions, one participant at a time, in ``data_dir``.
@@ -220,15 +229,19 @@ class ConsoleController:
             self.camera, self.robot = camera, robot
             self._done(f"camera {camera}, robot {robot} for the next participant")
 
-    def new_participant(self, client_id: int, participant_id: str, consent: str, phase_order: tuple[str, ...],
-                        another_session: bool = False) -> None:
+    def new_participant(self, client_id: int, participant_id: str, consent: str, phase_order: tuple[str, ...] | str,
+                        another_session: bool = False, paper_exact: bool = False) -> None:
         """Register a participant and open the calibration (IV-B: a calibration per person).
 
-        An ID that already has a session is refused unless ``another_session`` says so (a second
-        session for the same person is a choice, never a leftover of the form). The loop is built
-        (seconds: the embedded default calibrates its simulated person) without holding the lock,
-        so every browser stays live meanwhile.
+        ``phase_order``: a rule of sessions.protocol.ORDER_RULES ("paper", "counterbalanced",
+        "reversed"), or the two phases in order (stored as the rule that gives it). ``paper_exact``:
+        Algorithm 1 as written (the loop factory is asked for it). An ID that already has a
+        session is refused unless ``another_session`` says so (a second session for the same
+        person is a choice, never a leftover of the form). The loop is built (seconds: the
+        embedded default calibrates its simulated person) without holding the lock, so every
+        browser stays live meanwhile.
         """
+        rule = _order_rule(phase_order)
 
         def check() -> str:
             self._require(client_id, "new_participant")
@@ -240,8 +253,9 @@ class ConsoleController:
                 raise InvalidField("Participant ID", str(error)) from None
             if consent not in CONSENT_TIERS:
                 raise InvalidField("Consent tier", f"choose one of {', '.join(CONSENT_TIERS)}")
-            if sorted(phase_order) != sorted(PHASE_INTENTS):
-                raise InvalidField("Phase order", f"must contain each of {', '.join(PHASE_INTENTS)} once")
+            if rule is None:
+                raise InvalidField("Phase order", f"must contain each of {', '.join(PHASE_INTENTS)} once, "
+                                   f"or be one of {', '.join(ORDER_RULES)}")
             earlier = [row.status for row in self.store.sessions() if row.participant_id == pid]
             if earlier and not another_session:
                 raise InvalidField("Participant ID", f"{pid} already has {len(earlier)} session(s) ({', '.join(earlier)}): "
@@ -256,27 +270,31 @@ class ConsoleController:
             self._done(f"preparing participant {pid}...")
             camera, robot, seed = self.camera, self.robot, self.seed + self._sessions_built
             self._sessions_built += 1
+            config = ProtocolConfig(phases=tuple(PhaseSpec(n, n, self.phase_seconds) for n in PHASE_INTENTS), order=str(rule))
+            ordinal = self.store.participant_ordinal(pid) or self.store.next_ordinal()
+            first = config.order_for(Participant("next", ordinal=ordinal))[0].intent
         try:
             try:
-                loop = self.loop_factory(seed, phase_order[0], robot, camera)
+                loop = self.loop_factory(seed, first, robot, camera, **({"paper_exact": True} if paper_exact else {}))
             except USER_ERRORS as error:  # e.g. the chosen camera does not open
                 raise ControlError(f"the session could not start: {error}") from None
             with self._lock:
                 pid = check()  # nothing changed meanwhile (the role, the state, an emergency stop)
-                self._open(pid, consent, phase_order, loop)
+                order = self._open(pid, consent, config, loop, paper_exact)
                 self.last_error = None
-                self._done(f"participant {pid} ({consent}): {' then '.join(phase_order)}")
+                self._done(f"participant {pid} ({consent}): {' then '.join(order)} ({rule} order"
+                           f"{', paper-exact Algorithm 1' if paper_exact else ''})")
         finally:
             self._preparing = False
 
-    def _open(self, participant_id: str, consent: str, phase_order: tuple[str, ...], loop: InteractionLoop) -> None:
+    def _open(self, participant_id: str, consent: str, config: ProtocolConfig, loop: InteractionLoop,
+              paper_exact: bool) -> tuple[str, ...]:
         if self.session is not None:
             self.session.close()
         participant: Participant = open_participant(self.store, participant_id, consent, simulated=loop.simulated_participant)
-        phases = tuple(PhaseSpec(name, name, self.phase_seconds) for name in phase_order)
-        protocol = StudyProtocol(participant, ProtocolConfig(phases=phases, counterbalance=False))
-        session = Session(self.store, protocol, loop,
-                          extra_config={"console": True, "camera": self.camera, "robot": self.robot})
+        protocol = StudyProtocol(participant, config)
+        session = Session(self.store, protocol, loop, extra_config={"console": True, "camera": self.camera, "robot": self.robot,
+                                                                     "paper_exact": paper_exact})
         session.events.subscribe(self.live.on_event)
         session.begin_calibration()
         self.session = session
@@ -285,6 +303,7 @@ class ConsoleController:
         self.live.reset_phase(clear_frame=True)
         if self.roles.experimenter is not None:
             session.add_note(f"the experimenter is client {self.roles.experimenter}", author="console", kind="role")
+        return tuple(p.name for p in protocol.phase_order)
 
     # ----- the calibration wizard (III-A) -------------------------------------------
     def set_marker_colour(self, client_id: int, rgb: tuple[int, ...]) -> str:
@@ -534,7 +553,7 @@ class ConsoleController:
     def _suggest_next(self) -> None:
         """The registration form's suggestions and the list of recent sessions, kept for the panels
         (read from the store only when registration opens): a fresh ``sim-NNN`` for a simulated
-        person ("" for a real one: the experimenter types a new ID) and the counterbalanced order
+        person ("" for a real one: the experimenter types a new ID) and the paper's order
         (sessions.protocol's rule) of the next participant's ordinal."""
         if "new_participant" not in self._allowed():
             return

@@ -26,8 +26,10 @@ from sessions.records import BEHAVIOURS
 
 log = logging.getLogger(__name__)
 
-PHASE_ORDERS = {"imitate, then non-imitate": ("imitate", "non-imitate"),
-                "non-imitate, then imitate": ("non-imitate", "imitate")}
+PHASE_ORDERS = {"imitate, then non-imitate (paper)": "paper",
+                "counterbalanced: reversed for even ordinals": "counterbalanced",
+                "non-imitate, then imitate (reversed)": "reversed"}
+"""The registration form's phase orders: labels -> sessions.protocol.ORDER_RULES (IV-B's order first)."""
 CAMERA_KINDS = ("synthetic", "webcam index", "video file")
 ROBOTS = ("wam4", "wam7", "panda", "ur5")
 
@@ -159,6 +161,9 @@ class ExperimenterForms:
                                           hint="tick only to run a second session for a participant already in the study")
             self.consent = gui.add_dropdown("Consent tier", CONSENT_TIERS, initial_value=CONSENT_TIERS[0])
             self.order = gui.add_dropdown("Phase order", tuple(PHASE_ORDERS))
+            self.paper_exact = gui.add_checkbox("Paper-exact Algorithm 1", False,
+                                                hint="Algorithm 1 as the paper writes it, without our interpretations "
+                                                     "(docs/paper-departures.md); stored with the session")
             self.participant_errors = {"Participant ID": gui.add_markdown(""), "Consent tier": gui.add_markdown(""),
                                        "Phase order": gui.add_markdown("")}
             self.register = gui.add_button("Register participant")
@@ -215,7 +220,8 @@ class ExperimenterForms:
                                               loading=True, with_close_button=False)
         try:
             self.controller.new_participant(self.client.client_id, self.pid.value, self.consent.value,
-                                            PHASE_ORDERS[self.order.value], another_session=bool(self.again.value))
+                                            PHASE_ORDERS[self.order.value], another_session=bool(self.again.value),
+                                            paper_exact=bool(self.paper_exact.value))
         finally:
             notice.remove()
 
@@ -253,8 +259,8 @@ class ExperimenterForms:
 
     # ----- reflecting the controller ----------------------------------------------------
     def refresh(self, status: ControllerStatus) -> None:
-        """Enable exactly the controls the current state allows; a fresh ID and the counterbalanced
-        order each time registration opens (never the last session's ID)."""
+        """Enable exactly the controls the current state allows; a fresh ID each time registration
+        opens (never the last session's ID); the phase order rule stays as the experimenter chose it."""
         allowed = status.allowed
         opening = {name for name in ("new_participant",) if name in allowed} - self._allowed
         self._allowed = set(allowed)
@@ -277,9 +283,6 @@ class ExperimenterForms:
         if "new_participant" in opening:
             set_value(self.pid, status.next_participant_id)
             set_value(self.again, False)
-            for label, phases in PHASE_ORDERS.items():
-                if phases == status.next_phase_order:
-                    set_value(self.order, label)  # the counterbalancing rule's order for the next ordinal
 
 
 class SurveyForm:

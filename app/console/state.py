@@ -23,8 +23,9 @@ BETWEEN_SESSIONS = frozenset({"new_participant", "choose_sources"})
 PAUSED_BY_NO_EXPERIMENTER = "no experimenter"
 RECENT_SESSIONS = 3  # ended sessions listed in the status panel
 
-LoopFactory = Callable[[int, str, str, str], InteractionLoop]
-"""(seed, first phase's intent, robot, camera) -> the participant's loop (sessions.embedded.build_console_loop)."""
+LoopFactory = Callable[..., InteractionLoop]
+"""(seed, first phase's intent, robot, camera) -> the participant's loop (sessions.embedded.build_console_loop);
+called with ``paper_exact=True`` as well when the experimenter asks for Algorithm 1 as written."""
 
 
 class ControlError(Exception):
@@ -73,7 +74,7 @@ class ControllerStatus:
     last_error: str | None
     suggested_survey: tuple[int, int, str] | None  # a simulated participant's own answers
     next_participant_id: str  # the registration form's suggestion ("" for a real person)
-    next_phase_order: tuple[str, ...]  # the counterbalanced order for the next ordinal
+    next_phase_order: tuple[str, ...]  # the paper order (the registration form chooses the rule)
     recent_sessions: tuple[tuple[str, str], ...]  # (session ID, completed / aborted / interrupted), newest first
     robot: str  # the robot shown in the 3D view
 
