@@ -19,7 +19,13 @@ import warnings
 from collections.abc import Sequence
 from typing import NoReturn
 
-from app.errors import USER_ERRORS, Terminated, quiet_native_logs, raise_terminated
+# One BLAS thread unless the user asks for more: the study's matrices are small (at most a few
+# hundred rows), where BLAS threads cost more than they give (the linear dimension of one
+# simulated pair: 0.4 s of CPU with one thread, 10 s with a thread per core on a busy machine).
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
+from app.errors import USER_ERRORS, Terminated, quiet_native_logs, raise_terminated  # noqa: E402
 
 # Modules that each define ``register(subparsers) -> None``; a module adds its
 # subcommands and sets ``func`` (a callable taking the parsed namespace and returning

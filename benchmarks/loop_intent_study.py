@@ -23,10 +23,14 @@ Run: PYTHONPATH=. python benchmarks/loop_intent_study.py [--participants 20] [--
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
-import numpy as np
-from scipy.stats import wilcoxon
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small matrices: BLAS threads only contend (as `shadowpsr` does)
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from scipy.stats import wilcoxon  # noqa: E402
 
 from psr.table2 import extension_table, most_likely_overall, phase_verdict
 from psr.tests import format_test

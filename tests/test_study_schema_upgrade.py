@@ -88,6 +88,9 @@ def test_an_older_database_reaches_todays_schema_and_keeps_its_data(tmp_path: Pa
     kept = [n["text"] for n in store.notes("S-old")]
     assert kept == (["camera bumped"] if later == [NOTES_V4] else [])
     store.add_note("S-old", Note(len(kept), "note", "experimenter", "written after the upgrade", 2.0, 0.0))
+    assert store.final_learners("S-old") == {}  # stored before schema 7: its Table II is a refit (sessions.report)
+    store.set_final_learner("S-old", "imitate", {"core_tests": ["[0 0]"]})
+    assert store.final_learners("S-old") == {"imitate": {"core_tests": ["[0 0]"]}}
     assert [n["text"] for n in store.notes("S-old")][-1] == "written after the upgrade"
     store.close()
     assert _columns(data / DB_NAME) == _columns(fresh / DB_NAME)  # the same layout as a new database
