@@ -344,6 +344,9 @@ def _sessions_show(args: argparse.Namespace) -> int:
     print(f"session {row.session_id}: participant {row.participant_id} (ordinal {row.ordinal}, consent {row.consent}, "
           f"{'simulated' if row.simulated else 'real'}), status {row.status}")
     print(f"recording: {row.recording_path}")
+    if "phase_order_rule" in row.config or "paper_exact" in row.config:
+        print(f"phase order rule {row.config.get('phase_order_rule', '-')}, Algorithm 1 "
+              f"{'paper-exact' if row.config.get('paper_exact') else 'improved'}")
     for phase in store.phases(row.session_id):
         steps = store.steps(row.session_id, phase["name"])
         rate = f"{match_rate(steps):.3f}" if steps else "-"

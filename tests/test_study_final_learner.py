@@ -107,6 +107,8 @@ def test_order_rule_and_paper_exact_are_stored_and_reported(tmp_path: Path, caps
     assert status == 0 and out.count("phases imitate then non-imitate (paper order)") == 2  # odd and even ordinals alike
     store = Store(data)
     rows = store.sessions()
+    status, out, _ = _run(["sessions", "show", rows[0].session_id, "--data-dir", str(data)], capsys)
+    assert status == 0 and "phase order rule reversed, Algorithm 1 paper-exact" in out
     assert [row.config["phase_order_rule"] for row in rows] == ["reversed", "paper", "paper"]
     assert [row.config["paper_exact"] for row in rows] == [True, False, False]
     assert [p["name"] for p in store.phases(rows[0].session_id)] == ["non-imitate", "imitate"]
