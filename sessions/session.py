@@ -48,7 +48,8 @@ from sessions.files import DiskFullError
 from sessions.liveness import SessionLock
 from sessions.loop import InteractionLoop
 from sessions.protocol import (
-    COMPLETED, PAUSED, READY, RUNNING, SURVEY, Participant, ProtocolError, StudyProtocol, SurveyAnswers, Transition,
+    COMPLETED, PAUSED, READY, RUNNING, SURVEY, Participant, PhaseSpec, ProtocolError, StudyProtocol, SurveyAnswers,
+    Transition,
 )
 from sessions.recording import RecordingError, SessionRecording
 from sessions.records import FrameRecord, StepRecord
@@ -377,21 +378,23 @@ class Session:
     def stop_phase(self, reason: str = "stopped") -> None:
         """End the phase (``reason`` "elapsed" when its time is up) and open its survey."""
         with self._lock:
+            if self.protocol.state in (RUNNING, PAUSED):  # stored before the state changes: whoever sees
+                self._keep_final_learner(self.protocol.current_phase)  # the survey open finds it
             transition = self.protocol.stop_phase(self.now_s, reason=reason)
             person = self._loop.person
             if person is not None:  # asked once per phase: each answer draws its own noise
                 self._suggested = person.survey()
             self._publish(transition)
-            self._keep_final_learner(transition.phase)
             self.flush()
 
-    def _keep_final_learner(self, phase: str | None) -> None:
+    def _keep_final_learner(self, spec: PhaseSpec | None) -> None:
         """Store Table II's inputs of the robot's own learner as the phase ends (IV-C: "the final
         representations learned by the robot"); a learner without a linear PSR keeps none."""
         from psr.exceptions import PSRError
         from psr.table2 import table2_inputs
 
         controller = self._loop.controller
+        phase = None if spec is None else spec.name
         if phase is None or phase != self._loop.phase:
             return
         try:
@@ -427,10 +430,9 @@ class Session:
         with self._lock:
             if self.protocol.is_terminal:
                 return
-            phase = self.protocol.current_phase if self.protocol.state in (RUNNING, PAUSED) else None
+            if self.protocol.state in (RUNNING, PAUSED):
+                self._keep_final_learner(self.protocol.current_phase)
             self._publish(self.protocol.abort(self.now_s, reason=reason))
-            if phase is not None:
-                self._keep_final_learner(phase.name)
             self._finish("aborted")
 
     def emergency_stop(self, by: str = "") -> None:
