@@ -81,7 +81,8 @@ def test_an_observer_stops_the_robot_from_its_own_screen(make_console) -> None:
     session = controller.session
     assert session is not None
     observer.click("EMERGENCY STOP (Esc)")
-    wait_until(lambda: controller.state == ABORTED)
+    wait_until(lambda: controller.state == ABORTED)  # the session's end is published before the console's flag is set
+    wait_until(lambda: controller.status().emergency_stopped)
     assert session.robot_stopped and controller.status().emergency_stopped
     observer.wait_for(_shown("EMERGENCY STOP: the robot is stopped"))
     abort = next(t for t in controller.store.transitions(session.session_id) if t["event"] == "abort")
