@@ -100,9 +100,9 @@ def _serve(args: argparse.Namespace, token: str | None, hardware: RosHardware, r
     config = ConsoleConfig(host=args.host, port=args.port, token=token, camera=args.camera, robot=args.robot)
     model = load_robot(args.robot)
 
-    def driven(seed: int, intent: str, robot: str, camera: str) -> InteractionLoop:
+    def driven(seed: int, intent: str, robot: str, camera: str, paper_exact: bool = False) -> InteractionLoop:
         """The console's loop on the connected arm."""
-        loop = build_console_loop(seed, intent, robot, camera, driver=hardware.driver)
+        loop = build_console_loop(seed, intent, robot, camera, driver=hardware.driver, paper_exact=paper_exact)
         hardware.ready_arm(model)  # re-armed after an emergency stop, at rest: just before the session
         return loop
 

@@ -58,8 +58,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--mimic", type=float, default=0.0, help="simulated participant's tendency to mimic (0-1)")
     p.add_argument("--count", type=int, default=1, help="run this many sessions in a row (simulated participants)")
     p.add_argument("--phase-order", default="imitate,non-imitate",
-                   help="base order of the phases (comma-separated; reversed for even participant ordinals)")
-    p.add_argument("--no-counterbalance", action="store_true", help="every participant gets the base phase order")
+                   help="base order of the phases (comma-separated; default the paper's)")
+    p.add_argument("--order", default="paper", choices=("paper", "counterbalanced", "reversed"),
+                   help="paper: every participant gets the base order (IV-B, default); counterbalanced: reversed for "
+                        "even participant ordinals; reversed: reversed for everyone (stored with the session)")
+    p.add_argument("--no-counterbalance", action="store_true", help=argparse.SUPPRESS)  # the older spelling of --order paper
+    p.add_argument("--paper-exact", action="store_true",
+                   help="Algorithm 1 as the paper writes it (no interpretations: docs/paper-departures.md); stored with the session")
     _data_dir_argument(p)
     p.set_defaults(func=_session_run)
     p = run_sub.add_parser("resume", help="go on with a session suspended (or killed) between phases: its survey, then the rest")
@@ -143,24 +148,28 @@ def _check_seed(seed: int | None) -> None:
 
 
 def _build_loop(sensing: str, seed: int, mimic: float, robot: str | None = None,
-                driver: RobotDriver | None = None) -> tuple[InteractionLoop, str]:
+                driver: RobotDriver | None = None, intent: str = "imitate",
+                paper_exact: bool = False) -> tuple[InteractionLoop, str]:
     """The simulated participant's loop: pixels on ``robot`` (default wam4) driven by ``driver``
-    (default the simulated arm), or behaviour level (the arm simulated when ``robot`` is given)."""
+    (default the simulated arm), or behaviour level (the arm simulated when ``robot`` is given);
+    the first phase's ``intent``; ``paper_exact``: Algorithm 1 as written."""
     from sessions.embedded import build_behaviour_loop, build_embedded_loop
 
     if sensing in ("auto", "pixels"):
-        return build_embedded_loop(seed=seed, intent="imitate", tendency_to_mimic=mimic, robot=robot or "wam4",
-                                   driver=driver), "pixels"
-    return build_behaviour_loop(seed=seed, tendency_to_mimic=mimic, robot=robot), "behaviour"
+        return build_embedded_loop(seed=seed, intent=intent, tendency_to_mimic=mimic, robot=robot or "wam4",
+                                   driver=driver, paper_exact=paper_exact), "pixels"
+    return build_behaviour_loop(seed=seed, intent=intent, tendency_to_mimic=mimic, robot=robot,
+                                paper_exact=paper_exact), "behaviour"
 
 
 def _build_live_loop(camera: str, calibration_path: str, seed: int, robot: str | None = None,
-                     driver: RobotDriver | None = None) -> InteractionLoop:
+                     driver: RobotDriver | None = None, paper_exact: bool = False) -> InteractionLoop:
     """A real person in front of ``camera``, classified with their calibration (IV-B)."""
     from perception.calibration import Calibration
     from sessions.embedded import build_live_loop
 
-    return build_live_loop(camera, Calibration.load(calibration_path), robot or "wam4", seed=seed, driver=driver)
+    return build_live_loop(camera, Calibration.load(calibration_path), robot or "wam4", seed=seed, driver=driver,
+                           paper_exact=paper_exact)
 
 
 def _check_hardware_options(args: argparse.Namespace, sensing: str) -> str | None:
@@ -256,7 +265,7 @@ def _session_run(args: argparse.Namespace) -> int:
         validate_participant_id(args.participant)
     speed = _check_hardware_options(args, args.sensing) or ("max" if args.headless else "realtime")
     phases = _phases(args.phase_order, args.phase_seconds)  # validated before any file is touched
-    config = ProtocolConfig(phases=phases, counterbalance=not args.no_counterbalance)
+    config = ProtocolConfig(phases=phases, order="paper" if args.no_counterbalance else args.order)
     if args.camera is not None:
         _check_live_sources(args.camera, args.calibration)
     robot = args.robot or "wam4"
@@ -267,17 +276,22 @@ def _session_run(args: argparse.Namespace) -> int:
             participant = open_participant(store, args.participant, args.consent)
             protocol = StudyProtocol(participant, config)
             seed = participant.ordinal if args.seed is None else args.seed
+            first = protocol.phase_order[0].intent
             if args.camera is not None:
-                loop, sensing = _build_live_loop(args.camera, args.calibration, seed, robot, hardware.driver), "camera"
+                loop, sensing = _build_live_loop(args.camera, args.calibration, seed, robot, hardware.driver,
+                                                 args.paper_exact), "camera"
             else:
-                loop, sensing = _build_loop(args.sensing, seed, args.mimic, args.robot, hardware.driver)
+                loop, sensing = _build_loop(args.sensing, seed, args.mimic, args.robot, hardware.driver, first,
+                                            args.paper_exact)
             hardware.ready_arm(model)  # re-armed after a stop, at rest: just before the phases
             session = Session(store, protocol, loop, extra_config={
                 "seed": seed, "sensing": sensing, "speed": speed, "mimic": args.mimic, "robot": args.robot,
-                "robot_driver": args.robot_driver, "camera": args.camera, "ros_publish": args.ros_publish})
+                "robot_driver": args.robot_driver, "camera": args.camera, "ros_publish": args.ros_publish,
+                "paper_exact": args.paper_exact})
             hardware.subscribe(session.events.subscribe)
             print(f"session {session.session_id}: participant {participant.participant_id} (ordinal {participant.ordinal}), "
-                  f"phases {' then '.join(p.name for p in protocol.phase_order)}, {sensing} sensing, speed {speed}"
+                  f"phases {' then '.join(p.name for p in protocol.phase_order)} ({config.order} order), {sensing} sensing, "
+                  f"speed {speed}, {'paper-exact' if args.paper_exact else 'improved'} Algorithm 1"
                   + (f", {hardware.label}" if hardware.driver is not None else ""), flush=True)
             if not args.headless:
                 session.events.subscribe(_print_progress)
@@ -327,11 +341,13 @@ def _session_resume(args: argparse.Namespace) -> int:
         raise CommandError(f"session {row.session_id} used a camera: give --camera and --calibration again")
     speed = _check_hardware_options(args, sensing) or ("max" if args.headless else "realtime")
     hardware, model = _open_hardware(args, str(robot or "wam4"))  # connected before the session is reopened
+    paper_exact = bool(config.get("paper_exact", False))
     try:
         if sensing == "camera":
-            loop = _build_live_loop(args.camera, args.calibration, seed, robot, hardware.driver)
+            loop = _build_live_loop(args.camera, args.calibration, seed, robot, hardware.driver, paper_exact)
         else:
-            loop, _ = _build_loop(sensing, seed, float(config.get("mimic", 0.0)), robot, hardware.driver)
+            loop, _ = _build_loop(sensing, seed, float(config.get("mimic", 0.0)), robot, hardware.driver,
+                                  paper_exact=paper_exact)
         hardware.ready_arm(model)
         session = Session(store, protocol, loop, session_id=row.session_id, video_fps=float(config.get("video_fps", 15.0)),
                           jpeg_quality=int(config.get("jpeg_quality", 75)), resuming=True)
@@ -391,6 +407,9 @@ def _sessions_show(args: argparse.Namespace) -> int:
     print(f"session {row.session_id}: participant {row.participant_id} (ordinal {row.ordinal}, consent {row.consent}, "
           f"{'simulated' if row.simulated else 'real'}), status {row.status}")
     print(f"recording: {row.recording_path}")
+    if "phase_order_rule" in row.config or "paper_exact" in row.config:
+        print(f"phase order rule {row.config.get('phase_order_rule', '-')}, Algorithm 1 "
+              f"{'paper-exact' if row.config.get('paper_exact') else 'improved'}")
     for phase in store.phases(row.session_id):
         steps = store.steps(row.session_id, phase["name"])
         rate = f"{match_rate(steps):.3f}" if steps else "-"

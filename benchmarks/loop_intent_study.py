@@ -23,10 +23,14 @@ Run: PYTHONPATH=. python benchmarks/loop_intent_study.py [--participants 20] [--
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
-import numpy as np
-from scipy.stats import wilcoxon
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small matrices: BLAS threads only contend (as `shadowpsr` does)
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from scipy.stats import wilcoxon  # noqa: E402
 
 from psr.table2 import extension_table, most_likely_overall, phase_verdict
 from psr.tests import format_test
@@ -127,8 +131,11 @@ def main() -> None:
     started = time.perf_counter()
     rows = []
     for i in range(1, args.participants + 1):
-        rows += run_participant(i, args.seed, args.minutes, args.pixels, args.arm, args.step_rate, args.controller)
-        print(f"  participant {i} done ({time.perf_counter() - started:.0f} s)", flush=True)
+        done = run_participant(i, args.seed, args.minutes, args.pixels, args.arm, args.step_rate, args.controller)
+        rows += done
+        a, b = done
+        print(f"  participant {i} done ({time.perf_counter() - started:.0f} s): imitation {a['imitation']:.2f} vs "
+              f"{b['imitation']:.2f}, Table II {a['verdict']} / {b['verdict']}", flush=True)
     elapsed = time.perf_counter() - started
     if args.pixels:
         mode = "pixels (synthetic camera + GesturePipeline + simulated WAM)"

@@ -48,7 +48,8 @@ from sessions.files import DiskFullError
 from sessions.liveness import SessionLock
 from sessions.loop import InteractionLoop
 from sessions.protocol import (
-    COMPLETED, PAUSED, READY, RUNNING, SURVEY, Participant, ProtocolError, StudyProtocol, SurveyAnswers, Transition,
+    COMPLETED, PAUSED, READY, RUNNING, SURVEY, Participant, PhaseSpec, ProtocolError, StudyProtocol, SurveyAnswers,
+    Transition,
 )
 from sessions.recording import RecordingError, SessionRecording
 from sessions.rig import RobotHalted
@@ -149,7 +150,7 @@ class Session:
             "participant": self.participant.participant_id, "consent": self.participant.consent,
             "ordinal": self.participant.ordinal, "simulated": self.participant.simulated,
             "phases": [{"name": p.name, "intent": p.intent, "seconds": p.seconds} for p in protocol.phase_order],
-            "counterbalance": protocol.config.counterbalance, "video_fps": video_fps, "jpeg_quality": jpeg_quality,
+            "counterbalance": protocol.config.counterbalance, "phase_order_rule": protocol.config.order, "video_fps": video_fps, "jpeg_quality": jpeg_quality,
             "pid": os.getpid(), "frame_rate_hz": loop.config.frame_rate_hz, "step_rate_hz": loop.config.step_rate_hz,
             **(extra_config or {}),
         }
@@ -378,12 +379,34 @@ class Session:
     def stop_phase(self, reason: str = "stopped") -> None:
         """End the phase (``reason`` "elapsed" when its time is up) and open its survey."""
         with self._lock:
+            if self.protocol.state in (RUNNING, PAUSED):  # stored before the state changes: whoever sees
+                self._keep_final_learner(self.protocol.current_phase)  # the survey open finds it
             transition = self.protocol.stop_phase(self.now_s, reason=reason)
             person = self._loop.person
             if person is not None:  # asked once per phase: each answer draws its own noise
                 self._suggested = person.survey()
             self._publish(transition)
             self.flush()
+
+    def _keep_final_learner(self, spec: PhaseSpec | None) -> None:
+        """Store Table II's inputs of the robot's own learner as the phase ends (IV-C: "the final
+        representations learned by the robot"); a learner without a linear PSR keeps none."""
+        from psr.exceptions import PSRError
+        from psr.table2 import table2_inputs
+
+        controller = self._loop.controller
+        phase = None if spec is None else spec.name
+        if phase is None or phase != self._loop.phase:
+            return
+        try:
+            inputs = table2_inputs(controller.learner, controller.history_)
+        except PSRError:
+            return
+        try:
+            self.store.set_final_learner(self.session_id, phase, inputs.to_dict())
+        except DiskFullError as error:
+            if self.disk_full is None:
+                self._end_for_disk(error)
 
     def simulated_answers(self) -> SurveyAnswers | None:
         """The simulated participant's own answers for the phase just run (None for a person)."""
@@ -408,6 +431,8 @@ class Session:
         with self._lock:
             if self.protocol.is_terminal:
                 return
+            if self.protocol.state in (RUNNING, PAUSED):
+                self._keep_final_learner(self.protocol.current_phase)
             self._publish(self.protocol.abort(self.now_s, reason=reason))
             self._finish("aborted")
 
