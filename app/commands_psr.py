@@ -96,7 +96,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 # ---- rank ---------------------------------------------------------------------------------------
 def run_rank(args: argparse.Namespace) -> int:
     from psr.exact import linear_dimension
-    from psr.tests import Alphabet, format_test
+    from psr.sequences import Alphabet, format_test
 
     if args.max_length is not None and args.max_length < 1:
         raise CommandError(f"--max-length must be at least 1, got {args.max_length}")
@@ -243,7 +243,7 @@ def _measure(learner: Any, path: str, actions: np.ndarray, observations: np.ndar
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    from psr.tests import Alphabet, format_test
+    from psr.sequences import Alphabet, format_test
 
     _check_evaluate_options(args)
     pomdp = read_pomdp(args.model) if args.model else None

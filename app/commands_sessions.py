@@ -519,7 +519,7 @@ LOOPBACK = "127.0.0.1"  # the viewer's servers listen here only (its own default
 # ---- reanalyze and report -------------------------------------------------------------------
 
 def _reanalyze(args: argparse.Namespace) -> int:
-    from psr.tests import format_test
+    from psr.sequences import format_test
     from sessions.analysis import reanalysis_tables, reanalyze
     from sessions.files import check_output_folder
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from app.errors import CommandError
 from psr.pomdp import POMDP, parse_pomdp
-from psr.tests import Alphabet
+from psr.sequences import Alphabet
 from sessions.files import atomic_file
 
 SEQUENCE_HEADER = ("action", "observation")

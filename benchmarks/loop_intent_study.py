@@ -33,7 +33,7 @@ import numpy as np  # noqa: E402
 from scipy.stats import wilcoxon  # noqa: E402
 
 from psr.table2 import extension_table, most_likely_overall, phase_verdict
-from psr.tests import format_test
+from psr.sequences import format_test
 from sessions.embedded import (
     EMBODIED_STEP_RATE_HZ, HUMAN_STEP_RATE_HZ, build_behaviour_loop, build_embedded_loop, default_controller_factory,
 )

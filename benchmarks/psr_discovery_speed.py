@@ -23,7 +23,7 @@ os.environ.setdefault("MKL_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from psr.discovery import METHODS, discover_core_tests, dynamics_matrix_from_counts  # noqa: E402
-from psr.tests import enumerate_tests  # noqa: E402
+from psr.sequences import enumerate_tests  # noqa: E402
 
 
 def imitation_pattern(steps: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

@@ -12,12 +12,12 @@ from typing import Any
 
 _EXPORTS: dict[str, str] = {
     "PSRError": "psr.exceptions",
-    "Test": "psr.tests",
-    "EMPTY_TEST": "psr.tests",
-    "Alphabet": "psr.tests",
-    "enumerate_tests": "psr.tests",
-    "format_test": "psr.tests",
-    "parse_test": "psr.tests",
+    "Test": "psr.sequences",
+    "EMPTY_TEST": "psr.sequences",
+    "Alphabet": "psr.sequences",
+    "enumerate_tests": "psr.sequences",
+    "format_test": "psr.sequences",
+    "parse_test": "psr.sequences",
     "OnlineLearner": "psr.learner",
     "LinearPSR": "psr.linear",
     "GradientPSR": "psr.gradient",

@@ -58,7 +58,7 @@ import numpy as np
 
 from psr.exceptions import PSRError
 from psr.learner import OnlineLearner
-from psr.tests import Test, enumerate_tests, format_test, is_subsequence
+from psr.sequences import Test, enumerate_tests, format_test, is_subsequence
 
 STAGES = ("exploration", "discovery", "exploitation")
 

@@ -51,7 +51,7 @@ import scipy.linalg
 
 from psr.exceptions import PSRError
 from psr.symbols import pair_code, sequence_code, window_codes
-from psr.tests import Test
+from psr.sequences import Test
 
 METHODS = ("qr", "svd", "condition")
 
@@ -299,7 +299,7 @@ def dynamics_matrix_from_counts(
     pair_base = n_actions * n_observations
     pairs = actions * n_observations + observations
     if histories is None:
-        from psr.tests import enumerate_tests
+        from psr.sequences import enumerate_tests
 
         histories = [()] + (enumerate_tests(n_actions, n_observations, max_history_length) if max_history_length > 0 else [])
     histories = [tuple(h) for h in histories]

@@ -23,7 +23,7 @@ from psr.exceptions import PSRError
 from psr.learner import OnlineLearner
 from psr.linear import LinearPSR
 from psr.pomdp import POMDP
-from psr.tests import Test
+from psr.sequences import Test
 
 RANK_TOLERANCE = 1e-8
 """Relative singular-value threshold for spans and ranks. On every file in

@@ -44,7 +44,7 @@ from psr.gradient_state import GradientState
 from psr.gradient_tables import CompletionTable, action_groups
 from psr.learner import OnlineLearner
 from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN, LinearPSR
-from psr.tests import Test, enumerate_tests
+from psr.sequences import Test, enumerate_tests
 
 _P_MIN = PROBABILITY_MIN
 _P_MAX = PROBABILITY_MAX

@@ -21,7 +21,7 @@ from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN
 if TYPE_CHECKING:
     from psr.gradient_state import GradientState
     from psr.gradient_tables import CompletionTable
-    from psr.tests import Test
+    from psr.sequences import Test
 
 NOISE_FACTORS = (0.5, 1.0, 2.0, 4.0, 8.0)  # candidates of select_noise_factor
 

@@ -32,7 +32,7 @@ from scipy.linalg.blas import dgemm
 from psr.exceptions import PSRError
 from psr.learner import OnlineLearner
 from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN, LinearPSR
-from psr.tests import Test, enumerate_tests
+from psr.sequences import Test, enumerate_tests
 
 MAX_MEMORY = 2**30  # [bytes] of learned weights (refused above)
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from psr.tests import Test
+from psr.sequences import Test
 
 Window = tuple[tuple[int, int], ...]
 """The last (up to L) action-observation pairs, oldest first."""

@@ -17,7 +17,7 @@ import numpy as np
 
 from psr.gradient_state import GradientState, Window
 from psr.symbols import sequence_code
-from psr.tests import Test
+from psr.sequences import Test
 
 CACHE_LIMIT = 4096  # completion entries kept (windows x ring positions)
 

@@ -30,7 +30,7 @@ import numpy.typing as npt
 
 from psr.exceptions import PSRError
 from psr.learner import OnlineLearner
-from psr.tests import Test
+from psr.sequences import Test
 
 
 class InputOutputHMM(OnlineLearner):

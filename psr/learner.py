@@ -6,7 +6,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from psr.tests import Test
+from psr.sequences import Test
 
 
 class OnlineLearner(ABC):

@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from psr.exceptions import PSRError
-from psr.tests import Test
+from psr.sequences import Test
 
 PROBABILITY_MIN = 1e-4
 PROBABILITY_MAX = 1.0

@@ -14,7 +14,7 @@ import numpy as np
 from psr.exceptions import PSRError
 from psr.learner import OnlineLearner
 from psr.linear import PROBABILITY_MIN
-from psr.tests import Test
+from psr.sequences import Test
 
 
 class NaivePredictor(OnlineLearner):

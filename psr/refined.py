@@ -34,7 +34,7 @@ from psr.learner import OnlineLearner
 from psr.spectral import SpectralPSR
 from psr.spectral_moments import filter_states
 from psr.spectral_selection import LOG_FLOOR
-from psr.tests import Test
+from psr.sequences import Test
 
 
 class RefinedPSR(OnlineLearner):

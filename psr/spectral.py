@@ -32,7 +32,7 @@ from psr.learner import OnlineLearner
 from psr.spectral_moments import Config, SpectralModel, estimate, filter_states, valid_distribution
 from psr.spectral_selection import Selection, candidate_configs, noise_rank, select
 from psr.symbols import pair_code
-from psr.tests import Test
+from psr.sequences import Test
 
 
 class SpectralPSR(OnlineLearner):

@@ -45,7 +45,7 @@ from psr.discovery import DiscoveryResult, discover_core_tests
 from psr.exceptions import PSRError
 from psr.learner import OnlineLearner
 from psr.linear import PROBABILITY_MIN
-from psr.tests import Test
+from psr.sequences import Test
 
 STATES = ("suffix", "propagated")
 

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from psr.exceptions import PSRError
-from psr.tests import Test, format_test, parse_test
+from psr.sequences import Test, format_test, parse_test
 
 IDEAL_PAIR = {"imitate": (0, 0), "non-imitate": (1, 1)}
 """The pair whose runs make a phase's most likely sequence ideal (IV-C)."""

@@ -27,7 +27,7 @@ import numpy as np
 
 from perception.calibration import Calibration
 from psr.controller import Algorithm1Controller, Decision
-from psr.tests import format_test
+from psr.sequences import format_test
 from robot.model import RobotModel
 from sessions.clock import Pacer, SessionClock, check_speed
 from sessions.coding import code_step, person_behaviour, robot_behaviour_for

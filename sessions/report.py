@@ -17,7 +17,7 @@ from sessions.analysis import (
 )
 from psr.exceptions import PSRError
 from psr.table2 import ExtensionRow, Table2Inputs
-from psr.tests import format_test
+from psr.sequences import format_test
 from sessions.files import save_figure, write_atomically
 from sessions.storage import Store, ensure_writable_dir
 

@@ -33,7 +33,7 @@ from psr.gradient import GradientPSR
 from psr.markov import MarkovPredictor
 from psr.naive import NaivePredictor
 from psr.suffix import SuffixHistoryPSR
-from psr.tests import format_test
+from psr.sequences import format_test
 from sessions.exceptions import SessionError
 from sessions.participants import BehaviourStream, HumanHumanPair, MemoryHumanPair, load_behaviour_csv
 

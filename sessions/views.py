@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 from psr.controller import Algorithm1Controller
 from psr.table2 import extension_table
-from psr.tests import format_test
+from psr.sequences import format_test
 from sessions.protocol import SurveyAnswers
 
 

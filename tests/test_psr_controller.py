@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from psr.controller import STAGES, Algorithm1Controller, exploration_utilities
 from psr.exceptions import PSRError
 from psr.gradient import GradientPSR
-from psr.tests import enumerate_tests, parse_test
+from psr.sequences import enumerate_tests, parse_test
 
 
 def run(controller: Algorithm1Controller, steps: int, respond) -> list:

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from psr.discovery import discover_core_tests, dynamics_matrix_from_counts, noise_threshold
 from psr.exceptions import PSRError
-from psr.tests import enumerate_tests, parse_test
+from psr.sequences import enumerate_tests, parse_test
 
 METHODS = ("qr", "svd", "condition")
 

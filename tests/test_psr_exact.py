@@ -14,7 +14,7 @@ from psr.exact import (BeliefFilter, ExactPSR, belief_predictions, exact_linear_
 from psr.exceptions import PSRError
 from psr.pomdp import POMDP, parse_pomdp
 from psr.sampling import sample_trajectory
-from psr.tests import enumerate_tests
+from psr.sequences import enumerate_tests
 
 FILES = ("tiger.95", "paint.95", "network", "shuttle.95", "4x3.95", "cheese.95", "parr95.95", "1d.noisy")
 _MODELS: dict[str, tuple[POMDP, ExactPSR]] = {}

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from psr.exceptions import PSRError
 from psr.gradient import GradientPSR
 from psr.naive import NaivePredictor
-from psr.tests import enumerate_tests
+from psr.sequences import enumerate_tests
 
 
 def coin(rng: np.random.Generator, steps: int, p: float) -> tuple[np.ndarray, np.ndarray]:

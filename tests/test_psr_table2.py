@@ -14,7 +14,7 @@ from psr.naive import NaivePredictor
 from psr.table2 import (
     Table2Inputs, extension_table, most_likely_overall, phase_verdict, pseudo_probabilities, table2_inputs,
 )
-from psr.tests import parse_test
+from psr.sequences import parse_test
 
 RUN00, RUN11 = parse_test("[0 0]"), parse_test("[1 1]")
 CORE = (RUN00, parse_test("[0 1]"), RUN11, parse_test("[0 0][0 0]"), parse_test("[1 1][1 1]"))
