@@ -152,7 +152,13 @@ def test_the_whole_protocol_with_the_experimenter_page_killed_mid_phase(tmp_path
                 experimenter.get_by_text(f"{gesture}:", exact=False).first.wait_for()
             experimenter.get_by_text("frames recognised").first.wait_for()
             button("5. Finish calibration").click()
-            experimenter.get_by_text("READY", exact=True).wait_for()
+            # a recording judged worse than the calibration in use is held back once, said so, and
+            # installed by a second Finish (the wizard's rule); which happens depends on the frames
+            ready, held_back = experimenter.get_by_text("READY", exact=True), experimenter.get_by_text("kept the calibration in use")
+            ready.or_(held_back).first.wait_for()
+            if not ready.is_visible():
+                button("5. Finish calibration").click()
+                ready.wait_for()
 
             participant = browser.new_page(viewport=VIEWPORT)
             participant.set_default_timeout(60_000)
