@@ -15,8 +15,6 @@ AUTO_SATURATION_MIN = 170  # a marker is more saturated than skin (<= about 0.6 
 AUTO_VALUE_MIN = 60
 SKIN_SPREAD_CELLS = 0.8  # std [table cells] of the blur of the hand's chroma histogram
 MARKER_HUE_CANDIDATES = 3  # strongest saturated hues weighed as the band
-ROOM_CELL_SHARE = 0.004  # a skin-table cell holding more of the frame than this is more than a hand could fill
-ROOM_TAIL_RATIO = 10.0  # next to the room's dominant colours, a seed cell must be this much more frequent beside the band
 LOOSE_SKIN = SkinColour(low=(25.0, 134.0, 70.0), high=(255.0, 190.0, 135.0))
 
 
@@ -149,22 +147,11 @@ def seed_skin(frames: Sequence[np.ndarray], marker: MarkerColour, gains: Sequenc
     grid.flat[(rows * width_cell + width_cell // 2 >= low[1]) & (rows * width_cell <= high[1])
               & (columns * width_cell + width_cell // 2 >= low[2]) & (columns * width_cell <= high[2])] = True
     p_frame = everywhere / max(1.0, everywhere.sum())
-    p_patch = counts / counts.sum() if counts.sum() > 0 else np.zeros(cells)
-    # The room's own colours: the cells that cover much of every frame (a wall, a table) and, one
-    # cell around them, their noise. Next to the band they are the room or a sleeve unless far more
-    # frequent there than in the frame: a dark sleeve's near-grey beside the band must not take in
-    # a wall that the light's normalisation leaves slightly warm.
-    dominant = (p_frame >= 0.05).reshape(CHROMA_BINS, CHROMA_BINS).astype(np.uint8)
-    tails = cv2.dilate(dominant, np.ones((3, 3), np.uint8)).astype(bool).ravel()
-    ratio = np.where(tails, ROOM_TAIL_RATIO, 3.0)
-    seen = ((p_patch >= 0.02) & (p_patch > ratio * p_frame)).reshape(CHROMA_BINS, CHROMA_BINS).astype(np.uint8)
-    grid &= ~tails.reshape(CHROMA_BINS, CHROMA_BINS)
-    grid |= cv2.dilate(seen, np.ones((3, 3), np.uint8)).astype(bool) & ~tails.reshape(CHROMA_BINS, CHROMA_BINS)
-    grid |= seen.astype(bool)
-    # A cell more common in the room than beside the band, and more common than a hand's share of
-    # the frame could make it, is the room's: neither the loose box nor the growth takes it in.
-    room = (p_frame > np.maximum(p_patch, ROOM_CELL_SHARE)) | (p_frame >= 0.08)
-    grid &= ~room.reshape(CHROMA_BINS, CHROMA_BINS)
+    if counts.sum() > 0:
+        p_patch = counts / counts.sum()
+        seen = ((p_patch >= 0.02) & (p_patch > 3.0 * p_frame)).reshape(CHROMA_BINS, CHROMA_BINS).astype(np.uint8)
+        grid |= cv2.dilate(seen, np.ones((3, 3), np.uint8)).astype(bool)
+    grid &= (p_frame < 0.08).reshape(CHROMA_BINS, CHROMA_BINS)  # a colour covering much of every frame is the room
     return SkinColour(low=(20.0, 0.0, 0.0), high=(255.0, 255.0, 255.0),
                       table=tuple("".join("1" if cell else "0" for cell in row) for row in grid))
 
@@ -205,7 +192,7 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
         near_band = cv2.resize(np.isin(coarse.skin_labels, every).astype(np.uint8), (width, height),  # type: ignore[arg-type]
                                interpolation=cv2.INTER_NEAREST)
         ycrcb = cv2.cvtColor(balanced(image, gain), cv2.COLOR_BGR2YCrCb)
-        hued = image.max(axis=2) < CLIPPED_LEVEL  # a clipped pixel has lost its hue: it teaches no colour
+        hued = image.min(axis=2) < CLIPPED_LEVEL  # white (every channel clipped): no hue left to teach
         inside = cv2.erode(mask, np.ones((7, 7), np.uint8)) > 0
         hand_pixels.append(ycrcb[inside & hued])
         clipped_hand += int(np.count_nonzero(inside & ~hued))

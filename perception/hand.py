@@ -135,7 +135,7 @@ def _coarse(image: np.ndarray, params: SegmentationParams, gains: np.ndarray | N
         return None
     skin = skin_mask(cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb), params.skin)
     max_hand = (4.0 * params.hand.area_px if params.hand.area_px else 0.05 * image.shape[0] * image.shape[1]) / (factor * factor)
-    skin = cv2.medianBlur(with_clipped_skin(skin, raw_small, max_hand, markers), 3)
+    skin = cv2.medianBlur(with_clipped_skin(skin, raw_small, max_hand), 3)
     best = _band_blob(stats, skin, params.min_marker_area_px / (factor * factor))
     if best is None:
         return None
