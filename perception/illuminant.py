@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import math
 
-import cv2
 import numpy as np
 
 TARGET_GREY = 128.0  # the grey level a frame's neutral is mapped to (each channel)
@@ -37,36 +36,26 @@ def neutral_estimate(pixels: np.ndarray) -> np.ndarray:
     """(3,) B, G, R of the scene's neutral in an (H, W, 3) or (k, 3) uint8 image (or pixels); all > 0.
 
     Grey-world over the informative pixels, refined on those the first estimate balances to
-    nearly grey (see the module docstring). Native (OpenCV) per-pixel work: it runs every frame.
+    nearly grey (see the module docstring).
     """
-    values = np.asarray(pixels, dtype=np.uint8)
-    values = np.ascontiguousarray(values.reshape(-1, 1, 3) if values.ndim == 2 else values)  # (h, w, 3)
-    peak: np.ndarray = _peak(values)  # (h, w) brightest channel
-    keep = cv2.inRange(peak, DARK, CLIPPED - 1)
-    count = cv2.countNonZero(keep)
-    if count < max(16, 0.05 * peak.size):
-        keep = cv2.inRange(peak, DARK, 255)  # almost everything clipped: use what there is
-        count = cv2.countNonZero(keep)
-    if count == 0:
+    values = np.asarray(pixels).reshape(-1, 3)
+    peak = values.max(axis=1)
+    keep = (peak < CLIPPED) & (peak >= DARK)
+    if np.count_nonzero(keep) < max(16, 0.05 * len(values)):
+        keep = peak >= DARK  # almost everything clipped: use what there is
+    if not keep.any():
         return np.full(3, TARGET_GREY)
-    estimate: np.ndarray = np.maximum(np.array(cv2.mean(values, mask=keep)[:3]), 1.0)  # (3,)
-    balanced = cv2.transform(values.astype(np.float32), np.diag((1.0 / estimate).astype(np.float32)))
-    blue, green, red = cv2.split(balanced)
-    spread = cv2.max(cv2.max(blue, green), red) - cv2.min(cv2.min(blue, green), red)
-    level = (blue + green + red) * (NEAR_GREY / 3.0)
-    grey = cv2.bitwise_and(cv2.compare(spread, level, cv2.CMP_LT), keep)  # (max - min) / mean < NEAR_GREY
-    if cv2.countNonZero(grey) >= 0.2 * count:
-        chroma = np.maximum(np.array(cv2.mean(values, mask=grey)[:3]), 1.0)
+    informative = values[keep].astype(np.float32)
+    estimate: np.ndarray = np.maximum(informative.mean(axis=0), 1.0)
+    balanced = informative / estimate
+    level = balanced.mean(axis=1)
+    spread = (balanced.max(axis=1) - balanced.min(axis=1)) / np.maximum(level, 1e-3)
+    grey = spread < NEAR_GREY
+    if np.count_nonzero(grey) >= 0.2 * len(informative):
+        chroma = np.maximum(informative[grey].mean(axis=0), 1.0)
         # the refined estimate gives the colour; the brightness stays that of all the informative pixels
         estimate = chroma * (float(estimate.mean()) / float(chroma.mean()))
     return estimate.astype(np.float64)
-
-
-def _peak(image: np.ndarray) -> np.ndarray:
-    """(h, w) brightest channel of an (h, w, 3) image."""
-    blue, green, red = cv2.split(image)
-    peak: np.ndarray = cv2.max(cv2.max(blue, green), red)
-    return peak
 
 
 def normalising_gains(estimate: np.ndarray, pixels: np.ndarray) -> np.ndarray:
@@ -76,26 +65,20 @@ def normalising_gains(estimate: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     TARGET_GREY but stops where the brightest 1 % of ``pixels`` (the subsampled frame) would clip.
     """
     estimate = np.maximum(np.asarray(estimate, np.float64), 1e-3)
+    colour = math.exp(float(np.log(estimate).mean())) / estimate  # (3,) geometric mean 1
     level = math.exp(float(np.log(estimate).mean()))
-    colour = level / estimate  # (3,) geometric mean 1
     brightness = TARGET_GREY / level
     if brightness > 1.0:
-        values = np.asarray(pixels, dtype=np.uint8)
-        values = np.ascontiguousarray(values.reshape(-1, 1, 3) if values.ndim == 2 else values)
-        if values.size:
-            peaks = _peak(cv2.transform(values.astype(np.float32), np.diag(colour.astype(np.float32)))).ravel()
-            rank = 0.99 * (len(peaks) - 1)  # the 99th percentile, linearly interpolated
-            below = int(math.floor(rank))
-            part = np.partition(peaks, (below, min(below + 1, len(peaks) - 1)))
-            peak = float(part[below]) + (rank - below) * float(part[min(below + 1, len(peaks) - 1)] - part[below])
-            if peak > 0:
-                brightness = max(1.0, min(brightness, (CLIPPED - 5) / peak))
+        values = np.asarray(pixels).reshape(-1, 3)
+        peak = float(np.percentile((values * colour).max(axis=1), 99)) if len(values) else 0.0
+        if peak > 0:
+            brightness = max(1.0, min(brightness, (CLIPPED - 5) / peak))
     return np.clip(colour * brightness, *GAIN_RANGE).astype(np.float32)
 
 
 def frame_gains(image: np.ndarray) -> np.ndarray:
     """(3,) float32 normalising gains of one BGR frame on its own (no smoothing)."""
-    small = np.ascontiguousarray(image[::SUBSAMPLE, ::SUBSAMPLE])
+    small = image[::SUBSAMPLE, ::SUBSAMPLE]
     return normalising_gains(neutral_estimate(small), small)
 
 
@@ -118,7 +101,7 @@ class ColourNormaliser:
 
     def update(self, image: np.ndarray) -> np.ndarray:
         """Fold this BGR frame's neutral estimate in; returns its (3,) float32 gains."""
-        small = np.ascontiguousarray(image[::SUBSAMPLE, ::SUBSAMPLE])
+        small = image[::SUBSAMPLE, ::SUBSAMPLE]
         log_estimate = np.log(neutral_estimate(small))
         if self._log_estimate is None:
             self._log_estimate = log_estimate

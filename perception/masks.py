@@ -124,38 +124,6 @@ def skin_mask_fast(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
     return cv2.bitwise_and(mask, luma)
 
 
-CLIPPED_LEVEL = 250  # a pixel with a channel at or above this (before normalisation) is clipped by the sensor
-
-
-def clipped_mask(image: np.ndarray) -> np.ndarray:
-    """(H, W) uint8 mask of the pixels of a BGR image (as the sensor gave it) with a clipped channel."""
-    peak = cv2.max(cv2.max(cv2.extractChannel(image, 0), cv2.extractChannel(image, 1)), cv2.extractChannel(image, 2))
-    return cv2.inRange(peak, CLIPPED_LEVEL, 255)
-
-
-def with_clipped_skin(skin: np.ndarray, image: np.ndarray, max_area: float, band: np.ndarray | None = None) -> np.ndarray:
-    """``skin`` (H, W uint8 mask of ``image``) plus the clipped regions that touch it or the ``band`` mask.
-
-    A light hand overexposed, or its red channel clipped under a strong warm lamp, has no
-    hue left where it clipped: those pixels are skin when they join the skin around them, or
-    the band (a hand clipped all over). A clipped region larger than ``max_area`` [px of this
-    mask] (a window, a lamp) stays out.
-    """
-    clipped = clipped_mask(image)
-    anchor = skin if band is None else cv2.bitwise_or(skin, band)
-    if not cv2.countNonZero(clipped) or not cv2.countNonZero(anchor):
-        return skin
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(clipped, connectivity=8)
-    touching = np.unique(labels[(cv2.dilate(anchor, np.ones((3, 3), np.uint8)) > 0) & (clipped > 0)])
-    touching = touching[(touching > 0)]
-    touching = touching[stats[touching, cv2.CC_STAT_AREA] <= max_area]
-    if not len(touching):
-        return skin
-    lut = np.zeros(count, np.uint8)
-    lut[touching] = 255
-    return cv2.bitwise_or(skin, lut[labels])
-
-
 def chroma_cells(ycrcb_pixels: np.ndarray) -> np.ndarray:
     """(k,) flat skin-table cell of each of (k, 3) YCrCb pixels."""
     pixels = ycrcb_pixels.astype(np.intp)
