@@ -78,7 +78,7 @@ class CalibrationWizard:
         if not found:
             self.warnings.append(f"marker colour found in none of {len(frames)} frames: pick the band's colour")
             return f"marker: found in 0/{len(frames)} frames - pick the band's colour"
-        if other and band is not None:
+        if other:
             self.warnings.append(f"marker colour (hue {self.marker.hue:.0f}) is not the band's in view (hue {band.hue:.0f}): "
                                  "pick the band's colour")
             return (f"marker: the colour matches something in {found}/{len(frames)} frames, but not the band "
@@ -164,5 +164,5 @@ def _summary(quality: CalibrationQuality | None) -> str:
     """Worst cross-validated class and the hand-found share, for comparing two calibrations in words."""
     if quality is None:
         return "no report"
-    worst = min(quality.class_accuracy, key=lambda label: quality.class_accuracy[label])
+    worst = min(quality.class_accuracy, key=quality.class_accuracy.get)
     return f"worst class {worst} {quality.class_accuracy[worst]:.0%}, hand found in {quality.hand_found_share:.0%}"
