@@ -1,8 +1,7 @@
-"""Colour masks of the wrist marker (HSV box) and of skin (YCrCb table), and the frames' colour normalisation.
+"""Colour masks of the wrist marker (HSV box) and of skin (YCrCb table), and the camera's white balance.
 
-Every colour is compared on a colour-normalised frame (perception.illuminant): the room's
-light, the camera's white balance and exposure, and their drift during a clip are taken
-out, so the colours learned from a person's calibration clip hold under another light.
+The white balance takes out the drift of a camera's automatic exposure and white balance
+during a clip (see ``WhiteBalance``), so the colours learned at calibration still hold later.
 """
 
 from __future__ import annotations
@@ -12,9 +11,6 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-
-from perception.illuminant import ColourNormaliser, frame_gains
-
 
 @dataclass(frozen=True)
 class MarkerColour:
@@ -138,27 +134,58 @@ def downscaled(image: np.ndarray, factor: int) -> np.ndarray:
     return cv2.resize(image, (width // factor, height // factor), interpolation=cv2.INTER_LINEAR)
 
 
-class WhiteBalance:
-    """The gains that normalise each frame of a live clip (perception.illuminant.ColourNormaliser).
 
-    ``update(image)`` takes the whole BGR frame (it subsamples it itself) and returns the
-    frame's (3,) float32 gains; ``reset()`` forgets the running estimate (a new camera).
+
+WHITE_BALANCE_SMOOTHING = 0.3  # weight of the newest frame in the fast estimate of the frame's mean colour
+REFERENCE_SMOOTHING = 1.0 / 600  # weight of the newest frame in the slow reference (about 20 s at 30 fps)
+
+
+def frame_means(image: np.ndarray) -> np.ndarray:
+    """(3,) mean B, G, R of ``image`` (pass a subsampled view: ``image[::8, ::8]``)."""
+    return np.maximum(np.array(cv2.mean(np.ascontiguousarray(image))[:3]), 1.0)
+
+
+def relative_gains(means: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """(3,) float32 gains that bring a frame's mean colour back to the reference's (clipped to 0.5..2)."""
+    return np.clip(reference / np.maximum(means, 1.0), 0.5, 2.0).astype(np.float32)
+
+
+class WhiteBalance:
+    """Takes out the camera's drift: automatic exposure and white balance changing during a clip.
+
+    The frame's mean colour (fast average) is compared with its slow average over about 20 s;
+    the gains bring the first back to the second, so changes faster than that are undone while
+    the room's own colour (and a different room) is left as it is. ``update(small_view)``
+    returns the gains for this frame.
     """
 
-    def __init__(self) -> None:
-        self._normaliser = ColourNormaliser()
+    def __init__(self, smoothing: float = WHITE_BALANCE_SMOOTHING, reference_smoothing: float = REFERENCE_SMOOTHING) -> None:
+        self.smoothing = float(smoothing)
+        self.reference_smoothing = float(reference_smoothing)
+        self._fast: np.ndarray | None = None
+        self._slow: np.ndarray | None = None
 
     def reset(self) -> None:
-        self._normaliser.reset()
+        self._fast = self._slow = None
 
     def update(self, image: np.ndarray) -> np.ndarray:
-        """This frame's (3,) float32 normalising gains (the running illuminant estimate folded in)."""
-        return self._normaliser.update(image)
+        """Fold this frame's mean colour in; returns its (3,) float32 gains."""
+        means = frame_means(np.ascontiguousarray(image))
+        if self._fast is None or self._slow is None:
+            self._fast, self._slow = means, means
+        else:
+            self._fast = (1 - self.smoothing) * self._fast + self.smoothing * means
+            self._slow = (1 - self.reference_smoothing) * self._slow + self.reference_smoothing * means
+        return relative_gains(self._fast, self._slow)
 
 
 def clip_gains(images: list[np.ndarray]) -> list[np.ndarray]:
-    """Normalising gains of frames spread over a clip, each frame on its own (calibration samples)."""
-    return [frame_gains(image) for image in images]
+    """Gains of frames spread over a clip, each relative to the clip's mean colour (as WhiteBalance does)."""
+    means = [frame_means(image[::8, ::8]) for image in images]
+    if not means:
+        return []
+    reference = np.mean(means, axis=0)
+    return [relative_gains(m, reference) for m in means]
 
 
 def balanced(image: np.ndarray, gains: np.ndarray | None) -> np.ndarray:

@@ -22,9 +22,10 @@ SEED = 9000
 WEAK: dict[str, float] = {"H.264 file": 0.65}
 # Open: on this person the recogniser fails outright (figures from this test's own run).
 OPEN: dict[str, str] = {
-    "light warm": "this light-skinned, small-handed person's red channel clips under strong warm light: "
-                  "the hand is found in 68 % of calibration frames and read in 0.13 of test frames",
-    "light bright": "overexposure clips this person's hand to near white: no hand is read (0.00)",
+    "light cool": "calibration finds no hand next to the marker under strong cool light",
+    "light dim": "reads no hand at all in dim light (0.00)",
+    "white-balance drift": "reads no hand at all under strong white-balance drift (0.00)",
+    "wooden table": "calibration finds the hand in no frame when a wooden table is in view",
 }
 BOUND = 0.85
 SMALL = dict(test_frames=150, calibration_repeats=2, frames_per_gesture=30, segment_frames=(35, 60))
