@@ -134,20 +134,20 @@ def downscaled(image: np.ndarray, factor: int) -> np.ndarray:
     return cv2.resize(image, (width // factor, height // factor), interpolation=cv2.INTER_LINEAR)
 
 
-
-
 WHITE_BALANCE_SMOOTHING = 0.3  # weight of the newest frame in the fast estimate of the frame's mean colour
 REFERENCE_SMOOTHING = 1.0 / 600  # weight of the newest frame in the slow reference (about 20 s at 30 fps)
 
 
 def frame_means(image: np.ndarray) -> np.ndarray:
     """(3,) mean B, G, R of ``image`` (pass a subsampled view: ``image[::8, ::8]``)."""
-    return np.maximum(np.array(cv2.mean(np.ascontiguousarray(image))[:3]), 1.0)
+    means: np.ndarray = np.maximum(np.array(cv2.mean(np.ascontiguousarray(image))[:3]), 1.0)
+    return means
 
 
 def relative_gains(means: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """(3,) float32 gains that bring a frame's mean colour back to the reference's (clipped to 0.5..2)."""
-    return np.clip(reference / np.maximum(means, 1.0), 0.5, 2.0).astype(np.float32)
+    gains: np.ndarray = np.clip(reference / np.maximum(means, 1.0), 0.5, 2.0).astype(np.float32)
+    return gains
 
 
 class WhiteBalance:
