@@ -66,7 +66,7 @@ def main() -> None:
                     seed = 1000 * args.seed + index
                     config = LoopConfig(step_rate_hz=rate, seed=seed, phase=phase, keep_images=False)
                     loop = build_behaviour_loop(seed=seed, intent=phase, person=person, robot="wam4", config=config,
-                                                controller_factory=lambda: FixedRobot(p_imitate, seed))
+                                                controller_factory=lambda p=p_imitate, s=seed: FixedRobot(p, s))
                     steps = loop.run_steps(int(args.minutes * 60 * rate))
                     counts.update((s.action, s.observation) for s in steps)
                     satisfied.append(person.satisfaction())

@@ -82,7 +82,7 @@ def main() -> None:
             print(f"  {result[0]} seed {result[1]}: accuracy {result[2]:.3f} unsure {result[3]:.3f}", flush=True)
     print(f"split {args.split} (seeds {base}+), {args.people} people per factor, calibration {repeats} x 2 s per gesture, "
           f"{args.frames} test frames each, "
-          f"{time.perf_counter() - started:.0f} s, load average {open('/proc/loadavg').read().split()[0]}")
+          f"{time.perf_counter() - started:.0f} s, load average {os.getloadavg()[0]:.2f}")
     print(f"{'factor':<26}{'accuracy':>9}{'worst':>7}{'unsure':>8}{'delay med':>10}{'p95':>5}{'missed':>7}")
     worst_factor = 1.0
     for name in names + (["random group"] if args.group else []):

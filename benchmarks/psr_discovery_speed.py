@@ -60,10 +60,12 @@ def main() -> None:
     print(f"{'length':>6} {'tests':>6} {'D shape':>12} {'build D':>9}  " + "  ".join(f"{m:>16}" for m in METHODS))
     for length in (2, 3, 4, 5):
         tests = enumerate_tests(2, 2, length)
-        build, matrix = best_of(1, lambda: dynamics_matrix_from_counts(actions, observations, tests, 2, 2, max_history_length=length, min_count=1))
+        build, matrix = best_of(1, lambda tests=tests, length=length: dynamics_matrix_from_counts(
+            actions, observations, tests, 2, 2, max_history_length=length, min_count=1))
         cells = []
         for method in METHODS:
-            seconds, result = best_of(args.repeat, lambda: discover_core_tests(matrix.estimate, tests, method, matrix.standard_error))
+            seconds, result = best_of(args.repeat, lambda matrix=matrix, tests=tests, method=method: discover_core_tests(
+                matrix.estimate, tests, method, matrix.standard_error))
             cells.append(f"{seconds * 1e3:9.1f} ms r={result.rank:<3}")
         shape = f"{matrix.estimate.shape[0]}x{matrix.estimate.shape[1]}"
         print(f"{length:>6} {len(tests):>6} {shape:>12} {build * 1e3:7.0f}ms  " + "  ".join(cells))

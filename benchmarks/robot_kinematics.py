@@ -68,9 +68,9 @@ def main() -> int:
         player = GesturePlayer(model)
         player.set_behaviour("Nod")
         window = np.array([player.step(1 / 30) for _ in range(60)])
-        print(f"{name}: render_shadow 320x240 {per_call_ms(lambda: render_shadow(model, player.q), 200):.2f} ms, "
-              f"GesturePlayer.step(1/30) {per_call_ms(lambda: player.step(1 / 30), 500):.3f} ms, "
-              f"recognise_behaviour (60 samples) {per_call_ms(lambda: recognise_behaviour(window, 1 / 30, model), 50):.2f} ms")
+        print(f"{name}: render_shadow 320x240 {per_call_ms(lambda model=model, player=player: render_shadow(model, player.q), 200):.2f} ms, "
+              f"GesturePlayer.step(1/30) {per_call_ms(lambda player=player: player.step(1 / 30), 500):.3f} ms, "
+              f"recognise_behaviour (60 samples) {per_call_ms(lambda window=window, model=model: recognise_behaviour(window, 1 / 30, model), 50):.2f} ms")
     return 0
 
 

@@ -196,7 +196,7 @@ def main() -> None:
     namespace = f"/bench{os.getpid()}"
     lab = LabProcess(namespace, domain_id, servo_time_constant_s=args.servo, rate_hz=args.rate, robot=args.robot)
     try:
-        print(f"{model.name}; fake arm: servo {args.servo * 1000:g} ms, joint states {args.rate:g} Hz; load {open('/proc/loadavg').read().split()[:3]}")
+        print(f"{model.name}; fake arm: servo {args.servo * 1000:g} ms, joint states {args.rate:g} Hz; load {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
         main_run = tracking(model, namespace, domain_id, args.seconds, 0.04, 0.12)
         print(f"tracking, 25 Hz commands, lead 0.12 s: {main_run['commands']} commands, {main_run['slips']} late, "
               f"fault {main_run['fault']}; error over the moving joints {', '.join(main_run['moving_joints'])}")
@@ -229,7 +229,7 @@ def main() -> None:
         print(f"  call -> arm at rest (< 1 mrad/s): median {np.median(times) * 1000:.0f} ms, max {times.max() * 1000:.0f} ms; "
               f"travel after the call: max {travel.max() * 1000:.2f} mrad")
     print(f"controller: {report['received']} messages, {len(report['rejected'])} rejected; "
-          f"load {open('/proc/loadavg').read().split()[:3]}")
+          f"load {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
 if __name__ == "__main__":

@@ -73,7 +73,7 @@ def main() -> None:
         camera = Ros2ImageSource(namespace + "/image_raw", domain_id=domain_id)
         player = GesturePlayer(model)
         dt = 1.0 / args.fps
-        print(f"load before: {open('/proc/loadavg').read().split()[:3]}")
+        print(f"load before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
         for frame in range(args.frames):
             packet = camera.read(timeout_s=2.0)
             began = time.monotonic()
@@ -99,7 +99,7 @@ def main() -> None:
                 stamp_to_sent.append(sent_wall - stamp)
             pipeline_times.append(processed - began)
             indices.append(packet.index)
-        print(f"load after: {open('/proc/loadavg').read().split()[:3]}")
+        print(f"load after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     finally:
         if camera is not None:
             camera.close()
