@@ -68,6 +68,7 @@ def test_a_console_killed_mid_phase_is_recovered_at_the_next_start(tmp_path: Pat
         _wait_for_line(first, "open http")
         client = WireClient(port)
         client.wait_for(lambda m: (m.get("props") or {}).get("label") == "Register participant", timeout=30)
+        client.wait_for(lambda m: "sim-001" in str(m), timeout=30)  # the form's suggested ID has arrived: ours replaces it
         client.set_value("Participant ID", "P-killed")
         client.click("Register participant")
         client.wait_for(lambda m: "**CALIBRATION**" in str(m.get("updates", "")), timeout=60)
