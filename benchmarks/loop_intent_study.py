@@ -25,6 +25,8 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import nullcontext
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small matrices: BLAS threads only contend (as `shadowpsr` does)
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -114,6 +116,10 @@ def run_participant(index: int, seed: int, minutes: float, pixels: bool, arm: st
     return rows
 
 
+def _run(job: tuple[int, int, float, bool, str | None, float, str]) -> list[dict[str, object]]:
+    return run_participant(*job)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--participants", type=int, default=20)
@@ -123,6 +129,8 @@ def main() -> None:
                         help="loop step rate [Hz] (default: 8 with the quick arm; EMBODIED_STEP_RATE_HZ with --arm or --pixels)")
     parser.add_argument("--pixels", action="store_true", help="embedded loop with real pixels and the simulated WAM (slow)")
     parser.add_argument("--arm", default=None, help="behaviour level but with this simulated arm (e.g. wam4) instead of a quick one")
+    parser.add_argument("--jobs", type=int, default=1, help="participants run in parallel processes (results identical)")
+    parser.add_argument("--first", type=int, default=1, help="first participant index (a slice of a study)")
     parser.add_argument("--controller", default="improved", choices=("improved", "paper"),
                         help="Algorithm 1 with our interpretations (default) or as written (paper_exact)")
     args = parser.parse_args()
@@ -130,12 +138,15 @@ def main() -> None:
         args.step_rate = EMBODIED_STEP_RATE_HZ if (args.arm or args.pixels) else HUMAN_STEP_RATE_HZ
     started = time.perf_counter()
     rows = []
-    for i in range(1, args.participants + 1):
-        done = run_participant(i, args.seed, args.minutes, args.pixels, args.arm, args.step_rate, args.controller)
-        rows += done
-        a, b = done
-        print(f"  participant {i} done ({time.perf_counter() - started:.0f} s): imitation {a['imitation']:.2f} vs "
-              f"{b['imitation']:.2f}, Table II {a['verdict']} / {b['verdict']}", flush=True)
+    indices = range(args.first, args.first + args.participants)
+    jobs = [(i, args.seed, args.minutes, args.pixels, args.arm, args.step_rate, args.controller) for i in indices]
+    with ProcessPoolExecutor(max_workers=args.jobs) if args.jobs > 1 else nullcontext() as pool:
+        results = pool.map(_run, jobs) if pool is not None else map(_run, jobs)
+        for i, done in zip(indices, results):
+            rows += done
+            a, b = done
+            print(f"  participant {i} done ({time.perf_counter() - started:.0f} s): imitation {a['imitation']:.2f} vs "
+                  f"{b['imitation']:.2f}, Table II {a['verdict']} / {b['verdict']}", flush=True)
     elapsed = time.perf_counter() - started
     if args.pixels:
         mode = "pixels (synthetic camera + GesturePipeline + simulated WAM)"

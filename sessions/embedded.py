@@ -50,6 +50,16 @@ ERROR_WINDOW_S = 25.0  # [s] window of the one-step prediction error
 MIN_EXPLORATION_S = 25.0  # [s] before discovery may run
 DISCOVERY_TOLERANCE_AT_8HZ = 0.02  # change of the windowed error that counts as settled (200 steps)
 MIN_WINDOW_STEPS = 25  # below this the windowed error is too coarse and discovery may see a constant history
+MOVE_DWELL_S = 10.0
+"""[s] how long a move keeps executing its test (psr.controller rule 6): the person's answer to a
+pattern arrives only after the arm shows it (the simulated WAM: 0.8-2.8 s after the command,
+docs/sessions-loop.md) and after the time she allows the robot before judging it (2 s before she
+has seen it react, sessions.participants.REACTION_PRIOR_S), so a test executed for one step
+measures her answer to the previous pattern, not to this one. 10 s: the best of 5, 8, 10, 12
+and 15 s on the tuning seeds 1-2 (docs/paper-departures.md)."""
+SETTLE_S = 3.0
+"""[s] a test's execution counts for its realised success (psr.controller rules 5, 6) once it has
+run this long in a row: the arm's latency plus about a second of the person's reaction."""
 
 
 class ScheduleOptions(TypedDict):
@@ -59,16 +69,20 @@ class ScheduleOptions(TypedDict):
     error_window: int
     min_steps_before_discovery: int
     discovery_tolerance: float
+    move_steps: int
+    settle_steps: int
 
 
-def schedule_options(step_rate_hz: float) -> ScheduleOptions:
+def schedule_options(step_rate_hz: float, move_dwell_s: float = MOVE_DWELL_S, settle_s: float = SETTLE_S) -> ScheduleOptions:
     """Algorithm1Controller options that explore and then exploit on the same time scale at any step rate.
 
     The decay is per move, converted from EXPLORATION_DECAY_PER_S at one move per step (moves
     of length 2 make alpha fall a little slower); the settling tolerance grows as 1 / sqrt of
     the window's step count, so discovery waits for the same statistical change. Windows and
     the wait before discovery are at least MIN_WINDOW_STEPS steps (this binds below 1 Hz).
-    At 8 Hz these are exactly the controller's defaults.
+    At 8 Hz these are exactly the controller's defaults, except the move's dwell: a move keeps
+    executing its test for ``move_dwell_s`` seconds (``move_steps``; 0 s: one execution, the paper)
+    and an execution counts for the test's realised success after ``settle_s`` seconds in a row.
     """
     if not step_rate_hz > 0:
         raise SessionError(f"step_rate_hz must be positive, got {step_rate_hz}")
@@ -78,6 +92,8 @@ def schedule_options(step_rate_hz: float) -> ScheduleOptions:
         "error_window": window,
         "min_steps_before_discovery": max(MIN_WINDOW_STEPS, int(round(MIN_EXPLORATION_S * step_rate_hz))),
         "discovery_tolerance": DISCOVERY_TOLERANCE_AT_8HZ * float(np.sqrt(200.0 / window)),
+        "move_steps": max(1, int(round(move_dwell_s * step_rate_hz))),
+        "settle_steps": int(round(settle_s * step_rate_hz)),
     }
 
 
@@ -94,7 +110,8 @@ def default_controller_factory(seed: int, max_length: int = 2, step_rate_hz: flo
         learner = GradientPSR(n_actions=2, n_observations=2, max_length=max_length)
         if step_rate_hz is None:
             return Algorithm1Controller(learner, seed=seed, paper_exact=paper_exact)
-        return Algorithm1Controller(learner, seed=seed, paper_exact=paper_exact, **schedule_options(step_rate_hz))
+        options = schedule_options(step_rate_hz, 0.0, 0.0) if paper_exact else schedule_options(step_rate_hz)
+        return Algorithm1Controller(learner, seed=seed, paper_exact=paper_exact, **options)
 
     return make
 

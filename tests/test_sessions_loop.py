@@ -10,7 +10,9 @@ import pytest
 from sessions.coding import code_step, person_behaviour
 from psr.controller import Algorithm1Controller
 from psr.gradient import GradientPSR
-from sessions.embedded import EMBODIED_STEP_RATE_HZ, build_behaviour_loop, default_controller_factory, schedule_options
+from sessions.embedded import (
+    EMBODIED_STEP_RATE_HZ, MOVE_DWELL_S, SETTLE_S, build_behaviour_loop, default_controller_factory, schedule_options,
+)
 from sessions.exceptions import SessionError
 from sessions.loop import InteractionLoop, LoopConfig, LoopStopped
 from sessions.participants import IntentParticipant
@@ -180,6 +182,13 @@ def test_loops_with_an_arm_step_at_the_embodied_rate_and_schedule_in_seconds() -
     # alpha after one minute of moves is the same at both rates
     assert fast["exploration_decay"] ** (60 * 8.0) == pytest.approx(slow["exploration_decay"] ** (60 * EMBODIED_STEP_RATE_HZ))
     assert slow["error_window"] / EMBODIED_STEP_RATE_HZ == fast["error_window"] / 8.0
+    # moves dwell and settle for the same seconds at both rates (psr.controller rule 6)
+    assert slow["move_steps"] / EMBODIED_STEP_RATE_HZ == fast["move_steps"] / 8.0 == MOVE_DWELL_S
+    assert slow["settle_steps"] / EMBODIED_STEP_RATE_HZ == fast["settle_steps"] / 8.0 == SETTLE_S
+    assert arm.controller.move_steps == slow["move_steps"] and arm.controller.settle_steps == slow["settle_steps"]
+    literal = default_controller_factory(1, step_rate_hz=EMBODIED_STEP_RATE_HZ, paper_exact=True)()
+    assert (literal.move_steps, literal.settle_steps, literal.exploitation_score) == (1, 0, "model")
+    assert literal.exploration_decay == pytest.approx(slow["exploration_decay"])
     arm.set_phase("non-imitate")  # the factory builds the next phase's controller with the same schedule
     assert arm.controller.exploration_decay == pytest.approx(slow["exploration_decay"])
 
