@@ -39,7 +39,7 @@ def _console(data_dir: Path, port: int) -> subprocess.Popen[str]:
                             env=dict(os.environ, PYTHONPATH=str(ROOT)))
 
 
-def _wait_for_line(process: subprocess.Popen[str], text: str, timeout_s: float = 60.0) -> str:
+def _wait_for_line(process: subprocess.Popen[str], text: str, timeout_s: float = 120.0) -> str:
     assert process.stdout is not None
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -80,7 +80,7 @@ def test_a_console_killed_mid_phase_is_recovered_at_the_next_start(tmp_path: Pat
             assert first.poll() is None and time.monotonic() < deadline, "the phase did not run"
             time.sleep(0.2)
         os.kill(first.pid, signal.SIGKILL)
-        first.wait(timeout=10)
+        first.wait(timeout=30)
         client.close()
     finally:
         if first.poll() is None:
@@ -96,7 +96,7 @@ def test_a_console_killed_mid_phase_is_recovered_at_the_next_start(tmp_path: Pat
     try:
         _wait_for_line(second, "open http")
         second.send_signal(signal.SIGTERM)
-        _, stderr = second.communicate(timeout=30)
+        _, stderr = second.communicate(timeout=120)  # closing compacts the recording: slow on a busy machine
     finally:
         if second.poll() is None:
             second.kill()

@@ -48,7 +48,8 @@ def test_a_two_phase_session_drives_the_ros2_arm_and_records_its_measured_joints
                    "--phase-seconds", "2", "--seed", "4", "--data-dir", str(data)])
     out = capsys.readouterr().out
     assert status == 0, out
-    assert "completed, 4 steps" in out and f"ROS 2 driver ros2:{namespace}" in out
+    assert "completed, 4 steps" in out, out
+    assert f"ROS 2 driver ros2:{namespace}" in out, out
     store = Store(data, create=False)
     (row,) = store.sessions()
     store.close()
