@@ -65,7 +65,15 @@ def shadow_on_wall(robot: str, q: np.ndarray) -> tuple[np.ndarray, tuple[float, 
 
 
 class Publisher:
-    """Renders and sends the panels; ``wake()`` makes the next update immediate."""
+    """Renders and sends the panels; ``wake()`` makes the next update immediate (tables too),
+    ``frame_done()`` runs the next pass now.
+
+    The loop thread calls ``frame_done()`` right after each tick, so a pass (overlay, JPEGs,
+    the shadow, the messages to the browsers) runs in the gap between two frames and not while
+    the next frame is being processed: the two threads share the interpreter lock and the
+    machine's cores, and a pass that overlaps a frame delays that frame's joint command.
+    Without ticks (no session running) a pass runs every ``period``.
+    """
 
     def __init__(self, config: ConsoleConfig, controller: ConsoleController,
                  browsers: Callable[[], list[Browser]]) -> None:
@@ -73,6 +81,7 @@ class Publisher:
         self.controller = controller
         self.browsers = browsers
         self._wake = threading.Event()
+        self._force_tables = False  # set by wake(): the next pass renders the tables whatever their rate
         self._due: dict[str, float] = {}
         self._frame_version = -1
         self._step_version = -1
@@ -82,6 +91,10 @@ class Publisher:
         self.pushes = 0
 
     def wake(self) -> None:
+        self._force_tables = True
+        self._wake.set()
+
+    def frame_done(self) -> None:
         self._wake.set()
 
     def run(self, stop: threading.Event) -> None:
@@ -89,8 +102,8 @@ class Publisher:
         failures = 0
         while not stop.is_set():
             self._wake.wait(period)
-            woken = self._wake.is_set()
             self._wake.clear()
+            woken, self._force_tables = self._force_tables, False
             try:
                 self.publish_once(force_tables=woken)
                 failures = 0

@@ -112,6 +112,7 @@ class ConsoleServer:
             except Exception as error:  # keep serving: log it with its traceback, show it, pause the phase
                 log.exception("session loop failed")
                 self.controller.loop_failed(f"loop: {type(error).__name__}: {error}")
+            self.publisher.frame_done()  # the browsers' update runs now, between this frame and the next
             pacer.wait()
 
     # ----- browsers ------------------------------------------------------------------------
