@@ -34,9 +34,9 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 
 from sessions import entities as E
+from sessions.blueprint import review_blueprint
 from sessions.events import Alert, Event, Note, SessionClosed, SurveySubmitted
 from sessions.exceptions import SessionError
 from sessions.files import PRIVATE_FILE_MODE, DiskFullError, disk_full_message, is_disk_full, make_private_dir
@@ -49,7 +49,6 @@ if TYPE_CHECKING:
 
 APP_ID = "shadowpsr"
 SHADOW_HZ = 2.0  # [Hz] shadow images recorded per second of running phase (drawing one costs a few ms)
-PERSON_EYE = ((1.7, -1.1, 1.25), (-0.3, 0.25, 0.55))  # [m] the 3D view from the person's side: eye, target
 LOW_SPACE_FOR_RECORDING = 16 << 20  # [bytes] a failed flush with less free than this is a full disk
 DISCONNECT_TIMEOUT_S = 10.0  # [s] finishing the file; the SDK can wait for ever on a file writer that died
 STUCK_STREAMS: list[rr.RecordingStream] = []
@@ -69,41 +68,6 @@ class RecordingError(SessionError):
 
 class RecordingFullError(RecordingError, DiskFullError):
     """The disk filled while the recording was written: it keeps what was flushed before."""
-
-
-def review_blueprint() -> rrb.Blueprint:
-    """The layout for reviewing a session on one timeline (the session clock): the arm in 3D with
-    its shadow on the wall and the camera with the overlay on the left; the behaviour strip and
-    protocol state as lanes, the PSR's predictions and core tests, and the protocol events,
-    surveys and notes on the right."""
-    eye, target = PERSON_EYE
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(
-                rrb.Spatial3DView(origin=E.WORLD, name="arm and its shadow (the person's side)",
-                                  eye_controls=rrb.EyeControls3D(position=eye, look_target=target, eye_up=(0, 0, 1))),
-                rrb.Spatial2DView(origin=E.CAMERA, name="camera with overlay"),
-                row_shares=[3, 2],
-            ),
-            rrb.Vertical(
-                rrb.StateTimelineView(origin="/", contents=[f"/{E.STRIP}/**", f"/{E.PROTOCOL_STATE}"],
-                                      name="behaviour strip (person Y, robot X, a o) and protocol state"),
-                rrb.Tabs(
-                    rrb.TimeSeriesView(origin=E.PSR, name="PSR predictions and core tests"),
-                    rrb.TimeSeriesView(origin=E.PERCEPTION, name="gesture probabilities"),
-                    rrb.TimeSeriesView(origin=E.CONTROLLER, name="controller"),
-                    rrb.TimeSeriesView(origin=E.LOOP, name="a/o stream"),
-                    rrb.TimeSeriesView(origin=E.ROBOT, name="robot joints [rad]"),
-                ),
-                rrb.TextLogView(origin="/", contents=[f"/{E.PROTOCOL}", "/survey/**", f"/{E.NOTES}", f"/{E.ALERTS}"],
-                                name="protocol, surveys, notes, alerts"),
-                row_shares=[2, 3, 2],
-            ),
-            column_shares=[3, 2],
-        ),
-        rrb.TimePanel(timeline=E.TIMELINE_TIME),
-        collapse_panels=True,
-    )
 
 
 def _point(value: object) -> list[float] | None:
