@@ -166,12 +166,22 @@ def estimate(pairs: np.ndarray, weights: np.ndarray, n_actions: int, n_observati
         col_scale[n_ind:] = 1.0 / np.sqrt(np.maximum(second / n, 1e-12))
     row_scale = 1.0 / np.sqrt(np.maximum(P_T, 1.0 / n))
     scaled = row_scale[:, None] * P_TH * col_scale[None, :]
-    left, singular = leading_left_singular(scaled, max_rank + 1)
+    # Only tests and histories that occurred take part in the decomposition (the others' rows
+    # and columns are zero, so this is exact); long tests on sparse data stay cheap.
+    rows = np.flatnonzero(np.any(scaled != 0.0, axis=1))
+    cols = np.flatnonzero(np.any(scaled != 0.0, axis=0))
+    if rows.size == 0:
+        rows, cols = np.arange(1), np.arange(1)
+    occurring = scaled[np.ix_(rows, cols)]
+    left, singular = leading_left_singular(occurring, max_rank + 1)
     usable = int(np.count_nonzero(singular > 1e-10 * max(singular[0], 1e-300)))
-    k = max(1, min(max_rank, usable))
-    left_k, sigma = left[:, :k], np.maximum(singular[:k], 1e-300)
+    k = max(1, min(max_rank, usable, left.shape[1]))
+    sigma = np.maximum(singular[:k], 1e-300)
+    left_k = np.zeros((n_tests, k))
+    left_k[rows] = left[:, :k]
     U = row_scale[:, None] * left_k  # (n_tests, k)
-    S = col_scale[:, None] * (scaled.T @ left_k) / sigma**2  # (n_hist, k)
+    S = np.zeros((n_ind + n_dense, k))  # (n_hist, k)
+    S[cols] = col_scale[cols, None] * (occurring.T @ left[:, :k]) / sigma**2
     # B_ao = sum over tau with pair ao of w U[test(tau + 1)] S^T phi_H(tau) / n, accumulated as
     # (k x m) @ (m x k) products per pair so no (pairs x histories) array is formed.
     B = np.zeros((base, k, k))

@@ -5,7 +5,14 @@ The last part of the training sequence is held back (``validation_fraction`` of 
 observation window) is estimated on the part before it, and every rank 1..K of that estimate
 (the leading blocks, :meth:`psr.spectral_moments.SpectralModel.truncate`) is scored by the mean
 log-likelihood of the held-back steps, filtered online from b_* (the first ``warmup`` steps
-are not scored while the state settles). Probabilities are clipped and renormalised as the
+are not scored while the state settles).
+
+Test lengths are searched upwards, 1, 2, 3, ..., as long as the tests fit the memory limits
+(``SEARCH_TESTS``): the search stops once ``PATIENCE`` lengths in a row have not beaten the
+best so far, or when the best already predicts the held-back steps perfectly. A system
+whose state shows only in a long stretch of the past (a cycle of 7 states showing two
+observations needs 6 steps of it) is thus found, while a noisy one stops at the length
+beyond which estimates only get noisier. Probabilities are clipped and renormalised as the
 learner's predictions are, and floored at ``LOG_FLOOR`` so one impossible-looking step
 cannot decide alone. The best (configuration, rank) wins; a more complex one must beat a
 simpler one by more than ``TIE_TOLERANCE`` nats per step. The learner then refits the winner
@@ -26,6 +33,8 @@ LOG_FLOOR = 1e-4
 TIE_TOLERANCE = 1e-4  # [nats per step]
 MAX_TESTS = 5_000  # the Gram matrix of the tests stays below 200 MB
 MAX_CELLS = 30_000_000  # tests x history features (P_TH entries)
+SEARCH_TESTS = 2_100  # the longest test length searched has at most this many tests (2 pairs: length 10)
+PATIENCE = 2  # test lengths in a row without a better score before the search stops
 
 
 @dataclass
@@ -53,10 +62,20 @@ def feasible(config: Config, n_actions: int, n_observations: int) -> bool:
 def candidate_configs(n_actions: int, n_observations: int, test_length: int | None, history_length: int | None,
                       observation_history_length: int | None) -> list[Config]:
     """Every configuration to try, simplest first: given lengths are kept, the others range over
-    tests 1..3, histories L_t or L_t + 1 (or 1..4 given L_t), observation windows 0 or 4
-    (only where |O|^4 <= 10^4)."""
-    tests = [test_length] if test_length is not None else [1, 2, 3]
-    windows = [observation_history_length] if observation_history_length is not None else [0, 4]
+    tests 1, 2, ... (while at most ``SEARCH_TESTS`` tests), histories L_t or L_t + 1 (or 1..4
+    given L_t), observation windows 0 or 4 (only with several actions -- with one, the window
+    is the pair history -- and where |O|^4 <= 10^4)."""
+    base = n_actions * n_observations
+    if test_length is not None:
+        tests = [test_length]
+    else:
+        tests = [1]
+        while Config(tests[-1] + 1, 1, 0).n_tests(base) <= SEARCH_TESTS:
+            tests.append(tests[-1] + 1)
+    if observation_history_length is not None:
+        windows = [observation_history_length]
+    else:
+        windows = [0, 4] if n_actions > 1 else [0]
     configs: list[Config] = []
     for lt in tests:
         histories = [history_length] if history_length is not None else sorted({lt, lt + 1} if test_length is None
@@ -113,8 +132,8 @@ def select(pairs: np.ndarray, weights: np.ndarray, n_actions: int, n_observation
            rank: int | None, max_rank: int, min_count: int, validation_fraction: float, max_validation: int,
            warmup: int) -> tuple[Config, int, Selection] | None:
     """The best (configuration, rank) by held-out likelihood; None if the sequence is too short
-    to hold any part back. Ranks far above the sampling-noise rank (more than twice it plus
-    6) are not scored."""
+    to hold any part back. Test lengths are tried in increasing order (module docstring);
+    ranks far above the sampling-noise rank (more than twice it plus 6) are not scored."""
     n = len(pairs)
     held = min(int(validation_fraction * n), max_validation)
     if held < 4 * warmup or held < 100:
@@ -122,34 +141,40 @@ def select(pairs: np.ndarray, weights: np.ndarray, n_actions: int, n_observation
     if held < 50 or not configs:
         return None
     head, tail = pairs[: n - held], pairs[n - held :]
-    tried, models = [], []
     base = n_actions * n_observations
-    for config in configs:
-        if len(head) <= config.lag + config.test_length + 10:
-            continue
-        if len(configs) > 1 and config.n_tests(base) > max(50, len(head) // 4):
-            continue  # fewer than four steps per test on average: not worth trying
-        cap = max_rank if rank is None else rank
-        model = estimate(head, weights[: n - held], n_actions, n_observations, config, cap, min_count)
-        if rank is None:
-            model = model.truncate(2 * noise_rank(model.singular_values, len(head), config, n_actions, n_observations) + 6)
-        tried.append(config)
-        models.append(model)
-    if not models:
-        return None
     best: tuple[float, Config, int] | None = None
     report: list[dict[str, Any]] = []
-    for config, model, scores in zip(tried, models, rank_scores(models, tail, n_observations, warmup)):
-        candidates = range(model.rank) if rank is None else [model.rank - 1]
-        r = max(candidates, key=lambda i: (scores[i] - TIE_TOLERANCE * i))
-        report.append({**config.as_dict(), "best_rank": r + 1, "log_likelihood": float(scores[r]),
-                       "log_likelihood_by_rank": [round(float(s), 6) for s in scores]})
-        if best is None or scores[r] > best[0] + TIE_TOLERANCE:
-            best = (float(scores[r]), config, r + 1)
-    assert best is not None
+    for length in sorted({c.test_length for c in configs}):
+        if best is not None and (length - best[1].test_length > PATIENCE or best[0] > -TIE_TOLERANCE):
+            break  # no better for PATIENCE lengths, or already perfect on the held-back steps
+        tried, models = [], []
+        for config in (c for c in configs if c.test_length == length):
+            if len(head) <= config.lag + config.test_length + 10:
+                continue
+            if len(configs) > 1 and config.n_tests(base) > max(50, len(head) // 4):
+                continue  # fewer than four steps per test on average: not worth trying
+            cap = max_rank if rank is None else rank
+            model = estimate(head, weights[: n - held], n_actions, n_observations, config, cap, min_count)
+            if rank is None:
+                model = model.truncate(2 * noise_rank(model.singular_values, len(head), config, n_actions,
+                                                      n_observations) + 6)
+            tried.append(config)
+            models.append(model)
+        if not models:
+            continue
+        for config, model, scores in zip(tried, models, rank_scores(models, tail, n_observations, warmup)):
+            candidates = range(model.rank) if rank is None else [model.rank - 1]
+            r = max(candidates, key=lambda i: (scores[i] - TIE_TOLERANCE * i))
+            report.append({**config.as_dict(), "best_rank": r + 1, "log_likelihood": float(scores[r]),
+                           "log_likelihood_by_rank": [round(float(s), 6) for s in scores]})
+            if best is None or scores[r] > best[0] + TIE_TOLERANCE:
+                best = (float(scores[r]), config, r + 1)
+    if best is None:
+        return None
     score, config, chosen_rank = best
     chosen = {**config.as_dict(), "rank": chosen_rank, "log_likelihood": score}
-    method = "held-out log-likelihood on the last part of the training data"
+    method = ("held-out log-likelihood on the last part of the training data; test lengths searched upwards "
+              f"until {PATIENCE} in a row did not improve")
     return config, chosen_rank, Selection(method, n - held, held, chosen, report)
 
 

@@ -128,6 +128,32 @@ def test_selection_finds_the_rank_of_a_random_system() -> None:
     assert len(report["candidates"]) > 1 and all("log_likelihood_by_rank" in c for c in report["candidates"])
 
 
+def test_selection_searches_test_lengths_a_cycle_needs() -> None:
+    """A deterministic 7-state cycle showing two observations: its phase shows only in six
+    steps of the past, so lengths 1-3 cannot reach its linear dimension 7. The upward search
+    over test lengths goes on until it does, and the model then predicts exactly."""
+    from psr.exact import linear_dimension
+    from psr.random_systems import random_pomdp
+
+    system = random_pomdp(np.random.default_rng(3), 7, 1, 2, "deterministic")
+    assert linear_dimension(system).rank == 7
+    train = sample_trajectory(system, 5_000, seed=3)
+    test = sample_trajectory(system, 1_000, seed=4)
+    model = SpectralPSR(1, 2).fit(train.actions, train.observations)
+    assert model.rank_ == 7 and model.test_length_ == 6
+    tried = {c["test_length"] for c in model.selection_report()["candidates"]}
+    assert tried == set(range(1, 7))  # and stops at the first length that predicts the held-back part perfectly
+    short = SpectralPSR(1, 2, test_length=3).fit(train.actions, train.observations)
+    truth = belief_predictions(system, test.actions, test.observations)
+    for learner, bound in ((model, 1e-9), (short, None)):
+        learner.reset_history()
+        mse = evaluate_online(learner, test.actions, test.observations, truth, learn=False).mse
+        if bound is not None:
+            assert mse < bound
+        else:
+            assert mse > 1e-3
+
+
 def test_selection_never_reads_the_test_file(pomdp_dir: Path, tmp_path: Path, capsys) -> None:
     """The same training file with two different test files: the same choice of rank and
     lengths, and the same training figures."""
