@@ -220,9 +220,7 @@ def _measure(learner: Any, path: str, actions: np.ndarray, observations: np.ndar
         except PSRError as error:  # an impossible observation under the model
             raise CommandError(f"{path}: does not fit --model: {error}") from None
     label = f"{'train' if learn else 'test'} {path}"
-    from psr.refined import RefinedPSR
-
-    if learn and isinstance(learner, RefinedPSR):
+    if learn and getattr(learner, "fitted_in_batch", False):
         # a batch learner (refined): fit on the whole file, then measure in-sample without learning
         learner.fit(actions, observations)
         learner.reset_history()

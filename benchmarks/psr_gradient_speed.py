@@ -75,8 +75,28 @@ def systems_speed(data_dir: Path, steps: int, repeat: int) -> list[str]:
     return lines
 
 
+PHASES = """
+import os, sys, time
+start = time.process_time()
+import app.cli, app.commands_psr as commands
+from app.psr_io import read_sequence
+from psr.evaluation import evaluate_online
+from psr.gradient import GradientPSR
+imported = time.process_time()
+actions, observations, alphabet = read_sequence(sys.argv[1])
+read = time.process_time()
+result = evaluate_online(GradientPSR(alphabet.n_actions, alphabet.n_observations, 2), actions, observations)
+learned = time.process_time()
+commands._write_predictions(sys.argv[2], alphabet, (actions, observations), result.predictions)
+written = time.process_time()
+print(f"imports {imported - start:.2f} s, reading {read - imported:.2f} s, learning and measuring {learned - read:.2f} s, "
+      f"writing the predictions {written - learned:.2f} s (CPU)")
+"""  # psr evaluate's phases, one by one (the same calls run_evaluate makes)
+
+
 def end_to_end(steps: int, repeat: int) -> list[str]:
-    """``psr evaluate`` on a sampled 20-test-model sequence: median steps/s by wall and CPU time."""
+    """``psr evaluate`` on a sampled 20-test-model sequence: median steps/s by wall and CPU time,
+    and where the time of one run goes."""
     rng = np.random.default_rng(7)
     actions = rng.integers(0, 2, steps)
     observations = np.where(rng.random(steps) < 0.9, actions, 1 - actions)
@@ -96,10 +116,13 @@ def end_to_end(steps: int, repeat: int) -> list[str]:
             walls.append(steps / (time.perf_counter() - start))
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpus.append(steps / (after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime))
+        phases = subprocess.run([sys.executable, "-c", PHASES, str(sequence), str(Path(folder) / "out.csv")], check=True,
+                                cwd=ROOT, env=env, capture_output=True, text=True).stdout.strip()
     wall, cpu = statistics.median(walls), statistics.median(cpus)
     return [f"  psr evaluate, 20 tests, {steps:,} steps: median {wall:,.0f} steps/s wall, {cpu:,.0f} steps/s CPU "
             f"of {repeat} runs (goal {END_TO_END_GOAL:,}: wall {'met' if wall >= END_TO_END_GOAL else 'NOT met'}, "
-            f"CPU {'met' if cpu >= END_TO_END_GOAL else 'NOT met'}; load average {os.getloadavg()[0]:.1f})"]
+            f"CPU {'met' if cpu >= END_TO_END_GOAL else 'NOT met'}; load average {os.getloadavg()[0]:.1f})",
+            f"  one run by phase: {phases}"]
 
 
 def segment_rates(learn, n_steps: int, segment: int) -> tuple[float, list[float]]:

@@ -47,7 +47,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-import scipy.linalg
 
 from psr.exceptions import PSRError
 from psr.symbols import pair_code, sequence_code, window_codes
@@ -105,6 +104,7 @@ def reduce_rows(matrix: np.ndarray, threshold: float = 0.0) -> np.ndarray:
     machine's BLAS threads are contended), when the threshold is well above the
     sqrt(machine epsilon) * ||D|| resolution of that route; otherwise by an unpivoted QR.
     """
+    import scipy.linalg  # here, not at import: the online learner's start-up stays cheap
     n_rows, n_cols = matrix.shape
     if n_rows <= 2 * n_cols:
         return matrix
@@ -171,6 +171,7 @@ def discover_core_tests(
 
 
 def _by_qr(reduced: np.ndarray, threshold: float) -> tuple[list[int], np.ndarray, float]:
+    import scipy.linalg  # here, not at import: the online learner's start-up stays cheap
     q, r, pivots = scipy.linalg.qr(reduced, mode="economic", pivoting=True, check_finite=False)
     diagonal = np.abs(np.diag(r))
     rank = int(np.count_nonzero(diagonal > threshold))
@@ -180,6 +181,7 @@ def _by_qr(reduced: np.ndarray, threshold: float) -> tuple[list[int], np.ndarray
 
 
 def _by_svd(reduced: np.ndarray, threshold: float) -> tuple[list[int], np.ndarray]:
+    import scipy.linalg  # here, not at import: the online learner's start-up stays cheap
     _, singular, vt = scipy.linalg.svd(reduced, full_matrices=False, check_finite=False)
     rank = int(np.count_nonzero(singular > threshold))
     if rank == 0:
@@ -195,6 +197,7 @@ def _by_condition(reduced: np.ndarray, threshold: float) -> tuple[list[int], np.
     Residuals of all later columns against the accepted basis are kept up to date, so a
     column whose residual is already <= tau (sigma_min of the extended set is at most its
     residual) is skipped without any decomposition."""
+    import scipy.linalg  # here, not at import: the online learner's start-up stays cheap
     n_rows, n_cols = reduced.shape
     limit = np.inf if threshold == 0 else float(np.linalg.norm(reduced)) / threshold
     residual = np.array(reduced, dtype=float)

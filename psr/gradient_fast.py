@@ -259,22 +259,22 @@ def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int
     record_rows = uniform if uniform is not None else n_o
     recorded = None if predictions is None else np.empty((_RECORD_CHUNK, record_rows, fast.k + 1))
     spreads = None if recorded is None else list(recorded)
+    # every window here is full, so with uniform rows each step's spread goes straight to its record
+    direct = spreads is not None and uniform is not None
+    copied = spreads is not None and uniform is None
     flushed = 0
     for begin in range(0, len(pairs), _RATE_CHUNK):
         chunk = pairs[begin : begin + _RATE_CHUNK]
         for j, (ao, rate) in enumerate(zip(chunk, fast.rates_for(t, len(chunk))), start=begin % _RECORD_CHUNK):
             node = successors[ao] or successor(node, ao, pos)
             index, both, current, features, products, spread, flat_rows, current_flat, block, previous, new, copy, successors = node[:13]
-            if spreads is not None:
-                if uniform is not None and spread.shape[0] == uniform:
-                    spread = spreads[j]
-                else:
-                    spreads[j][:n_o] = 0.0  # filled below from this window's own buffer
+            if direct:
+                spread = spreads[j]  # type: ignore[index]  # (direct implies spreads)
             take(index, 0, both, "clip")  # [m_x | 1 ; p(Q | start of x) | chi] of each completed x
             multiply(current, features, products)
             products.dot(rate, spread)  # alpha_t (chi - p^T m_x) in every column but the marker's
-            if spreads is not None and spread is not spreads[j]:
-                spreads[j][:n_o] = spread[:n_o]
+            if copied:
+                spreads[j][:n_o] = spread[:n_o]  # type: ignore[index]  # (copied implies spreads)
             multiply(features, spread, features)
             add(current, features, current)
             scatter(flat_rows, current_flat)

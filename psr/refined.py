@@ -40,6 +40,8 @@ from psr.sequences import Test
 class RefinedPSR(OnlineLearner):
     """Spectral PSR, then EM from it; whichever predicts held-out training data best."""
 
+    fitted_in_batch = True  # learns in :meth:`fit` only (``update`` just advances)
+
     def __init__(self, n_actions: int, n_observations: int, state_factors: tuple[float, ...] = (1.0, 1.5),
                  n_init: int = 0, max_iter: int = 300, validation_fraction: float = 0.2,
                  max_validation: int = 50_000, selection_steps: int = 200_000, seed: int | None = 0,
