@@ -62,7 +62,7 @@ def feasible(config: Config, n_actions: int, n_observations: int) -> bool:
 def candidate_configs(n_actions: int, n_observations: int, test_length: int | None, history_length: int | None,
                       observation_history_length: int | None) -> list[Config]:
     """Every configuration to try, simplest first: given lengths are kept, the others range over
-    tests 1, 2, ... (while at most ``SEARCH_TESTS`` tests), histories L_t or L_t + 1 (or 1..4
+    tests 1, 2, 3 and longer while at most ``SEARCH_TESTS`` tests, histories L_t or L_t + 1 (or 1..4
     given L_t), observation windows 0 or 4 (only with several actions -- with one, the window
     is the pair history -- and where |O|^4 <= 10^4)."""
     base = n_actions * n_observations
@@ -70,8 +70,8 @@ def candidate_configs(n_actions: int, n_observations: int, test_length: int | No
         tests = [test_length]
     else:
         tests = [1]
-        while Config(tests[-1] + 1, 1, 0).n_tests(base) <= SEARCH_TESTS:
-            tests.append(tests[-1] + 1)
+        while tests[-1] < 3 or Config(tests[-1] + 1, 1, 0).n_tests(base) <= SEARCH_TESTS:
+            tests.append(tests[-1] + 1)  # lengths 1-3 always (where feasible), longer ones while small
     if observation_history_length is not None:
         windows = [observation_history_length]
     else:
