@@ -31,7 +31,8 @@ were developed on; the reported figures use systems 1000 onwards (``--split repo
 the default). Printed: per size, one row per system (MSE of each learner, chosen rank and
 lengths, true linear dimension), then the median and worst ratio of each learner's MSE to
 the peer's (MSEs below 1e-8 count as 1e-8 there: on deterministic systems two exact
-learners would otherwise differ by factors of 10^20). Timings go to stderr.
+learners would otherwise differ by factors of 10^20), over all systems and per number of
+states. Timings go to stderr.
 
     python benchmarks/psr_random_family.py                          # 12 report systems, all sizes (hours)
     python benchmarks/psr_random_family.py --sizes 10000 100000 --systems 6 --jobs 2
@@ -152,6 +153,13 @@ def report(results: list[dict], sizes: list[int], learners: list[str]) -> str:
             lines.append(f"| {info['seed']} | {info['kind']} | {info['states']}/{info['actions']}/{info['observations']} "
                          f"| {info['linear_dimension']} | {chosen} | {row.get('refined_choice', '-')} | "
                          + " | ".join(f"{row[name]:.2e}" for name in learners) + " |")
+        lines.append("")
+        lines.append("| learner | median MSE | worst MSE | systems at or below 1e-3 |")
+        lines.append("|---|---|---|---|")
+        for name in learners:
+            mses = [info["rows"][size][name] for info in present]
+            lines.append(f"| {name} | {np.median(mses):.2e} | {max(mses):.2e} | "
+                         f"{sum(m <= 1e-3 for m in mses)} of {len(mses)} |")
         if "hmm" in learners:
             lines.append("")
             lines.append("| learner | median MSE / HMM | worst MSE / HMM | worst MSE |")
@@ -161,6 +169,20 @@ def report(results: list[dict], sizes: list[int], learners: list[str]) -> str:
                           for info in present]
                 worst = max(info["rows"][size][name] for info in present)
                 lines.append(f"| {name} | {np.median(ratios):.2f} | {max(ratios):.2f} | {worst:.2e} |")
+            lines.append("")
+            lines.append("| states | systems | " + " | ".join(f"{name}: median / worst ratio" for name in learners
+                                                           if name != "hmm") + " |")
+            lines.append("|" + "---|" * (1 + len(learners)))
+            for n_states in sorted({info["states"] for info in present}):
+                group = [info for info in present if info["states"] == n_states]
+                cells = []
+                for name in learners:
+                    if name == "hmm":
+                        continue
+                    ratios = [max(info["rows"][size][name], RATIO_FLOOR) / max(info["rows"][size]["hmm"], RATIO_FLOOR)
+                              for info in group]
+                    cells.append(f"{np.median(ratios):.2f} / {max(ratios):.2f}")
+                lines.append(f"| {n_states} | {len(group)} | " + " | ".join(cells) + " |")
 
     return "\n".join(lines)
 
