@@ -154,6 +154,22 @@ def test_selection_searches_test_lengths_a_cycle_needs() -> None:
             assert mse > 1e-3
 
 
+def test_candidate_lengths_grow_with_a_small_alphabet_only() -> None:
+    """Lengths 1-3 are always candidates where the matrices fit (shuttle's 3 x 5 pairs: 3615
+    tests of length 3); longer ones only while the tests stay few (one action, two
+    observations: up to length 10, 2046 tests)."""
+    from psr.spectral_selection import SEARCH_TESTS, candidate_configs
+
+    def lengths(n_actions: int, n_observations: int) -> set[int]:
+        return {c.test_length for c in candidate_configs(n_actions, n_observations, None, None, None)}
+
+    assert lengths(3, 5) == {1, 2, 3}
+    assert lengths(1, 2) == set(range(1, 11)) and SEARCH_TESTS < 2 ** 12 - 2  # length 11: 4094 tests
+    assert lengths(2, 2) == {1, 2, 3, 4, 5}
+    assert all(c.observation_history_length == 0 for c in candidate_configs(1, 3, None, None, None))
+    assert {c.test_length for c in candidate_configs(2, 2, 2, None, None)} == {2}
+
+
 def test_selection_never_reads_the_test_file(pomdp_dir: Path, tmp_path: Path, capsys) -> None:
     """The same training file with two different test files: the same choice of rank and
     lengths, and the same training figures."""
