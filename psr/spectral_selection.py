@@ -12,7 +12,10 @@ Test lengths are searched upwards, 1, 2, 3, ..., as long as the tests fit the me
 best so far, or when the best already predicts the held-back steps perfectly. A system
 whose state shows only in a long stretch of the past (a cycle of 7 states showing two
 observations needs 6 steps of it) is thus found, while a noisy one stops at the length
-beyond which estimates only get noisier. Probabilities are clipped and renormalised as the
+beyond which estimates only get noisier. Beyond length ``ALWAYS_TRIED`` a candidate must also
+beat the best so far by more than ``SIGNIFICANCE`` standard errors of the per-step gain on
+the held-back steps (paired: the same steps under both models), so that a longer model is
+not taken for a gain that is sampling noise. Probabilities are clipped and renormalised as the
 learner's predictions are, and floored at ``LOG_FLOOR`` so one impossible-looking step
 cannot decide alone. The best (configuration, rank) wins; a more complex one must beat a
 simpler one by more than ``TIE_TOLERANCE`` nats per step. The learner then refits the winner
@@ -35,6 +38,8 @@ MAX_TESTS = 5_000  # the Gram matrix of the tests stays below 200 MB
 MAX_CELLS = 30_000_000  # tests x history features (P_TH entries)
 SEARCH_TESTS = 2_100  # the longest test length searched has at most this many tests (2 pairs: length 10)
 PATIENCE = 2  # test lengths in a row without a better score before the search stops
+ALWAYS_TRIED = 3  # test lengths 1..3 are compared by score alone (where they fit)
+SIGNIFICANCE = 2.0  # standard errors a longer candidate's mean gain must exceed
 
 
 @dataclass
@@ -70,7 +75,7 @@ def candidate_configs(n_actions: int, n_observations: int, test_length: int | No
         tests = [test_length]
     else:
         tests = [1]
-        while tests[-1] < 3 or Config(tests[-1] + 1, 1, 0).n_tests(base) <= SEARCH_TESTS:
+        while tests[-1] < ALWAYS_TRIED or Config(tests[-1] + 1, 1, 0).n_tests(base) <= SEARCH_TESTS:
             tests.append(tests[-1] + 1)  # lengths 1-3 always (where feasible), longer ones while small
     if observation_history_length is not None:
         windows = [observation_history_length]
@@ -143,6 +148,8 @@ def select(pairs: np.ndarray, weights: np.ndarray, n_actions: int, n_observation
     head, tail = pairs[: n - held], pairs[n - held :]
     base = n_actions * n_observations
     best: tuple[float, Config, int] | None = None
+    best_model: SpectralModel | None = None
+    best_steps: np.ndarray | None = None  # the best's per-step log-likelihoods, made when first needed
     report: list[dict[str, Any]] = []
     for length in sorted({c.test_length for c in configs}):
         if best is not None and (length - best[1].test_length > PATIENCE or best[0] > -TIE_TOLERANCE):
@@ -167,8 +174,19 @@ def select(pairs: np.ndarray, weights: np.ndarray, n_actions: int, n_observation
             r = max(candidates, key=lambda i: (scores[i] - TIE_TOLERANCE * i))
             report.append({**config.as_dict(), "best_rank": r + 1, "log_likelihood": float(scores[r]),
                            "log_likelihood_by_rank": [round(float(s), 6) for s in scores]})
-            if best is None or scores[r] > best[0] + TIE_TOLERANCE:
+            better = best is None or scores[r] > best[0] + TIE_TOLERANCE
+            if better and best is not None and length > ALWAYS_TRIED:
+                assert best_model is not None  # set with best
+                if best_steps is None:
+                    best_steps = step_log_likelihoods(best_model, tail, n_observations, warmup)
+                gain = step_log_likelihoods(model.truncate(r + 1), tail, n_observations, warmup) - best_steps
+                error = float(gain.std(ddof=1) / np.sqrt(max(gain.size, 2))) if gain.size > 1 else 0.0
+                report[-1]["gain_over_best"] = float(gain.mean())
+                report[-1]["gain_standard_error"] = error
+                better = float(gain.mean()) > SIGNIFICANCE * error
+            if better:
                 best = (float(scores[r]), config, r + 1)
+                best_model, best_steps = model.truncate(r + 1), None
     if best is None:
         return None
     score, config, chosen_rank = best
@@ -176,6 +194,25 @@ def select(pairs: np.ndarray, weights: np.ndarray, n_actions: int, n_observation
     method = ("held-out log-likelihood on the last part of the training data; test lengths searched upwards "
               f"until {PATIENCE} in a row did not improve")
     return config, chosen_rank, Selection(method, n - held, held, chosen, report)
+
+
+def step_log_likelihoods(model: SpectralModel, pairs: np.ndarray, n_observations: int, warmup: int) -> np.ndarray:
+    """The floored log-probability of every step of ``pairs`` after ``warmup``, filtered from
+    b_* as :func:`rank_scores` does (same clipping, floor and resets).  # (len(pairs) - warmup,)"""
+    B, b_inf = model.B, model.b_inf
+    state = model.b_star.copy()
+    values = np.zeros(max(len(pairs) - warmup, 0))
+    for t, pair in enumerate(pairs.tolist()):
+        a, o = divmod(pair, n_observations)
+        images = B[a] @ state  # (O, k): B_ao x for every o
+        raw = images @ b_inf  # (O,)
+        if t >= warmup:
+            clipped = np.maximum(raw, 0.0)
+            total = clipped.sum()
+            p = clipped[o] / total if total > 0 else 1.0 / n_observations
+            values[t - warmup] = np.log(max(p, LOG_FLOOR))
+        state = images[o] / raw[o] if raw[o] > 1e-12 else model.b_star.copy()
+    return values
 
 
 def noise_rank(singular: np.ndarray, n: int, config: Config, n_actions: int, n_observations: int) -> int:
