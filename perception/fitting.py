@@ -30,6 +30,7 @@ from perception.quality import collect_examples, describe_direction, label_segme
 SAMPLE_FRAMES = 40  # frames spread over the clip that colours are learned from
 SIDE_FRAMES = 120  # frames spread over the clip that the hand side is learned from
 MOTION_MARGIN = math.log(2.0)  # one side must move at least twice as much (in _motion's ratio) to decide
+MARKER_HUE_AGREEMENT = 12.0  # [OpenCV hue] a given marker colour this close to the clip's band is the band
 OUTLIER_FLOOR = 60.0  # squared Mahalanobis distance: never call a frame an outlier below this (d = 8)
 
 
@@ -108,14 +109,18 @@ def _choose_marker(sample: list[np.ndarray], gains: Sequence[np.ndarray | None],
     if marker is None:
         return found
     given_share = marker_found_share(sample, marker, gains)
-    if given_share < 0.5:
-        found_share = marker_found_share(sample, found, gains)
-        if found_share > given_share + 0.2:
-            warnings.append(f"the marker colour given (hue {marker.hue:.0f}) matched the band in only {given_share:.0%} of "
-                            f"the frames; the band's colour found in the clip (hue {found.hue:.0f}, in {found_share:.0%}) "
-                            "was used instead: pick the band's colour again if that is wrong")
-            return found
-    return marker
+    found_share = marker_found_share(sample, found, gains)
+    other_hue = abs((marker.hue - found.hue + 90.0) % 180.0 - 90.0) > MARKER_HUE_AGREEMENT
+    if given_share < 0.5 and found_share > given_share + 0.2:
+        what = f"matched the band in only {given_share:.0%} of the frames"
+    elif other_hue and found_share >= 0.5:  # e.g. a colour that matches the skin, not the band
+        what = f"is not the band's (the clip's strongly saturated band is hue {found.hue:.0f})"
+    else:
+        return marker
+    warnings.append(f"the marker colour given (hue {marker.hue:.0f}) {what}; the band's colour found in the clip "
+                    f"(hue {found.hue:.0f}, in {found_share:.0%} of the frames) was used instead: pick the band's colour "
+                    "again if that is wrong")
+    return found
 
 
 def fit_calibration(

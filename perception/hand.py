@@ -28,6 +28,8 @@ from perception.masks import (  # noqa: F401  (re-exported: the colour types liv
     downscaled,
     marker_mask,
     skin_mask,
+    clipped_mask,
+    with_clipped_skin,
 )
 
 STATE_OK = "ok"
@@ -126,12 +128,15 @@ class _Coarse:
 def _coarse(image: np.ndarray, params: SegmentationParams, gains: np.ndarray | None) -> _Coarse | None:
     """Marker and skin blobs at 1/downscale resolution; None when no marker is found."""
     factor = params.downscale
-    small = balanced(downscaled(image, factor), gains)
+    raw_small = downscaled(image, factor)
+    small = balanced(raw_small, gains)
     markers = marker_mask(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), params.marker)
     count, labels, stats, centroids = cv2.connectedComponentsWithStats(markers, connectivity=8)
     if count <= 1:
         return None
-    skin = cv2.medianBlur(skin_mask(cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb), params.skin), 3)
+    skin = skin_mask(cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb), params.skin)
+    max_hand = (4.0 * params.hand.area_px if params.hand.area_px else 0.05 * image.shape[0] * image.shape[1]) / (factor * factor)
+    skin = cv2.medianBlur(with_clipped_skin(skin, raw_small, max_hand), 3)
     best = _band_blob(stats, skin, params.min_marker_area_px / (factor * factor))
     if best is None:
         return None
@@ -352,6 +357,7 @@ def _fine_hand_outline(image: np.ndarray, coarse: _Coarse, hand: int, params: Se
     x0, y0, x1, y1 = _roi(box, factor, image.shape, factor)
     patch = balanced(image[y0:y1, x0:x1], gains)
     mask = skin_mask(cv2.cvtColor(patch, cv2.COLOR_BGR2YCrCb), params.skin)
+    mask |= clipped_mask(np.ascontiguousarray(image[y0:y1, x0:x1]))  # no hue left, but inside the coarse hand (gated below)
     bx, by, bw, bh = (int(v) for v in box)
     gate_small = (coarse.skin_labels[max(0, by - 1) : by + bh + 1, max(0, bx - 1) : bx + bw + 1] == hand).astype(np.uint8)  # type: ignore[index]
     gate_small = cv2.dilate(gate_small, np.ones((3, 3), np.uint8))

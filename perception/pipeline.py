@@ -74,7 +74,7 @@ class GesturePipeline:
         """Classify one BGR frame (H, W, 3) uint8; grey and BGRA frames are converted."""
         image = _as_bgr(image)
         segmentation = self.calibration.segmentation
-        gains = self._white_balance.update(image[::8, ::8]) if segmentation.white_balance else None
+        gains = self._white_balance.update(image) if segmentation.white_balance else None
         observation = locate_hand(image, segmentation, gains)
         if observation.state == STATE_OK:
             self._window.push(observation)
