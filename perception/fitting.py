@@ -22,6 +22,7 @@ from perception.calibration import Calibration
 from perception.colours import estimate_skin, find_marker_colour, marker_found_share, seed_skin
 from perception.exceptions import CalibrationError
 from perception.gaussians import fit_gaussians
+from perception.anchor import hand_colour
 from perception.hand import STATE_OK, HandModel, MarkerColour, SegmentationParams, SkinColour, band_candidates, locate_hand
 from perception.labels import GESTURES, WINDOW_FRAMES
 from perception.masks import clip_gains
@@ -174,15 +175,21 @@ def fit_calibration(
                                "again, or leave it out to have the band's colour found in the clip") from None
     params = SegmentationParams(marker=marker, skin=skin, downscale=downscale, white_balance=white_balance,
                                 hand=HandModel(direction=direction))
-    areas, reaches = [], []
+    areas, reaches, colours = [], [], []
     for image, gain in zip(sample, gains):
         observation = locate_hand(image, params, gain)
         if observation.state == STATE_OK and observation.contour is not None and observation.wrist is not None:
             areas.append(observation.hand_size_px ** 2)
             offsets = observation.contour - np.array(observation.wrist)
             reaches.append(float(np.sqrt((offsets ** 2).sum(axis=1)).max()))
+            colour = hand_colour(image, observation.contour)
+            if colour is not None and gain is not None:
+                colours.append(colour * gain)  # the hand's colour in the normalised frame
     if len(areas) >= 3:
         params = replace(params, hand=HandModel(direction, float(np.median(areas)), float(np.percentile(reaches, 95))))
+    if len(colours) >= 3:  # the reference the skin anchor brings the hand back to (perception.anchor)
+        blue, green, red = (float(v) for v in np.clip(np.median(np.array(colours), axis=0), 1.0, 255.0))
+        params = replace(params, skin=replace(params.skin, reference=(blue, green, red)))
     collected = collect_examples(frames(), labels, params, window_frames)
     segments = label_segments(labels)
     notes = (f"hand points {describe_direction(direction)} from the band",)

@@ -58,12 +58,15 @@ _CHROMA_SHIFT = 3
 class SkinColour:
     """Skin in YCrCb: luma at least ``low[0]`` and chroma in the box ``low..high``, or, when
     ``table`` is given, chroma in the table's cells (CHROMA_BINS rows of Cr, each a string of
-    CHROMA_BINS "0"/"1" over Cb), fitted to one participant's hand and camera.
+    CHROMA_BINS "0"/"1" over Cb), fitted to one participant's hand and camera. ``reference`` is
+    the hand's mean B, G, R in the normalised calibration frames (perception.anchor: the colour
+    the hand is brought back to in another room); None when not measured.
     """
 
     low: tuple[float, float, float] = (30.0, 133.0, 77.0)
     high: tuple[float, float, float] = (255.0, 180.0, 130.0)
     table: tuple[str, ...] | None = None
+    reference: tuple[float, float, float] | None = None
     _lut: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
     _hist: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
@@ -74,6 +77,10 @@ class SkinColour:
             raise ValueError("SkinColour: values must be finite and in 0..255")
         if any(lo > hi for lo, hi in zip(self.low, self.high)):
             raise ValueError("SkinColour: low must not exceed high")
+        if self.reference is not None:
+            if len(self.reference) != 3 or not all(math.isfinite(v) and 0 < v <= 255 for v in self.reference):
+                raise ValueError("SkinColour: reference must be 3 values (B, G, R) in (0, 255]")
+            object.__setattr__(self, "reference", tuple(float(v) for v in self.reference))
         if self.table is not None:
             rows = tuple(self.table)
             if len(rows) != CHROMA_BINS or any(

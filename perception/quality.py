@@ -20,9 +20,10 @@ from typing import Any
 import numpy as np
 
 from perception.exceptions import CalibrationError
+from perception.anchor import SkinAnchor
 from perception.features import DispersionWindow
 from perception.gaussians import fit_gaussians
-from perception.hand import STATE_NO_MARKER, STATE_OK, STATE_UNSURE, SegmentationParams, locate_hand
+from perception.hand import STATE_NO_MARKER, STATE_OK, STATE_UNSURE, SegmentationParams
 from perception.labels import GESTURES
 from perception.masks import WhiteBalance
 
@@ -49,11 +50,12 @@ def collect_examples(frames: Iterable[np.ndarray], labels: Sequence[str | None],
     collected = ClipExamples()
     window = DispersionWindow(window_frames)
     balance = WhiteBalance()
+    anchor = SkinAnchor()
     for index, image in enumerate(frames):
         if index >= len(labels):
             break
         gains = balance.update(image) if params.white_balance else None
-        observation = locate_hand(image, params, gains)
+        observation = anchor.locate(image, params, gains)
         collected.states.append(observation.state)
         if observation.state == STATE_OK:
             window.push(observation)
