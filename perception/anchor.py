@@ -35,6 +35,7 @@ ANCHOR_LIMIT = math.log(1.35)  # [log gain] the correction never exceeds this pe
 WIDEN_CELLS = 3  # the wider tables grow the person's cells by 1..this many cells (8 levels of Cr or Cb) each way
 DARK_LEVEL = 20  # pixels whose brightest channel is below this carry no colour
 MIN_PIXELS = 30  # fewer hand pixels than this give no colour measurement
+CHECK_EVERY = 6  # while the table holds the palm, it is checked again every this many frames
 HELD_SHARE = 0.9  # the person's table holds the palm when it takes in this share of its pixels
 PALM_SHARE = 0.5  # the palm disc's radius / sqrt(hand area)
 RETRY_REASONS = ("no skin", "no skin next to the band", "no skin at full resolution", "hand too small")
@@ -111,10 +112,12 @@ class SkinAnchor:
             raise ValueError(f"SkinAnchor: limit {limit!r} must be finite and >= 0")
         self.rate, self.limit = float(rate), float(limit)
         self._log_correction = np.zeros(3)
+        self._wait = 0  # frames until the palm is checked again
         self._wide: tuple[SkinColour, tuple[SkinColour, ...]] | None = None  # (the person's skin, its widened tables)
 
     def reset(self) -> None:
         self._log_correction = np.zeros(3)
+        self._wait = 0
 
     @property
     def correction(self) -> np.ndarray:
@@ -129,7 +132,10 @@ class SkinAnchor:
         corrected = (gains * self.correction).astype(np.float32)
         observation = locate_hand(image, params, corrected)
         if observation.state == STATE_OK and observation.contour is not None:
-            self._update(image, observation.contour, gains, params.skin)
+            if self._wait > 0:
+                self._wait -= 1
+            else:
+                self._update(image, observation.contour, gains, params.skin)
         elif observation.state == STATE_NO_HAND and observation.reason in RETRY_REASONS:
             for wide in self._widened(params.skin):  # the nearest colours first: a wide table takes in the room
                 found = locate_hand(image, replace(params, skin=wide), corrected)
@@ -152,7 +158,8 @@ class SkinAnchor:
         corrected = cv2.transform(pixels.reshape(-1, 1, 3), np.diag((gains * self.correction).astype(np.float32)))
         held = cv2.countNonZero(skin_mask(cv2.cvtColor(corrected, cv2.COLOR_BGR2YCrCb), skin)) / len(pixels)
         if held >= HELD_SHARE:
-            return  # the table holds the palm as it is: nothing to correct
+            self._wait = CHECK_EVERY - 1  # the table holds the palm as it is: nothing to correct
+            return
         measured = np.median(pixels, axis=0).astype(np.float64)
         seen = np.log(np.maximum(measured * gains, 1e-3))  # (3,) log colour under the normaliser alone
         target = np.log(np.maximum(np.asarray(skin.reference, np.float64), 1e-3)) - seen

@@ -1,4 +1,5 @@
-"""Colour constancy (perception.illuminant): one scene under different lights maps to the same colours."""
+"""Colour constancy (perception.illuminant): one scene under different lights maps to the same colours;
+the skin anchor (perception.anchor): the same hand in a room with other walls is brought back to its colour."""
 
 from __future__ import annotations
 
@@ -54,3 +55,55 @@ def test_the_running_estimate_follows_a_change_of_light_within_a_few_frames() ->
 def test_smoothing_outside_its_range_is_refused() -> None:
     with pytest.raises(ValueError, match="smoothing"):
         ColourNormaliser(smoothing=0.0)
+
+
+def _anchored_person() -> tuple[object, list[np.ndarray]]:
+    """The default person calibrated in one room, and frames of them in a room with other walls."""
+    from perception.calibration import fit_calibration
+    from perception.evaluation import calibration_timeline
+
+    timeline = calibration_timeline(2, 30)
+    camera = SyntheticCamera(PersonAppearance(), seed=63353, timeline=timeline, n_frames=timeline.n_frames,
+                             width=320, height=240)
+    calibration = fit_calibration([p.image for p in camera], timeline.labels())
+    other = SyntheticCamera(PersonAppearance(), seed=63354, n_frames=40, width=320, height=240)  # another room
+    return calibration, [p.image for p in other]
+
+
+def test_the_skin_anchor_brings_the_hand_back_in_a_room_with_other_walls() -> None:
+    from perception.anchor import SkinAnchor
+    from perception.hand import locate_hand
+    from perception.masks import WhiteBalance
+
+    calibration, frames = _anchored_person()
+    params = calibration.segmentation  # type: ignore[attr-defined]
+    assert params.skin.reference is not None and all(0 < v < 255 for v in params.skin.reference)
+    balance, plain = WhiteBalance(), []
+    for image in frames:
+        plain.append(locate_hand(image, params, balance.update(image)).state)
+    balance, anchor, anchored = WhiteBalance(), SkinAnchor(), []
+    for image in frames:
+        anchored.append(anchor.locate(image, params, balance.update(image)).state)
+    # the room's walls alone throw the hand out of its table; the anchor finds it within a few frames
+    assert plain.count("ok") < 0.2 * len(frames), plain
+    assert anchored[5:].count("ok") >= 0.9 * len(anchored[5:]), anchored
+    correction = anchor.correction
+    assert abs(float(np.log(correction).sum())) < 1e-6  # colour only (unit geometric mean)
+    assert np.abs(np.log(correction)).max() > 0.03  # it did correct
+
+
+def test_the_skin_anchor_leaves_a_held_palm_alone_and_refuses_bad_settings() -> None:
+    from perception.anchor import SkinAnchor
+    from perception.masks import WhiteBalance
+
+    calibration, _ = _anchored_person()
+    params = calibration.segmentation  # type: ignore[attr-defined]
+    frames = [p.image for p in SyntheticCamera(PersonAppearance(), seed=63360, scene_seed=63353, n_frames=30,
+                                               width=320, height=240)]  # the calibration room, another time
+    balance, anchor = WhiteBalance(), SkinAnchor()
+    states = [anchor.locate(image, params, balance.update(image)).state for image in frames]
+    assert states.count("ok") >= 28 and np.allclose(anchor.correction, 1.0, atol=0.02)
+    with pytest.raises(ValueError, match="rate"):
+        SkinAnchor(rate=0.0)
+    with pytest.raises(ValueError, match="limit"):
+        SkinAnchor(limit=float("nan"))
