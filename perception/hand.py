@@ -230,6 +230,10 @@ def locate_hand(image: np.ndarray, params: SegmentationParams, gains: np.ndarray
             return HandObservation(STATE_NO_HAND, wrist=wrist_guess, reason="no skin next to the band")
         candidates = [nearest]
     hand, cosine, reason = _choose_side(coarse, candidates, params.hand.direction)
+    if hand is None:  # only the forearm touches the band: the hand may sit beyond a watch or bracelet
+        nearest = _nearest_blob(coarse, params, max_area, side_only=True)
+        if nearest is not None:
+            hand, cosine, reason = nearest, float("nan"), ""
     if hand is None:
         return HandObservation(STATE_NO_HAND, wrist=wrist_guess, reason=reason, candidates=len(candidates),
                                side_cosine=cosine)
@@ -256,10 +260,14 @@ def _full(point: np.ndarray, factor: int) -> Point:
     return ((float(point[0]) + 0.5) * factor - 0.5, (float(point[1]) + 0.5) * factor - 0.5)
 
 
-def _nearest_blob(coarse: _Coarse, params: SegmentationParams, max_area: float) -> int | None:
-    """With no blob touching the band: the skin blob nearest the wrist within reach, if any."""
+def _nearest_blob(coarse: _Coarse, params: SegmentationParams, max_area: float, side_only: bool = False) -> int | None:
+    """With no blob touching the band: the skin blob nearest the wrist within reach, if any.
+
+    ``side_only``: only blobs on the learned hand side (a watch or bracelet between band and
+    hand leaves only the forearm touching the band).
+    """
     stats, wrist = coarse.skin_stats, coarse.wrist_small
-    assert stats is not None
+    assert stats is not None and coarse.skin_centroids is not None
     left, top = stats[1:, 0].astype(np.float64), stats[1:, 1].astype(np.float64)
     right, bottom = left + stats[1:, 2] - 1, top + stats[1:, 3] - 1
     dx = np.maximum(0.0, np.maximum(left - wrist[0], wrist[0] - right))
@@ -269,6 +277,10 @@ def _nearest_blob(coarse: _Coarse, params: SegmentationParams, max_area: float) 
     areas = stats[1:, cv2.CC_STAT_AREA]
     eligible = ((areas * params.downscale ** 2 >= 0.5 * params.min_hand_area_px) & (areas <= max_area)
                 & (distance <= min(params.max_hand_distance, 1.0) * marker_length))  # a hand is attached to its wrist
+    if side_only and params.hand.direction is not None:
+        vectors = coarse.skin_centroids[1:] - wrist  # (k, 2)
+        cosines = (vectors @ np.array(params.hand.direction)) / np.maximum(np.hypot(vectors[:, 0], vectors[:, 1]), 1e-6)
+        eligible &= cosines >= SIDE_SURE
     if not eligible.any():
         return None
     return 1 + int(np.argmin(np.where(eligible, distance - 1e-6 * areas, np.inf)))
