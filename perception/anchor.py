@@ -41,10 +41,18 @@ PALM_SHARE = 0.5  # the palm disc's radius / sqrt(hand area)
 RETRY_REASONS = ("no skin", "no skin next to the band", "no skin at full resolution", "hand too small")
 
 
-def hand_colour(image: np.ndarray, contour: np.ndarray) -> np.ndarray | None:
-    """(3,) median B, G, R of ``image`` (as the sensor gave it) in the hand's palm (``palm_pixels``); None if too few."""
+def palm_colour(image: np.ndarray, contour: np.ndarray, gains: np.ndarray) -> np.ndarray | None:
+    """(3,) median B, G, R of the hand's palm (``palm_pixels``) in the frame normalised by ``gains``; None if too few.
+
+    Saturated at 255 as the normalised frame is (a light hand's red channel pushed past 255 is
+    seen, and compared with its reference, as 255), so the colour is the one the skin table sees.
+    """
     pixels = palm_pixels(image, contour)
-    return None if pixels is None else np.median(pixels, axis=0).astype(np.float64)
+    if pixels is None:
+        return None
+    values = np.minimum(pixels.astype(np.float64) * np.asarray(gains, np.float64), 255.0)  # (k, 3)
+    median: np.ndarray = np.median(values, axis=0)
+    return median
 
 
 def palm_pixels(image: np.ndarray, contour: np.ndarray, centre: tuple[float, float] | None = None,
@@ -160,8 +168,10 @@ class SkinAnchor:
         if held >= HELD_SHARE:
             self._wait = CHECK_EVERY - 1  # the table holds the palm as it is: nothing to correct
             return
-        measured = np.median(pixels, axis=0).astype(np.float64)
-        seen = np.log(np.maximum(measured * gains, 1e-3))  # (3,) log colour under the normaliser alone
+        measured = palm_colour(image, contour, gains)
+        if measured is None:
+            return
+        seen = np.log(np.maximum(measured, 1e-3))  # (3,) log colour under the normaliser alone
         target = np.log(np.maximum(np.asarray(skin.reference, np.float64), 1e-3)) - seen
         target -= target.mean()  # colour only: unit geometric mean
         if float(np.abs(target).max()) > self.limit:

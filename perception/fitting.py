@@ -22,7 +22,7 @@ from perception.calibration import Calibration
 from perception.colours import estimate_skin, find_marker_colour, marker_found_share, seed_skin
 from perception.exceptions import CalibrationError
 from perception.gaussians import fit_gaussians
-from perception.anchor import hand_colour
+from perception.anchor import palm_colour
 from perception.hand import STATE_OK, HandModel, MarkerColour, SegmentationParams, SkinColour, band_candidates, locate_hand
 from perception.labels import GESTURES, WINDOW_FRAMES
 from perception.masks import clip_gains
@@ -182,9 +182,9 @@ def fit_calibration(
             areas.append(observation.hand_size_px ** 2)
             offsets = observation.contour - np.array(observation.wrist)
             reaches.append(float(np.sqrt((offsets ** 2).sum(axis=1)).max()))
-            colour = hand_colour(image, observation.contour)
-            if colour is not None and gain is not None:
-                colours.append(colour * gain)  # the hand's colour in the normalised frame
+            colour = palm_colour(image, observation.contour, gain) if gain is not None else None
+            if colour is not None:
+                colours.append(colour)  # the palm's colour in the normalised frame
     if len(areas) >= 3:
         params = replace(params, hand=HandModel(direction, float(np.median(areas)), float(np.percentile(reaches, 95))))
     if len(colours) >= 3:  # the reference the skin anchor brings the hand back to (perception.anchor)

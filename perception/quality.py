@@ -20,10 +20,9 @@ from typing import Any
 import numpy as np
 
 from perception.exceptions import CalibrationError
-from perception.anchor import SkinAnchor
 from perception.features import DispersionWindow
 from perception.gaussians import fit_gaussians
-from perception.hand import STATE_NO_MARKER, STATE_OK, STATE_UNSURE, SegmentationParams
+from perception.hand import STATE_NO_MARKER, STATE_OK, STATE_UNSURE, SegmentationParams, locate_hand
 from perception.labels import GESTURES
 from perception.masks import WhiteBalance
 
@@ -50,12 +49,11 @@ def collect_examples(frames: Iterable[np.ndarray], labels: Sequence[str | None],
     collected = ClipExamples()
     window = DispersionWindow(window_frames)
     balance = WhiteBalance()
-    anchor = SkinAnchor()
     for index, image in enumerate(frames):
         if index >= len(labels):
             break
         gains = balance.update(image) if params.white_balance else None
-        observation = anchor.locate(image, params, gains)
+        observation = locate_hand(image, params, gains)  # the clip the skin's reference comes from: no anchor
         collected.states.append(observation.state)
         if observation.state == STATE_OK:
             window.push(observation)
