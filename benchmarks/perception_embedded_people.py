@@ -1,0 +1,74 @@
+"""Frame accuracy of the embedded default's own participants, as the console and `session run` see them.
+
+Each participant seed builds the embedded loop exactly as the console does
+(sessions.embedded.build_embedded_loop: a random appearance calibrated from its clip in one
+room, then read by the live camera in another room) and holds each gesture in turn for
+``--hold`` frames; the first ``--skip`` frames after each change are not scored (the n = 7
+dispersion window fills). Prints accuracy and the pipeline's CPU per frame for each seed, then
+the mean and the seeds below 0.90. A change to perception must not lose a participant the
+console would show a new user (seed 0 is the console's first participant).
+
+    python benchmarks/perception_embedded_people.py [--seeds 0-12] [--hold 60] [--skip 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from sessions.embedded import build_embedded_loop
+
+GESTURES = ("None", "Nod", "Talk")
+
+
+def seed_range(text: str) -> list[int]:
+    """'0-12' or '0,3,7' -> the seeds."""
+    if "-" in text:
+        first, last = (int(part) for part in text.split("-", 1))
+        return list(range(first, last + 1))
+    return [int(part) for part in text.split(",") if part]
+
+
+def read_participant(seed: int, hold: int, skip: int) -> tuple[float, float]:
+    """(frame accuracy, median pipeline CPU per frame [ms]) of embedded participant ``seed``."""
+    loop = build_embedded_loop(seed=seed, intent="imitate", robot="wam4")
+    sensor = loop.pixel_sensor
+    assert sensor is not None
+    camera, pipeline = sensor.camera, sensor._pipeline
+    correct = scored = 0
+    cpu_s: list[float] = []
+    for index in range(hold * len(GESTURES)):
+        gesture = GESTURES[(index // hold) % len(GESTURES)]
+        camera.set_gesture(gesture)  # type: ignore[attr-defined]
+        packet = camera.read(2.0)
+        assert packet is not None
+        started = time.thread_time()
+        result = pipeline.process(packet.image)
+        cpu_s.append(time.thread_time() - started)
+        if index % hold >= skip:
+            scored += 1
+            correct += int(result.label == gesture)
+    return correct / max(1, scored), 1000.0 * float(np.median(cpu_s))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", default="0-12", help="participant seeds: '0-12' or '0,3,7'")
+    parser.add_argument("--hold", type=int, default=60, help="frames each gesture is held")
+    parser.add_argument("--skip", type=int, default=10, help="frames after each change that are not scored")
+    args = parser.parse_args()
+    accuracies = []
+    for seed in seed_range(args.seeds):
+        accuracy, cpu_ms = read_participant(seed, args.hold, args.skip)
+        accuracies.append((seed, accuracy))
+        print(f"participant {seed:3d}: frame accuracy {accuracy:.2f}   pipeline CPU {cpu_ms:.1f} ms/frame", flush=True)
+    values = np.array([a for _, a in accuracies])
+    low = [seed for seed, a in accuracies if a < 0.90]
+    print(f"mean {values.mean():.3f} over {len(values)} participants; below 0.90: {low or 'none'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
