@@ -14,14 +14,9 @@ console would show a new user (seed 0 is the console's first participant).
 from __future__ import annotations
 
 import argparse
-import time
-
 import numpy as np
 
-from sessions.embedded import build_embedded_loop
-
-GESTURES = ("None", "Nod", "Talk")
-
+from sessions.perception_check import read_embedded_participant
 
 def seed_range(text: str) -> list[int]:
     """'0-12' or '0,3,7' -> the seeds."""
@@ -29,28 +24,6 @@ def seed_range(text: str) -> list[int]:
         first, last = (int(part) for part in text.split("-", 1))
         return list(range(first, last + 1))
     return [int(part) for part in text.split(",") if part]
-
-
-def read_participant(seed: int, hold: int, skip: int) -> tuple[float, float]:
-    """(frame accuracy, median pipeline CPU per frame [ms]) of embedded participant ``seed``."""
-    loop = build_embedded_loop(seed=seed, intent="imitate", robot="wam4")
-    sensor = loop.pixel_sensor
-    assert sensor is not None
-    camera, pipeline = sensor.camera, sensor._pipeline
-    correct = scored = 0
-    cpu_s: list[float] = []
-    for index in range(hold * len(GESTURES)):
-        gesture = GESTURES[(index // hold) % len(GESTURES)]
-        camera.set_gesture(gesture)  # type: ignore[attr-defined]
-        packet = camera.read(2.0)
-        assert packet is not None
-        started = time.thread_time()
-        result = pipeline.process(packet.image)
-        cpu_s.append(time.thread_time() - started)
-        if index % hold >= skip:
-            scored += 1
-            correct += int(result.label == gesture)
-    return correct / max(1, scored), 1000.0 * float(np.median(cpu_s))
 
 
 def main() -> int:
@@ -61,7 +34,7 @@ def main() -> int:
     args = parser.parse_args()
     accuracies = []
     for seed in seed_range(args.seeds):
-        accuracy, cpu_ms = read_participant(seed, args.hold, args.skip)
+        accuracy, cpu_ms = read_embedded_participant(seed, args.hold, args.skip)
         accuracies.append((seed, accuracy))
         print(f"participant {seed:3d}: frame accuracy {accuracy:.2f}   pipeline CPU {cpu_ms:.1f} ms/frame", flush=True)
     values = np.array([a for _, a in accuracies])
