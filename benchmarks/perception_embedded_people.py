@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import numpy as np
 
+from perception.exceptions import PerceptionError
 from sessions.perception_check import read_embedded_participant
 
 def seed_range(text: str) -> list[int]:
@@ -34,7 +35,12 @@ def main() -> int:
     args = parser.parse_args()
     accuracies = []
     for seed in seed_range(args.seeds):
-        accuracy, cpu_ms = read_embedded_participant(seed, args.hold, args.skip)
+        try:
+            accuracy, cpu_ms = read_embedded_participant(seed, args.hold, args.skip)
+        except PerceptionError as error:  # the console would refuse this participant's calibration
+            accuracies.append((seed, 0.0))
+            print(f"participant {seed:3d}: not read ({type(error).__name__}: {error}); counted as 0", flush=True)
+            continue
         accuracies.append((seed, accuracy))
         print(f"participant {seed:3d}: frame accuracy {accuracy:.2f}   pipeline CPU {cpu_ms:.1f} ms/frame", flush=True)
     values = np.array([a for _, a in accuracies])
