@@ -175,18 +175,20 @@ def select(pairs: np.ndarray, weights: np.ndarray, n_actions: int, n_observation
             report.append({**config.as_dict(), "best_rank": r + 1, "log_likelihood": float(scores[r]),
                            "log_likelihood_by_rank": [round(float(s), 6) for s in scores]})
             better = best is None or scores[r] > best[0] + TIE_TOLERANCE
+            candidate_steps: np.ndarray | None = None
             if better and best is not None and length > ALWAYS_TRIED:
                 assert best_model is not None  # set with best
                 if best_steps is None:
                     best_steps = step_log_likelihoods(best_model, tail, n_observations, warmup)
-                gain = step_log_likelihoods(model.truncate(r + 1), tail, n_observations, warmup) - best_steps
+                candidate_steps = step_log_likelihoods(model.truncate(r + 1), tail, n_observations, warmup)
+                gain = candidate_steps - best_steps
                 error = float(gain.std(ddof=1) / np.sqrt(max(gain.size, 2))) if gain.size > 1 else 0.0
                 report[-1]["gain_over_best"] = float(gain.mean())
                 report[-1]["gain_standard_error"] = error
                 better = float(gain.mean()) > SIGNIFICANCE * error
             if better:
                 best = (float(scores[r]), config, r + 1)
-                best_model, best_steps = model.truncate(r + 1), None
+                best_model, best_steps = model.truncate(r + 1), candidate_steps  # its steps, if already made
     if best is None:
         return None
     score, config, chosen_rank = best

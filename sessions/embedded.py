@@ -110,8 +110,8 @@ def default_controller_factory(seed: int, max_length: int = 2, step_rate_hz: flo
         learner = GradientPSR(n_actions=2, n_observations=2, max_length=max_length)
         if step_rate_hz is None:
             return Algorithm1Controller(learner, seed=seed, paper_exact=paper_exact)
-        options = schedule_options(step_rate_hz, 0.0, 0.0) if paper_exact else schedule_options(step_rate_hz)
-        return Algorithm1Controller(learner, seed=seed, paper_exact=paper_exact, **options)
+        # paper_exact: the controller itself keeps one-step moves and no settling (rule 6 off)
+        return Algorithm1Controller(learner, seed=seed, paper_exact=paper_exact, **schedule_options(step_rate_hz))
 
     return make
 
