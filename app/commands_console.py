@@ -42,6 +42,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     add_ros_arguments(parser)
     parser.add_argument("--phase-seconds", type=float, default=300.0, help="length of each phase [s] (300)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated participant")
+    parser.add_argument("--loop-priority", choices=("realtime", "normal"), default="realtime",
+                        help="realtime (default): the loop thread asks for real-time scheduling (SCHED_RR), so "
+                        "a busy machine does not delay the arm's commands; it runs normally, saying why, where "
+                        "that is not permitted. normal: never ask")
     parser.set_defaults(func=run_console, serves=True)
 
 
@@ -97,7 +101,8 @@ def _serve(args: argparse.Namespace, token: str | None, hardware: RosHardware, r
     from sessions.files import data_dir
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    config = ConsoleConfig(host=args.host, port=args.port, token=token, camera=args.camera, robot=args.robot)
+    config = ConsoleConfig(host=args.host, port=args.port, token=token, camera=args.camera, robot=args.robot,
+                           loop_priority=args.loop_priority)
     model = load_robot(args.robot)
 
     def driven(seed: int, intent: str, robot: str, camera: str, paper_exact: bool = False) -> InteractionLoop:
@@ -126,6 +131,8 @@ def _serve(args: argparse.Namespace, token: str | None, hardware: RosHardware, r
         check_bound_port(args.port, bound)
     console.start()
     print(f"shadowpsr console: open {console.url}", flush=True)
+    if console.loop_priority is not None:
+        print(f"shadowpsr console: {console.loop_priority.describe()}", flush=True)
     if token is not None:
         print(f"shadowpsr console: access token {token}  (browsers must enter it)", flush=True)
     print("shadowpsr console: Ctrl-C stops", flush=True)

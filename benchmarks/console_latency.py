@@ -20,7 +20,7 @@ Goals: p99 <= 10 ms frame -> joint command at 30 fps with recording on (the arm'
 and its shadow included); CPU <= 50 % of one core with one client. It prints the load
 average: figures taken on a loaded machine are indicative only.
 
-    python benchmarks/console_latency.py [--seconds 20] [--observers 4] [--no-browser]
+    python benchmarks/console_latency.py [--seconds 20] [--observers 4] [--no-browser] [--loop-priority normal]
 """
 
 from __future__ import annotations
@@ -150,12 +150,14 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=20.0, help="measured seconds of the running phase")
     parser.add_argument("--observers", type=int, default=0, help="extra raw websocket observers (0-8)")
     parser.add_argument("--no-browser", action="store_true", help="no chromium client")
+    parser.add_argument("--loop-priority", choices=("realtime", "normal"), default="realtime",
+                        help="the console's loop thread scheduling (default realtime, as the console)")
     args = parser.parse_args()
 
     data = Path(tempfile.mkdtemp(prefix="shadowpsr-bench-"))
     timed = Timed()
     controller_ = ConsoleController(data, phase_seconds=3600.0, loop_factory=timed.loop_factory)
-    console = ConsoleServer(ConsoleConfig(port=0), controller_)
+    console = ConsoleServer(ConsoleConfig(port=0, loop_priority=args.loop_priority), controller_)
     console.controller.claim_experimenter(BENCH_CLIENT)
     console.start()
     stop = threading.Event()
@@ -200,6 +202,7 @@ def main() -> int:
         print("  the same on the loop thread's CPU clock (what the work costs, whatever the load):")
         print(f"  frame -> joint command CPU: {percentiles(timed.frame_to_joint_cpu)}")
         print(f"  whole tick CPU:             {percentiles(list(console.tick_cpu_s))}")
+        print(console.loop_priority.describe() if console.loop_priority else "loop thread: not started")
         print(f"loop rate: {frames / wall:.1f} frames/s (target 30)")
         print(f"console process CPU: {100.0 * cpu / wall:.0f}% of one core over {wall:.1f} s")
         print(f"load average (1, 5, 15 min): {' '.join(Path('/proc/loadavg').read_text().split()[:3])} "

@@ -18,10 +18,13 @@ class ConsoleConfig:
     table_hz: float = 4.0  # [Hz] PSR tables, status, behaviour strip
     robot_hz: float = 15.0  # [Hz] 3D arm pose
     shadow_hz: float = 2.0  # [Hz] shadow wall image (rendering it costs ~10 ms)
+    loop_priority: str = "realtime"  # "realtime": the loop thread asks for SCHED_RR (sessions.realtime); "normal"
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
             raise ValueError(f"port must be 0-65535, got {self.port}")
+        if self.loop_priority not in ("realtime", "normal"):
+            raise ValueError(f"loop_priority must be 'realtime' or 'normal', got {self.loop_priority!r}")
         for name, value in (("camera_fps", self.camera_fps), ("table_hz", self.table_hz),
                             ("robot_hz", self.robot_hz), ("shadow_hz", self.shadow_hz)):
             if not value > 0:

@@ -34,6 +34,7 @@ from app.console.panels import SessionPanels, robot_scene
 from app.console.publisher import Publisher
 from sessions.clock import Pacer
 from sessions.loop import LoopConfig
+from sessions.realtime import LoopPriority, current_priority, request_realtime_priority
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +52,8 @@ class ConsoleServer:
         self._clients: dict[int, Browser] = {}
         self._clients_lock = threading.Lock()
         self._stop = threading.Event()
+        self.loop_priority: LoopPriority | None = None  # how the loop thread is scheduled, once it runs
+        self._loop_started = threading.Event()
         self.gate = None if config.token is None else TokenGate(config.token)
         self.server = viser.ViserServer(host=config.host, port=config.port, label="shadowpsr console",
                                         verbose=False)
@@ -75,8 +78,10 @@ class ConsoleServer:
         return f"http://{self.config.host}:{self.port}"
 
     def start(self) -> None:
+        """Start the loop and publisher threads (returns once the loop thread has its priority)."""
         self._loop_thread.start()
         self._publish_thread.start()
+        self._loop_started.wait(timeout=5.0)
 
     def stop(self) -> None:
         """Stop the threads, close the session (flushes storage and recording), then the server."""
@@ -98,7 +103,14 @@ class ConsoleServer:
 
     # ----- the loop ------------------------------------------------------------------------
     def _run_loop(self) -> None:
-        """Tick the session at the camera rate in real time; a failing tick pauses the phase."""
+        """Tick the session at the camera rate in real time; a failing tick pauses the phase.
+        The thread first asks for real-time scheduling (``config.loop_priority``), so a busy
+        machine does not hold a frame's robot command back (sessions.realtime)."""
+        wanted = self.config.loop_priority == "realtime"
+        self.loop_priority = request_realtime_priority() if wanted else current_priority()
+        if not self.loop_priority.realtime and wanted:
+            log.warning("%s", self.loop_priority.describe())
+        self._loop_started.set()
         pacer = Pacer(1.0 / LOOP_RATE_HZ, sleep=self._stop.wait)
         while not self._stop.is_set():
             try:
