@@ -36,6 +36,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "app.commands_robot",
     "app.commands_loop",
     "app.commands_sessions",
+    "app.commands_study_data",
     "app.commands_console",
 )
 
