@@ -57,7 +57,11 @@ class Node(NamedTuple):
     current: np.ndarray  # (n, k + 1) view: [m_x | 1]
     features: np.ndarray  # (n, k + 1) view: [p | chi]
     products: np.ndarray  # (n, k + 1) buffer
-    spread: np.ndarray  # (n, k + 1) buffer: alpha_t (chi - p^T m_x) per column
+    errors: np.ndarray  # (n,) view of ``padded``: alpha_t (chi - p^T m_x) of each row
+    padded: np.ndarray  # (n + 1,) the errors and a 0 (the marker column's spread)
+    spread: np.ndarray  # (n, k + 1) buffer: the row's error in every column but the marker's (0)
+    spread_flat: np.ndarray  # spread, flat
+    expand: np.ndarray  # (n (k + 1),) take index from ``padded`` to ``spread_flat``
     flat_rows: np.ndarray  # scatter index of the rows in the flat store
     current_flat: np.ndarray  # current, flat
     block: np.ndarray  # (k + 1, k + 1) [m_ao | 1 ; M_ao | 1] of the newest pair
@@ -91,13 +95,13 @@ class FastTables:
         self.base = state.base
         self.modulus = self.base**state.lags
         self.rates_start, self.rates = 0, list[np.ndarray]()
-        self.unit_rate = np.zeros((k + 1, k + 1))  # R_t / alpha_t
-        self.unit_rate[:k, :k] = -1.0
-        self.unit_rate[k, :k] = 1.0
-        self.rate_buffer = np.empty((0, k + 1, k + 1))  # R_t of the current chunk of steps
+        self.unit_rate = np.full(k + 1, -1.0)  # r_t / alpha_t
+        self.unit_rate[k] = 1.0
+        self.rate_buffer = np.empty((0, k + 1))  # r_t of the current chunk of steps
         self.rate_views: list[np.ndarray] = []
-        # n rows -> (gathered [m_x ; p], products, spread): shared by all windows so they stay in cache
-        self.buffers: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        # n rows -> (gathered [m_x ; p], products, padded errors, spread, expand index): shared by
+        # all windows so they stay in cache
+        self.buffers: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         self.flat_rows: dict[int, np.ndarray] = {}  # window code -> scatter index (rows do not depend on pos)
         self.nodes: dict[tuple[Window, int], Node] = {}
         self.last: tuple[Window, Node] | None = None  # (window the learner holds, its node) after a fast step
@@ -108,8 +112,8 @@ class FastTables:
         return self.store is state.store and self.table is table
 
     def rates_for(self, t: int, count: int) -> list[np.ndarray]:
-        """R_t for steps t .. t + count - 1: (k + 1, k + 1) matrices whose columns 0..k-1 are
-        [-alpha_t] * k + [alpha_t] and whose column k is 0."""
+        """r_t = [-alpha_t] * k + [alpha_t] for steps t .. t + count - 1: [m_x | 1] * [p | chi]
+        . r_t = alpha_t (chi - p^T m_x)."""
         offset = t - self.rates_start
         if offset < 0 or offset + count > len(self.rates):
             steps = np.arange(t, t + max(count, _RATE_CHUNK), dtype=float)
@@ -117,7 +121,7 @@ class FastTables:
             if self.rate_buffer.shape[0] != steps.size:  # one buffer, rewritten: no fresh pages per chunk
                 self.rate_buffer = np.empty((steps.size,) + self.unit_rate.shape)
                 self.rate_views = list(self.rate_buffer)
-            np.multiply(alphas[:, None, None], self.unit_rate, out=self.rate_buffer)
+            np.multiply(alphas[:, None], self.unit_rate, out=self.rate_buffer)
             self.rates_start, self.rates, offset = t, self.rate_views, 0
         return self.rates[offset : offset + count]
 
@@ -135,15 +139,19 @@ class FastTables:
         entry = self.table.entry(window, pos)
         n, width = entry.rows.size, k + 1
         if n not in self.buffers:
-            self.buffers[n] = (np.empty((2 * n, width)), np.empty((n, width)), np.empty((n, width)))
-        both, products, spread = self.buffers[n]
+            expand = np.repeat(np.arange(n, dtype=np.intp), width).reshape(n, width)
+            expand[:, k] = n  # the marker column takes the padding 0: the marker stays exactly 1
+            self.buffers[n] = (np.empty((2 * n, width)), np.empty((n, width)), np.zeros(n + 1),
+                               np.empty((n, width)), expand.reshape(-1))
+        both, products, padded, spread, expand = self.buffers[n]
         current = both[:n]
         code = window_code(window, state.n_observations, self.base)
         flat_rows = self.flat_rows.get(code)
         if flat_rows is None:
             flat_rows = self.flat_rows[code] = (entry.rows[:, None] * width + np.arange(width)).ravel()
         block = state.store[entry.first : entry.first + width]  # [m_ao | 1 ; M_ao | 1], contiguous
-        node = Node(entry.gather, both, current, both[n:], products, spread, flat_rows, current.reshape(-1), block,
+        node = Node(entry.gather, both, current, both[n:], products, padded[:n], padded, spread, spread.reshape(-1), expand,
+                    flat_rows, current.reshape(-1), block,
                     self.slot_rows[pos - 1], self.slot_states[pos], self.slot_copies[pos], [None] * self.base,
                     code, entry)
         self.nodes[key] = node
@@ -207,13 +215,15 @@ def unit_step(fast: FastTables, state: GradientState, a: int, o: int) -> None:
         node = last[1].successors[ao] or fast.successor(last[1], ao, pos)
     else:
         node = fast.node(window, pos)
-    index, both, current, features, products, spread, flat_rows, current_flat, block, previous, new, copy, _, _, entry = node
+    (index, both, current, features, products, errors, padded, spread, spread_flat, expand, flat_rows, current_flat,
+     block, previous, new, copy, _, _, entry) = node
     entry.uses += 1
     offset = t - fast.rates_start
     rate = fast.rates[offset] if 0 <= offset < len(fast.rates) else fast.rates_for(t, 1)[0]
     state.store.take(index, 0, both, "clip")
     np.multiply(current, features, products)
-    products.dot(rate, spread)
+    products.dot(rate, errors)
+    padded.take(expand, 0, spread_flat, "clip")
     np.multiply(features, spread, features)
     np.add(current, features, current)
     fast.flat[flat_rows] = current_flat
@@ -253,28 +263,35 @@ def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int
     successors: list[Any] = [None] * fast.base
     pos = start_pos
     successors[pairs[0]] = node
-    # with predictions, step j of a chunk writes its spread into record[j] (lag-0 rows first:
-    # alpha_t (chi - Pr(o' | h, a_t)) in column 0); windows of other sizes copy it there
+    # with predictions, step j of a chunk writes its errors into recorded[j] (lag-0 rows first:
+    # alpha_t (chi - Pr(o' | h, a_t))); windows of other sizes copy them there
     uniform = fast.uniform_rows
-    record_rows = uniform if uniform is not None else n_o
-    recorded = None if predictions is None else np.empty((_RECORD_CHUNK, record_rows, fast.k + 1))
-    spreads = None if recorded is None else list(recorded)
-    # every window here is full, so with uniform rows each step's spread goes straight to its record
-    direct = spreads is not None and uniform is not None
-    copied = spreads is not None and uniform is None
+    direct = predictions is not None and uniform is not None  # every window here is full: same row count
+    copied = predictions is not None and uniform is None
+    recorded = None
+    if direct:
+        recorded = np.zeros((_RECORD_CHUNK, uniform + 1))  # type: ignore[operator]  # (direct implies uniform)
+        heads, fulls = [row[:-1] for row in recorded], list(recorded)  # the errors, and with their padding 0
+    elif copied:
+        recorded = np.empty((_RECORD_CHUNK, n_o))
+        rows = list(recorded)
     flushed = 0
     for begin in range(0, len(pairs), _RATE_CHUNK):
         chunk = pairs[begin : begin + _RATE_CHUNK]
-        for j, (ao, rate) in enumerate(zip(chunk, fast.rates_for(t, len(chunk))), start=begin % _RECORD_CHUNK):
+        j = begin % _RECORD_CHUNK
+        recording = begin + len(chunk) > record_from  # (a whole chunk: the history keeps the newest states)
+        for ao, rate in zip(chunk, fast.rates_for(t, len(chunk))):
             node = successors[ao] or successor(node, ao, pos)
-            index, both, current, features, products, spread, flat_rows, current_flat, block, previous, new, copy, successors = node[:13]
+            (index, both, current, features, products, errors, padded, spread, spread_flat, expand, flat_rows,
+             current_flat, block, previous, new, copy, successors) = node[:17]
             if direct:
-                spread = spreads[j]  # type: ignore[index]  # (direct implies spreads)
+                errors, padded = heads[j], fulls[j]
             take(index, 0, both, "clip")  # [m_x | 1 ; p(Q | start of x) | chi] of each completed x
             multiply(current, features, products)
-            products.dot(rate, spread)  # alpha_t (chi - p^T m_x) in every column but the marker's
+            products.dot(rate, errors)  # alpha_t (chi - p^T m_x)
             if copied:
-                spreads[j][:n_o] = spread[:n_o]  # type: ignore[index]  # (copied implies spreads)
+                rows[j][...] = errors[:n_o]
+            padded.take(expand, 0, spread_flat, "clip")  # each row's error in every column but the marker's
             multiply(features, spread, features)
             add(current, features, current)
             scatter(flat_rows, current_flat)
@@ -284,14 +301,15 @@ def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int
             divide(tail, head, new)
             clip(new, low, high, new)
             copy(Ellipsis, new)  # the marker-1 copy
-            if begin + j >= record_from:
+            if recording:
                 record(history_pos, new)
                 history_pos = history_pos + 1 if history_pos + 1 < limit else 0
             pos = pos + 1 if pos + 1 < lags else 0
+            j += 1
         t += len(chunk)
         done = begin + len(chunk)
         if recorded is not None and predictions is not None and (done % _RECORD_CHUNK == 0 or done == len(pairs)):
-            _predictions_of_chunk(recorded[: done - flushed, :n_o, 0], pairs[flushed:done], state.steps + flushed,
+            _predictions_of_chunk(recorded[: done - flushed, :n_o], pairs[flushed:done], state.steps + flushed,
                                   state, predictions[flushed:done])
             flushed = done
     window = decode_window(node.code, state)
