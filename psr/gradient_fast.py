@@ -1,23 +1,24 @@
 """The unweighted step of the online gradient PSR (paper III-C) with few numpy calls.
 
 At the paper's size (k = 20 core tests, 14 extension tests completed per step) a step is
-about a dozen tiny array operations, so numpy's per-call overhead (~0.5 us), not arithmetic,
-sets the speed. This module does the same step as ``GradientPSR._step`` with weight 1 and a
-full lag window in 11 numpy calls on contiguous buffers of the store
+about a dozen tiny array operations, so numpy's per-call overhead (~0.5-0.7 us), not
+arithmetic, sets the speed. This module does the same step as ``GradientPSR._step`` with
+weight 1 and a full lag window in 12 numpy calls on contiguous buffers of the store
 (:class:`psr.gradient_state.GradientState`):
 
 1. one ``take`` gathers [m_x | 1] and [p(Q | start of x) | chi] of every completed x;
-2. their elementwise product times the step's rate matrix R_t ((k + 1) x (k + 1): -alpha_t
-   from the k products, +alpha_t from the marker, 0 into the marker column) is
-   alpha_t (chi - p^T m_x) in every column but the marker's;
-3. m_x += (alpha_t error) p, written back by one flat scatter (the marker stays exactly 1);
+2. their elementwise product dotted with the step's rate vector r_t = [-alpha_t] * k +
+   [alpha_t] is alpha_t (chi - p^T m_x), one error per row;
+3. one ``take`` spreads each row's error over its k columns (0 into the marker column), so
+   m_x += (alpha_t error) p is one product and one sum, written back by one flat scatter
+   (the marker stays exactly 1);
 4. the state p(Q | h a o) = p^T M_ao / p^T m_ao: one product of the contiguous rows
    [m_ao ; M_ao] with [p | 0] gives numerator and denominator; divided and restricted to
    [1e-4, 1] in place in the marker-0 copy of its ring slot, then copied to the marker-1 copy
    and to the prediction history.
 
 The rows completed at lag 0 are the m_ao' of the step's action, in o' order, and their
-features are the state before the step, so column 0 of step 2's result is
+features are the state before the step, so the first errors of step 2 are
 alpha_t (chi - Pr(o' | h, a)): the online predictions come out of the step for free
 (``unweighted_steps(..., predictions=...)``).
 
@@ -42,8 +43,8 @@ from psr.symbols import pair_code, sequence_code
 
 FAST_MEMORY_LIMIT = 64 * 2**20  # [bytes] of per-window tables; above it the general step runs
 NODE_LIMIT = 4096  # nodes kept; beyond it they are dropped and remade (large alphabets)
-_RATE_CHUNK = 256  # rate matrices made at once (steps); small enough to stay in cache
-_RECORD_CHUNK = 1024  # steps whose online predictions are turned into probabilities at once
+_RATE_CHUNK = 1024  # rate vectors made at once (steps); small enough to stay in cache
+_RECORD_CHUNK = 4096  # steps whose online predictions are turned into probabilities at once
 
 _clip: Any = np.clip if not hasattr(np, "_core") else getattr(getattr(np, "_core"), "umath").clip  # noqa: B009 (numpy's private module is not in its type stubs)
 """The clip ufunc: one call where np.clip's Python wrapper costs several."""
@@ -283,7 +284,7 @@ def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int
         for ao, rate in zip(chunk, fast.rates_for(t, len(chunk))):
             node = successors[ao] or successor(node, ao, pos)
             (index, both, current, features, products, errors, padded, spread, spread_flat, expand, flat_rows,
-             current_flat, block, previous, new, copy, successors) = node[:17]
+             current_flat, block, previous, new, copy, successors, _, _) = node
             if direct:
                 errors, padded = heads[j], fulls[j]
             take(index, 0, both, "clip")  # [m_x | 1 ; p(Q | start of x) | chi] of each completed x
@@ -325,7 +326,7 @@ def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int
 
 def _predictions_of_chunk(raw: np.ndarray, chunk: Sequence[int], t: int, state: GradientState,
                           out: np.ndarray) -> None:
-    """Pr(o' | h, a_t) = chi - spread / alpha_t, restricted to [1e-4, 1] and normalised."""
+    """Pr(o' | h, a_t) = chi - error / alpha_t, restricted to [1e-4, 1] and normalised."""
     n_o = state.n_observations
     alphas = state.rate_scale / (state.rate_offset + np.arange(t, t + len(chunk), dtype=float))
     observed = np.asarray(chunk) % n_o

@@ -329,3 +329,33 @@ def test_discovery_threshold_chosen_from_the_learners_own_data() -> None:
     assert learner.predict(0)[0] > 0.75
     with pytest.raises(PSRError):
         GradientPSR().fit(actions[:200], observations[:200]).discover(noise_factor=-1.0)
+
+
+@pytest.mark.parametrize("discover", [False, True])
+def test_fast_online_predictions_equal_the_reference_step(discover: bool) -> None:
+    """fit_predict's predictions and parameters (psr.gradient_fast) equal predict + the general
+    step (the reference arithmetic of III-C) to 1e-12, with the paper's 20 tests and after
+    discovery (windows that complete different numbers of rows), across several runs."""
+    rng = np.random.default_rng(21)
+    actions = rng.integers(0, 2, 9_000)
+    observations = np.where(rng.random(9_000) < 0.85, actions, 1 - actions)
+    fast, reference = GradientPSR(), GradientPSR()
+    start = 0
+    if discover:
+        fast.fit(actions[:3_000], observations[:3_000])
+        for a, o in zip(actions[:3_000].tolist(), observations[:3_000].tolist()):
+            reference._step(a, o, 1.0)
+        fast.discover()
+        reference.discover()
+        assert fast.core_tests_ == reference.core_tests_ and len(fast.core_tests_) < 20
+        start = 3_000
+    pieces = [fast.fit_predict(actions[i : i + 2_500], observations[i : i + 2_500]) for i in range(start, 9_000, 2_500)]
+    expected = []
+    for a, o in zip(actions[start:].tolist(), observations[start:].tolist()):
+        expected.append(reference.predict(a).copy())
+        reference._step(a, o, 1.0)
+    assert np.allclose(np.concatenate(pieces), np.array(expected), rtol=0, atol=1e-12)
+    assert np.allclose(fast.extension_parameters_, reference.extension_parameters_, rtol=0, atol=1e-12)
+    assert np.allclose(fast.state_, reference.state_, rtol=0, atol=1e-12)
+    assert np.allclose(fast.prediction_history, reference.prediction_history, rtol=0, atol=1e-12)
+    assert np.array_equal(fast.executions_, reference.executions_)
