@@ -18,8 +18,12 @@ and the best, median and 10th-percentile segment. On a shared machine other tena
 whole seconds at a time; the best segment is the code's undisturbed speed (the figure
 ``timeit`` recommends), the median and 10th percentile show how much interference there was.
 
+With ``--call-costs`` it also times, one by one, the twelve numpy calls of the fast step
+(psr/gradient_fast.py) on the buffers of a fitted learner: their sum bounds what any loop of
+those calls can reach (the learner's steps/s is at most 10^9 / sum of ns).
+
     python benchmarks/psr_gradient_speed.py [--steps 200000] [--segment 10000] [--repeat 3] [--max-length 2]
-        [--systems-steps 20000] [--end-to-end-steps 1000000] [--data-dir ../shared/data/pomdp]
+        [--systems-steps 20000] [--end-to-end-steps 1000000] [--data-dir ../shared/data/pomdp] [--call-costs]
 """
 
 from __future__ import annotations
@@ -125,6 +129,53 @@ def end_to_end(steps: int, repeat: int) -> list[str]:
             f"  one run by phase: {phases}"]
 
 
+def call_costs(learner: GradientPSR, number: int = 100_000) -> list[str]:
+    """CPU ns of each numpy call of one fast step (psr.gradient_fast), best of 5 repeats, on
+    copies of a fitted learner's buffers (the learner is not changed)."""
+    import timeit
+
+    from psr.gradient_fast import _clip
+    from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN
+
+    fast = learner._fast_tables()
+    node = fast.last[1] if fast.last is not None else next(iter(fast.nodes.values()))
+    store = learner._s.store.copy()
+    flat = store.reshape(-1)
+    both, products, padded, spread = node.both.copy(), node.products.copy(), node.padded.copy(), node.spread.copy()
+    n = node.errors.size
+    current, features, errors, spread_flat = both[:n], both[n:], padded[:n], spread.reshape(-1)
+    scratch, current_flat = np.empty_like(current), current.reshape(-1)
+    k = learner._s.k
+    block = store[node.entry.first : node.entry.first + k + 1]  # [m_ao | 1 ; M_ao | 1] of the node's pair
+    values, previous, new, copy = np.empty(k + 1), store[-2].copy(), np.empty(k), np.empty(k)  # [p | 0]: a ring row
+    head, tail = values[0:1].reshape(()), values[1:]
+    low, high = np.full(k, PROBABILITY_MIN), np.full(k, PROBABILITY_MAX)
+    rate = fast.rates_for(learner.n_steps_, 1)[0]
+    block.dot(previous, values)
+    calls = {
+        "gather [m | 1 ; p | chi] (take)": lambda: store.take(node.gather, 0, both, "clip"),
+        "products (multiply)": lambda: np.multiply(current, features, products),
+        "errors (dot with r_t)": lambda: products.dot(rate, errors),
+        "spread the errors (take)": lambda: padded.take(node.expand, 0, spread_flat, "clip"),
+        "scaled features (multiply)": lambda: np.multiply(features, spread, scratch),
+        "update (add)": lambda: np.add(current, scratch, scratch),
+        "write back (scatter)": lambda: flat.__setitem__(node.flat_rows, current_flat),
+        "state product (dot)": lambda: block.dot(previous, values),
+        "denominator check": lambda: values[0] < PROBABILITY_MIN,
+        "state (divide)": lambda: np.divide(tail, head, new),
+        "state (clip)": lambda: _clip(new, low, high, new),
+        "ring copy (setitem)": lambda: copy.__setitem__(Ellipsis, new),
+    }
+    lines, total = [], 0.0
+    for name, call in calls.items():
+        cost = min(timeit.Timer(call, timer=time.process_time).repeat(number=number, repeat=5)) / number * 1e9
+        total += cost
+        lines.append(f"  {name:34} {cost:6.0f} ns")
+    lines.append(f"  {'sum (no loop, no Python)':34} {total:6.0f} ns: at most {1e9 / total:,.0f} steps/s "
+                 f"(load average {os.getloadavg()[0]:.1f})")
+    return lines
+
+
 def segment_rates(learn, n_steps: int, segment: int) -> tuple[float, list[float]]:
     """Call ``learn(start, stop)`` over consecutive segments: (whole-run steps/s, per-segment steps/s)."""
     rates, total = [], 0.0
@@ -177,6 +228,7 @@ def main() -> None:
     parser.add_argument("--systems-steps", type=int, default=20_000, help="steps per large-alphabet run (0: skip)")
     parser.add_argument("--end-to-end-steps", type=int, default=1_000_000, help="steps of the psr evaluate run (0: skip)")
     parser.add_argument("--data-dir", type=Path, default=DATA, help="folder of the .POMDP files")
+    parser.add_argument("--call-costs", action="store_true", help="time each numpy call of the fast step")
     args = parser.parse_args()
     for name in ("steps", "steps_slow", "segment", "repeat"):
         if getattr(args, name) < 1:
@@ -201,6 +253,9 @@ def main() -> None:
     fit_whole = max(run["fit (uniform policy)"][0] for run in runs)
     print(f"  goal {GOAL:,} steps/s for fit: {'met' if fit_whole >= GOAL else 'NOT met'} by the best whole run")
     print(f"  final Pr(o = a | a) = {learner.predict(0)[0]:.3f}, {learner.predict(1)[1]:.3f} (truth 0.9)")
+    if args.call_costs:
+        print("the numpy calls of one fast step (psr/gradient_fast.py), CPU time each:")
+        print("\n".join(call_costs(learner)))
     if args.systems_steps:
         print("all tests up to length 2 on the large alphabets (psr.gradient_sparse), CPU time:")
         print("\n".join(systems_speed(args.data_dir, args.systems_steps, args.repeat)))
