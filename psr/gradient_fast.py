@@ -276,6 +276,7 @@ def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int
     elif copied:
         recorded = np.empty((_RECORD_CHUNK, n_o))
         rows = list(recorded)
+    observed = None if predictions is None else np.asarray(pairs) % n_o  # (len(pairs),) o_t of each step
     flushed = 0
     for begin in range(0, len(pairs), _RATE_CHUNK):
         chunk = pairs[begin : begin + _RATE_CHUNK]
@@ -310,7 +311,7 @@ def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int
         t += len(chunk)
         done = begin + len(chunk)
         if recorded is not None and predictions is not None and (done % _RECORD_CHUNK == 0 or done == len(pairs)):
-            _predictions_of_chunk(recorded[: done - flushed, :n_o], pairs[flushed:done], state.steps + flushed,
+            _predictions_of_chunk(recorded[: done - flushed, :n_o], observed[flushed:done], state.steps + flushed,
                                   state, predictions[flushed:done])
             flushed = done
     window = decode_window(node.code, state)
@@ -324,14 +325,14 @@ def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int
     _tally(fast, state, start_code, start_pos, pairs)
 
 
-def _predictions_of_chunk(raw: np.ndarray, chunk: Sequence[int], t: int, state: GradientState,
+def _predictions_of_chunk(raw: np.ndarray, observed: np.ndarray, t: int, state: GradientState,
                           out: np.ndarray) -> None:
-    """Pr(o' | h, a_t) = chi - error / alpha_t, restricted to [1e-4, 1] and normalised."""
-    n_o = state.n_observations
-    alphas = state.rate_scale / (state.rate_offset + np.arange(t, t + len(chunk), dtype=float))
-    observed = np.asarray(chunk) % n_o
+    """Pr(o' | h, a_t) = chi - error / alpha_t, restricted to [1e-4, 1] and normalised
+    (``observed``: o_t of each step of the chunk)."""
+    count = len(observed)
+    alphas = state.rate_scale / (state.rate_offset + np.arange(t, t + count, dtype=float))
     values = -raw / alphas[:, None]
-    values[np.arange(len(chunk)), observed] += 1.0
+    values[np.arange(count), observed] += 1.0
     np.clip(values, PROBABILITY_MIN, PROBABILITY_MAX, out=values)
     np.divide(values, values.sum(axis=1, keepdims=True), out=out)
 
