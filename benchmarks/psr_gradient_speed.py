@@ -44,6 +44,7 @@ os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this tree's psr, not an installed one
 from psr.gradient import GradientPSR  # noqa: E402
 
 GOAL = 100_000  # [steps/s]
