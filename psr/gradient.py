@@ -34,13 +34,13 @@ from collections.abc import Sequence
 from typing import Any, cast
 
 import numpy as np
-import numpy.typing as npt
 
 from psr.discovery import DiscoveryResult
 from psr.exceptions import PSRError
 from psr.gradient_discovery import DiscoveryMixin
 from psr.gradient_fast import FastTables, fits, unit_step, unweighted_steps
 from psr.gradient_state import GradientState
+from psr.gradient_step import general_step, matvec
 from psr.gradient_tables import CompletionTable, action_groups
 from psr.learner import OnlineLearner
 from psr.linear import PROBABILITY_MAX, PROBABILITY_MIN, LinearPSR
@@ -48,19 +48,8 @@ from psr.sequences import Test, enumerate_tests
 
 _P_MIN = PROBABILITY_MIN
 _P_MAX = PROBABILITY_MAX
-_vecdot = getattr(np, "vecdot", None) or (lambda x, y: np.einsum("ij,ij->i", x, y))
-_BLAS_SIZE = 64  # above this many core tests, matrix-vector products avoid BLAS threads
 _PIECE = 1 << 20  # steps handed to the fast path at once
 MAX_MEMORY = 2 * 2**30  # [bytes] parameters and history a learner may need (refused above)
-
-
-def _matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:
-    """matrix @ vector; large ones through einsum (single-threaded: no BLAS thread start-up)."""
-    if matrix.shape[-1] > _BLAS_SIZE:
-        product: npt.NDArray[np.float64] = np.einsum("ij,j->i", matrix, vector)
-        return product
-    product = matrix.dot(vector)
-    return product
 
 
 class GradientPSR(DiscoveryMixin, OnlineLearner):
@@ -219,12 +208,6 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         """How many times each core test's action sequence was executed since Q was set.  # (k,)"""
         return self._table.executions()
 
-    def _block(self, a: int, o: int) -> np.ndarray:
-        """[m_ao ; M_ao^T] rows of the pair (a view).  # (k + 1, k)"""
-        k = self._s.k
-        first = (a * self.n_observations + o) * (k + 1)
-        return self._s.parameters[first : first + k + 1]
-
     def reset_history(self, keep_state: bool = False) -> None:
         """Back to the empty history (initial state); no test spans the reset."""
         s = self._s
@@ -245,7 +228,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
             self._check_action(action)
         k = self._s.k
         rows = self._s.parameters[action * self.n_observations * (k + 1) :: k + 1][: self.n_observations]
-        values = _matvec(rows, self._s.state)
+        values = matvec(rows, self._s.state)
         bounds = self._observation_bounds  # arrays, not Python floats: no scalar conversion per call
         np.minimum(values, bounds[0], out=values)
         np.maximum(values, bounds[1], out=values)
@@ -261,9 +244,9 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
             return 1.0
         vector = self._s.state
         for a, o in test[:-1]:  # unnormalised forward chain p^T M_a1o1 ... m_anon
-            vector = _matvec(self._block(a, o)[1:], vector)
+            vector = matvec(self._s.block(a, o)[1:], vector)
         a, o = test[-1]
-        return float(min(max(float(self._block(a, o)[0] @ vector), _P_MIN), _P_MAX))
+        return float(min(max(float(self._s.block(a, o)[0] @ vector), _P_MIN), _P_MAX))
 
     @property
     def linear_psr_(self) -> LinearPSR:
@@ -319,9 +302,9 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         self._check_action(action)
         self._check_observation(observation)
         s = self._s
-        block = self._block(action, observation)
+        block = self._s.block(action, observation)
         denominator = max(float(block[0] @ s.state), _P_MIN)
-        s.state = np.clip(_matvec(block[1:], s.state) / denominator, _P_MIN, _P_MAX)
+        s.state = np.clip(matvec(block[1:], s.state) / denominator, _P_MIN, _P_MAX)
         s.window, s.weights = (), ()  # no test spans unlearned steps
         s.pos = (s.pos + 1) % s.lags
         s.set_ring(s.pos - 1, s.state)
@@ -389,45 +372,5 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
                              None if predictions is None else predictions[done:])
 
     def _step(self, a: int, o: int, weight: float) -> None:
-        """The general step (any weights; the reference arithmetic of III-C)."""
-        s = self._s
-        lags = s.lags
-        window = s.window + ((a, o),)
-        weights = s.weights + (weight,)
-        if len(window) > lags:
-            window = window[1:]
-            weights = weights[1:]
-        s.window, s.weights = window, weights
-        pos = s.pos
-        entry = self._table.entry(window, pos)
-        entry.uses += 1
-        ring, params = s.ring, s.parameters
-        alpha = s.rate(s.steps)
-        features = ring.take(entry.slots, 0)  # (n_rows, k): the state each completed test started from
-        current = params.take(entry.rows, 0)  # (n_rows, k)
-        error = entry.chi - _vecdot(current, features)
-        if weights.count(1.0) == len(weights):
-            error *= alpha
-        else:
-            # importance-weighted step, capped so one step never overshoots the target:
-            # rate * ||p||^2 <= 1 (a rate below the per-step error prevents over-correction, III-C)
-            rates, product, norms = [], 1.0, _vecdot(ring, ring).tolist()
-            for lag in range(len(weights)):  # lag 0 is the newest step
-                product *= weights[-1 - lag]
-                rates.append(min(alpha * product, 1.0 / norms[(pos - 1 - lag) % lags]))
-            error *= np.array(rates)[entry.lags]
-        np.multiply(features, error[:, None], out=features)
-        current += features
-        params[entry.rows] = current
-        # state update with the new parameters: p(Q | hao) = p^T M_ao / p^T m_ao
-        values = _matvec(self._block(a, o), s.state)
-        denominator = values[0] if values[0] > _P_MIN else _P_MIN
-        state = values[1:]
-        state /= denominator
-        np.minimum(state, _P_MAX, out=state)
-        np.maximum(state, _P_MIN, out=state)
-        s.state = state
-        s.set_ring(pos, state)
-        s.pos = (pos + 1) % lags
-        s.record(state, a * self.n_observations + o)
-        s.steps += 1
+        """The general step (any weights; the reference arithmetic of III-C, :mod:`psr.gradient_step`)."""
+        general_step(self._s, self._table, a, o, weight)

@@ -2,7 +2,7 @@
 
 At the paper's size (k = 20 core tests, 14 extension tests completed per step) a step is
 about a dozen tiny array operations, so numpy's per-call overhead (~0.5-0.7 us), not
-arithmetic, sets the speed. This module does the same step as ``GradientPSR._step`` with
+arithmetic, sets the speed. This module does the same step as ``psr.gradient_step.general_step`` with
 weight 1 and a full lag window in 12 numpy calls on contiguous buffers of the store
 (:class:`psr.gradient_state.GradientState`):
 

@@ -1,5 +1,5 @@
-"""The typed state the gradient PSR's step functions share (psr.gradient, gradient_tables,
-gradient_fast): one object per core set, so no module reaches into another's private names.
+"""The typed state the gradient PSR's step functions share (psr.gradient, gradient_step,
+gradient_tables, gradient_fast): one object per core set, so no module reaches into another's private names.
 
 The store holds the parameters and the ring of recent states in one array so that one
 gather fetches both (psr.gradient_fast): rows 0..n_ext-1 are [m_x | 1] (column k is a
@@ -71,6 +71,11 @@ class GradientState:
         self.parameters = self.store[:n_ext, :k]
         self.ring_pairs = self.store[n_ext:].reshape(self.lags, 2, k + 1)
         self.ring = self.ring_pairs[:, 0, :k]
+
+    def block(self, a: int, o: int) -> np.ndarray:
+        """[m_ao ; M_ao^T] rows of the pair (a view).  # (k + 1, k)"""
+        first = (a * self.n_observations + o) * (self.k + 1)
+        return self.parameters[first : first + self.k + 1]
 
     def set_ring(self, slot: int, state: np.ndarray) -> None:
         """Store p(Q | h) in ring slot ``slot`` (both marker copies)."""
