@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from sessions.protocol import SurveyAnswers, Transition
+from sessions.protocol import ProtocolError, SurveyAnswers, Transition
 from sessions.records import FrameRecord, StepRecord
 
 ALERT_KINDS: tuple[str, ...] = ("camera lost", "camera back", "loop error", "disk full", "robot stopped")
@@ -26,6 +26,19 @@ NOTE_KINDS: tuple[str, ...] = ("note", "role")
 """note: the experimenter's free text ("participant laughed"); role: who took or left which role,
 who pressed the emergency stop (kept with the session, as the console saw it)."""
 NOTE_MAX_CHARS = 2000
+
+
+def note_text(text: object, kind: str) -> str:
+    """The text of a new note of ``kind``, stripped; an unknown kind, empty or over-long text ->
+    ProtocolError saying which."""
+    if kind not in NOTE_KINDS:
+        raise ProtocolError(f"note kind {kind!r} unknown; use one of {', '.join(NOTE_KINDS)}")
+    text = text.strip() if isinstance(text, str) else ""
+    if not text:
+        raise ProtocolError("a note needs some text")
+    if len(text) > NOTE_MAX_CHARS:
+        raise ProtocolError(f"a note has at most {NOTE_MAX_CHARS} characters, this one {len(text)}")
+    return text
 
 
 @dataclass(frozen=True)

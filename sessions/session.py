@@ -22,10 +22,12 @@ robot before waiting for the lock. Across processes, the session's OS lock
 (:mod:`sessions.liveness`) is held from before its row is written until :meth:`Session.close`
 has finished the files: that is what tells recovery the session is alive.
 
-A full disk ends the phase cleanly (:mod:`sessions.disk_space`): below ``low_space_bytes``
-free the phase is ended and the session kept (marked aborted, the recording finished);
-if a write fails outright, a reserve file is given back so the database can record the
-end, and the message says how much space the rest would need.
+The session's parts, one concept each, take no lock of their own (the session calls them
+under its lock): :mod:`sessions.session_files` (the OS lock, the disk reserve, the recording,
+durability, closing; a full disk ends the phase cleanly, the session kept and marked aborted),
+:mod:`sessions.session_camera` (frames outside the loop, camera lost / back) and
+:mod:`sessions.store_writer` (the database's subscription). :mod:`sessions.headless` runs
+phases and the protocol through the session's own operations.
 """
 
 from __future__ import annotations
@@ -35,32 +37,28 @@ import secrets
 import threading
 import time
 from collections.abc import Callable, Mapping
-from pathlib import Path
 
 import numpy as np
 
 from perception.calibration import Calibration
 from robot.model import RobotModel
-from sessions.clock import Pacer, SessionClock, check_speed
-from sessions.disk_space import LOW_SPACE_BYTES, RESERVE_BYTES, RESERVE_NAME, DiskWatch, SessionDiskFullError
-from sessions.events import NOTE_KINDS, NOTE_MAX_CHARS, Alert, Event, EventStream, Note, SessionClosed, SurveySubmitted
-from sessions.files import DiskFullError
-from sessions.liveness import SessionLock
+from sessions import headless
+from sessions.clock import SessionClock
+from sessions.disk_space import LOW_SPACE_BYTES, RESERVE_BYTES, RESERVE_NAME, SessionDiskFullError
+from sessions.events import Alert, EventStream, Note, SurveySubmitted, note_text
 from sessions.loop import InteractionLoop
 from sessions.protocol import (
     COMPLETED, PAUSED, READY, RUNNING, SURVEY, Participant, PhaseSpec, ProtocolError, StudyProtocol, SurveyAnswers,
-    Transition,
 )
-from sessions.recording import RecordingError, SessionRecording
+from sessions.records import FrameRecord
 from sessions.rig import RobotHalted
-from sessions.records import FrameRecord, StepRecord
 from sessions.sensing import CameraLost
+from sessions.session_camera import SessionCamera
+from sessions.session_files import DURABILITY_INTERVAL_S, SessionFiles
 from sessions.storage import Store
-from sessions.views import PsrSnapshot, SessionStatus, psr_snapshot
+from sessions.views import PsrSnapshot, SessionStatus, psr_snapshot, session_status
 
-DURABILITY_INTERVAL_S = 0.25  # [s] buffered steps written and free space checked at least this often
-
-__all__ = ["RESERVE_NAME", "Session", "SessionDiskFullError", "new_session_id", "next_simulated", "open_participant"]
+__all__ = ["DURABILITY_INTERVAL_S", "RESERVE_NAME", "Session", "SessionDiskFullError", "new_session_id", "next_simulated", "open_participant"]
 
 
 def new_session_id(participant_id: str) -> str:
@@ -68,50 +66,12 @@ def new_session_id(participant_id: str) -> str:
     return f"{participant_id}-{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}-{secrets.token_hex(2)}"
 
 
-class _StoreWriter:
-    """The database's subscription: steps, transitions (and the phase marks they imply),
-    surveys and the final status, written once each."""
-
-    def __init__(self, store: Store, session_id: str) -> None:
-        self.store = store
-        self.session_id = session_id
-
-    def __call__(self, event: Event) -> None:
-        store, sid = self.store, self.session_id
-        if isinstance(event, StepRecord):
-            store.add_step(sid, event)
-        elif isinstance(event, Transition):
-            store.add_transition(sid, event)
-            if event.event == "start_phase" and event.phase is not None:
-                store.mark_phase(sid, event.phase, started_s=event.time_s)
-            elif event.event == "stop_phase" and event.phase is not None:
-                store.mark_phase(sid, event.phase, ended_s=event.time_s, end_reason=event.detail)
-            elif event.event == "abort" and event.from_state in (RUNNING, PAUSED) and event.phase is not None:
-                store.mark_phase(sid, event.phase, ended_s=event.time_s, end_reason="aborted")
-        elif isinstance(event, SurveySubmitted):
-            store.add_survey(sid, event.phase, event.answers)
-        elif isinstance(event, Note):
-            store.add_note(sid, event)
-        elif isinstance(event, SessionClosed):
-            store.set_status(sid, event.status)
-
-
 class Session:
     """StudyProtocol + InteractionLoop + Store + SessionRecording for one participant."""
 
-    def __init__(
-        self,
-        store: Store,
-        protocol: StudyProtocol,
-        loop: InteractionLoop,
-        session_id: str | None = None,
-        video_fps: float = 15.0,
-        jpeg_quality: int = 75,
-        extra_config: Mapping[str, object] | None = None,
-        low_space_bytes: int = LOW_SPACE_BYTES,
-        reserve_bytes: int = RESERVE_BYTES,
-        resuming: bool = False,
-    ) -> None:
+    def __init__(self, store: Store, protocol: StudyProtocol, loop: InteractionLoop, session_id: str | None = None,
+                 video_fps: float = 15.0, jpeg_quality: int = 75, extra_config: Mapping[str, object] | None = None,
+                 low_space_bytes: int = LOW_SPACE_BYTES, reserve_bytes: int = RESERVE_BYTES, resuming: bool = False) -> None:
         """``resuming``: go on with the stored session ``session_id`` whose protocol was rebuilt
         from its transitions (sessions.resume); nothing before is written again."""
         self.store = store
@@ -119,81 +79,38 @@ class Session:
         self._loop = loop
         self.participant: Participant = protocol.participant
         self.session_id = session_id or new_session_id(self.participant.participant_id)
-        self.recording_path = store.data_dir / "recordings" / f"{self.session_id}.rrd"
         self.events = EventStream()
         self._lock = threading.RLock()
-        self._last_durable = time.monotonic()
-        self._camera_lost = False
+        self._camera = SessionCamera(loop, self._camera_alert)
         self._suggested: SurveyAnswers | None = None
         self._notes = 0  # notes stamped so far (their next seq)
-        self._closed = False
-        self._resumed_part: Path | None = None
-        self.disk_full: str | None = None  # why a full disk ended the session
-        self._os_lock = SessionLock(store.data_dir, self.session_id).acquire()  # SessionBusyError if held
-        self._disk = DiskWatch(store.data_dir, self.session_id, low_space_bytes, reserve_bytes)
+        self._files = SessionFiles(store, self.session_id, protocol, self.events, loop.clock, self._changed,
+                                   low_space_bytes, reserve_bytes)  # the OS lock taken
+        self.recording_path = self._files.recording_path
         try:
-            self._disk.check_can_start()
-            self._disk.make_reserve()
             if resuming:
                 self._attach_resumed(video_fps, jpeg_quality)
             else:
                 self._attach_new(video_fps, jpeg_quality, extra_config)
         except BaseException:
-            self._disk.release_reserve()
-            self._os_lock.release()
+            self._files.release()
             raise
-        self._status = self._make_status()
+        self._changed()
 
     def _attach_new(self, video_fps: float, jpeg_quality: int, extra_config: Mapping[str, object] | None) -> None:
-        store, protocol, loop = self.store, self.protocol, self._loop
-        config = {
-            "participant": self.participant.participant_id, "consent": self.participant.consent,
-            "ordinal": self.participant.ordinal, "simulated": self.participant.simulated,
-            "phases": [{"name": p.name, "intent": p.intent, "seconds": p.seconds} for p in protocol.phase_order],
-            "counterbalance": protocol.config.counterbalance, "phase_order_rule": protocol.config.order, "video_fps": video_fps, "jpeg_quality": jpeg_quality,
-            "pid": os.getpid(), "frame_rate_hz": loop.config.frame_rate_hz, "step_rate_hz": loop.config.step_rate_hz,
-            **(extra_config or {}),
-        }
-        self.recording = SessionRecording(self.recording_path, self.session_id, self.participant.consent,
-                                          video_fps=video_fps, jpeg_quality=jpeg_quality)
-        store.create_session(self.session_id, self.participant, config, str(self.recording_path))
-        for ordinal, phase in enumerate(protocol.phase_order):
-            store.add_phase(self.session_id, phase.name, ordinal, phase.intent, phase.seconds)
-        self._log_model()
-        self._subscribe_storage()
-        for transition in protocol.transitions:  # anything that happened before the session
+        self.recording = self._files.open_new(self._loop, video_fps, jpeg_quality, extra_config)
+        for transition in self.protocol.transitions:  # anything that happened before the session
             self.events.publish(transition)
 
     def _attach_resumed(self, video_fps: float, jpeg_quality: int) -> None:
         """The rest of a stored session: its clock goes on from the last stored time, its steps
         from the stored count; the recording of the rest is merged into the session's at close."""
-        from sessions.recovery import remove_leftovers
-
-        store = self.store
-        remove_leftovers(self.recording_path.parent, self.session_id)
-        last = max([store.last_step_time(self.session_id) or 0.0] + [t["time_s"] for t in store.transitions(self.session_id)])
-        self._loop.clock.resume_at(last)
-        self._resumed_part = self.recording_path.with_name(f".{self.session_id}.resumed.rrd")
-        self.recording = SessionRecording(self._resumed_part, self.session_id, self.participant.consent,
-                                          video_fps=video_fps, jpeg_quality=jpeg_quality)
-        self.recording.global_step = store.step_count(self.session_id)
-        self._notes = len(store.notes(self.session_id))
-        store.reopen_session(self.session_id)
-        self._log_model()
-        self._subscribe_storage()
+        self._notes = self._files.open_resumed(self._loop, video_fps, jpeg_quality)
+        self.recording = self._files.recording
         person = self._loop.person
         if self.protocol.state == SURVEY and person is not None:
             self._suggested = person.survey()
-        self._emit(self.protocol.note("resumed", self.now_s, detail=f"by process {os.getpid()}"))
-
-    def _log_model(self) -> None:
-        model = self._loop.robot_model
-        if model is not None:
-            self.recording.log_robot(model)
-
-    def _subscribe_storage(self) -> None:
-        self.events.subscribe(_StoreWriter(self.store, self.session_id))
-        self.events.subscribe(self.recording.on_event)
+        self._files.emit(self.protocol.note("resumed", self.now_s, detail=f"by process {os.getpid()}"))
 
     # -- read models ------------------------------------------------------------------------
     @property
@@ -225,6 +142,11 @@ class Session:
         return self._loop.robot_model
 
     @property
+    def disk_full(self) -> str | None:
+        """Why a full disk ended the session (None while it did not)."""
+        return self._files.disk_full
+
+    @property
     def robot_stopped(self) -> bool:
         """The emergency stop halted the robot (the loop refuses further frames)."""
         return self._loop.stopped
@@ -253,26 +175,8 @@ class Session:
         with self._lock:
             return psr_snapshot(self._loop.controller)
 
-    def _make_status(self) -> SessionStatus:
-        phase = self.protocol.current_phase
-        between_phases = self.protocol.state not in (RUNNING, PAUSED, SURVEY)  # no phase clock to show
-        last = self.protocol.transitions[-1] if self.protocol.transitions else None
-        return SessionStatus(
-            session_id=self.session_id, participant_id=self.participant.participant_id,
-            simulated=self._loop.simulated_participant, state=self.protocol.state,
-            allowed_events=self.protocol.allowed_events(),
-            phase_order=tuple(p.name for p in self.protocol.phase_order),
-            current_phase=None if phase is None else phase.name,
-            phase_length_s=None if phase is None else float(phase.seconds),
-            phase_elapsed_s=0.0 if between_phases else self.phase_elapsed_s, now_s=self.now_s,
-            steps_in_phase=0 if between_phases else self._loop.step_index,
-            camera_lost=self._camera_lost, suggested_answers=self._suggested if self.state == SURVEY else None,
-            end_detail=last.detail if last is not None and self.protocol.is_terminal else "",
-            notes=self._notes,
-        )
-
     def _changed(self) -> None:
-        self._status = self._make_status()
+        self._status = session_status(self.session_id, self.protocol, self._loop, self._camera.lost, self._suggested, self._notes)
 
     # -- the camera ---------------------------------------------------------------------------
     def camera_preview(self) -> FrameRecord | None:
@@ -280,69 +184,42 @@ class Session:
         runs. None without a camera or when no frame comes (then the camera counts as lost, with
         its alert, until a frame comes again)."""
         with self._lock:
-            pixels = self._loop.pixel_sensor
-            if pixels is None:
-                return None
-            try:
-                packet = pixels.read()
-            except CameraLost as error:
-                if not self._camera_lost:
-                    self._set_camera_lost(True, str(error))
-                return None
-            if self._camera_lost:
-                self._set_camera_lost(False, "frames arrive again")
-            model = self._loop.robot_model
-            rest = np.zeros(0) if model is None else np.asarray(model.rest, dtype=float)
-            return FrameRecord(frame_index=-1, time_s=self.now_s, step=0, image=packet.image,
-                               perception=pixels.classify(packet.image), truth_label=packet.truth,
-                               robot_q_commanded=rest, robot_q_measured=rest)
+            return self._camera.preview(self.now_s)
 
     def probe_camera(self) -> bool:
         """Camera health: does a frame arrive now? Publishes "camera back" when it returns."""
         with self._lock:
-            healthy = self._loop.sensor.probe()
-            if healthy and self._camera_lost:
-                self._set_camera_lost(False, "frames arrive again")
-            return healthy
+            return self._camera.probe()
 
     @property
     def camera_lost(self) -> bool:
-        return self._camera_lost
+        return self._camera.lost
 
     def capture_frames(self, n: int, gesture: str | None = None) -> list[np.ndarray]:
         """``n`` camera images (BGR) for a calibration; a simulated person shows ``gesture``.
         Empty without a camera; CameraLost when frames stop coming."""
         with self._lock:
-            pixels = self._loop.pixel_sensor
-            if pixels is None:
-                return []
-            return [pixels.read(gesture).image for _ in range(n)]
+            return self._camera.capture(n, gesture)
 
     def install_calibration(self, calibration: Calibration) -> None:
         """Classify the person with ``calibration`` from the next frame on (the calibration wizard)."""
         with self._lock:
-            pixels = self._loop.pixel_sensor
-            if pixels is None:
-                raise ProtocolError("this session has no camera: there is no calibration to install")
-            pixels.install_calibration(calibration)
+            self._camera.install(calibration)
 
-    def _set_camera_lost(self, lost: bool, message: str) -> None:
-        self._camera_lost = lost
-        self._emit(Alert("camera lost" if lost else "camera back", message, self.now_s))
+    def _camera_alert(self, lost: bool, message: str) -> None:
+        self._files.emit(Alert("camera lost" if lost else "camera back", message, self.now_s))
         self._changed()
 
     # -- protocol commands (thread-safe) -----------------------------------------------------
-    def _publish(self, transition: Transition) -> None:
-        self._emit(transition)
-        self._changed()
-
+    # Events go out through SessionFiles.emit / publish (a full disk met by any subscriber ends the
+    # session); SessionFiles.finish stores the end and finishes the recording at once.
     def begin_calibration(self) -> None:
         with self._lock:
-            self._publish(self.protocol.begin_calibration(self.now_s))
+            self._files.publish(self.protocol.begin_calibration(self.now_s))
 
     def finish_calibration(self) -> None:
         with self._lock:
-            self._publish(self.protocol.finish_calibration(self.now_s))
+            self._files.publish(self.protocol.finish_calibration(self.now_s))
 
     def calibrate(self, procedure: Callable[[], object] | None = None) -> None:
         """Calibration as a protocol stage; ``procedure`` (e.g. the perception calibration) runs inside."""
@@ -358,23 +235,21 @@ class Session:
         with self._lock:
             phase = self.protocol.phase_order[self.protocol.phase_index]
             if "start_phase" in self.protocol.allowed_events() and not self._loop.sensor.probe():
-                if not self._camera_lost:
-                    self._set_camera_lost(True, "no frame from the camera: the phase was not started")
+                self._camera.set_lost(True, "no frame from the camera: the phase was not started")
                 raise CameraLost("the camera delivers no frames: the phase cannot start until it does")
-            if self._camera_lost:
-                self._set_camera_lost(False, "frames arrive again")
+            self._camera.set_lost(False, "frames arrive again")
             transition = self.protocol.start_phase(self.now_s)
             self._suggested = None
             self._loop.set_phase(phase.name)
-            self._publish(transition)
+            self._files.publish(transition)
 
     def pause(self) -> None:
         with self._lock:
-            self._publish(self.protocol.pause(self.now_s))
+            self._files.publish(self.protocol.pause(self.now_s))
 
     def resume(self) -> None:
         with self._lock:
-            self._publish(self.protocol.resume(self.now_s))
+            self._files.publish(self.protocol.resume(self.now_s))
 
     def stop_phase(self, reason: str = "stopped") -> None:
         """End the phase (``reason`` "elapsed" when its time is up) and open its survey."""
@@ -385,28 +260,14 @@ class Session:
             person = self._loop.person
             if person is not None:  # asked once per phase: each answer draws its own noise
                 self._suggested = person.survey()
-            self._publish(transition)
+            self._files.publish(transition)
             self.flush()
 
     def _keep_final_learner(self, spec: PhaseSpec | None) -> None:
         """Store Table II's inputs of the robot's own learner as the phase ends (IV-C: "the final
         representations learned by the robot"); a learner without a linear PSR keeps none."""
-        from psr.exceptions import PSRError
-        from psr.table2 import table2_inputs
-
-        controller = self._loop.controller
-        phase = None if spec is None else spec.name
-        if phase is None or phase != self._loop.phase:
-            return
-        try:
-            inputs = table2_inputs(controller.learner, controller.history_)
-        except PSRError:
-            return
-        try:
-            self.store.set_final_learner(self.session_id, phase, inputs.to_dict())
-        except DiskFullError as error:
-            if self.disk_full is None:
-                self._end_for_disk(error)
+        if spec is not None and spec.name == self._loop.phase:
+            self._files.keep_final_learner(spec.name, self._loop.controller)
 
     def simulated_answers(self) -> SurveyAnswers | None:
         """The simulated participant's own answers for the phase just run (None for a person)."""
@@ -420,10 +281,10 @@ class Session:
             phase = self.protocol.current_phase
             transition = self.protocol.submit_survey(validated, self.now_s)  # raises the clear ProtocolError
             assert phase is not None  # a survey is always of a phase
-            self._emit(SurveySubmitted(phase.name, validated, self.now_s))
-            self._publish(transition)
+            self._files.emit(SurveySubmitted(phase.name, validated, self.now_s))
+            self._files.publish(transition)
             if self.protocol.state == COMPLETED:
-                self._finish("completed")
+                self._files.finish("completed")
 
     def abort(self, reason: str = "aborted by the experimenter") -> None:
         """End the session early; everything so far is kept and the session is marked aborted.
@@ -433,8 +294,8 @@ class Session:
                 return
             if self.protocol.state in (RUNNING, PAUSED):
                 self._keep_final_learner(self.protocol.current_phase)
-            self._publish(self.protocol.abort(self.now_s, reason=reason))
-            self._finish("aborted")
+            self._files.publish(self.protocol.abort(self.now_s, reason=reason))
+            self._files.finish("aborted")
 
     def emergency_stop(self, by: str = "") -> None:
         """Stop the robot at once (before taking the lock: the loop may be mid-tick), then
@@ -448,15 +309,9 @@ class Session:
         Allowed until the session is closed, also after it ended (a note on why the emergency stop
         was pressed): such a note is stored, but the recording was finished at the end (``replay``
         shows it from the database). Empty or over-long text -> ProtocolError."""
-        if kind not in NOTE_KINDS:
-            raise ProtocolError(f"note kind {kind!r} unknown; use one of {', '.join(NOTE_KINDS)}")
-        text = text.strip() if isinstance(text, str) else ""
-        if not text:
-            raise ProtocolError("a note needs some text")
-        if len(text) > NOTE_MAX_CHARS:
-            raise ProtocolError(f"a note has at most {NOTE_MAX_CHARS} characters, this one {len(text)}")
+        text = note_text(text, kind)
         with self._lock:
-            if self._closed:
+            if self._files.closed:
                 raise ProtocolError(f"session {self.session_id} is closed: notes go to the next session")
             note = Note(self._notes, kind, author, text, self.now_s, time.time())
             self._notes += 1
@@ -479,151 +334,44 @@ class Session:
                 try:
                     frame, step = self._loop.tick()
                 except CameraLost as error:
-                    if not self._camera_lost:
-                        self._set_camera_lost(True, str(error))
+                    self._camera.set_lost(True, str(error))
                     raise
                 except RobotHalted as error:
-                    self._emit(Alert("robot stopped", str(error), self.now_s))
+                    self._files.emit(Alert("robot stopped", str(error), self.now_s))
                     self._loop.emergency_stop()
                     self.abort(reason=f"emergency stop (robot driver: {error.reason})")
-                    self._keep_durable()
+                    self._files.keep_durable()
                     return False
                 except Exception as error:
-                    self._emit(Alert("loop error", f"{type(error).__name__}: {error}", self.now_s))
+                    self._files.emit(Alert("loop error", f"{type(error).__name__}: {error}", self.now_s))
                     raise
                 ran = True
-                if self._camera_lost:
-                    self._set_camera_lost(False, "frames arrive again")
-                self._emit(frame)
+                self._camera.set_lost(False, "frames arrive again")
+                self._files.emit(frame)
                 if step is not None:
-                    self._emit(step)
+                    self._files.emit(step)
                 phase = self.protocol.current_phase
                 if step is not None and phase is not None and self.phase_elapsed_s >= phase.seconds - 1e-9:
                     self.stop_phase(reason="elapsed")
                 self._changed()
-            self._keep_durable()
+            self._files.keep_durable()
             return ran
-
-    def _keep_durable(self) -> None:
-        """Every DURABILITY_INTERVAL_S: buffered steps into the database; while a phase runs, a
-        disk below its low-water mark ends it cleanly (see the module docstring)."""
-        now = time.monotonic()
-        if now - self._last_durable < DURABILITY_INTERVAL_S:
-            return
-        self._last_durable = now
-        try:
-            self.store.maybe_commit()
-        except DiskFullError as error:
-            self._end_for_disk(error)
-        if self.protocol.state in (RUNNING, PAUSED) and self._disk.low():
-            self._end_for_disk(None)
-
-    def _emit(self, event: Event) -> None:
-        """Publish; a full disk met by any subscriber ends the session (SessionDiskFullError)."""
-        try:
-            self.events.publish(event)
-        except DiskFullError as error:
-            if self.disk_full is not None:
-                raise
-            self._end_for_disk(error)
-
-    def _seconds_left(self) -> float:
-        """[s] planned phase time not run yet."""
-        order, index, state = self.protocol.phase_order, self.protocol.phase_index, self.protocol.state
-        if self.protocol.is_terminal:
-            return 0.0
-        left = sum(phase.seconds for phase in order[index + 1:])
-        if state in (RUNNING, PAUSED):
-            left += max(0.0, order[index].seconds - self.phase_elapsed_s)
-        elif state != SURVEY:
-            left += order[index].seconds
-        return left
-
-    def _end_for_disk(self, error: DiskFullError | None) -> None:
-        """End the session for a full disk (``error`` None: below the low-water mark, nothing
-        failed yet): the reserve is given back, the end recorded, then SessionDiskFullError."""
-        del error  # what failed is in the recording's and the store's state
-        self._disk.release_reserve()  # first: the room to record the end
-        phase = self.protocol.current_phase
-        where = f"phase {phase.name} ended at {self.now_s:.1f} s" if phase is not None else f"ended at {self.now_s:.1f} s"
-        what = f"{where}, the session kept and marked aborted"
-        if self.recording.broken:
-            what += "; its recording is repaired by the next command once there is room"
-        self.disk_full = self._disk.message(what, self.recording.path, self.now_s, self._seconds_left())
-        try:
-            self.events.publish(Alert("disk full", self.disk_full, self.now_s))
-        except DiskFullError:
-            pass
-        if not self.protocol.is_terminal:
-            try:
-                self._publish(self.protocol.abort(self.now_s, reason="disk full"))
-                self._finish("aborted")
-            except DiskFullError:
-                pass  # not even the reserve was enough: the next command's recovery marks it
-        try:
-            if self.recording.broken:
-                self.store.mark_recording(self.session_id, needs_repair=True)
-            self.store.commit()
-        except DiskFullError:
-            pass
-        self._changed()
-        raise SessionDiskFullError(self.disk_full)
 
     def run_phase(self, speed: str = "max") -> None:
         """Start the next phase and tick until it ends (``speed`` "realtime" paces to the camera rate)."""
-        if speed not in ("max", "realtime"):
-            raise ProtocolError(f"speed must be 'max' or 'realtime', got {speed!r}")
-        check_speed(speed)
-        self.start_phase()
-        pacer = Pacer(self.clock.frame_period_s) if speed == "realtime" else None
-        while self.protocol.state == RUNNING:
-            self.tick()
-            if pacer is not None:
-                pacer.wait()
+        headless.run_phase(self, speed)
 
-    def run_protocol(self, speed: str = "max", answer: Callable[[str], SurveyAnswers | Mapping[str, object]] | None = None,
+    def run_protocol(self, speed: str = "max", answer: headless.SurveyAnswerer | None = None,
                      calibration: Callable[[], object] | None = None) -> str:
-        """The whole protocol headless: calibration, each phase, its survey (``answer(phase)`` or the
-        simulated participant's own). Returns the final state. A resumed session goes on from
-        where it stopped (a survey first, if that is where)."""
-        if self.protocol.state == "created":
-            self.calibrate(calibration)
-        while not self.protocol.is_terminal:
-            if self.protocol.state != SURVEY:
-                self.run_phase(speed)
-            if self.protocol.is_terminal:
-                break
-            phase = self.protocol.current_phase
-            assert phase is not None
-            answers = answer(phase.name) if answer is not None else self.simulated_answers()
-            if answers is None:
-                raise ProtocolError(f"phase {phase.name}: no survey answers (a real participant must answer)")
-            self.submit_survey(answers)
-        return self.protocol.state
+        """The whole protocol headless (sessions.headless.run_protocol): calibration, each phase, its
+        survey (``answer(phase)`` or the simulated participant's own). Returns the final state."""
+        return headless.run_protocol(self, speed, answer, calibration)
 
     # -- durability and the end ------------------------------------------------------------------
     def flush(self) -> None:
+        """Buffered steps into the database and rows into the recording now."""
         with self._lock:
-            try:
-                self.store.commit()
-                self.recording.flush()
-            except DiskFullError as error:
-                if self.disk_full is None:
-                    self._end_for_disk(error)
-
-    def _finish(self, status: str) -> None:
-        """The end: stored, and the recording finished at once (a complete file from now on, even if
-        the process is killed before :meth:`close`); later notes go to the database only."""
-        self.events.publish(SessionClosed(status, self.now_s))
-        self.flush()
-        try:
-            self.recording.close()
-        except DiskFullError as error:
-            if self.disk_full is None:
-                self._end_for_disk(error)
-        except RecordingError:
-            pass  # broken: kept as flushed, marked at close, repaired by the next command's recovery
-        self._changed()
+            self._files.flush()
 
     def suspend(self, reason: str) -> None:
         """Stop between phases, kept for ``shadowpsr session resume`` (e.g. no terminal is left to
@@ -631,7 +379,7 @@ class Session:
         with self._lock:
             if self.protocol.state not in (SURVEY, READY):
                 raise ProtocolError(f"a session can be suspended only between phases, not while {self.protocol.state}")
-            self._publish(self.protocol.note("suspended", self.now_s, detail=reason))
+            self._files.publish(self.protocol.note("suspended", self.now_s, detail=reason))
             self.store.set_status(self.session_id, "suspended")
             self.close(suspended=True)
 
@@ -643,10 +391,8 @@ class Session:
         chunks of the periodic flushes; about 1 s of CPU per 2 minutes of session) when there is
         room for the copy; if that fails the recording is kept as written. The recording of a
         resumed session's rest is merged into the session's recording here."""
-        from sessions.recovery import RecoveryError, merge_resumed, optimize_recording
-
         with self._lock:
-            if self._closed:
+            if self._files.closed:
                 return
             try:
                 if not self.protocol.is_terminal and not suspended:
@@ -654,34 +400,10 @@ class Session:
                         self.abort(reason="closed before the end of the protocol")
                     except SessionDiskFullError:
                         pass
-                try:
-                    self.store.commit()
-                except DiskFullError:
-                    pass  # the lock is released below: the next command's recovery marks the session
-                try:
-                    self.recording.close()
-                except (DiskFullError, RecordingError):
-                    pass  # broken: kept as flushed, marked below, repaired by the next command's recovery
-                if self.recording.broken:
-                    try:
-                        self.store.mark_recording(self.session_id, needs_repair=True)
-                    except DiskFullError:
-                        pass
-                    return
-                try:
-                    if self._resumed_part is not None:
-                        merge_resumed(self.recording_path)
-                    elif compact:
-                        optimize_recording(self.recording_path)
-                except DiskFullError:
-                    if self._resumed_part is not None:
-                        self.store.mark_recording(self.session_id, needs_repair=True)
-                except RecoveryError:
-                    pass  # the uncompacted recording is complete and valid
-            finally:
-                self._closed = True
-                self._disk.release_reserve()
-                self._os_lock.release()
+            except BaseException:
+                self._files.release()
+                raise
+            self._files.close(compact)
 
 
 def open_participant(store: Store, participant_id: str, consent: str = "full-video",

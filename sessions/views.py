@@ -8,11 +8,16 @@ request under the session's lock (it reads the learner the loop is updating).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from psr.controller import Algorithm1Controller
 from psr.table2 import extension_table
 from psr.sequences import format_test
-from sessions.protocol import SurveyAnswers
+from sessions.protocol import PAUSED, RUNNING, SURVEY, SurveyAnswers
+
+if TYPE_CHECKING:
+    from sessions.loop import InteractionLoop
+    from sessions.protocol import StudyProtocol
 
 
 @dataclass(frozen=True)
@@ -52,3 +57,24 @@ class SessionStatus:
     suggested_answers: SurveyAnswers | None  # a simulated participant's own answers, during the survey
     end_detail: str = ""  # once ended: why ("emergency stop (observer, client 4)", "aborted by the experimenter")
     notes: int = 0  # notes stamped on the session so far
+
+
+def session_status(session_id: str, protocol: StudyProtocol, loop: InteractionLoop, camera_lost: bool,
+                   suggested: SurveyAnswers | None, notes: int) -> SessionStatus:
+    """The status of a session now (its ``suggested`` answers shown only while the survey is open)."""
+    phase = protocol.current_phase
+    between_phases = protocol.state not in (RUNNING, PAUSED, SURVEY)  # no phase clock to show
+    last = protocol.transitions[-1] if protocol.transitions else None
+    return SessionStatus(
+        session_id=session_id, participant_id=protocol.participant.participant_id,
+        simulated=loop.simulated_participant, state=protocol.state,
+        allowed_events=protocol.allowed_events(),
+        phase_order=tuple(p.name for p in protocol.phase_order),
+        current_phase=None if phase is None else phase.name,
+        phase_length_s=None if phase is None else float(phase.seconds),
+        phase_elapsed_s=0.0 if between_phases else loop.clock.phase_elapsed_s, now_s=loop.clock.now_s,
+        steps_in_phase=0 if between_phases else loop.step_index,
+        camera_lost=camera_lost, suggested_answers=suggested if protocol.state == SURVEY else None,
+        end_detail=last.detail if last is not None and protocol.is_terminal else "",
+        notes=notes,
+    )
