@@ -141,6 +141,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
     from perception.calibration import fit_calibration
     from perception.colours import marker_from_pixel
     from perception.exceptions import CalibrationError
+    from perception.illuminant import frame_gains
+    from perception.masks import balanced
     from perception.timeline import Timeline
     from perception.video import check_output_path
 
@@ -160,7 +162,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
         image = next((im for i, im in enumerate(_frames(args.source, frame_index + 1, timeline)) if i == frame_index), None)
         if image is None:
             raise CalibrationError(f"--marker-pixel: {args.source} has no frame {frame_index}")
-        marker = marker_from_pixel(image, x, y)
+        marker = marker_from_pixel(balanced(image, frame_gains(image)), x, y)  # colours are of normalised frames
     calibration = fit_calibration(
         lambda: _frames(args.source, len(labels), timeline), labels, marker=marker, regularisation=args.regularisation
     )

@@ -100,7 +100,8 @@ class Calibration:
                 "saturation_min": marker.saturation_min,
                 "value_min": marker.value_min,
             },
-            "skin": {"low": list(skin.low), "high": list(skin.high), "table": list(skin.table) if skin.table else None},
+            "skin": {"low": list(skin.low), "high": list(skin.high), "table": list(skin.table) if skin.table else None,
+                     "reference": list(skin.reference) if skin.reference is not None else None},
             "white_balance": bool(self.segmentation.white_balance),
             "hand": {
                 "direction": list(hand.direction) if hand.direction is not None else None,
@@ -169,6 +170,8 @@ class Calibration:
                 low=tuple(_array(skin_data, "low", (3,), source, "skin.low")),
                 high=tuple(_array(skin_data, "high", (3,), source, "skin.high")),
                 table=_table(skin_data.get("table"), source),
+                reference=(tuple(_array(skin_data, "reference", (3,), source, "skin.reference"))
+                           if skin_data.get("reference") is not None else None),
             )
             downscale = data.get("downscale", 4)
             if not isinstance(downscale, int) or isinstance(downscale, bool):

@@ -9,7 +9,7 @@ import numpy as np
 
 from perception.exceptions import CalibrationError
 from perception.hand import SegmentationParams, _coarse
-from perception.masks import CHROMA_BINS, MarkerColour, SkinColour, balanced, chroma_cells, downscaled, marker_mask
+from perception.masks import CHROMA_BINS, CLIPPED_LEVEL, MarkerColour, SkinColour, balanced, chroma_cells, downscaled, marker_mask
 
 AUTO_SATURATION_MIN = 170  # a marker is more saturated than skin (<= about 0.6 * 255) and most backgrounds
 AUTO_VALUE_MIN = 60
@@ -172,6 +172,7 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
     gains = list(gains) if gains is not None else [None] * len(frames)
     params = SegmentationParams(marker=marker, skin=seed if seed is not None else LOOSE_SKIN, white_balance=True)
     hand_pixels, other_pixels = [], []
+    clipped_hand = 0  # hand pixels with a clipped channel
     for image, gain in zip(frames, gains):
         coarse = _coarse(image, params, gain)
         if coarse is None or coarse.touching is None or not len(coarse.touching):
@@ -192,10 +193,15 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
         near_band = cv2.resize(np.isin(coarse.skin_labels, every).astype(np.uint8), (width, height),  # type: ignore[arg-type]
                                interpolation=cv2.INTER_NEAREST)
         ycrcb = cv2.cvtColor(balanced(image, gain), cv2.COLOR_BGR2YCrCb)
-        hand_pixels.append(ycrcb[cv2.erode(mask, np.ones((7, 7), np.uint8)) > 0])
+        hued = image.min(axis=2) < CLIPPED_LEVEL  # white (every channel clipped): no hue left to teach
+        inside = cv2.erode(mask, np.ones((7, 7), np.uint8)) > 0
+        hand_pixels.append(ycrcb[inside & hued])
+        clipped_hand += int(np.count_nonzero(inside & ~hued))
         outside = cv2.dilate(near_band, np.ones((13, 13), np.uint8)) == 0
         other_pixels.append(ycrcb[::3, ::3][outside[::3, ::3]])
     if not hand_pixels or sum(len(s) for s in hand_pixels) < 100:
+        if seed is not None and clipped_hand >= 100:  # the hand clipped nearly all over: it has no colour to learn
+            return seed
         raise CalibrationError("no hand found next to the marker in the calibration frames")
     hand = np.concatenate(hand_pixels)  # (k, 3)
     other = np.concatenate(other_pixels)

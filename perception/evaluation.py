@@ -133,11 +133,13 @@ def evaluate_person(
     width: int = 640,
     height: int = 480,
     downscale: int = 4,
+    test_scene_seed: int | None = None,
 ) -> PersonEvaluation:
     """Calibrate ``person`` from their own clip, then label a random-timeline test clip.
 
     Both clips are of the same room and seat (scene seed ``seed``), as a participant calibrates
     where the session runs; the test clip's motion, noise and events are another draw.
+    ``test_scene_seed`` puts the test clip in another room (walls, clutter, seat) instead.
 
     ``through`` (e.g. a video-file round trip) maps each whole clip, calibration and test, to
     the frames the pipeline sees instead of the rendered ones.
@@ -153,7 +155,8 @@ def evaluate_person(
         calibration = fit_calibration(through(packet.image for packet in camera), timeline.labels(), downscale=downscale)
     test = Timeline.random(np.random.default_rng([seed, 9]), test_frames, *segment_frames)
     camera = SyntheticCamera(person, seed=seed + 1, timeline=test, nuisances=nuisances, n_frames=test_frames,
-                             width=width, height=height, scene_seed=seed)  # the same room and seat, another time
+                             width=width, height=height,
+                             scene_seed=seed if test_scene_seed is None else test_scene_seed)  # by default the same room
     truth, hidden = [], []
 
     def rendered() -> Iterator[np.ndarray]:

@@ -22,6 +22,7 @@ from perception.calibration import Calibration
 from perception.colours import estimate_skin, find_marker_colour, marker_found_share, seed_skin
 from perception.exceptions import CalibrationError
 from perception.gaussians import fit_gaussians
+from perception.anchor import palm_colour
 from perception.hand import STATE_OK, HandModel, MarkerColour, SegmentationParams, SkinColour, band_candidates, locate_hand
 from perception.labels import GESTURES, WINDOW_FRAMES
 from perception.masks import clip_gains
@@ -30,6 +31,7 @@ from perception.quality import collect_examples, describe_direction, label_segme
 SAMPLE_FRAMES = 40  # frames spread over the clip that colours are learned from
 SIDE_FRAMES = 120  # frames spread over the clip that the hand side is learned from
 MOTION_MARGIN = math.log(2.0)  # one side must move at least twice as much (in _motion's ratio) to decide
+MARKER_HUE_AGREEMENT = 12.0  # [OpenCV hue] a given marker colour this close to the clip's band is the band
 OUTLIER_FLOOR = 60.0  # squared Mahalanobis distance: never call a frame an outlier below this (d = 8)
 
 
@@ -108,14 +110,18 @@ def _choose_marker(sample: list[np.ndarray], gains: Sequence[np.ndarray | None],
     if marker is None:
         return found
     given_share = marker_found_share(sample, marker, gains)
-    if given_share < 0.5:
-        found_share = marker_found_share(sample, found, gains)
-        if found_share > given_share + 0.2:
-            warnings.append(f"the marker colour given (hue {marker.hue:.0f}) matched the band in only {given_share:.0%} of "
-                            f"the frames; the band's colour found in the clip (hue {found.hue:.0f}, in {found_share:.0%}) "
-                            "was used instead: pick the band's colour again if that is wrong")
-            return found
-    return marker
+    found_share = marker_found_share(sample, found, gains)
+    other_hue = abs((marker.hue - found.hue + 90.0) % 180.0 - 90.0) > MARKER_HUE_AGREEMENT
+    if given_share < 0.5 and found_share > given_share + 0.2:
+        what = f"matched the band in only {given_share:.0%} of the frames"
+    elif other_hue and found_share >= 0.5:  # e.g. a colour that matches the skin, not the band
+        what = f"is not the band's (the clip's strongly saturated band is hue {found.hue:.0f})"
+    else:
+        return marker
+    warnings.append(f"the marker colour given (hue {marker.hue:.0f}) {what}; the band's colour found in the clip "
+                    f"(hue {found.hue:.0f}, in {found_share:.0%} of the frames) was used instead: pick the band's colour "
+                    "again if that is wrong")
+    return found
 
 
 def fit_calibration(
@@ -169,15 +175,21 @@ def fit_calibration(
                                "again, or leave it out to have the band's colour found in the clip") from None
     params = SegmentationParams(marker=marker, skin=skin, downscale=downscale, white_balance=white_balance,
                                 hand=HandModel(direction=direction))
-    areas, reaches = [], []
+    areas, reaches, colours = [], [], []
     for image, gain in zip(sample, gains):
         observation = locate_hand(image, params, gain)
         if observation.state == STATE_OK and observation.contour is not None and observation.wrist is not None:
             areas.append(observation.hand_size_px ** 2)
             offsets = observation.contour - np.array(observation.wrist)
             reaches.append(float(np.sqrt((offsets ** 2).sum(axis=1)).max()))
+            colour = palm_colour(image, observation.contour, gain) if gain is not None else None
+            if colour is not None:
+                colours.append(colour)  # the palm's colour in the normalised frame
     if len(areas) >= 3:
         params = replace(params, hand=HandModel(direction, float(np.median(areas)), float(np.percentile(reaches, 95))))
+    if len(colours) >= 3:  # the reference the skin anchor brings the hand back to (perception.anchor)
+        blue, green, red = (float(v) for v in np.clip(np.median(np.array(colours), axis=0), 1.0, 255.0))
+        params = replace(params, skin=replace(params.skin, reference=(blue, green, red)))
     collected = collect_examples(frames(), labels, params, window_frames)
     segments = label_segments(labels)
     notes = (f"hand points {describe_direction(direction)} from the band",)

@@ -28,6 +28,8 @@ from perception.masks import (  # noqa: F401  (re-exported: the colour types liv
     downscaled,
     marker_mask,
     skin_mask,
+    clipped_mask,
+    with_clipped_skin,
 )
 
 STATE_OK = "ok"
@@ -126,12 +128,15 @@ class _Coarse:
 def _coarse(image: np.ndarray, params: SegmentationParams, gains: np.ndarray | None) -> _Coarse | None:
     """Marker and skin blobs at 1/downscale resolution; None when no marker is found."""
     factor = params.downscale
-    small = balanced(downscaled(image, factor), gains)
+    raw_small = downscaled(image, factor)
+    small = balanced(raw_small, gains)
     markers = marker_mask(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), params.marker)
     count, labels, stats, centroids = cv2.connectedComponentsWithStats(markers, connectivity=8)
     if count <= 1:
         return None
-    skin = cv2.medianBlur(skin_mask(cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb), params.skin), 3)
+    skin = skin_mask(cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb), params.skin)
+    max_hand = (4.0 * params.hand.area_px if params.hand.area_px else 0.05 * image.shape[0] * image.shape[1]) / (factor * factor)
+    skin = cv2.medianBlur(with_clipped_skin(skin, raw_small, max_hand), 3)
     best = _band_blob(stats, skin, params.min_marker_area_px / (factor * factor))
     if best is None:
         return None
@@ -225,6 +230,10 @@ def locate_hand(image: np.ndarray, params: SegmentationParams, gains: np.ndarray
             return HandObservation(STATE_NO_HAND, wrist=wrist_guess, reason="no skin next to the band")
         candidates = [nearest]
     hand, cosine, reason = _choose_side(coarse, candidates, params.hand.direction)
+    if hand is None:  # only the forearm touches the band: the hand may sit beyond a watch or bracelet
+        nearest = _nearest_blob(coarse, params, max_area, side_only=True)
+        if nearest is not None:
+            hand, cosine, reason = nearest, float("nan"), ""
     if hand is None:
         return HandObservation(STATE_NO_HAND, wrist=wrist_guess, reason=reason, candidates=len(candidates),
                                side_cosine=cosine)
@@ -251,10 +260,14 @@ def _full(point: np.ndarray, factor: int) -> Point:
     return ((float(point[0]) + 0.5) * factor - 0.5, (float(point[1]) + 0.5) * factor - 0.5)
 
 
-def _nearest_blob(coarse: _Coarse, params: SegmentationParams, max_area: float) -> int | None:
-    """With no blob touching the band: the skin blob nearest the wrist within reach, if any."""
+def _nearest_blob(coarse: _Coarse, params: SegmentationParams, max_area: float, side_only: bool = False) -> int | None:
+    """With no blob touching the band: the skin blob nearest the wrist within reach, if any.
+
+    ``side_only``: only blobs on the learned hand side (a watch or bracelet between band and
+    hand leaves only the forearm touching the band).
+    """
     stats, wrist = coarse.skin_stats, coarse.wrist_small
-    assert stats is not None
+    assert stats is not None and coarse.skin_centroids is not None
     left, top = stats[1:, 0].astype(np.float64), stats[1:, 1].astype(np.float64)
     right, bottom = left + stats[1:, 2] - 1, top + stats[1:, 3] - 1
     dx = np.maximum(0.0, np.maximum(left - wrist[0], wrist[0] - right))
@@ -264,6 +277,10 @@ def _nearest_blob(coarse: _Coarse, params: SegmentationParams, max_area: float) 
     areas = stats[1:, cv2.CC_STAT_AREA]
     eligible = ((areas * params.downscale ** 2 >= 0.5 * params.min_hand_area_px) & (areas <= max_area)
                 & (distance <= min(params.max_hand_distance, 1.0) * marker_length))  # a hand is attached to its wrist
+    if side_only and params.hand.direction is not None:
+        vectors = coarse.skin_centroids[1:] - wrist  # (k, 2)
+        cosines = (vectors @ np.array(params.hand.direction)) / np.maximum(np.hypot(vectors[:, 0], vectors[:, 1]), 1e-6)
+        eligible &= cosines >= SIDE_SURE
     if not eligible.any():
         return None
     return 1 + int(np.argmin(np.where(eligible, distance - 1e-6 * areas, np.inf)))
@@ -352,6 +369,7 @@ def _fine_hand_outline(image: np.ndarray, coarse: _Coarse, hand: int, params: Se
     x0, y0, x1, y1 = _roi(box, factor, image.shape, factor)
     patch = balanced(image[y0:y1, x0:x1], gains)
     mask = skin_mask(cv2.cvtColor(patch, cv2.COLOR_BGR2YCrCb), params.skin)
+    mask |= clipped_mask(np.ascontiguousarray(image[y0:y1, x0:x1]))  # no hue left, but inside the coarse hand (gated below)
     bx, by, bw, bh = (int(v) for v in box)
     gate_small = (coarse.skin_labels[max(0, by - 1) : by + bh + 1, max(0, bx - 1) : bx + bw + 1] == hand).astype(np.uint8)  # type: ignore[index]
     gate_small = cv2.dilate(gate_small, np.ones((3, 3), np.uint8))

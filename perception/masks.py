@@ -1,7 +1,8 @@
-"""Colour masks of the wrist marker (HSV box) and of skin (YCrCb table), and the camera's white balance.
+"""Colour masks of the wrist marker (HSV box) and of skin (YCrCb table), and the frames' colour normalisation.
 
-The white balance takes out the drift of a camera's automatic exposure and white balance
-during a clip (see ``WhiteBalance``), so the colours learned at calibration still hold later.
+Every colour is compared on a colour-normalised frame (perception.illuminant): the room's
+light, the camera's white balance and exposure, and their drift during a clip are taken
+out, so the colours learned from a person's calibration clip hold under another light.
 """
 
 from __future__ import annotations
@@ -11,6 +12,9 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+
+from perception.illuminant import ColourNormaliser, frame_gains
+
 
 @dataclass(frozen=True)
 class MarkerColour:
@@ -54,12 +58,15 @@ _CHROMA_SHIFT = 3
 class SkinColour:
     """Skin in YCrCb: luma at least ``low[0]`` and chroma in the box ``low..high``, or, when
     ``table`` is given, chroma in the table's cells (CHROMA_BINS rows of Cr, each a string of
-    CHROMA_BINS "0"/"1" over Cb), fitted to one participant's hand and camera.
+    CHROMA_BINS "0"/"1" over Cb), fitted to one participant's hand and camera. ``reference`` is
+    the hand's mean B, G, R in the normalised calibration frames (perception.anchor: the colour
+    the hand is brought back to in another room); None when not measured.
     """
 
     low: tuple[float, float, float] = (30.0, 133.0, 77.0)
     high: tuple[float, float, float] = (255.0, 180.0, 130.0)
     table: tuple[str, ...] | None = None
+    reference: tuple[float, float, float] | None = None
     _lut: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
     _hist: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
@@ -70,6 +77,10 @@ class SkinColour:
             raise ValueError("SkinColour: values must be finite and in 0..255")
         if any(lo > hi for lo, hi in zip(self.low, self.high)):
             raise ValueError("SkinColour: low must not exceed high")
+        if self.reference is not None:
+            if len(self.reference) != 3 or not all(math.isfinite(v) and 0 < v <= 255 for v in self.reference):
+                raise ValueError("SkinColour: reference must be 3 values (B, G, R) in (0, 255]")
+            object.__setattr__(self, "reference", tuple(float(v) for v in self.reference))
         if self.table is not None:
             rows = tuple(self.table)
             if len(rows) != CHROMA_BINS or any(
@@ -120,6 +131,38 @@ def skin_mask_fast(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
     return cv2.bitwise_and(mask, luma)
 
 
+CLIPPED_LEVEL = 250  # a pixel with a channel at or above this (before normalisation) is clipped by the sensor
+
+
+def clipped_mask(image: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 mask of the pixels of a BGR image (as the sensor gave it) with a clipped channel."""
+    peak = cv2.max(cv2.max(cv2.extractChannel(image, 0), cv2.extractChannel(image, 1)), cv2.extractChannel(image, 2))
+    return cv2.inRange(peak, CLIPPED_LEVEL, 255)
+
+
+def with_clipped_skin(skin: np.ndarray, image: np.ndarray, max_area: float, band: np.ndarray | None = None) -> np.ndarray:
+    """``skin`` (H, W uint8 mask of ``image``) plus the clipped regions that touch it or the ``band`` mask.
+
+    A light hand overexposed, or its red channel clipped under a strong warm lamp, has no
+    hue left where it clipped: those pixels are skin when they join the skin around them, or
+    the band (a hand clipped all over). A clipped region larger than ``max_area`` [px of this
+    mask] (a window, a lamp) stays out.
+    """
+    clipped = clipped_mask(image)
+    anchor = skin if band is None else cv2.bitwise_or(skin, band)
+    if not cv2.countNonZero(clipped) or not cv2.countNonZero(anchor):
+        return skin
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(clipped, connectivity=8)
+    touching = np.unique(labels[(cv2.dilate(anchor, np.ones((3, 3), np.uint8)) > 0) & (clipped > 0)])
+    touching = touching[(touching > 0)]
+    touching = touching[stats[touching, cv2.CC_STAT_AREA] <= max_area]
+    if not len(touching):
+        return skin
+    lut = np.zeros(count, np.uint8)
+    lut[touching] = 255
+    return cv2.bitwise_or(skin, lut[labels])
+
+
 def chroma_cells(ycrcb_pixels: np.ndarray) -> np.ndarray:
     """(k,) flat skin-table cell of each of (k, 3) YCrCb pixels."""
     pixels = ycrcb_pixels.astype(np.intp)
@@ -134,58 +177,27 @@ def downscaled(image: np.ndarray, factor: int) -> np.ndarray:
     return cv2.resize(image, (width // factor, height // factor), interpolation=cv2.INTER_LINEAR)
 
 
-WHITE_BALANCE_SMOOTHING = 0.3  # weight of the newest frame in the fast estimate of the frame's mean colour
-REFERENCE_SMOOTHING = 1.0 / 600  # weight of the newest frame in the slow reference (about 20 s at 30 fps)
-
-
-def frame_means(image: np.ndarray) -> np.ndarray:
-    """(3,) mean B, G, R of ``image`` (pass a subsampled view: ``image[::8, ::8]``)."""
-    means: np.ndarray = np.maximum(np.array(cv2.mean(np.ascontiguousarray(image))[:3]), 1.0)
-    return means
-
-
-def relative_gains(means: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """(3,) float32 gains that bring a frame's mean colour back to the reference's (clipped to 0.5..2)."""
-    gains: np.ndarray = np.clip(reference / np.maximum(means, 1.0), 0.5, 2.0).astype(np.float32)
-    return gains
-
-
 class WhiteBalance:
-    """Takes out the camera's drift: automatic exposure and white balance changing during a clip.
+    """The gains that normalise each frame of a live clip (perception.illuminant.ColourNormaliser).
 
-    The frame's mean colour (fast average) is compared with its slow average over about 20 s;
-    the gains bring the first back to the second, so changes faster than that are undone while
-    the room's own colour (and a different room) is left as it is. ``update(small_view)``
-    returns the gains for this frame.
+    ``update(image)`` takes the whole BGR frame (it subsamples it itself) and returns the
+    frame's (3,) float32 gains; ``reset()`` forgets the running estimate (a new camera).
     """
 
-    def __init__(self, smoothing: float = WHITE_BALANCE_SMOOTHING, reference_smoothing: float = REFERENCE_SMOOTHING) -> None:
-        self.smoothing = float(smoothing)
-        self.reference_smoothing = float(reference_smoothing)
-        self._fast: np.ndarray | None = None
-        self._slow: np.ndarray | None = None
+    def __init__(self) -> None:
+        self._normaliser = ColourNormaliser()
 
     def reset(self) -> None:
-        self._fast = self._slow = None
+        self._normaliser.reset()
 
     def update(self, image: np.ndarray) -> np.ndarray:
-        """Fold this frame's mean colour in; returns its (3,) float32 gains."""
-        means = frame_means(np.ascontiguousarray(image))
-        if self._fast is None or self._slow is None:
-            self._fast, self._slow = means, means
-        else:
-            self._fast = (1 - self.smoothing) * self._fast + self.smoothing * means
-            self._slow = (1 - self.reference_smoothing) * self._slow + self.reference_smoothing * means
-        return relative_gains(self._fast, self._slow)
+        """This frame's (3,) float32 normalising gains (the running illuminant estimate folded in)."""
+        return self._normaliser.update(image)
 
 
 def clip_gains(images: list[np.ndarray]) -> list[np.ndarray]:
-    """Gains of frames spread over a clip, each relative to the clip's mean colour (as WhiteBalance does)."""
-    means = [frame_means(image[::8, ::8]) for image in images]
-    if not means:
-        return []
-    reference = np.mean(means, axis=0)
-    return [relative_gains(m, reference) for m in means]
+    """Normalising gains of frames spread over a clip, each frame on its own (calibration samples)."""
+    return [frame_gains(image) for image in images]
 
 
 def balanced(image: np.ndarray, gains: np.ndarray | None) -> np.ndarray:

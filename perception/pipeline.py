@@ -25,7 +25,8 @@ import numpy as np
 from perception.calibration import Calibration
 from perception.exceptions import PerceptionError
 from perception.features import DispersionWindow
-from perception.hand import STATE_OK, STATE_UNSURE, HandObservation, Point, locate_hand
+from perception.anchor import SkinAnchor
+from perception.hand import STATE_OK, STATE_UNSURE, HandObservation, Point
 from perception.labels import GESTURES
 from perception.masks import WhiteBalance
 
@@ -62,20 +63,22 @@ class GesturePipeline:
         self.calibration = calibration
         self._window = DispersionWindow(calibration.window_frames)
         self._white_balance = WhiteBalance()
+        self._anchor = SkinAnchor()
         self._missed = 0
 
     def reset(self) -> None:
         """Forget the dispersion history and the white balance (e.g. when the camera changed)."""
         self._window.clear()
         self._white_balance.reset()
+        self._anchor.reset()
         self._missed = 0
 
     def process(self, image: np.ndarray) -> PerceptionResult:
         """Classify one BGR frame (H, W, 3) uint8; grey and BGRA frames are converted."""
         image = _as_bgr(image)
         segmentation = self.calibration.segmentation
-        gains = self._white_balance.update(image[::8, ::8]) if segmentation.white_balance else None
-        observation = locate_hand(image, segmentation, gains)
+        gains = self._white_balance.update(image) if segmentation.white_balance else None
+        observation = self._anchor.locate(image, segmentation, gains)
         if observation.state == STATE_OK:
             self._window.push(observation)
             self._missed = 0

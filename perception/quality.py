@@ -52,8 +52,8 @@ def collect_examples(frames: Iterable[np.ndarray], labels: Sequence[str | None],
     for index, image in enumerate(frames):
         if index >= len(labels):
             break
-        gains = balance.update(image[::8, ::8]) if params.white_balance else None
-        observation = locate_hand(image, params, gains)
+        gains = balance.update(image) if params.white_balance else None
+        observation = locate_hand(image, params, gains)  # the clip the skin's reference comes from: no anchor
         collected.states.append(observation.state)
         if observation.state == STATE_OK:
             window.push(observation)

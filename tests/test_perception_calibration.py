@@ -28,7 +28,7 @@ def _toy_calibration() -> Calibration:
     examples = {g: rng.normal(i, 0.3, size=(20, N_FEATURES)) for i, g in enumerate(GESTURES)}
     means, covariances = fit_gaussians(examples, 0.01)
     table = tuple(("1" if 16 <= row <= 22 else "0") * CHROMA_BINS for row in range(CHROMA_BINS))
-    segmentation = SegmentationParams(MarkerColour(hue=60.0), skin=SkinColour(table=table))
+    segmentation = SegmentationParams(MarkerColour(hue=60.0), skin=SkinColour(table=table, reference=(90.0, 120.0, 170.0)))
     return Calibration(segmentation, means, covariances, examples={g: 20 for g in GESTURES})
 
 
@@ -72,6 +72,7 @@ def test_round_trip(tmp_path: Path) -> None:
     assert np.array_equal(loaded.means, calibration.means)
     assert np.array_equal(loaded.covariances, calibration.covariances)
     assert loaded.segmentation == calibration.segmentation and loaded.segmentation.skin.table is not None
+    assert loaded.segmentation.skin.reference == (90.0, 120.0, 170.0)
     assert loaded.examples == calibration.examples and loaded.window_frames == 7
     features = np.linspace(-1, 2, N_FEATURES)
     assert np.allclose(loaded.probabilities(features), calibration.probabilities(features))
@@ -102,6 +103,8 @@ def _mutated(tmp_path: Path, change) -> Path:
         (lambda d: d["skin"].update(low=[1, 2]), "skin.low"),
         (lambda d: d["skin"].update(table=["01"] * 3), "skin.table"),
         (lambda d: d["skin"].update(table=[7] * CHROMA_BINS), "skin.table"),
+        (lambda d: d["skin"].update(reference=[1, 2]), "skin.reference"),
+        (lambda d: d["skin"].update(reference=[-1, 2, 3]), "reference"),
         (lambda d: d.update(window_frames=1), "window_frames"),
         (lambda d: d.update(feature_names=["x"]), "feature_names"),
         (lambda d: d.update(means="abc"), "means"),

@@ -20,12 +20,11 @@ SEED = 9000
 # Factors the recogniser does not yet hold at the hard end on these short clips (see the benchmark);
 # their bound is lower (measured here: H.264 0.75), so a regression still fails.
 WEAK: dict[str, float] = {"H.264 file": 0.65}
-# Open: on this person the recogniser fails outright (figures from this test's own run).
+# Open: on this person the recogniser fails outright (figures from this test's own run). Light warm and
+# light bright (a light hand clipped by the sensor) pass since clipped regions joined to the skin count as skin.
 OPEN: dict[str, str] = {
-    "light cool": "calibration finds no hand next to the marker under strong cool light",
-    "light dim": "reads no hand at all in dim light (0.00)",
-    "white-balance drift": "reads no hand at all under strong white-balance drift (0.00)",
-    "wooden table": "calibration finds the hand in no frame when a wooden table is in view",
+    "tilted away from camera": "the foreshortened hand of this person is found in only 39 % of calibration frames "
+                               "(8 % before clipped skin was joined): calibration fails",
 }
 BOUND = 0.85
 SMALL = dict(test_frames=150, calibration_repeats=2, frames_per_gesture=30, segment_frames=(35, 60))
@@ -40,7 +39,8 @@ def test_each_factor_at_its_hard_end_is_recognised(name: str) -> None:
     assert accuracy >= WEAK.get(name, BOUND), (name, accuracy, result.confusion())
 
 
-@pytest.mark.xfail(reason="open: the random group is far below its goal (benchmarks/perception_factors.py)", strict=False)
+@pytest.mark.xfail(reason="open: this random world (seed 9001) is read only when the seed skin table leaves out the "
+                          "room's colours, which loses a long bare forearm (benchmarks/perception_factors.py)", strict=False)
 def test_a_random_world_is_recognised() -> None:
     world = random_world(SEED + 1)
     result = evaluate_world(world, SEED + 1, **SMALL)

@@ -9,7 +9,7 @@ from perception.calibration import fit_calibration
 from perception.evaluation import calibration_timeline, evaluate_person, recognition_delays
 from perception.exceptions import PerceptionError
 from perception.features import N_FEATURES
-from perception.hand import STATE_NO_HAND, STATE_NO_MARKER, STATE_OK
+from perception.hand import STATE_NO_HAND, STATE_NO_MARKER, STATE_OK, STATE_UNSURE
 from perception.labels import GESTURES
 from perception.person import PersonAppearance
 from perception.pipeline import GesturePipeline
@@ -56,7 +56,9 @@ def test_results_are_finite_and_states_explicit() -> None:
         result = pipeline.process(image)
         assert np.all(np.isfinite(result.probabilities)) and result.probabilities.shape == (3,)
         assert abs(result.probabilities.sum() - 1.0) < 1e-9
-        if result.label is None:
+        if result.label is None and result.state == STATE_UNSURE:  # keeps its features, probabilities and guess
+            assert result.guess in GESTURES and np.all(np.isfinite(result.features))
+        elif result.label is None:
             assert result.features is None
         else:
             assert result.state == STATE_OK and result.label in GESTURES

@@ -38,8 +38,6 @@ def test_video_round_trip_is_a_real_file_of_every_frame() -> None:
     assert len(list(replay())) == len(frames)  # a replay can be read again (calibration reads twice)
 
 
-@pytest.mark.xfail(reason="wider world: this small-handed person reads 0.88 through .avi (None taken for Talk); "
-                          "open, see benchmarks/perception_factors.py MJPEG/H.264 rows", strict=False)
 def test_rendered_clip_through_a_video_file_is_recognised() -> None:
     """Person 11 calibrated and perceived through .avi once read most Nods as Talk (74 %)."""
     result = evaluate_person(_person(11), seed=11, test_frames=300, segment_frames=(30, 75),
@@ -74,8 +72,6 @@ def test_closed_mouth_thumb_is_found_in_memory_and_through_jpeg() -> None:
         assert np.percentile(errors, 90) < 0.15 * person.hand_size_px, np.round(errors, 1)
 
 
-@pytest.mark.xfail(reason="wider world: this person reads 0.83 calibrated from JPEG-95 (None taken for Talk); open",
-                   strict=False)
 def test_hand_stays_found_when_calibrated_from_jpeg() -> None:
     """Person 21 calibrated from JPEG-95 frames lost the hand on no-hand frames (75 %)."""
     result = evaluate_person(_person(21), seed=21, test_frames=150, calibration_repeats=2, frames_per_gesture=45,

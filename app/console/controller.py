@@ -347,6 +347,9 @@ class ConsoleController:
             session = self._open_session()
             path = self.data_dir / "calibrations" / f"{session.session_id}.json"
             feedback = self._wizard_step(lambda wizard: wizard.finish(path))
+            if self.wizard is not None and self.wizard.holding_back:  # the new one is worse: the calibration stays open
+                self._done("calibration: the new calibration is worse than the one in use; not installed")
+                return feedback
             session.finish_calibration()
             self._done("calibration done")
             return feedback

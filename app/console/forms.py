@@ -238,6 +238,8 @@ class ExperimenterForms:
     def _on_finish(self, _: viser.GuiEvent) -> None:
         feedback = self.controller.finish_calibration(self.client.client_id)
         self.client.add_notification("Calibration", feedback, auto_close_seconds=6)
+        self._feedback["finish"] = feedback
+        self._show_feedback()
 
     def _on_sources(self, _: viser.GuiEvent) -> None:
         kind, arg = self.camera_kind.value, self.camera_arg.value.strip()
