@@ -14,9 +14,15 @@ hand's colour (the median of its palm) back to that reference, smoothed over fra
 bounded, in the frames where the person's table misses part of the palm (a table that holds
 the palm is not moved: the correction only makes up for what the table cannot absorb). A
 palm colour farther from the reference than the bound is not taken: it is not the palm.
-When the person's table finds no skin at the band, the hand is looked for once more with
-wider tables (the person's cells grown by one cell, then two, then three), only to measure
-its colour: that frame stays unread, the next frames are read with the corrected colours.
+When the person's table finds no hand at the band, the hand is looked for once more, only to
+measure its colour (that frame stays unread, the next frames are read with the corrected
+colours): with wider tables (the person's cells grown by one cell, then two, then three), and
+in the camera's own colours (the normaliser's brightness without its colour change). The
+second matters where the room's walls push the hand's normalised colour towards the band's
+or a sleeve's, so that it is the band, not the table, that takes the hand in: the camera's
+own white balance then still tells them apart, as it did at calibration. A palm found that way
+always moves the correction (its table held it, yet the frame was not read). The search costs
+a few segmentations, so after a frame where it found nothing it waits RETRY_WAIT frames.
 """
 
 from __future__ import annotations
@@ -38,7 +44,8 @@ MIN_PIXELS = 30  # fewer hand pixels than this give no colour measurement
 CHECK_EVERY = 6  # while the table holds the palm, it is checked again every this many frames
 HELD_SHARE = 0.9  # the person's table holds the palm when it takes in this share of its pixels
 PALM_SHARE = 0.5  # the palm disc's radius / sqrt(hand area)
-RETRY_REASONS = ("no skin", "no skin next to the band", "no skin at full resolution", "hand too small")
+RETRY_WAIT = 8  # frames without the search for the hand after one where it found nothing
+RETRY_REASONS = ("only the forearm is next to the band", "no skin", "no skin next to the band", "no skin at full resolution", "hand too small")
 
 
 def palm_colour(image: np.ndarray, contour: np.ndarray, gains: np.ndarray) -> np.ndarray | None:
@@ -121,11 +128,12 @@ class SkinAnchor:
         self.rate, self.limit = float(rate), float(limit)
         self._log_correction = np.zeros(3)
         self._wait = 0  # frames until the palm is checked again
+        self._retry_wait = 0  # frames until the hand is searched for again (RETRY_WAIT)
         self._wide: tuple[SkinColour, tuple[SkinColour, ...]] | None = None  # (the person's skin, its widened tables)
 
     def reset(self) -> None:
         self._log_correction = np.zeros(3)
-        self._wait = 0
+        self._wait = self._retry_wait = 0
 
     @property
     def correction(self) -> np.ndarray:
@@ -145,27 +153,40 @@ class SkinAnchor:
             else:
                 self._update(image, observation.contour, gains, params.skin)
         elif observation.state == STATE_NO_HAND and observation.reason in RETRY_REASONS:
-            for wide in self._widened(params.skin):  # the nearest colours first: a wide table takes in the room
-                found = locate_hand(image, replace(params, skin=wide), corrected)
-                if found.state == STATE_OK and found.contour is not None:
-                    self._update(image, found.contour, gains, params.skin)
-                    break
+            if self._retry_wait > 0:
+                self._retry_wait -= 1
+            elif not self._search(image, params, gains, corrected):
+                self._retry_wait = RETRY_WAIT
         return observation
+
+    def _search(self, image: np.ndarray, params: SegmentationParams, gains: np.ndarray, corrected: np.ndarray) -> bool:
+        """Look for the hand once more (module docstring) to measure its colour; True if found."""
+        own_colours = np.full(3, math.exp(float(np.log(np.maximum(gains, 1e-6)).mean())), np.float32)
+        attempts = [(replace(params, skin=wide), corrected) for wide in self._widened(params.skin)]
+        attempts.insert(1, (params, own_colours))  # after the nearest wider table: the camera's own colours
+        for attempt, attempt_gains in attempts:  # the nearest colours first: a wide table takes in the room
+            found = locate_hand(image, attempt, attempt_gains)
+            if found.state == STATE_OK and found.contour is not None:
+                self._update(image, found.contour, gains, params.skin, force=True)
+                return True
+        return False
 
     def _widened(self, skin: SkinColour) -> tuple[SkinColour, ...]:
         if self._wide is None or self._wide[0] is not skin:
             self._wide = (skin, tuple(widened(skin, cells) for cells in range(1, WIDEN_CELLS + 1)))
         return self._wide[1]
 
-    def _update(self, image: np.ndarray, contour: np.ndarray, gains: np.ndarray, skin: SkinColour) -> None:
-        """Move the correction towards the reference while the person's table misses part of the palm."""
+    def _update(self, image: np.ndarray, contour: np.ndarray, gains: np.ndarray, skin: SkinColour,
+                force: bool = False) -> None:
+        """Move the correction towards the reference while the person's table misses part of the palm
+        (``force``: also when it holds it, the frame having been unread)."""
         assert skin.reference is not None
         pixels = palm_pixels(image, contour)
         if pixels is None:
             return
         corrected = cv2.transform(pixels.reshape(-1, 1, 3), np.diag((gains * self.correction).astype(np.float32)))
         held = cv2.countNonZero(skin_mask(cv2.cvtColor(corrected, cv2.COLOR_BGR2YCrCb), skin)) / len(pixels)
-        if held >= HELD_SHARE:
+        if held >= HELD_SHARE and not force:
             self._wait = CHECK_EVERY - 1  # the table holds the palm as it is: nothing to correct
             return
         measured = palm_colour(image, contour, gains)
