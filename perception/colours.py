@@ -15,6 +15,7 @@ AUTO_SATURATION_MIN = 170  # a marker is more saturated than skin (<= about 0.6 
 AUTO_VALUE_MIN = 60
 SKIN_SPREAD_CELLS = 0.8  # std [table cells] of the blur of the hand's chroma histogram
 MARKER_HUE_CANDIDATES = 3  # strongest saturated hues weighed as the band
+SKIN_HUE_FLOOR = 0.1  # a candidate band's score scales with this plus the share of its pixels that are not skin-coloured
 LOOSE_SKIN = SkinColour(low=(25.0, 134.0, 70.0), high=(255.0, 190.0, 135.0))
 
 
@@ -61,7 +62,7 @@ def find_marker_colour(frames: Sequence[np.ndarray], gains: Sequence[np.ndarray 
     all_saturations, all_values = np.concatenate(saturations), np.concatenate(values)
     best, best_score = None, -1.0
     remaining = smooth.copy()
-    for _ in range(MARKER_HUE_CANDIDATES):  # the strongest hues; a band is small, a table or a wall is not
+    for _ in range(MARKER_HUE_CANDIDATES):  # the strongest hues; a band is small and not skin, a table or a wall is not
         peak = float(np.argmax(remaining))
         if remaining[int(peak)] <= 0.05 * smooth.max():
             break
@@ -72,8 +73,8 @@ def find_marker_colour(frames: Sequence[np.ndarray], gains: Sequence[np.ndarray 
         candidate = MarkerColour(hue=_circular_mean_hue(all_hues[near]),
                                  saturation_min=max(80.0, 0.55 * float(np.median(all_saturations[near]))),
                                  value_min=max(35.0, 0.4 * float(np.median(all_values[near]))))
-        fraction = _largest_blob_fraction(frames, candidate, gains)
-        score = float(smooth[int(peak)]) / (1.0 + 40.0 * fraction)
+        fraction, skin_share = _largest_blob_fraction(frames, candidate, gains)
+        score = float(smooth[int(peak)]) / (1.0 + 40.0 * fraction) * (1.0 + SKIN_HUE_FLOOR - skin_share)
         if score > best_score:
             best, best_score = candidate, score
     if best is None:
@@ -81,15 +82,28 @@ def find_marker_colour(frames: Sequence[np.ndarray], gains: Sequence[np.ndarray 
     return best
 
 
-def _largest_blob_fraction(frames: Sequence[np.ndarray], marker: MarkerColour, gains: Sequence[np.ndarray | None]) -> float:
-    """Median over the frames of the largest ``marker``-coloured blob's share of the frame."""
-    fractions = []
+def _largest_blob_fraction(frames: Sequence[np.ndarray], marker: MarkerColour,
+                           gains: Sequence[np.ndarray | None]) -> tuple[float, float]:
+    """Medians over the frames of the largest ``marker``-coloured blob's share of the frame and of
+    the share of that blob's own pixels that are skin-coloured (LOOSE_SKIN).
+
+    A bare forearm and hand made very saturated by a coloured room (grey-world pushes a light
+    room's complementary colour into the skin) pass for a saturated hue; the band is a
+    saturated colour that is not skin, so a candidate that is itself skin-coloured is not it.
+    """
+    fractions, skin_shares = [], []
     for image, gain in list(zip(frames, gains))[:: max(1, len(frames) // 10)]:
         small = balanced(downscaled(image, 4), gain)
         mask = marker_mask(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), marker)
-        count, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        fractions.append(float(stats[1:, cv2.CC_STAT_AREA].max()) / mask.size if count > 1 else 0.0)
-    return float(np.median(fractions)) if fractions else 0.0
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        if count <= 1:
+            fractions.append(0.0)
+            continue
+        best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        fractions.append(float(stats[best, cv2.CC_STAT_AREA]) / mask.size)
+        skin = cv2.inRange(cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb), np.array(LOOSE_SKIN.low), np.array(LOOSE_SKIN.high))
+        skin_shares.append(float(np.count_nonzero(skin[labels == best])) / float(stats[best, cv2.CC_STAT_AREA]))
+    return (float(np.median(fractions)) if fractions else 0.0), (float(np.median(skin_shares)) if skin_shares else 0.0)
 
 
 def marker_found_share(frames: Sequence[np.ndarray], marker: MarkerColour, gains: Sequence[np.ndarray | None],
