@@ -22,7 +22,8 @@ second matters where the room's walls push the hand's normalised colour towards 
 or a sleeve's, so that it is the band, not the table, that takes the hand in: the camera's
 own white balance then still tells them apart, as it did at calibration. A palm found that way
 always moves the correction (its table held it, yet the frame was not read). The search costs
-a few segmentations, so after a frame where it found nothing it waits RETRY_WAIT frames.
+a few segmentations, so after a frame where it found nothing, or after SEARCHES_UNREAD searches
+in a row that found a hand which the corrected colours still do not read, it waits RETRY_WAIT frames.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ CHECK_EVERY = 6  # while the table holds the palm, it is checked again every thi
 HELD_SHARE = 0.9  # the person's table holds the palm when it takes in this share of its pixels
 PALM_SHARE = 0.5  # the palm disc's radius / sqrt(hand area)
 RETRY_WAIT = 8  # frames without the search for the hand after one where it found nothing
+SEARCHES_UNREAD = 6  # ... or after this many searches in a row found it and the frames are still unread
 RETRY_REASONS = ("only the forearm is next to the band", "no skin", "no skin next to the band", "no skin at full resolution", "hand too small")
 
 
@@ -129,11 +131,12 @@ class SkinAnchor:
         self._log_correction = np.zeros(3)
         self._wait = 0  # frames until the palm is checked again
         self._retry_wait = 0  # frames until the hand is searched for again (RETRY_WAIT)
+        self._unread_searches = 0  # searches since the last frame read with the person's own table
         self._wide: tuple[SkinColour, tuple[SkinColour, ...]] | None = None  # (the person's skin, its widened tables)
 
     def reset(self) -> None:
         self._log_correction = np.zeros(3)
-        self._wait = self._retry_wait = 0
+        self._wait = self._retry_wait = self._unread_searches = 0
 
     @property
     def correction(self) -> np.ndarray:
@@ -148,6 +151,7 @@ class SkinAnchor:
         corrected = (gains * self.correction).astype(np.float32)
         observation = locate_hand(image, params, corrected)
         if observation.state == STATE_OK and observation.contour is not None:
+            self._unread_searches = 0
             if self._wait > 0:
                 self._wait -= 1
             else:
@@ -155,8 +159,10 @@ class SkinAnchor:
         elif observation.state == STATE_NO_HAND and observation.reason in RETRY_REASONS:
             if self._retry_wait > 0:
                 self._retry_wait -= 1
-            elif not self._search(image, params, gains, corrected):
-                self._retry_wait = RETRY_WAIT
+            else:
+                self._unread_searches += 1
+                if not self._search(image, params, gains, corrected) or self._unread_searches >= SEARCHES_UNREAD:
+                    self._retry_wait, self._unread_searches = RETRY_WAIT, 0
         return observation
 
     def _search(self, image: np.ndarray, params: SegmentationParams, gains: np.ndarray, corrected: np.ndarray) -> bool:
