@@ -146,7 +146,7 @@ class SkinAnchor:
     def locate(self, image: np.ndarray, params: SegmentationParams, gains: np.ndarray | None) -> HandObservation:
         """``locate_hand`` on the colour-corrected frame; the hand found updates the correction."""
         reference = params.skin.reference
-        if reference is None or gains is None or not params.white_balance:
+        if reference is None or gains is None or not params.white_balance or params.colours != "normalised":
             return locate_hand(image, params, gains)
         corrected = (gains * self.correction).astype(np.float32)
         observation = locate_hand(image, params, corrected)

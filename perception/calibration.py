@@ -46,6 +46,7 @@ class Calibration:
     examples: dict[str, int] = field(default_factory=dict)
     outlier_distance: float = math.inf  # squared Mahalanobis distance to the nearest class beyond which a frame is unsure
     quality: Any = None  # perception.quality.CalibrationQuality of the clip it was fitted on, where known
+    alternative: SegmentationParams | None = None  # the other colour view, asked where ``segmentation``'s loses the hand
 
     def __post_init__(self) -> None:
         self.means = np.asarray(self.means, dtype=np.float64)
@@ -86,28 +87,15 @@ class Calibration:
 
     # ------------------------------------------------------------------ files
     def to_dict(self) -> dict[str, Any]:
-        marker, skin, hand = self.segmentation.marker, self.segmentation.skin, self.segmentation.hand
+        alternative = _segmentation_dict(self.alternative) if self.alternative is not None else None
         return {
             "format": FORMAT,
             "version": VERSION,
             "classes": list(GESTURES),
             "feature_names": list(FEATURE_NAMES),
             "window_frames": int(self.window_frames),
-            "downscale": int(self.segmentation.downscale),
-            "marker": {
-                "hue": marker.hue,
-                "hue_tolerance": marker.hue_tolerance,
-                "saturation_min": marker.saturation_min,
-                "value_min": marker.value_min,
-            },
-            "skin": {"low": list(skin.low), "high": list(skin.high), "table": list(skin.table) if skin.table else None,
-                     "reference": list(skin.reference) if skin.reference is not None else None},
-            "white_balance": bool(self.segmentation.white_balance),
-            "hand": {
-                "direction": list(hand.direction) if hand.direction is not None else None,
-                "area_px": hand.area_px,
-                "reach_px": hand.reach_px,
-            },
+            **_segmentation_dict(self.segmentation),
+            "alternative": alternative,
             "outlier_distance": self.outlier_distance if math.isfinite(self.outlier_distance) else None,
             "quality": self.quality.to_dict() if self.quality is not None else None,
             "regularisation": self.regularisation,
@@ -163,24 +151,10 @@ class Calibration:
         means = _array(data, "means", (3, d), source)
         covariances = _array(data, "covariances", (3, d, d), source)
         priors = _array(data, "priors", (3,), source)
-        try:
-            marker = MarkerColour(**_mapping(data, "marker", source))
-            skin_data = _mapping(data, "skin", source)
-            skin = SkinColour(
-                low=tuple(_array(skin_data, "low", (3,), source, "skin.low")),
-                high=tuple(_array(skin_data, "high", (3,), source, "skin.high")),
-                table=_table(skin_data.get("table"), source),
-                reference=(tuple(_array(skin_data, "reference", (3,), source, "skin.reference"))
-                           if skin_data.get("reference") is not None else None),
-            )
-            downscale = data.get("downscale", 4)
-            if not isinstance(downscale, int) or isinstance(downscale, bool):
-                raise ValueError(f"downscale {downscale!r} is not an integer")
-            segmentation = SegmentationParams(marker=marker, skin=skin, downscale=downscale,
-                                              hand=_hand_model(data, source) if version >= 2 else HandModel(),
-                                              white_balance=bool(data.get("white_balance", False)) if version >= 2 else False)
-        except (TypeError, ValueError) as error:
-            raise CalibrationError(f"{source}: field 'marker'/'skin'/'downscale': {error}") from None
+        segmentation = _segmentation_from(data, source, version)
+        alternative = None
+        if data.get("alternative") is not None:
+            alternative = _segmentation_from(_mapping(data, "alternative", source), f"{source}: field 'alternative'", version)
         window = data.get("window_frames")
         if not isinstance(window, int) or not 2 <= window <= 120:
             raise CalibrationError(f"{source}: field 'window_frames': {window!r} is not an integer in 2..120")
@@ -204,7 +178,58 @@ class Calibration:
 
             quality = CalibrationQuality.from_dict(data["quality"], source)
         return cls(segmentation, means, covariances, priors, window, float(regularisation), dict(examples),
-                   float(outlier), quality)
+                   float(outlier), quality, alternative)
+
+
+def _segmentation_dict(params: SegmentationParams) -> dict[str, Any]:
+    marker, skin, hand = params.marker, params.skin, params.hand
+    return {
+        "downscale": int(params.downscale),
+        "marker": {
+            "hue": marker.hue,
+            "hue_tolerance": marker.hue_tolerance,
+            "saturation_min": marker.saturation_min,
+            "value_min": marker.value_min,
+        },
+        "skin": {"low": list(skin.low), "high": list(skin.high), "table": list(skin.table) if skin.table else None,
+                 "reference": list(skin.reference) if skin.reference is not None else None},
+        "white_balance": bool(params.white_balance),
+        "colours": params.colours,
+        "hand": {
+            "direction": list(hand.direction) if hand.direction is not None else None,
+            "area_px": hand.area_px,
+            "reach_px": hand.reach_px,
+        },
+    }
+
+
+def _segmentation_from(data: dict[str, Any], source: str, version: int) -> SegmentationParams:
+    """The SegmentationParams of ``_segmentation_dict``'s fields in ``data``; CalibrationError names the bad one.
+
+    A file without "colours" was written when balancing meant only the camera's drift ("camera").
+    """
+    try:
+        marker = MarkerColour(**_mapping(data, "marker", source))
+        skin_data = _mapping(data, "skin", source)
+        skin = SkinColour(
+            low=tuple(_array(skin_data, "low", (3,), source, "skin.low")),
+            high=tuple(_array(skin_data, "high", (3,), source, "skin.high")),
+            table=_table(skin_data.get("table"), source),
+            reference=(tuple(_array(skin_data, "reference", (3,), source, "skin.reference"))
+                       if skin_data.get("reference") is not None else None),
+        )
+        downscale = data.get("downscale", 4)
+        if not isinstance(downscale, int) or isinstance(downscale, bool):
+            raise ValueError(f"downscale {downscale!r} is not an integer")
+        colours = data.get("colours", "camera")
+        if not isinstance(colours, str):
+            raise ValueError(f"colours {colours!r} is not a string")
+        return SegmentationParams(marker=marker, skin=skin, downscale=downscale,
+                                  hand=_hand_model(data, source) if version >= 2 else HandModel(),
+                                  white_balance=bool(data.get("white_balance", False)) if version >= 2 else False,
+                                  colours=colours)
+    except (TypeError, ValueError) as error:
+        raise CalibrationError(f"{source}: field 'marker'/'skin'/'downscale'/'colours': {error}") from None
 
 
 def _nesting_depth(text: str) -> int:

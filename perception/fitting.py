@@ -1,13 +1,16 @@
 """Fitting a participant's calibration from their own clip (III-A), colours and hand side included.
 
-In order: the frames' white balance (grey world); the marker colour (the clip's dominant
+For each colour view (perception.masks.COLOUR_VIEWS: the camera's own colours, and grey-world
+normalised ones), in order: the frames' gains in that view; the marker colour (the clip's dominant
 saturated hue, or the one given, checked against the clip and replaced, with a warning, when
 it matches the band in too few frames); the skin colour (a likelihood-ratio table of the
 skin next to the band against the rest of the frames); which side of the band the hand is
 on (the forearm runs on to a frame edge and keeps still relative to the band, the hand ends
-inside the frame and pitches when it nods); the hand's usual size and reach; then one
-Gaussian per gesture over the n = 7 dispersion features, and the calibration's quality report
-on its own clip (perception.quality).
+inside the frame and pitches when it nods); the hand's usual size and reach. The camera's view
+is read first and the normalised one where it loses the hand (perception.views), unless the
+camera's colours find the hand in clearly fewer calibration frames. Then one Gaussian per
+gesture over the n = 7 dispersion features, and the calibration's quality report on its own
+clip (perception.quality).
 """
 
 from __future__ import annotations
@@ -25,13 +28,14 @@ from perception.gaussians import fit_gaussians
 from perception.anchor import palm_colour
 from perception.hand import STATE_OK, HandModel, MarkerColour, SegmentationParams, SkinColour, band_candidates, locate_hand
 from perception.labels import GESTURES, WINDOW_FRAMES
-from perception.masks import clip_gains
+from perception.masks import COLOUR_VIEWS, clip_gains
 from perception.quality import collect_examples, describe_direction, label_segments, quality_of
 
 SAMPLE_FRAMES = 40  # frames spread over the clip that colours are learned from
 SIDE_FRAMES = 120  # frames spread over the clip that the hand side is learned from
 MOTION_MARGIN = math.log(2.0)  # one side must move at least twice as much (in _motion's ratio) to decide
 MARKER_HUE_AGREEMENT = 12.0  # [OpenCV hue] a given marker colour this close to the clip's band is the band
+VIEW_MARGIN = 0.15  # the camera's colours are read first unless they find the hand in this share fewer sample frames
 OUTLIER_FLOOR = 60.0  # squared Mahalanobis distance: never call a frame an outlier below this (d = 8)
 
 
@@ -156,43 +160,30 @@ def fit_calibration(
     sample = [image for index, image in enumerate(frames()) if index % step == 0 and index < len(labels)][:SAMPLE_FRAMES]
     if not sample:
         raise CalibrationError("calibration clip has no frames")
-    gains = clip_gains(sample) if white_balance else [None] * len(sample)
-    warnings: list[str] = []
-    given_marker = marker
-    marker = _choose_marker(sample, gains, marker, warnings)
     side_step = max(1, len(labels) // SIDE_FRAMES)
     side_frames = [image for index, image in enumerate(frames()) if index % side_step == 0 and index < len(labels)]
-    side_gains = clip_gains(side_frames) if white_balance else [None] * len(side_frames)
-    seed = skin or seed_skin(sample, marker, gains)
-    loose = SegmentationParams(marker=marker, skin=seed, downscale=downscale, white_balance=white_balance)
-    direction = learn_hand_direction(side_frames, labels[::side_step], loose, side_gains)
-    try:
-        skin = skin or estimate_skin(sample, marker, gains, direction, seed)
-    except CalibrationError as error:
-        if given_marker is None:
-            raise
-        raise CalibrationError(f"{error} (marker colour given: hue {given_marker.hue:.0f}): pick the wrist band's colour "
-                               "again, or leave it out to have the band's colour found in the clip") from None
-    params = SegmentationParams(marker=marker, skin=skin, downscale=downscale, white_balance=white_balance,
-                                hand=HandModel(direction=direction))
-    areas, reaches, colours = [], [], []
-    for image, gain in zip(sample, gains):
-        observation = locate_hand(image, params, gain)
-        if observation.state == STATE_OK and observation.contour is not None and observation.wrist is not None:
-            areas.append(observation.hand_size_px ** 2)
-            offsets = observation.contour - np.array(observation.wrist)
-            reaches.append(float(np.sqrt((offsets ** 2).sum(axis=1)).max()))
-            colour = palm_colour(image, observation.contour, gain) if gain is not None else None
-            if colour is not None:
-                colours.append(colour)  # the palm's colour in the normalised frame
-    if len(areas) >= 3:
-        params = replace(params, hand=HandModel(direction, float(np.median(areas)), float(np.percentile(reaches, 95))))
-    if len(colours) >= 3:  # the reference the skin anchor brings the hand back to (perception.anchor)
-        blue, green, red = (float(v) for v in np.clip(np.median(np.array(colours), axis=0), 1.0, 255.0))
-        params = replace(params, skin=replace(params.skin, reference=(blue, green, red)))
-    collected = collect_examples(frames(), labels, params, window_frames)
+    views = COLOUR_VIEWS if white_balance else ("camera",)
+    fitted: dict[str, tuple[SegmentationParams, float, list[str]]] = {}
+    errors: dict[str, CalibrationError] = {}
+    for view in views:  # each colour view learns its own marker and skin colours from the clip
+        view_warnings: list[str] = []
+        try:
+            params, found = _fit_view(view, sample, side_frames, labels[::side_step], marker, skin, downscale,
+                                      white_balance, view_warnings)
+        except CalibrationError as error:
+            errors[view] = error
+            continue
+        fitted[view] = (params, found, view_warnings)
+    if not fitted:
+        raise errors[views[0]]
+    order = list(fitted)  # the camera's own colours first (perception.views) ...
+    if len(order) > 1 and fitted[order[0]][1] < fitted[order[1]][1] - VIEW_MARGIN:
+        order.reverse()  # ... unless they lose the hand in clearly more of the clip than the normalised ones
+    params, _, warnings = fitted[order[0]]
+    alternative = fitted[order[1]][0] if len(order) > 1 else None
+    collected = collect_examples(frames(), labels, params, window_frames, alternative)
     segments = label_segments(labels)
-    notes = (f"hand points {describe_direction(direction)} from the band",)
+    notes = (f"hand points {describe_direction(params.hand.direction)} from the band",)
     for gesture in GESTURES:
         if len(collected.features[gesture]) < min_examples:
             quality = quality_of(collected, regularisation, notes, segments)
@@ -210,12 +201,52 @@ def fit_calibration(
         window_frames=window_frames,
         regularisation=regularisation,
         examples={gesture: len(collected.features[gesture]) for gesture in GESTURES},
+        alternative=alternative,
     )
     distances = np.concatenate([calibration_distances(calibration, examples[g]) for g in GESTURES])
     calibration.outlier_distance = max(OUTLIER_FLOOR, 3.0 * float(np.percentile(distances, 99)))
     quality = quality_of(collected, regularisation, notes, segments)
     calibration.quality = replace(quality, warnings=tuple(warnings) + quality.warnings)
     return calibration
+
+
+def _fit_view(view: str, sample: list[np.ndarray], side_frames: list[np.ndarray], side_labels: Sequence[str | None],
+              marker: MarkerColour | None, skin: SkinColour | None, downscale: int, white_balance: bool,
+              warnings: list[str]) -> tuple[SegmentationParams, float]:
+    """The segmentation of colour ``view`` (perception.masks.COLOUR_VIEWS) learned from the clip's frames,
+    and the share of ``sample`` in which it finds the hand."""
+    gains = clip_gains(sample, view) if white_balance else [None] * len(sample)
+    given_marker = marker
+    marker = _choose_marker(sample, gains, marker, warnings)
+    side_gains = clip_gains(side_frames, view) if white_balance else [None] * len(side_frames)
+    seed = skin or seed_skin(sample, marker, gains)
+    loose = SegmentationParams(marker=marker, skin=seed, downscale=downscale, white_balance=white_balance, colours=view)
+    direction = learn_hand_direction(side_frames, side_labels, loose, side_gains)
+    try:
+        skin = skin or estimate_skin(sample, marker, gains, direction, seed)
+    except CalibrationError as error:
+        if given_marker is None:
+            raise
+        raise CalibrationError(f"{error} (marker colour given: hue {given_marker.hue:.0f}): pick the wrist band's colour "
+                               "again, or leave it out to have the band's colour found in the clip") from None
+    params = SegmentationParams(marker=marker, skin=skin, downscale=downscale, white_balance=white_balance,
+                                hand=HandModel(direction=direction), colours=view)
+    areas, reaches, colours = [], [], []
+    for image, gain in zip(sample, gains):
+        observation = locate_hand(image, params, gain)
+        if observation.state == STATE_OK and observation.contour is not None and observation.wrist is not None:
+            areas.append(observation.hand_size_px ** 2)
+            offsets = observation.contour - np.array(observation.wrist)
+            reaches.append(float(np.sqrt((offsets ** 2).sum(axis=1)).max()))
+            colour = palm_colour(image, observation.contour, gain) if gain is not None and view == "normalised" else None
+            if colour is not None:
+                colours.append(colour)  # the palm's colour in the normalised frame
+    if len(areas) >= 3:
+        params = replace(params, hand=HandModel(direction, float(np.median(areas)), float(np.percentile(reaches, 95))))
+    if len(colours) >= 3:  # the reference the skin anchor brings the hand back to (perception.anchor)
+        blue, green, red = (float(v) for v in np.clip(np.median(np.array(colours), axis=0), 1.0, 255.0))
+        params = replace(params, skin=replace(params.skin, reference=(blue, green, red)))
+    return params, len(areas) / len(sample)
 
 
 def calibration_distances(calibration: Calibration, examples: np.ndarray) -> np.ndarray:

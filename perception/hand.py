@@ -21,6 +21,7 @@ from perception.fingertips import Point as Point
 from perception.fingertips import fingertips
 from perception.masks import (  # noqa: F401  (re-exported: the colour types live in perception.masks)
     CHROMA_BINS,
+    COLOUR_VIEWS,
     MarkerColour as MarkerColour,
     SkinColour as SkinColour,
     balanced,
@@ -76,13 +77,16 @@ class SegmentationParams:
     max_hand_distance: float = 3.0  # with no blob touching the band: nearest skin blob within this many band lengths
     max_hand_to_marker_area: float = 40.0  # without a learned hand area: a larger blob is not a hand
     hand: HandModel = HandModel()
-    white_balance: bool = False  # colours are of grey-world balanced frames (perception.masks.WhiteBalance)
+    white_balance: bool = False  # colours are compared on balanced frames (perception.masks.WhiteBalance)
+    colours: str = "normalised"  # which balance, one of perception.masks.COLOUR_VIEWS
 
     def __post_init__(self) -> None:
         if self.downscale not in (1, 2, 3, 4):
             raise ValueError(f"SegmentationParams.downscale: {self.downscale} is not 1, 2, 3 or 4")
         if not (self.min_marker_area_px > 0 and self.min_hand_area_px > 0 and self.max_hand_distance > 0):
             raise ValueError("SegmentationParams: areas and distance must be > 0")
+        if self.colours not in COLOUR_VIEWS:
+            raise ValueError(f"SegmentationParams.colours: {self.colours!r} is not one of {', '.join(COLOUR_VIEWS)}")
 
 
 @dataclass(frozen=True)

@@ -177,27 +177,94 @@ def downscaled(image: np.ndarray, factor: int) -> np.ndarray:
     return cv2.resize(image, (width // factor, height // factor), interpolation=cv2.INTER_LINEAR)
 
 
+COLOUR_VIEWS: tuple[str, ...] = ("camera", "normalised")
+"""How a frame's colours are compared with the learned ones.
+
+"camera": the camera's own colours, with only the drift of its automatic exposure and white
+balance during a clip taken out (``CameraDrift``): a participant's skin keeps its colour from
+room to room under the same light, whatever the walls. "normalised": each frame normalised by
+its estimated neutral (perception.illuminant, grey world): a warm, cool, dim or bright light
+maps to the same colours, but a coloured wall tints the estimate.
+"""
+
+DRIFT_SMOOTHING = 0.3  # weight of the newest frame in the fast estimate of the frame's mean colour
+REFERENCE_SMOOTHING = 1.0 / 600  # weight of the newest frame in the slow reference (about 20 s at 30 fps)
+
+
+def frame_means(image: np.ndarray) -> np.ndarray:
+    """(3,) mean B, G, R of ``image`` (pass a subsampled view: ``image[::8, ::8]``)."""
+    means: np.ndarray = np.maximum(np.array(cv2.mean(np.ascontiguousarray(image))[:3]), 1.0)
+    return means
+
+
+def relative_gains(means: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """(3,) float32 gains that bring a frame's mean colour back to the reference's (clipped to 0.5..2)."""
+    gains: np.ndarray = np.clip(reference / np.maximum(means, 1.0), 0.5, 2.0).astype(np.float32)
+    return gains
+
+
+class CameraDrift:
+    """The "camera" view's gains: the drift of automatic exposure and white balance during a clip.
+
+    The frame's mean colour (fast average) is compared with its slow average over about 20 s;
+    the gains bring the first back to the second, so changes faster than that are undone while
+    the room's own colour (and a different room) is left as it is. ``update(image)`` takes the
+    whole BGR frame and returns its (3,) float32 gains.
+    """
+
+    def __init__(self, smoothing: float = DRIFT_SMOOTHING, reference_smoothing: float = REFERENCE_SMOOTHING) -> None:
+        self.smoothing = float(smoothing)
+        self.reference_smoothing = float(reference_smoothing)
+        self._fast: np.ndarray | None = None
+        self._slow: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self._fast = self._slow = None
+
+    def update(self, image: np.ndarray) -> np.ndarray:
+        """Fold this frame's mean colour in; returns its (3,) float32 gains."""
+        means = frame_means(image[::8, ::8])
+        if self._fast is None or self._slow is None:
+            self._fast, self._slow = means, means
+        else:
+            self._fast = (1 - self.smoothing) * self._fast + self.smoothing * means
+            self._slow = (1 - self.reference_smoothing) * self._slow + self.reference_smoothing * means
+        return relative_gains(self._fast, self._slow)
+
+
 class WhiteBalance:
-    """The gains that normalise each frame of a live clip (perception.illuminant.ColourNormaliser).
+    """The gains that bring each frame of a live clip into a colour view (``COLOUR_VIEWS``).
 
     ``update(image)`` takes the whole BGR frame (it subsamples it itself) and returns the
     frame's (3,) float32 gains; ``reset()`` forgets the running estimate (a new camera).
     """
 
-    def __init__(self) -> None:
-        self._normaliser = ColourNormaliser()
+    def __init__(self, view: str = "normalised") -> None:
+        if view not in COLOUR_VIEWS:
+            raise ValueError(f"WhiteBalance: view {view!r} is not one of {', '.join(COLOUR_VIEWS)}")
+        self.view = view
+        self._estimator: ColourNormaliser | CameraDrift = ColourNormaliser() if view == "normalised" else CameraDrift()
 
     def reset(self) -> None:
-        self._normaliser.reset()
+        self._estimator.reset()
 
     def update(self, image: np.ndarray) -> np.ndarray:
-        """This frame's (3,) float32 normalising gains (the running illuminant estimate folded in)."""
-        return self._normaliser.update(image)
+        """This frame's (3,) float32 gains (the running estimate folded in)."""
+        return self._estimator.update(image)
 
 
-def clip_gains(images: list[np.ndarray]) -> list[np.ndarray]:
-    """Normalising gains of frames spread over a clip, each frame on its own (calibration samples)."""
-    return [frame_gains(image) for image in images]
+def clip_gains(images: list[np.ndarray], view: str = "normalised") -> list[np.ndarray]:
+    """Gains of frames spread over a clip (calibration samples) in colour ``view``.
+
+    "normalised": each frame on its own; "camera": each relative to the clip's mean colour.
+    """
+    if view == "normalised":
+        return [frame_gains(image) for image in images]
+    means = [frame_means(image[::8, ::8]) for image in images]
+    if not means:
+        return []
+    reference = np.mean(means, axis=0)
+    return [relative_gains(m, reference) for m in means]
 
 
 def balanced(image: np.ndarray, gains: np.ndarray | None) -> np.ndarray:

@@ -25,10 +25,9 @@ import numpy as np
 from perception.calibration import Calibration
 from perception.exceptions import PerceptionError
 from perception.features import DispersionWindow
-from perception.anchor import SkinAnchor
 from perception.hand import STATE_OK, STATE_UNSURE, HandObservation, Point
 from perception.labels import GESTURES
-from perception.masks import WhiteBalance
+from perception.views import ColourViews
 
 GAP_FRAMES = 3  # frames without a usable hand after which the dispersion history is dropped
 
@@ -62,23 +61,19 @@ class GesturePipeline:
             raise PerceptionError(f"GesturePipeline: expected a Calibration, got {type(calibration).__name__}")
         self.calibration = calibration
         self._window = DispersionWindow(calibration.window_frames)
-        self._white_balance = WhiteBalance()
-        self._anchor = SkinAnchor()
+        self._views = ColourViews()
         self._missed = 0
 
     def reset(self) -> None:
         """Forget the dispersion history and the white balance (e.g. when the camera changed)."""
         self._window.clear()
-        self._white_balance.reset()
-        self._anchor.reset()
+        self._views.reset()
         self._missed = 0
 
     def process(self, image: np.ndarray) -> PerceptionResult:
         """Classify one BGR frame (H, W, 3) uint8; grey and BGRA frames are converted."""
         image = _as_bgr(image)
-        segmentation = self.calibration.segmentation
-        gains = self._white_balance.update(image) if segmentation.white_balance else None
-        observation = self._anchor.locate(image, segmentation, gains)
+        observation = self._views.locate(image, self.calibration.segmentation, self.calibration.alternative)
         if observation.state == STATE_OK:
             self._window.push(observation)
             self._missed = 0

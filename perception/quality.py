@@ -22,9 +22,9 @@ import numpy as np
 from perception.exceptions import CalibrationError
 from perception.features import DispersionWindow
 from perception.gaussians import fit_gaussians
-from perception.hand import STATE_NO_MARKER, STATE_OK, STATE_UNSURE, SegmentationParams, locate_hand
+from perception.hand import STATE_NO_MARKER, STATE_OK, STATE_UNSURE, SegmentationParams
 from perception.labels import GESTURES
-from perception.masks import WhiteBalance
+from perception.views import ColourViews
 
 MIN_CLASS_ACCURACY = 0.9  # below this a class's segments should be recorded again
 MIN_MARKER_SHARE = 0.5  # "most frames have no marker" below this
@@ -44,16 +44,16 @@ class ClipExamples:
 
 
 def collect_examples(frames: Iterable[np.ndarray], labels: Sequence[str | None], params: SegmentationParams,
-                     window_frames: int) -> ClipExamples:
-    """Locate the hand in every frame; frame i is an example of a class when its whole window carries that label."""
+                     window_frames: int, alternative: SegmentationParams | None = None) -> ClipExamples:
+    """Locate the hand in every frame (in ``params``' colours, else ``alternative``'s: perception.views);
+    frame i is an example of a class when its whole window carries that label."""
     collected = ClipExamples()
     window = DispersionWindow(window_frames)
-    balance = WhiteBalance()
+    views = ColourViews(anchored=False)  # the clip the skin's reference comes from: no anchor
     for index, image in enumerate(frames):
         if index >= len(labels):
             break
-        gains = balance.update(image) if params.white_balance else None
-        observation = locate_hand(image, params, gains)  # the clip the skin's reference comes from: no anchor
+        observation = views.locate(image, params, alternative)
         collected.states.append(observation.state)
         if observation.state == STATE_OK:
             window.push(observation)
@@ -233,7 +233,8 @@ def assess_calibration(frames: Sequence[np.ndarray] | Callable[[], Iterable[np.n
     """
     clip = frames() if callable(frames) else frames
     labels = list(labels)
-    collected = collect_examples(clip, labels, calibration.segmentation, calibration.window_frames)
+    collected = collect_examples(clip, labels, calibration.segmentation, calibration.window_frames,
+                                 getattr(calibration, "alternative", None))
     notes = calibration.quality.notes if getattr(calibration, "quality", None) is not None else ()
     return quality_of(collected, calibration.regularisation, notes, label_segments(labels))
 

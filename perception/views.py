@@ -1,0 +1,82 @@
+"""Finding the hand in two colour views of each frame: the camera's own colours first.
+
+A participant's skin keeps its camera colour from room to room under the same light, whatever
+the walls: that is the view (perception.masks.COLOUR_VIEWS "camera") calibration learns first
+and the one read first. Grey-world normalisation ("normalised") maps a coloured light to the
+same colours, so it finds a hand the camera's colours lose under a light unlike the
+calibration's, but a coloured wall tints its estimate and can move the skin out of the table
+learned for it. So the normalised view is only asked when the first view loses the hand in a
+frame (no marker, no hand, or a hand whose size is unlike the calibration's or whose side of the
+band is unclear: the table cut it up or joined a sleeve or the background to it), and its answer is taken only when it is better. Both views'
+gains are updated every frame, so each keeps its running estimate of the clip's colours.
+
+``ColourViews().locate(image, primary, alternative)`` is what the pipeline and calibration's own
+pass over its clip call; with no alternative it is ``locate_hand`` in the primary's colours.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from perception.anchor import SkinAnchor
+from perception.hand import STATE_NO_HAND, STATE_NO_MARKER, STATE_OK, STATE_UNSURE, HandObservation, SegmentationParams, locate_hand
+from perception.masks import WhiteBalance
+
+RANK = {STATE_NO_MARKER: 0, STATE_NO_HAND: 1, STATE_UNSURE: 2, STATE_OK: 3}  # better readings rank higher
+# unsure for a colour reason (the table cut the hand up, or joined a sleeve or the background to it):
+# the other view may read it
+ASK_OTHER_UNSURE = ("hand size unlike the calibration", "hand side unclear")
+
+
+class ColourViews:
+    """The hand in the primary view's colours, or in the alternative's where the primary loses it (module docstring).
+
+    ``anchored``: the normalised view keeps its colours on the person's palm (perception.anchor);
+    off for calibration's own pass over the clip its palm reference comes from. The running
+    gains (and the anchor) are kept per colour view, so the views may be swapped between frames.
+    """
+
+    def __init__(self, anchored: bool = True) -> None:
+        self.anchored = anchored
+        self._balances: dict[str, WhiteBalance] = {}
+        self._anchors: dict[str, SkinAnchor] = {}
+        self.used: SegmentationParams | None = None  # the view whose reading the last ``locate`` returned
+
+    def reset(self) -> None:
+        for balance in self._balances.values():
+            balance.reset()
+        for anchor in self._anchors.values():
+            anchor.reset()
+
+    def locate(self, image: np.ndarray, primary: SegmentationParams,
+               alternative: SegmentationParams | None = None) -> HandObservation:
+        """The hand in this BGR frame; call once per frame, in order."""
+        views = [primary] if alternative is None else [primary, alternative]
+        gains = [self._balance(view.colours).update(image) if view.white_balance else None for view in views]
+        observation = self._locate(primary, image, gains[0])
+        self.used = primary
+        if alternative is None or not _ask_other(observation):
+            return observation
+        other = self._locate(alternative, image, gains[1])
+        if RANK[other.state] > RANK[observation.state]:
+            self.used = alternative
+            return other
+        return observation
+
+    def _balance(self, colours: str) -> WhiteBalance:
+        if colours not in self._balances:
+            self._balances[colours] = WhiteBalance(colours)
+        return self._balances[colours]
+
+    def _locate(self, view: SegmentationParams, image: np.ndarray, gains: np.ndarray | None) -> HandObservation:
+        if not (self.anchored and view.colours == "normalised"):
+            return locate_hand(image, view, gains)
+        if view.colours not in self._anchors:
+            self._anchors[view.colours] = SkinAnchor()
+        return self._anchors[view.colours].locate(image, view, gains)
+
+
+def _ask_other(observation: HandObservation) -> bool:
+    if observation.state in (STATE_NO_MARKER, STATE_NO_HAND):
+        return True
+    return observation.state == STATE_UNSURE and observation.reason in ASK_OTHER_UNSURE
