@@ -8,7 +8,8 @@ skin next to the band against the rest of the frames); which side of the band th
 on (the forearm runs on to a frame edge and keeps still relative to the band, the hand ends
 inside the frame and pitches when it nods); the hand's usual size and reach. The camera's view
 is read first and the normalised one where it loses the hand (perception.views), unless the
-camera's colours find the hand in clearly fewer calibration frames. Then one Gaussian per
+camera's colours alone read the calibration clip clearly worse (perception.quality's score:
+the worst class's cross-validated accuracy, scaled down where the hand is found in few frames). Then one Gaussian per
 gesture over the n = 7 dispersion features, and the calibration's quality report on its own
 clip (perception.quality).
 """
@@ -35,7 +36,7 @@ SAMPLE_FRAMES = 40  # frames spread over the clip that colours are learned from
 SIDE_FRAMES = 120  # frames spread over the clip that the hand side is learned from
 MOTION_MARGIN = math.log(2.0)  # one side must move at least twice as much (in _motion's ratio) to decide
 MARKER_HUE_AGREEMENT = 12.0  # [OpenCV hue] a given marker colour this close to the clip's band is the band
-VIEW_MARGIN = 0.15  # the camera's colours are read first unless they find the hand in this share fewer sample frames
+VIEW_MARGIN = 0.1  # the camera's colours are read first unless their quality score on the clip is this much lower
 OUTLIER_FLOOR = 60.0  # squared Mahalanobis distance: never call a frame an outlier below this (d = 8)
 
 
@@ -177,8 +178,11 @@ def fit_calibration(
     if not fitted:
         raise errors[views[0]]
     order = list(fitted)  # the camera's own colours first (perception.views) ...
-    if len(order) > 1 and fitted[order[0]][1] < fitted[order[1]][1] - VIEW_MARGIN:
-        order.reverse()  # ... unless they lose the hand in clearly more of the clip than the normalised ones
+    if len(order) > 1:
+        scores = [quality_of(collect_examples(frames(), labels, fitted[view][0], window_frames), regularisation).score()
+                  for view in order]
+        if scores[0] < scores[1] - VIEW_MARGIN:
+            order.reverse()  # ... unless they read the clip clearly worse than the normalised ones
     params, _, warnings = fitted[order[0]]
     alternative = fitted[order[1]][0] if len(order) > 1 else None
     collected = collect_examples(frames(), labels, params, window_frames, alternative)

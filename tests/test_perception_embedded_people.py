@@ -2,7 +2,8 @@
 
 Each participant is built exactly as the console builds it (calibrated from its clip in one
 room, read in another). Participant 0 is the console's first; a perception change that loses
-it fails here. Participant 7 is an open case (its band and sleeve defeat the recogniser).
+it fails here. Participant 7's camera colours lose its hand in the run room: it is read in the
+normalised colours.
 """
 
 from __future__ import annotations
@@ -19,16 +20,10 @@ from sessions.embedded import build_embedded_loop
 from sessions.perception_check import read_embedded_participant
 
 
-@pytest.mark.parametrize("seed", [0, 2, 8])
+@pytest.mark.parametrize("seed", [0, 2, 7, 8])
 def test_the_consoles_participants_are_read(seed: int) -> None:
     accuracy, _ = read_embedded_participant(seed, hold=45, skip=10)
     assert accuracy >= 0.9, f"participant {seed}: frame accuracy {accuracy:.2f}"
-
-
-@pytest.mark.xfail(reason="open (issue 11): participant 7 reads no frame in the room it is run in", strict=False)
-def test_participant_7_is_read() -> None:
-    accuracy, _ = read_embedded_participant(7, hold=45, skip=10)
-    assert accuracy >= 0.9, f"participant 7: frame accuracy {accuracy:.2f}"
 
 
 def test_a_hand_the_band_mask_takes_in_after_normalisation_is_read_in_the_run_room() -> None:

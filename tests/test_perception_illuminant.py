@@ -70,18 +70,24 @@ def _anchored_person() -> tuple[object, list[np.ndarray]]:
     return calibration, [p.image for p in other]
 
 
+def _normalised_view(calibration: object) -> object:
+    """The calibration's grey-world normalised colour view (the one the skin anchor keeps on the palm)."""
+    views = [calibration.segmentation, calibration.alternative]  # type: ignore[attr-defined]
+    return next(view for view in views if view is not None and view.colours == "normalised")
+
+
 def test_the_skin_anchor_brings_the_hand_back_in_a_room_with_other_walls() -> None:
     from perception.anchor import SkinAnchor
     from perception.hand import locate_hand
     from perception.masks import WhiteBalance
 
     calibration, frames = _anchored_person()
-    params = calibration.segmentation  # type: ignore[attr-defined]
+    params = _normalised_view(calibration)
     assert params.skin.reference is not None and all(0 < v < 255 for v in params.skin.reference)
-    balance, plain = WhiteBalance(), []
+    balance, plain = WhiteBalance(params.colours), []
     for image in frames:
         plain.append(locate_hand(image, params, balance.update(image)).state)
-    balance, anchor, anchored = WhiteBalance(), SkinAnchor(), []
+    balance, anchor, anchored = WhiteBalance(params.colours), SkinAnchor(), []
     for image in frames:
         anchored.append(anchor.locate(image, params, balance.update(image)).state)
     # the room's walls alone throw the hand out of its table; the anchor finds it within a few frames
@@ -97,13 +103,23 @@ def test_the_skin_anchor_leaves_a_held_palm_alone_and_refuses_bad_settings() -> 
     from perception.masks import WhiteBalance
 
     calibration, _ = _anchored_person()
-    params = calibration.segmentation  # type: ignore[attr-defined]
+    params = _normalised_view(calibration)
     frames = [p.image for p in SyntheticCamera(PersonAppearance(), seed=63360, scene_seed=63353, n_frames=30,
                                                width=320, height=240)]  # the calibration room, another time
-    balance, anchor = WhiteBalance(), SkinAnchor()
+    balance, anchor = WhiteBalance(params.colours), SkinAnchor()
     states = [anchor.locate(image, params, balance.update(image)).state for image in frames]
     assert states.count("ok") >= 28 and np.allclose(anchor.correction, 1.0, atol=0.02)
     with pytest.raises(ValueError, match="rate"):
         SkinAnchor(rate=0.0)
     with pytest.raises(ValueError, match="limit"):
         SkinAnchor(limit=float("nan"))
+
+
+def test_the_camera_view_reads_the_hand_in_a_room_with_other_walls_from_the_first_frame() -> None:
+    from perception.pipeline import GesturePipeline
+
+    calibration, frames = _anchored_person()
+    assert calibration.segmentation.colours == "camera"  # type: ignore[attr-defined]  # read first: walls do not move the skin
+    pipeline = GesturePipeline(calibration)  # type: ignore[arg-type]
+    states = [pipeline.process(image).state for image in frames]
+    assert states.count("ok") >= 0.9 * len(frames), states
