@@ -36,7 +36,7 @@ SAMPLE_FRAMES = 40  # frames spread over the clip that colours are learned from
 SIDE_FRAMES = 120  # frames spread over the clip that the hand side is learned from
 MOTION_MARGIN = math.log(2.0)  # one side must move at least twice as much (in _motion's ratio) to decide
 MARKER_HUE_AGREEMENT = 12.0  # [OpenCV hue] a given marker colour this close to the clip's band is the band
-VIEW_MARGIN = 0.1  # the camera's colours are read first unless their quality score on the clip is this much lower
+VIEW_MARGIN = 0.25  # the camera's colours are read first unless their quality score on the clip is this much lower (CV noise: about 0.1)
 OUTLIER_FLOOR = 60.0  # squared Mahalanobis distance: never call a frame an outlier below this (d = 8)
 
 
