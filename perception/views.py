@@ -1,14 +1,18 @@
 """Finding the hand in two colour views of each frame: the camera's own colours first.
 
 A participant's skin keeps its camera colour from room to room under the same light, whatever
-the walls: that is the view (perception.masks.COLOUR_VIEWS "camera") calibration learns first
-and the one read first. Grey-world normalisation ("normalised") maps a coloured light to the
-same colours, so it finds a hand the camera's colours lose under a light unlike the
-calibration's, but a coloured wall tints its estimate and can move the skin out of the table
-learned for it. So the normalised view is only asked when the first view loses the hand in a
-frame (no marker, no hand, or a hand whose size is unlike the calibration's or whose side of the
-band is unclear: the table cut it up or joined a sleeve or the background to it), and its answer is taken only when it is better. Both views'
-gains are updated every frame, so each keeps its running estimate of the clip's colours.
+the walls: that is the view (perception.masks.COLOUR_VIEWS "camera") read first, unless the
+person's calibration found it clearly worse on their own clip. Grey-world normalisation
+("normalised") maps a coloured light to the same colours, so it finds a hand the camera's
+colours lose under a light unlike the calibration's, but a coloured wall tints its estimate
+and can move the skin out of the table learned for it. So the second view is only asked when
+the first loses the hand in a frame (no marker, no hand, or a hand whose size is unlike the
+calibration's or whose side of the band is unclear: the table cut it up or joined a sleeve or
+the background to it), and its answer is taken only when it is better. Both views' gains are
+updated every frame, so each keeps its running estimate of the clip's colours. Where the
+primary has lost this person's hand for LEAD_AFTER frames in a row and the alternative read
+them, the alternative is asked first (one reading a frame, not two), and the primary first
+again every RECHECK_EVERY frames: when it reads the hand then, it leads again.
 
 ``ColourViews().locate(image, primary, alternative)`` is what the pipeline and calibration's own
 pass over its clip call; with no alternative it is ``locate_hand`` in the primary's colours.
@@ -26,6 +30,8 @@ RANK = {STATE_NO_MARKER: 0, STATE_NO_HAND: 1, STATE_UNSURE: 2, STATE_OK: 3}  # b
 # unsure for a colour reason (the table cut the hand up, or joined a sleeve or the background to it):
 # the other view may read it
 ASK_OTHER_UNSURE = ("hand size unlike the calibration", "hand side unclear")
+LEAD_AFTER = 10  # frames in a row read in the alternative's colours, after which it is asked first (saves a reading)
+RECHECK_EVERY = 15  # while the alternative leads, the primary is asked first again every this many frames
 
 
 class ColourViews:
@@ -41,8 +47,11 @@ class ColourViews:
         self._balances: dict[str, WhiteBalance] = {}
         self._anchors: dict[str, SkinAnchor] = {}
         self.used: SegmentationParams | None = None  # the view whose reading the last ``locate`` returned
+        self._alternative_run = 0  # frames in a row whose reading was the alternative's
+        self._since_check = 0  # frames since the primary was last asked first
 
     def reset(self) -> None:
+        self._alternative_run = self._since_check = 0
         for balance in self._balances.values():
             balance.reset()
         for anchor in self._anchors.values():
@@ -52,15 +61,23 @@ class ColourViews:
                alternative: SegmentationParams | None = None) -> HandObservation:
         """The hand in this BGR frame; call once per frame, in order."""
         views = [primary] if alternative is None else [primary, alternative]
-        gains = [self._balance(view.colours).update(image) if view.white_balance else None for view in views]
-        observation = self._locate(primary, image, gains[0])
-        self.used = primary
-        if alternative is None or not _ask_other(observation):
-            return observation
-        other = self._locate(alternative, image, gains[1])
-        if RANK[other.state] > RANK[observation.state]:
-            self.used = alternative
-            return other
+        gains = {view.colours: self._balance(view.colours).update(image) if view.white_balance else None for view in views}
+        first, second = primary, alternative
+        if alternative is not None and self._alternative_run >= LEAD_AFTER:  # the primary has lost this person here
+            self._since_check += 1
+            if self._since_check < RECHECK_EVERY:
+                first, second = alternative, primary
+            else:
+                self._since_check = 0
+        observation, self.used = self._locate(first, image, gains[first.colours]), first
+        if second is not None and _ask_other(observation):
+            other = self._locate(second, image, gains[second.colours])
+            if RANK[other.state] > RANK[observation.state]:
+                observation, self.used = other, second
+        if alternative is not None and self.used is alternative:
+            self._alternative_run += 1
+        elif observation.state == STATE_OK:
+            self._alternative_run = 0  # the primary reads the hand again: it leads
         return observation
 
     def _balance(self, colours: str) -> WhiteBalance:

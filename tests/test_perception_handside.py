@@ -98,13 +98,17 @@ def test_unsure_frames_have_no_label_a_guess_and_show_in_the_overlay() -> None:
     timeline = calibration_timeline(repeats=1, frames_per_gesture=30)
     frames, _ = _clip(person, 9, timeline)
     calibration = fit_calibration(frames, timeline.labels(), min_examples=5)
-    params = calibration.segmentation
-    sideways = replace(params, hand=HandModel((-params.hand.direction[1], params.hand.direction[0]),
+
+    def sideways(params: SegmentationParams) -> SegmentationParams:  # the learned hand side turned by 90 degrees
+        return replace(params, hand=HandModel((-params.hand.direction[1], params.hand.direction[0]),
                                               params.hand.area_px, params.hand.reach_px))
+
     pipeline = GesturePipeline(calibration)
     results = [pipeline.process(image) for image in frames[:20]]
     assert results[-1].state == STATE_OK and results[-1].label is not None
-    pipeline.calibration = replace(calibration, segmentation=sideways)
+    alternative = calibration.alternative
+    pipeline.calibration = replace(calibration, segmentation=sideways(calibration.segmentation),
+                                   alternative=sideways(alternative) if alternative is not None else None)
     unsure = pipeline.process(frames[20])
     assert unsure.state == STATE_UNSURE and unsure.label is None
     assert unsure.guess in ("Nod", "Talk", "None") and unsure.reason == "hand side unclear"
