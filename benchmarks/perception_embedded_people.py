@@ -20,21 +20,27 @@ from perception.exceptions import PerceptionError
 from sessions.perception_check import read_embedded_participant
 
 def seed_range(text: str) -> list[int]:
-    """'0-12' or '0,3,7' -> the seeds."""
-    if "-" in text:
-        first, last = (int(part) for part in text.split("-", 1))
-        return list(range(first, last + 1))
-    return [int(part) for part in text.split(",") if part]
+    """'0-12', '0,3,7' or '0-12,20,22' -> the seeds (argparse's one-line error otherwise)."""
+    seeds: list[int] = []
+    try:
+        for part in (p.strip() for p in text.split(",") if p.strip()):
+            first, _, last = part.partition("-")
+            seeds += list(range(int(first), int(last or first) + 1))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give seeds as '0-12', '0,3,7' or '0-12,20,22'") from None
+    if not seeds or min(seeds) < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: give one or more seeds, none negative")
+    return seeds
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", default="0-12", help="participant seeds: '0-12' or '0,3,7'")
+    parser.add_argument("--seeds", type=seed_range, default="0-12", help="participant seeds: '0-12', '0,3,7' or '0-12,20,22'")
     parser.add_argument("--hold", type=int, default=60, help="frames each gesture is held")
     parser.add_argument("--skip", type=int, default=10, help="frames after each change that are not scored")
     args = parser.parse_args()
     accuracies = []
-    for seed in seed_range(args.seeds):
+    for seed in args.seeds:
         try:
             accuracy, cpu_ms = read_embedded_participant(seed, args.hold, args.skip)
         except PerceptionError as error:  # the console would refuse this participant's calibration

@@ -9,7 +9,8 @@ on (the forearm runs on to a frame edge and keeps still relative to the band, th
 inside the frame and pitches when it nods); the hand's usual size and reach. The camera's view
 is read first and the normalised one where it loses the hand (perception.views), unless the
 camera's colours alone read the calibration clip clearly worse (perception.quality's score:
-the worst class's cross-validated accuracy, scaled down where the hand is found in few frames). Then one Gaussian per
+the worst class's cross-validated accuracy, scaled down where the hand is found in few frames),
+or fall below the 90 % bar that the normalised ones meet. Then one Gaussian per
 gesture over the n = 7 dispersion features, and the calibration's quality report on its own
 clip (perception.quality).
 """
@@ -30,7 +31,7 @@ from perception.anchor import palm_colour
 from perception.hand import STATE_OK, HandModel, MarkerColour, SegmentationParams, SkinColour, band_candidates, locate_hand
 from perception.labels import GESTURES, WINDOW_FRAMES
 from perception.masks import COLOUR_VIEWS, clip_gains
-from perception.quality import collect_examples, describe_direction, label_segments, quality_of
+from perception.quality import MIN_CLASS_ACCURACY, collect_examples, describe_direction, label_segments, quality_of
 
 SAMPLE_FRAMES = 40  # frames spread over the clip that colours are learned from
 SIDE_FRAMES = 120  # frames spread over the clip that the hand side is learned from
@@ -181,8 +182,9 @@ def fit_calibration(
     if len(order) > 1:
         scores = [quality_of(collect_examples(frames(), labels, fitted[view][0], window_frames), regularisation).score()
                   for view in order]
-        if scores[0] < scores[1] - VIEW_MARGIN:
-            order.reverse()  # ... unless they read the clip clearly worse than the normalised ones
+        if scores[0] < scores[1] - VIEW_MARGIN or scores[0] < MIN_CLASS_ACCURACY <= scores[1]:
+            order.reverse()  # ... unless they read the clip clearly worse than the normalised ones, or fail
+            # the calibration's own bar (every class read at 90 %) where the normalised ones pass it
     params, _, warnings = fitted[order[0]]
     alternative = fitted[order[1]][0] if len(order) > 1 else None
     collected = collect_examples(frames(), labels, params, window_frames, alternative)

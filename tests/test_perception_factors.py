@@ -22,10 +22,7 @@ SEED = 9000
 WEAK: dict[str, float] = {"H.264 file": 0.65}
 # Open: on this person the recogniser fails outright (figures from this test's own run). Light warm and
 # light bright (a light hand clipped by the sensor) pass since clipped regions joined to the skin count as skin.
-OPEN: dict[str, str] = {
-    "tilted away from camera": "the foreshortened hand of this person is found in only 39 % of calibration frames "
-                               "(8 % before clipped skin was joined): calibration fails",
-}
+OPEN: dict[str, str] = {}  # (tilted away from the camera was here until calibration chose its colour view by the 90 % bar)
 BOUND = 0.85
 SMALL = dict(test_frames=150, calibration_repeats=2, frames_per_gesture=30, segment_frames=(35, 60))
 

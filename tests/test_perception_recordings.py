@@ -38,9 +38,6 @@ def test_video_round_trip_is_a_real_file_of_every_frame() -> None:
     assert len(list(replay())) == len(frames)  # a replay can be read again (calibration reads twice)
 
 
-@pytest.mark.xfail(reason="open: this small-handed person reads 0.88 through .avi in the camera's colours (None taken "
-                          "for Talk), as before the normalised view; see benchmarks/perception_factors.py MJPEG/H.264 rows",
-                   strict=False)
 def test_rendered_clip_through_a_video_file_is_recognised() -> None:
     """Person 11 calibrated and perceived through .avi once read most Nods as Talk (74 %)."""
     result = evaluate_person(_person(11), seed=11, test_frames=300, segment_frames=(30, 75),
