@@ -9,12 +9,13 @@ import numpy as np
 
 from perception.exceptions import CalibrationError
 from perception.hand import SegmentationParams, _coarse
-from perception.masks import CHROMA_BINS, MarkerColour, SkinColour, balanced, chroma_cells, downscaled, marker_mask
+from perception.masks import CHROMA_BINS, CLIPPED_LEVEL, MarkerColour, SkinColour, balanced, chroma_cells, downscaled, marker_mask
 
 AUTO_SATURATION_MIN = 170  # a marker is more saturated than skin (<= about 0.6 * 255) and most backgrounds
 AUTO_VALUE_MIN = 60
 SKIN_SPREAD_CELLS = 0.8  # std [table cells] of the blur of the hand's chroma histogram
 MARKER_HUE_CANDIDATES = 3  # strongest saturated hues weighed as the band
+SKIN_HUE_FLOOR = 0.1  # a candidate band's score scales with this plus the share of its pixels that are not skin-coloured
 LOOSE_SKIN = SkinColour(low=(25.0, 134.0, 70.0), high=(255.0, 190.0, 135.0))
 
 
@@ -61,7 +62,7 @@ def find_marker_colour(frames: Sequence[np.ndarray], gains: Sequence[np.ndarray 
     all_saturations, all_values = np.concatenate(saturations), np.concatenate(values)
     best, best_score = None, -1.0
     remaining = smooth.copy()
-    for _ in range(MARKER_HUE_CANDIDATES):  # the strongest hues; a band is small, a table or a wall is not
+    for _ in range(MARKER_HUE_CANDIDATES):  # the strongest hues; a band is small and not skin, a table or a wall is not
         peak = float(np.argmax(remaining))
         if remaining[int(peak)] <= 0.05 * smooth.max():
             break
@@ -72,8 +73,8 @@ def find_marker_colour(frames: Sequence[np.ndarray], gains: Sequence[np.ndarray 
         candidate = MarkerColour(hue=_circular_mean_hue(all_hues[near]),
                                  saturation_min=max(80.0, 0.55 * float(np.median(all_saturations[near]))),
                                  value_min=max(35.0, 0.4 * float(np.median(all_values[near]))))
-        fraction = _largest_blob_fraction(frames, candidate, gains)
-        score = float(smooth[int(peak)]) / (1.0 + 40.0 * fraction)
+        fraction, skin_share = _largest_blob_fraction(frames, candidate, gains)
+        score = float(smooth[int(peak)]) / (1.0 + 40.0 * fraction) * (1.0 + SKIN_HUE_FLOOR - skin_share)
         if score > best_score:
             best, best_score = candidate, score
     if best is None:
@@ -81,15 +82,28 @@ def find_marker_colour(frames: Sequence[np.ndarray], gains: Sequence[np.ndarray 
     return best
 
 
-def _largest_blob_fraction(frames: Sequence[np.ndarray], marker: MarkerColour, gains: Sequence[np.ndarray | None]) -> float:
-    """Median over the frames of the largest ``marker``-coloured blob's share of the frame."""
-    fractions = []
+def _largest_blob_fraction(frames: Sequence[np.ndarray], marker: MarkerColour,
+                           gains: Sequence[np.ndarray | None]) -> tuple[float, float]:
+    """Medians over the frames of the largest ``marker``-coloured blob's share of the frame and of
+    the share of that blob's own pixels that are skin-coloured (LOOSE_SKIN).
+
+    A bare forearm and hand made very saturated by a coloured room (grey-world pushes a light
+    room's complementary colour into the skin) pass for a saturated hue; the band is a
+    saturated colour that is not skin, so a candidate that is itself skin-coloured is not it.
+    """
+    fractions, skin_shares = [], []
     for image, gain in list(zip(frames, gains))[:: max(1, len(frames) // 10)]:
         small = balanced(downscaled(image, 4), gain)
         mask = marker_mask(cv2.cvtColor(small, cv2.COLOR_BGR2HSV), marker)
-        count, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        fractions.append(float(stats[1:, cv2.CC_STAT_AREA].max()) / mask.size if count > 1 else 0.0)
-    return float(np.median(fractions)) if fractions else 0.0
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        if count <= 1:
+            fractions.append(0.0)
+            continue
+        best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        fractions.append(float(stats[best, cv2.CC_STAT_AREA]) / mask.size)
+        skin = cv2.inRange(cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb), np.array(LOOSE_SKIN.low), np.array(LOOSE_SKIN.high))
+        skin_shares.append(float(np.count_nonzero(skin[labels == best])) / float(stats[best, cv2.CC_STAT_AREA]))
+    return (float(np.median(fractions)) if fractions else 0.0), (float(np.median(skin_shares)) if skin_shares else 0.0)
 
 
 def marker_found_share(frames: Sequence[np.ndarray], marker: MarkerColour, gains: Sequence[np.ndarray | None],
@@ -172,6 +186,7 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
     gains = list(gains) if gains is not None else [None] * len(frames)
     params = SegmentationParams(marker=marker, skin=seed if seed is not None else LOOSE_SKIN, white_balance=True)
     hand_pixels, other_pixels = [], []
+    clipped_hand = 0  # hand pixels with a clipped channel
     for image, gain in zip(frames, gains):
         coarse = _coarse(image, params, gain)
         if coarse is None or coarse.touching is None or not len(coarse.touching):
@@ -192,10 +207,15 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
         near_band = cv2.resize(np.isin(coarse.skin_labels, every).astype(np.uint8), (width, height),  # type: ignore[arg-type]
                                interpolation=cv2.INTER_NEAREST)
         ycrcb = cv2.cvtColor(balanced(image, gain), cv2.COLOR_BGR2YCrCb)
-        hand_pixels.append(ycrcb[cv2.erode(mask, np.ones((7, 7), np.uint8)) > 0])
+        hued = image.min(axis=2) < CLIPPED_LEVEL  # white (every channel clipped): no hue left to teach
+        inside = cv2.erode(mask, np.ones((7, 7), np.uint8)) > 0
+        hand_pixels.append(ycrcb[inside & hued])
+        clipped_hand += int(np.count_nonzero(inside & ~hued))
         outside = cv2.dilate(near_band, np.ones((13, 13), np.uint8)) == 0
         other_pixels.append(ycrcb[::3, ::3][outside[::3, ::3]])
     if not hand_pixels or sum(len(s) for s in hand_pixels) < 100:
+        if seed is not None and clipped_hand >= 100:  # the hand clipped nearly all over: it has no colour to learn
+            return seed
         raise CalibrationError("no hand found next to the marker in the calibration frames")
     hand = np.concatenate(hand_pixels)  # (k, 3)
     other = np.concatenate(other_pixels)

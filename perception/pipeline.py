@@ -25,9 +25,9 @@ import numpy as np
 from perception.calibration import Calibration
 from perception.exceptions import PerceptionError
 from perception.features import DispersionWindow
-from perception.hand import STATE_OK, STATE_UNSURE, HandObservation, Point, locate_hand
+from perception.hand import STATE_OK, STATE_UNSURE, HandObservation, Point
 from perception.labels import GESTURES
-from perception.masks import WhiteBalance
+from perception.views import ColourViews
 
 GAP_FRAMES = 3  # frames without a usable hand after which the dispersion history is dropped
 
@@ -61,21 +61,19 @@ class GesturePipeline:
             raise PerceptionError(f"GesturePipeline: expected a Calibration, got {type(calibration).__name__}")
         self.calibration = calibration
         self._window = DispersionWindow(calibration.window_frames)
-        self._white_balance = WhiteBalance()
+        self._views = ColourViews()
         self._missed = 0
 
     def reset(self) -> None:
         """Forget the dispersion history and the white balance (e.g. when the camera changed)."""
         self._window.clear()
-        self._white_balance.reset()
+        self._views.reset()
         self._missed = 0
 
     def process(self, image: np.ndarray) -> PerceptionResult:
         """Classify one BGR frame (H, W, 3) uint8; grey and BGRA frames are converted."""
         image = _as_bgr(image)
-        segmentation = self.calibration.segmentation
-        gains = self._white_balance.update(image[::8, ::8]) if segmentation.white_balance else None
-        observation = locate_hand(image, segmentation, gains)
+        observation = self._views.locate(image, self.calibration.segmentation, self.calibration.alternative)
         if observation.state == STATE_OK:
             self._window.push(observation)
             self._missed = 0
