@@ -310,7 +310,7 @@ def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int
             j += 1
         t += len(chunk)
         done = begin + len(chunk)
-        if recorded is not None and predictions is not None and (done % _RECORD_CHUNK == 0 or done == len(pairs)):
+        if recorded is not None and predictions is not None and observed is not None and (done % _RECORD_CHUNK == 0 or done == len(pairs)):
             _predictions_of_chunk(recorded[: done - flushed, :n_o], observed[flushed:done], state.steps + flushed,
                                   state, predictions[flushed:done])
             flushed = done
