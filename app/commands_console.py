@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 from app.errors import CommandError
 from app.network import check_bound_port, check_listen_address
 from app.ros_options import RosHardware, add_ros_arguments, check_ros_arguments, open_ros_hardware
+from sessions.realtime import PRIORITY_CHOICES
 
 if TYPE_CHECKING:
     from sessions.loop import InteractionLoop
@@ -42,7 +43,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     add_ros_arguments(parser)
     parser.add_argument("--phase-seconds", type=float, default=300.0, help="length of each phase [s] (300)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated participant")
-    parser.add_argument("--loop-priority", choices=("realtime", "normal"), default="realtime",
+    parser.add_argument("--loop-priority", choices=PRIORITY_CHOICES, default="realtime",
                         help="realtime (default): the loop thread asks for real-time scheduling (SCHED_RR), so "
                         "a busy machine does not delay the arm's commands; it runs normally, saying why, where "
                         "that is not permitted. normal: never ask")

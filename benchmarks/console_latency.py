@@ -42,6 +42,7 @@ from robot.model import RobotModel
 from perception.pipeline import GesturePipeline
 from sessions.embedded import CONSOLE_READ_TIMEOUT_S, build_embedded_loop, default_controller_factory
 from sessions.loop import InteractionLoop
+from sessions.realtime import PRIORITY_CHOICES
 from sessions.rig import RobotRig
 from sessions.sensing import Camera, PersonCamera, PixelSensor
 
@@ -150,7 +151,7 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=20.0, help="measured seconds of the running phase")
     parser.add_argument("--observers", type=int, default=0, help="extra raw websocket observers (0-8)")
     parser.add_argument("--no-browser", action="store_true", help="no chromium client")
-    parser.add_argument("--loop-priority", choices=("realtime", "normal"), default="realtime",
+    parser.add_argument("--loop-priority", choices=PRIORITY_CHOICES, default="realtime",
                         help="the console's loop thread scheduling (default realtime, as the console)")
     args = parser.parse_args()
 

@@ -21,7 +21,7 @@ import os
 from dataclasses import dataclass
 
 DEFAULT_PRIORITY = 10  # SCHED_RR priority (1-99): above every normal thread, below the kernel's own (50)
-PRIORITY_CHOICES = ("realtime", "normal")
+PRIORITY_CHOICES = ("realtime", "normal")  # how a loop thread may be asked to run: ask for SCHED_RR, or never ask
 
 
 @dataclass(frozen=True)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from sessions.realtime import PRIORITY_CHOICES
+
 
 @dataclass(frozen=True)
 class ConsoleConfig:
@@ -23,7 +25,7 @@ class ConsoleConfig:
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
             raise ValueError(f"port must be 0-65535, got {self.port}")
-        if self.loop_priority not in ("realtime", "normal"):
+        if self.loop_priority not in PRIORITY_CHOICES:
             raise ValueError(f"loop_priority must be 'realtime' or 'normal', got {self.loop_priority!r}")
         for name, value in (("camera_fps", self.camera_fps), ("table_hz", self.table_hz),
                             ("robot_hz", self.robot_hz), ("shadow_hz", self.shadow_hz)):
