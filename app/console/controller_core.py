@@ -73,7 +73,7 @@ class ControllerCore:
             self._log(f"recovered session {item.session_id} (interrupted, {item.steps_kept} steps kept)")
         self._suggest_next()
 
-    # ----- state and what is allowed -----------------------------------------------------------------
+    # ----- state and what is allowed -------------------------------------------------
     @property
     def state(self) -> str:
         session = self.session
