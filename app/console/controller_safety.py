@@ -4,8 +4,8 @@ Any connected screen may press the emergency stop: the robot stops at once (befo
 is taken), then the session ends (kept, marked aborted). The loop thread's tick runs a frame
 of the running phase without the controller's lock (the session's own lock covers it) and
 takes the lock only afterwards, to react: a phase is paused when no experimenter is
-connected or the camera is lost (and resumed when frames return), a full disk or the robot
-driver's own stop ends it; loop and callback errors are kept for the status panel.
+connected or the camera is lost (and resumed when frames return), a phase whose time is up
+opens its survey, a full disk or the robot driver's own stop ends it; loop and callback errors are kept for the status panel.
 """
 
 from __future__ import annotations
