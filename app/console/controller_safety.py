@@ -5,7 +5,8 @@ is taken), then the session ends (kept, marked aborted). The loop thread's tick 
 of the running phase without the controller's lock (the session's own lock covers it) and
 takes the lock only afterwards, to react: a phase is paused when no experimenter is
 connected or the camera is lost (and resumed when frames return), a phase whose time is up
-opens its survey, a full disk or the robot driver's own stop ends it; loop and callback errors are kept for the status panel.
+opens its survey, a full disk or the robot driver's own stop ends it; loop and callback
+errors are kept for the status panel.
 """
 
 from __future__ import annotations
