@@ -36,6 +36,7 @@ from perception.quality import MIN_CLASS_ACCURACY, collect_examples, describe_di
 SAMPLE_FRAMES = 40  # frames spread over the clip that colours are learned from
 SIDE_FRAMES = 120  # frames spread over the clip that the hand side is learned from
 MOTION_MARGIN = math.log(2.0)  # one side must move at least twice as much (in _motion's ratio) to decide
+EDGE_DECISIVE = (0.8, 0.2)  # one side at a frame edge in at least 80 % of its frames, the other in at most 20 %
 MARKER_HUE_AGREEMENT = 12.0  # [OpenCV hue] a given marker colour this close to the clip's band is the band
 VIEW_MARGIN = 0.25  # the camera's colours are read first unless their quality score on the clip is this much lower (CV noise: about 0.1)
 OUTLIER_FLOOR = 60.0  # squared Mahalanobis distance: never call a frame an outlier below this (d = 8)
@@ -45,10 +46,13 @@ def learn_hand_direction(frames: Sequence[np.ndarray], labels: Sequence[str | No
                          gains: Sequence[np.ndarray | None]) -> tuple[float, float] | None:
     """The unit vector w -> h of the hand in the image, from the skin blobs on both sides of the band.
 
-    Evidence, strongest first: only one side shows skin (a sleeve up to the band); the hand
-    moves against the band (its direction swings in Nod frames and its area changes in Talk
-    frames far more than in None frames, while a forearm or a strip of skin beside a watch
-    keeps still); the forearm runs on to a frame edge.
+    Evidence, strongest first: only one side shows skin (a sleeve up to the band); one side
+    nearly always runs on to a frame edge and the other nearly never does (the arm enters the
+    frame, the hand ends in it: this holds even when the whole arm swings with a nod, or a
+    sleeve's colour passes for skin); the hand moves against the band (its direction swings in
+    Nod frames and its area changes in Talk frames far more than in None frames, while a
+    forearm or a strip of skin beside a watch keeps still); the forearm runs on to a frame edge
+    more often.
     """
     rows = []  # (frame, angle, touches edge, area, label)
     for number, (image, gain, label) in enumerate(zip(frames, gains, labels)):
@@ -72,6 +76,8 @@ def learn_hand_direction(frames: Sequence[np.ndarray], labels: Sequence[str | No
         motion[value] = _motion(angles[chosen], areas[chosen], gestures[chosen])
     if min(presence.values()) < 0.25 * max(presence.values()):  # only one side shows skin
         hand_side = presence[True] >= presence[False]
+    elif max(edge_share.values()) >= EDGE_DECISIVE[0] and min(edge_share.values()) <= EDGE_DECISIVE[1]:
+        hand_side = edge_share[True] < edge_share[False]
     elif abs(motion[True] - motion[False]) > MOTION_MARGIN:
         hand_side = motion[True] > motion[False]
     else:  # the forearm runs on to the frame edge
