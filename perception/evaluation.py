@@ -82,6 +82,7 @@ class PersonEvaluation:
     render_s: float = 0.0
     process_s: float = 0.0
     extra: dict[str, float] = field(default_factory=dict)
+    partly_out: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (T,) bool: part of the hand past a frame edge
 
     def steady_mask(self, exclude_hidden: bool = False) -> np.ndarray:
         """Frames whose whole n = 7 window shows one gesture (optionally: and the hand was seen)."""
@@ -113,6 +114,26 @@ class PersonEvaluation:
         mask = self.scored_mask(after_change)
         right = sum(self.predicted[i] == self.truth[i] for i in np.flatnonzero(mask))
         return right / max(1, int(mask.sum()))
+
+    def in_view_mask(self, after_change: int = SCORE_SKIP_FRAMES) -> np.ndarray:
+        """The scored frames whose last ``after_change`` frames all showed the whole hand, unoccluded.
+
+        A hand out of the frame, behind something or cut by the frame edge cannot be read as
+        a gesture by anyone; these frames, and the ``after_change`` frames the dispersion
+        window takes to refill after them, are what ``frame_accuracy`` holds beyond this mask.
+        """
+        out = self.hidden.astype(bool)
+        if len(self.partly_out) == len(out):
+            out = out | self.partly_out.astype(bool)
+        recently_out = np.convolve(out.astype(float), np.ones(after_change), "full")[: len(out)] > 0
+        return self.scored_mask(after_change) & ~recently_out
+
+    def in_view_accuracy(self, after_change: int = SCORE_SKIP_FRAMES) -> float:
+        """``frame_accuracy`` over ``in_view_mask``'s frames only (1.0 when there are none)."""
+        mask = self.in_view_mask(after_change)
+        if not mask.any():
+            return 1.0
+        return sum(self.predicted[i] == self.truth[i] for i in np.flatnonzero(mask)) / int(mask.sum())
 
     def unsure_share(self, after_change: int = SCORE_SKIP_FRAMES) -> float:
         """Share of scored frames the pipeline called unsure."""
@@ -157,13 +178,14 @@ def evaluate_person(
     camera = SyntheticCamera(person, seed=seed + 1, timeline=test, nuisances=nuisances, n_frames=test_frames,
                              width=width, height=height,
                              scene_seed=seed if test_scene_seed is None else test_scene_seed)  # by default the same room
-    truth, hidden = [], []
+    truth, hidden, partly_out = [], [], []
 
     def rendered() -> Iterator[np.ndarray]:
         for packet in camera:
             pose = camera.last_pose
             truth.append(str(packet.truth))
             hidden.append(pose is not None and (not pose.visible or pose.occluded))
+            partly_out.append(pose is not None and pose.partly_out)
             yield packet.image
 
     images = iter(rendered()) if through is None else through(rendered())()  # through: the file is written here
@@ -182,7 +204,8 @@ def evaluate_person(
         process_s += time.perf_counter() - started
         predicted.append(result.label)
         states.append(result.state)
-    return PersonEvaluation(person, calibration, truth, predicted, np.array(hidden), states, render_s, process_s)
+    return PersonEvaluation(person, calibration, truth, predicted, np.array(hidden), states, render_s, process_s,
+                            partly_out=np.array(partly_out, bool))
 
 
 def evaluate_world(world: World, seed: int, **options: object) -> PersonEvaluation:

@@ -50,13 +50,23 @@ class DispersionWindow:
         self._frames.clear()
 
     def push(self, observation: HandObservation) -> None:
-        """Add one frame; an observation without a hand clears the window."""
+        """Add one frame; an observation without a hand clears the window.
+
+        A frame where the contour shows no second tip (f2 = f1) right after one that did keeps
+        the last thumb tip, moved with the wrist: on a closed mouth the thumb's bump comes and
+        goes with noise, and f2 flipping onto f1 would read as a mouth opening (Talk).
+        """
         if observation.state != STATE_OK:
             self.clear()
             return
         w, h = observation.wrist, observation.hand_centre
         f1, f2 = observation.fingertip1, observation.fingertip2
         assert w is not None and h is not None and f1 is not None and f2 is not None
+        if f2 == f1 and self._frames and self._frames[-1][6:8] != self._frames[-1][4:6]:
+            # no second tip in this frame (a closed mouth whose thumb bump noise hid) after one in the last:
+            # the thumb is where it was, relative to the wrist, rather than jumping onto the fingers' tip
+            last = self._frames[-1]
+            f2 = (last[6] + w[0] - last[0], last[7] + w[1] - last[1])
         self._frames.append((w[0], w[1], h[0], h[1], f1[0], f1[1], f2[0], f2[1], max(observation.hand_size_px, 1.0)))
 
     def features(self) -> np.ndarray | None:

@@ -36,6 +36,8 @@ from perception.quality import MIN_CLASS_ACCURACY, collect_examples, describe_di
 SAMPLE_FRAMES = 40  # frames spread over the clip that colours are learned from
 SIDE_FRAMES = 120  # frames spread over the clip that the hand side is learned from
 MOTION_MARGIN = math.log(2.0)  # one side must move at least twice as much (in _motion's ratio) to decide
+SIDE_TRUSTED = 0.6  # the evidence's side is kept without a second look when it finds the hand in this share of the sample
+SIDE_MARGIN = 0.3  # the other side replaces it only when it finds the hand in this much more of the sample
 EDGE_DECISIVE = (0.8, 0.2)  # one side at a frame edge in at least 80 % of its frames, the other in at most 20 %
 MARKER_HUE_AGREEMENT = 12.0  # [OpenCV hue] a given marker colour this close to the clip's band is the band
 VIEW_MARGIN = 0.25  # the camera's colours are read first unless their quality score on the clip is this much lower (CV noise: about 0.1)
@@ -44,7 +46,14 @@ OUTLIER_FLOOR = 60.0  # squared Mahalanobis distance: never call a frame an outl
 
 def learn_hand_direction(frames: Sequence[np.ndarray], labels: Sequence[str | None], params: SegmentationParams,
                          gains: Sequence[np.ndarray | None]) -> tuple[float, float] | None:
-    """The unit vector w -> h of the hand in the image, from the skin blobs on both sides of the band.
+    """The unit vector w -> h of the hand in the image (``hand_side_directions``'s first)."""
+    return hand_side_directions(frames, labels, params, gains)[0]
+
+
+def hand_side_directions(frames: Sequence[np.ndarray], labels: Sequence[str | None], params: SegmentationParams,
+                         gains: Sequence[np.ndarray | None]) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
+    """(w -> h of the hand, w -> the other side) as unit vectors in the image, from the skin blobs on
+    both sides of the band (None: no blob on that side).
 
     Evidence, strongest first: only one side shows skin (a sleeve up to the band); one side
     nearly always runs on to a frame edge and the other nearly never does (the arm enters the
@@ -60,7 +69,7 @@ def learn_hand_direction(frames: Sequence[np.ndarray], labels: Sequence[str | No
             rows.append((number, math.atan2(candidate.direction[1], candidate.direction[0]), candidate.touches_edge,
                          candidate.area_px, label))
     if not rows:
-        return None
+        return None, None
     frame_of = np.array([r[0] for r in rows])
     angles = np.array([r[1] for r in rows])
     edges = np.array([r[2] for r in rows], bool)
@@ -82,8 +91,13 @@ def learn_hand_direction(frames: Sequence[np.ndarray], labels: Sequence[str | No
         hand_side = motion[True] > motion[False]
     else:  # the forearm runs on to the frame edge
         hand_side = edge_share[True] < edge_share[False] if edge_share[True] != edge_share[False] else presence[True] >= presence[False]
-    chosen = side == hand_side
-    x, y = float(np.cos(angles[chosen]).mean()), float(np.sin(angles[chosen]).mean())
+    return _mean_direction(angles[side == hand_side]), _mean_direction(angles[side != hand_side])
+
+
+def _mean_direction(angles: np.ndarray) -> tuple[float, float] | None:
+    if len(angles) == 0:
+        return None
+    x, y = float(np.cos(angles).mean()), float(np.sin(angles).mean())
     norm = math.hypot(x, y)
     return (x / norm, y / norm) if norm > 1e-6 else None
 
@@ -233,14 +247,37 @@ def _fit_view(view: str, sample: list[np.ndarray], side_frames: list[np.ndarray]
     side_gains = clip_gains(side_frames, view) if white_balance else [None] * len(side_frames)
     seed = skin or seed_skin(sample, marker, gains)
     loose = SegmentationParams(marker=marker, skin=seed, downscale=downscale, white_balance=white_balance, colours=view)
-    direction = learn_hand_direction(side_frames, side_labels, loose, side_gains)
+    direction, other = hand_side_directions(side_frames, side_labels, loose, side_gains)
+    params: SegmentationParams | None = None
+    found, failure = -1.0, None
     try:
-        skin = skin or estimate_skin(sample, marker, gains, direction, seed)
+        params, found = _fit_side(view, sample, gains, marker, skin, seed, direction, downscale, white_balance)
     except CalibrationError as error:
+        failure = error
+    if other is not None and found < SIDE_TRUSTED:
+        # the side the blobs' evidence chose reads the clip poorly: the other side, read as the hand, may read
+        # it clearly better (e.g. a sleeve the loose seed took for skin swung with a nodding arm)
+        try:
+            other_params, other_found = _fit_side(view, sample, gains, marker, skin, seed, other, downscale, white_balance)
+        except CalibrationError:
+            pass
+        else:
+            if other_found > found + SIDE_MARGIN:
+                params, found = other_params, other_found
+    if params is None:
+        assert failure is not None
         if given_marker is None:
-            raise
-        raise CalibrationError(f"{error} (marker colour given: hue {given_marker.hue:.0f}): pick the wrist band's colour "
+            raise failure
+        raise CalibrationError(f"{failure} (marker colour given: hue {given_marker.hue:.0f}): pick the wrist band's colour "
                                "again, or leave it out to have the band's colour found in the clip") from None
+    return params, found
+
+
+def _fit_side(view: str, sample: list[np.ndarray], gains: Sequence[np.ndarray | None], marker: MarkerColour,
+              skin: SkinColour | None, seed: SkinColour, direction: tuple[float, float] | None, downscale: int,
+              white_balance: bool) -> tuple[SegmentationParams, float]:
+    """The segmentation with the hand on ``direction``'s side, and the share of ``sample`` where it finds the hand."""
+    skin = skin or estimate_skin(sample, marker, gains, direction, seed)
     params = SegmentationParams(marker=marker, skin=skin, downscale=downscale, white_balance=white_balance,
                                 hand=HandModel(direction=direction), colours=view)
     areas, reaches, colours = [], [], []
