@@ -7,8 +7,8 @@ person's calibration found it clearly worse on their own clip. Grey-world normal
 colours lose under a light unlike the calibration's, but a coloured wall tints its estimate
 and can move the skin out of the table learned for it. So the second view is only asked when
 the first loses the hand in a frame (no marker, no hand, or a hand whose size is unlike the
-calibration's or whose side of the band is unclear: the table cut it up or joined a sleeve or
-the background to it), and its answer is taken only when it is better. Both views' gains are
+calibration's, whose side of the band is unclear or that runs on to the frame edge: the table
+cut it up or joined a sleeve or the background to it), and its answer is taken only when it is better. Both views' gains are
 updated every frame, so each keeps its running estimate of the clip's colours. Where the
 primary has lost this person's hand for LEAD_AFTER frames in a row and the alternative read
 them, the alternative is asked first (one reading a frame, not two), and the primary first
@@ -27,9 +27,9 @@ from perception.hand import STATE_NO_HAND, STATE_NO_MARKER, STATE_OK, STATE_UNSU
 from perception.masks import WhiteBalance
 
 RANK = {STATE_NO_MARKER: 0, STATE_NO_HAND: 1, STATE_UNSURE: 2, STATE_OK: 3}  # better readings rank higher
-# unsure for a colour reason (the table cut the hand up, or joined a sleeve or the background to it):
-# the other view may read it
-ASK_OTHER_UNSURE = ("hand size unlike the calibration", "hand side unclear")
+# unsure for what may be a colour reason (the table cut the hand up, or joined a sleeve or the background
+# to it, which then runs on to the frame edge): the other view may read it
+ASK_OTHER_UNSURE = ("hand size unlike the calibration", "hand side unclear", "hand at the frame edge")
 LEAD_AFTER = 10  # frames in a row read in the alternative's colours, after which it is asked first (saves a reading)
 RECHECK_EVERY = 15  # while the alternative leads, the primary is asked first again every this many frames
 
