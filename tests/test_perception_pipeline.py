@@ -112,3 +112,30 @@ def test_recognition_delays_known_answer() -> None:
     truth = ["None"] * 5 + ["Nod"] * 5 + ["Talk"] * 5
     predicted = ["None"] * 7 + ["Nod"] * 5 + [None] * 3
     assert recognition_delays(truth, predicted) == ([2], 1)
+
+
+def test_a_thumb_tip_that_comes_and_goes_on_a_closed_mouth_is_not_read_as_talk() -> None:
+    """f2 flipping onto f1 (no second tip found) must not make a still hand's mouth look like it opens."""
+    from perception.features import FEATURE_NAMES, DispersionWindow
+    from perception.hand import STATE_OK, HandObservation
+
+    def still(flip: bool, index: int) -> HandObservation:
+        wrist, centre, fingers, thumb = (100.0, 100.0), (130.0, 130.0), (160.0, 162.0), (132.0, 155.0)
+        jitter = 0.3 * ((index * 7919) % 5 - 2)  # [px] a still hand's noise
+        return HandObservation(STATE_OK, wrist=(wrist[0] + jitter, wrist[1]), hand_centre=centre, fingertip1=fingers,
+                               fingertip2=fingers if flip else (thumb[0] + jitter, thumb[1]), hand_size_px=40.0)
+
+    steady, flipping = DispersionWindow(7), DispersionWindow(7)
+    for index in range(7):
+        steady.push(still(False, index))
+        flipping.push(still(index % 2 == 1, index))  # the thumb is lost in every other frame
+    mouth = FEATURE_NAMES.index("std_mouth")
+    steady_features, flipping_features = steady.features(), flipping.features()
+    assert steady_features is not None and flipping_features is not None
+    assert abs(flipping_features[mouth] - steady_features[mouth]) < 0.3  # log10 units: as still as the steady hand
+    # a fist from the start (never a second tip) keeps f2 = f1: nothing is invented
+    fist = DispersionWindow(7)
+    for index in range(7):
+        fist.push(still(True, index))
+    features = fist.features()
+    assert features is not None and features[mouth] == pytest.approx(np.log10(2e-3), abs=1e-6)
