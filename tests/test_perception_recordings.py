@@ -72,10 +72,9 @@ def test_closed_mouth_thumb_is_found_in_memory_and_through_jpeg() -> None:
         assert np.percentile(errors, 90) < 0.15 * person.hand_size_px, np.round(errors, 1)
 
 
-@pytest.mark.xfail(reason="open: this person reads 0.83 calibrated from JPEG-95 in the camera's colours (None taken for "
-                          "Talk), as before the normalised view", strict=False)
 def test_hand_stays_found_when_calibrated_from_jpeg() -> None:
-    """Person 21 calibrated from JPEG-95 frames lost the hand on no-hand frames (75 %)."""
+    """Person 21 calibrated from JPEG-95 frames lost the hand on no-hand frames (75 %), then read None as Talk
+    (0.83) while the thumb tip of the closed mouth came and went; the dispersion window now holds it."""
     result = evaluate_person(_person(21), seed=21, test_frames=150, calibration_repeats=2, frames_per_gesture=45,
                              segment_frames=(30, 75), through=jpeg_round_trip(95))  # before the fix: 8 of 132 "no hand"
     visible = result.confusion(exclude_hidden=True)
