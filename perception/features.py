@@ -53,7 +53,8 @@ class DispersionWindow:
         """Add one frame; an observation without a hand clears the window.
 
         A frame where the contour shows no second tip (f2 = f1) right after one that did keeps
-        the last thumb tip, moved with the wrist: on a closed mouth the thumb's bump comes and
+        the last thumb tip, carried with the hand (its offset from w turned and scaled as w -> h
+        turned and grew since the last frame): on a closed mouth the thumb's bump comes and
         goes with noise, and f2 flipping onto f1 would read as a mouth opening (Talk).
         """
         if observation.state != STATE_OK:
@@ -64,9 +65,8 @@ class DispersionWindow:
         assert w is not None and h is not None and f1 is not None and f2 is not None
         if f2 == f1 and self._frames and self._frames[-1][6:8] != self._frames[-1][4:6]:
             # no second tip in this frame (a closed mouth whose thumb bump noise hid) after one in the last:
-            # the thumb is where it was, relative to the wrist, rather than jumping onto the fingers' tip
-            last = self._frames[-1]
-            f2 = (last[6] + w[0] - last[0], last[7] + w[1] - last[1])
+            # the thumb is where it was on the hand (turned and moved with w -> h), not on the fingers' tip
+            f2 = _carried_thumb(self._frames[-1], w, h)
         self._frames.append((w[0], w[1], h[0], h[1], f1[0], f1[1], f2[0], f2[1], max(observation.hand_size_px, 1.0)))
 
     def features(self) -> np.ndarray | None:
@@ -74,6 +74,17 @@ class DispersionWindow:
         if len(self._frames) < MIN_FRAMES:
             return None
         return dispersion_features(np.array(self._frames, dtype=np.float64))
+
+
+def _carried_thumb(last: tuple[float, ...], wrist: tuple[float, float], centre: tuple[float, float]) -> tuple[float, float]:
+    """The last frame's thumb tip f2 carried to this frame with the hand: w -> f2 turned and scaled as w -> h was."""
+    before = complex(last[2] - last[0], last[3] - last[1])  # w -> h in the last frame [px]
+    now = complex(centre[0] - wrist[0], centre[1] - wrist[1])
+    turn = now / before if abs(before) > 1e-6 else 1.0 + 0j
+    if not 0.5 < abs(turn) < 2.0:  # the hand's outline jumped: keep the thumb's offset as it was
+        turn = 1.0 + 0j
+    thumb = complex(last[6] - last[0], last[7] - last[1]) * turn
+    return (wrist[0] + thumb.real, wrist[1] + thumb.imag)
 
 
 def dispersion_features(frames: np.ndarray) -> np.ndarray:

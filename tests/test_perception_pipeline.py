@@ -139,3 +139,26 @@ def test_a_thumb_tip_that_comes_and_goes_on_a_closed_mouth_is_not_read_as_talk()
         fist.push(still(True, index))
     features = fist.features()
     assert features is not None and features[mouth] == pytest.approx(np.log10(2e-3), abs=1e-6)
+
+
+def test_a_thumb_lost_in_a_nod_is_carried_round_with_the_hand() -> None:
+    """The carried thumb turns with w -> h: a nodding hand whose thumb is lost in every other frame
+    gives the features of the same nod with the thumb always seen."""
+    import math
+
+    from perception.features import DispersionWindow
+    from perception.hand import STATE_OK, HandObservation
+
+    def nodding(angle: float, lost: bool) -> HandObservation:
+        def at(length: float, offset: float) -> tuple[float, float]:  # a point of the hand, turned by the nod
+            return (200.0 + length * math.cos(angle + offset), 150.0 + length * math.sin(angle + offset))
+        fingers, thumb = at(70.0, -0.12), at(52.0, 0.2)
+        return HandObservation(STATE_OK, wrist=(200.0, 150.0), hand_centre=at(35.0, 0.0), fingertip1=fingers,
+                               fingertip2=fingers if lost else thumb, hand_size_px=40.0)
+
+    seen, carried = DispersionWindow(7), DispersionWindow(7)
+    for index in range(7):
+        angle = 0.35 * math.sin(2 * math.pi * index / 10.0)  # [rad] a 3 Hz nod at 30 fps
+        seen.push(nodding(angle, False))
+        carried.push(nodding(angle, index % 2 == 1))
+    assert np.allclose(carried.features(), seen.features(), atol=1e-6)
