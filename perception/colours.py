@@ -14,7 +14,6 @@ from perception.masks import CHROMA_BINS, CLIPPED_LEVEL, MarkerColour, SkinColou
 AUTO_SATURATION_MIN = 170  # a marker is more saturated than skin (<= about 0.6 * 255) and most backgrounds
 AUTO_VALUE_MIN = 60
 SKIN_SPREAD_CELLS = 0.8  # std [table cells] of the blur of the hand's chroma histogram
-LUMA_FLOOR_OF_MEDIAN = 0.35  # the skin luma floor is at least this share of the calibration hand's median luma
 MARKER_HUE_CANDIDATES = 3  # strongest saturated hues weighed as the band
 SKIN_HUE_FLOOR = 0.1  # a candidate band's score scales with this plus the share of its pixels that are not skin-coloured
 LOOSE_SKIN = SkinColour(low=(25.0, 134.0, 70.0), high=(255.0, 190.0, 135.0))
@@ -245,10 +244,7 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
         raise CalibrationError("the hand's colour cannot be told from the background in the calibration frames")
     rows, columns = np.nonzero(grid)
     width = 256 // CHROMA_BINS
-    # luma floor: well below the hand's darkest pixels, for shade and a dimmer light later; and never
-    # below a third of its median, so a dark sleeve that joined the hand in some frames (its chroma
-    # near skin once balanced) does not drag the floor down to the sleeve's darkness
-    y_low = max(15.0, 0.55 * float(np.percentile(hand[:, 0], 2.0)), LUMA_FLOOR_OF_MEDIAN * float(np.median(hand[:, 0])))
+    y_low = max(15.0, 0.55 * float(np.percentile(hand[:, 0], 2.0)))
     return SkinColour(
         low=(y_low, float(rows.min() * width), float(columns.min() * width)),
         high=(255.0, float(min(255, (rows.max() + 1) * width - 1)), float(min(255, (columns.max() + 1) * width - 1))),
