@@ -12,6 +12,7 @@ from perception.hand import SegmentationParams, _coarse
 from perception.masks import CHROMA_BINS, CLIPPED_LEVEL, MarkerColour, SkinColour, balanced, chroma_cells, downscaled, marker_mask
 
 AUTO_SATURATION_MIN = 170  # a marker is more saturated than skin (<= about 0.6 * 255) and most backgrounds
+AUTO_SATURATION_FALLBACKS = (140, 115)  # tried in turn when no colour that saturated is in most frames (bright light washes a band out)
 AUTO_VALUE_MIN = 60
 SKIN_SPREAD_CELLS = 0.8  # std [table cells] of the blur of the hand's chroma histogram
 MARKER_HUE_CANDIDATES = 3  # strongest saturated hues weighed as the band
@@ -36,26 +37,40 @@ def marker_from_pixel(image: np.ndarray, x: int, y: int, radius: int = 3) -> Mar
 def find_marker_colour(frames: Sequence[np.ndarray], gains: Sequence[np.ndarray | None] | None = None) -> MarkerColour:
     """The dominant saturated hue of the frames: the wrist band (III-A).
 
-    ``gains`` are each frame's white-balance gains (None: the frames as they are). Raises
-    CalibrationError when the frames hold no strongly saturated colour.
+    ``gains`` are each frame's white-balance gains (None: the frames as they are). The band is
+    looked for among strongly saturated pixels first; bright light or overexposure washes a band
+    out, so when no such colour is in most frames, less saturated ones are tried in turn
+    (AUTO_SATURATION_FALLBACKS), the candidates still scored against skin. Raises
+    CalibrationError when even those are missing.
     """
     gains = list(gains) if gains is not None else [None] * len(frames)
+    pixels = [cv2.cvtColor(balanced(downscaled(image, 4), gain), cv2.COLOR_BGR2HSV).reshape(-1, 3)
+              for image, gain in zip(frames, gains)]
+    for saturation_min in (AUTO_SATURATION_MIN, *AUTO_SATURATION_FALLBACKS):
+        found = _saturated_band(frames, gains, pixels, saturation_min)
+        if found is not None:
+            return found
+    raise CalibrationError("no marker found: no strongly saturated colour in the calibration frames")
+
+
+def _saturated_band(frames: Sequence[np.ndarray], gains: Sequence[np.ndarray | None], pixels: Sequence[np.ndarray],
+                    saturation_min: int) -> MarkerColour | None:
+    """The band among pixels at least ``saturation_min`` saturated, or None when most frames have none."""
     histogram = np.zeros(180)
     saturations: list[np.ndarray] = []
     values: list[np.ndarray] = []
     hues: list[np.ndarray] = []
-    for image, gain in zip(frames, gains):
-        hsv = cv2.cvtColor(balanced(downscaled(image, 4), gain), cv2.COLOR_BGR2HSV).reshape(-1, 3)
-        keep = (hsv[:, 1] >= AUTO_SATURATION_MIN) & (hsv[:, 2] >= AUTO_VALUE_MIN)
+    for hsv in pixels:
+        keep = (hsv[:, 1] >= saturation_min) & (hsv[:, 2] >= AUTO_VALUE_MIN)
         selected = hsv[keep]
-        excess = selected[:, 1].astype(np.float64) - (AUTO_SATURATION_MIN - 10)
+        excess = selected[:, 1].astype(np.float64) - (saturation_min - 10)
         frame_histogram = np.bincount(selected[:, 0], weights=excess * excess, minlength=180)[:180]  # favour the most saturated
         histogram += frame_histogram / max(1.0, float(frame_histogram.sum()))  # each frame one vote: the band is in most
         hues.append(selected[:, 0])
         saturations.append(selected[:, 1])
         values.append(selected[:, 2])
-    if histogram.sum() < 0.5 * len(frames):
-        raise CalibrationError("no marker found: no strongly saturated colour in the calibration frames")
+    if histogram.sum() < 0.5 * len(pixels):
+        return None
     kernel = np.array([1, 2, 3, 2, 1], float)
     smooth = np.convolve(np.concatenate([histogram[-2:], histogram, histogram[:2]]), kernel, "valid")
     all_hues = np.concatenate(hues).astype(np.float64)
@@ -77,8 +92,6 @@ def find_marker_colour(frames: Sequence[np.ndarray], gains: Sequence[np.ndarray 
         score = float(smooth[int(peak)]) / (1.0 + 40.0 * fraction) * (1.0 + SKIN_HUE_FLOOR - skin_share)
         if score > best_score:
             best, best_score = candidate, score
-    if best is None:
-        raise CalibrationError("no marker found: no strongly saturated colour in the calibration frames")
     return best
 
 

@@ -21,6 +21,7 @@ from perception.person import PersonAppearance, hsv_to_bgr
 from perception.scene import Nuisances
 from perception.synthetic import SyntheticCamera
 from perception.evaluation import calibration_timeline
+from perception.factors import factor_world
 
 
 def _toy_calibration() -> Calibration:
@@ -160,6 +161,25 @@ def test_marker_picked_from_a_pixel_and_missing_marker() -> None:
         marker_from_pixel(grey, 5, 5)
     with pytest.raises(CalibrationError, match="no marker"):
         find_marker_colour([grey, grey])
+
+
+def test_a_band_washed_out_by_bright_light_is_still_found() -> None:
+    """Overexposure lowers a band's saturation below the first threshold; the less saturated
+    fallbacks still find it, and a clip with no saturated colour at all still fails."""
+    import cv2
+
+    band_hsv = np.uint8([[[120, 150, 240]]])  # a blue band at saturation 150 (< AUTO_SATURATION_MIN)
+    band_bgr = cv2.cvtColor(band_hsv, cv2.COLOR_HSV2BGR)[0, 0]
+    frames = []
+    for shift in range(8):
+        image = np.full((240, 320, 3), 215, np.uint8)
+        cv2.circle(image, (160 + shift, 120), 30, (190, 205, 240), -1)  # a pale, clipped hand
+        cv2.rectangle(image, (120 + shift, 150), (200 + shift, 170), tuple(int(v) for v in band_bgr), -1)
+        frames.append(image)
+    assert abs(find_marker_colour(frames).hue - 120) < 3
+    world = factor_world("light bright", 1007)  # a person whose band the bright room washes out
+    camera = SyntheticCamera(world.person, seed=1007, nuisances=world.nuisances, n_frames=60)
+    assert abs(find_marker_colour([packet.image for packet in camera]).hue - _hue(world.person.marker_bgr)) < 6
 
 
 def _hue(bgr: tuple[int, int, int]) -> float:
