@@ -87,7 +87,7 @@ def _build_loop(sensing: str, seed: int, mimic: float, robot: str | None = None,
 
     if sensing in ("auto", "pixels"):
         return build_embedded_loop(seed=seed, intent=intent, tendency_to_mimic=mimic, robot=robot or "wam4",
-                                   driver=driver, paper_exact=paper_exact), "pixels"
+                                   driver=driver, paper_exact=paper_exact, render_ahead=True), "pixels"
     return build_behaviour_loop(seed=seed, intent=intent, tendency_to_mimic=mimic, robot=robot,
                                 paper_exact=paper_exact), "behaviour"
 

@@ -11,6 +11,7 @@ label; a camera is deterministic for its seed and the sequence of ``set_gesture`
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, replace
 
@@ -26,6 +27,9 @@ from perception.scene import Nuisances, light_field, light_gains, noise_bank, re
 from perception.timeline import Timeline
 
 BLEND_PER_FRAME = 0.4  # how fast a gesture's strength follows the commanded gesture (at 30 fps)
+_SCENE_STATE = frozenset({"_background", "_noise", "_field", "person", "_given_person", "nuisances", "timeline"})
+"""Attributes no frame changes (the room, its noise and light, the person, the schedule):
+a checkpoint shares them; every other attribute is copied."""
 
 
 @dataclass(frozen=True)
@@ -77,6 +81,7 @@ class SyntheticCamera(FrameSource):
         if n_frames is not None and n_frames < 0:
             raise ValueError("SyntheticCamera: n_frames must be >= 0")
         self.person = person if person is not None else PersonAppearance.random(np.random.default_rng(seed))
+        self._given_person = self.person  # as given: _open scales it to the frame size (once per open)
         self.seed = int(seed)
         self.scene_seed = int(seed if scene_seed is None else scene_seed)
         self.width, self.height, self.fps = int(width), int(height), float(fps)
@@ -88,7 +93,8 @@ class SyntheticCamera(FrameSource):
 
     # ----------------------------------------------------------------- state
     def _open(self) -> None:
-        person, nuisance = self.person, self.nuisances
+        person, nuisance = self._given_person, self.nuisances
+        self.person = person
         scale = min(self.width / 640.0, self.height / 480.0)
         self._size = person.hand_size_px * scale
         if scale != 1.0:
@@ -125,6 +131,15 @@ class SyntheticCamera(FrameSource):
         self._previous_tip: tuple[float, float] | None = None
         self._closed = False
         self.last_pose: HandPose | None = None
+
+    def checkpoint(self) -> SyntheticCamera:
+        """A copy that renders exactly the frames this camera renders from here on, for the same
+        ``set_gesture`` calls (to render ahead and go back: sessions.render_ahead). The scene's
+        read-only arrays are shared; the motion, the random generator and the events are copied."""
+        clone = object.__new__(type(self))
+        clone.__dict__.update({name: value if name in _SCENE_STATE else copy.deepcopy(value)
+                               for name, value in self.__dict__.items()})
+        return clone
 
     def set_gesture(self, label: str) -> None:
         """Perform ``label`` ("Nod", "Talk" or "None") from the next frame on (live driving)."""

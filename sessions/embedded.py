@@ -177,6 +177,7 @@ def build_embedded_loop(
     calibration_seconds: float = CALIBRATION_SECONDS,
     read_timeout_s: float = 2.0,
     driver: RobotDriver | None = None,
+    render_ahead: bool = False,
 ) -> InteractionLoop:
     """The embedded default loop (see the module docstring).
 
@@ -187,7 +188,9 @@ def build_embedded_loop(
     ``controller_factory`` to a fresh Algorithm 1 controller over GradientPSR(max_length=2)
     each phase, scheduled in seconds at the config's step rate (``paper_exact``: Algorithm 1
     as written, docs/paper-departures.md); ``person`` to an IntentParticipant(intent,
-    tendency_to_mimic, seed).
+    tendency_to_mimic, seed). ``render_ahead``: the synthetic camera renders in a second
+    process while the pipeline classifies (sessions.render_ahead: the same frames, bit for bit;
+    worth it with two cores and a loop run as fast as it goes).
     """
     from perception.pipeline import GesturePipeline
     from perception.synthetic import SyntheticCamera
@@ -197,7 +200,12 @@ def build_embedded_loop(
         config = replace(config, seed=seed)
     appearance = PersonAppearance.random(np.random.default_rng([seed, 21]))
     calibration = calibrate_synthetic_person(appearance, seed, config.frame_rate_hz, camera_size, calibration_seconds)
-    camera = SyntheticCamera(appearance, seed=seed * 7919 + 2, width=camera_size[0], height=camera_size[1], fps=config.frame_rate_hz)
+    synthetic = SyntheticCamera(appearance, seed=seed * 7919 + 2, width=camera_size[0], height=camera_size[1], fps=config.frame_rate_hz)
+    camera: FrameSource = synthetic
+    if render_ahead:
+        from sessions.render_ahead import RenderAheadCamera
+
+        camera = RenderAheadCamera(synthetic)
     rig, _ = build_arm_rig(robot, seed=seed, driver=driver)
     return InteractionLoop(
         config,
