@@ -11,6 +11,7 @@ terminal (stdin closed) the session is suspended and `session resume ID` goes on
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -79,17 +80,29 @@ def _check_seed(seed: int | None) -> None:
 
 def _build_loop(sensing: str, seed: int, mimic: float, robot: str | None = None,
                 driver: RobotDriver | None = None, intent: str = "imitate",
-                paper_exact: bool = False) -> tuple[InteractionLoop, str]:
+                paper_exact: bool = False, data_dir: Path | None = None) -> tuple[InteractionLoop, str]:
     """The simulated participant's loop: pixels on ``robot`` (default wam4) driven by ``driver``
     (default the simulated arm), or behaviour level (the arm simulated when ``robot`` is given);
-    the first phase's ``intent``; ``paper_exact``: Algorithm 1 as written."""
+    the first phase's ``intent``; ``paper_exact``: Algorithm 1 as written. With pixels the
+    synthetic camera renders ahead in a second process where there are two cores, and the
+    simulated participant's calibration is kept in ``data_dir``/cache (both change no result:
+    sessions.render_ahead, sessions.calibration_cache)."""
     from sessions.embedded import build_behaviour_loop, build_embedded_loop
 
     if sensing in ("auto", "pixels"):
         return build_embedded_loop(seed=seed, intent=intent, tendency_to_mimic=mimic, robot=robot or "wam4",
-                                   driver=driver, paper_exact=paper_exact, render_ahead=True), "pixels"
+                                   driver=driver, paper_exact=paper_exact, render_ahead=_cores() >= 2,
+                                   calibration_cache=None if data_dir is None else data_dir / "cache"), "pixels"
     return build_behaviour_loop(seed=seed, intent=intent, tendency_to_mimic=mimic, robot=robot,
                                 paper_exact=paper_exact), "behaviour"
+
+
+def _cores() -> int:
+    """CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - systems without affinity
+        return os.cpu_count() or 1
 
 
 def _build_live_loop(camera: str, calibration_path: str, seed: int, robot: str | None = None,
@@ -212,7 +225,7 @@ def _session_run(args: argparse.Namespace) -> int:
                                                  args.paper_exact), "camera"
             else:
                 loop, sensing = _build_loop(args.sensing, seed, args.mimic, args.robot, hardware.driver, first,
-                                            args.paper_exact)
+                                            args.paper_exact, store.data_dir)
             hardware.ready_arm(model)  # re-armed after a stop, at rest: just before the phases
             session = Session(store, protocol, loop, extra_config={
                 "seed": seed, "sensing": sensing, "speed": speed, "mimic": args.mimic, "robot": args.robot,
@@ -277,7 +290,7 @@ def _session_resume(args: argparse.Namespace) -> int:
             loop = _build_live_loop(args.camera, args.calibration, seed, robot, hardware.driver, paper_exact)
         else:
             loop, _ = _build_loop(sensing, seed, float(config.get("mimic", 0.0)), robot, hardware.driver,
-                                  paper_exact=paper_exact)
+                                  paper_exact=paper_exact, data_dir=store.data_dir)
         hardware.ready_arm(model)
         session = Session(store, protocol, loop, session_id=row.session_id, video_fps=float(config.get("video_fps", 15.0)),
                           jpeg_quality=int(config.get("jpeg_quality", 75)), resuming=True)

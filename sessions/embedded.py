@@ -17,6 +17,7 @@ ConfusionSensor, sessions.rig.BehaviourRig), for sweeps over many participants.
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 from typing import TypedDict
 
 import numpy as np
@@ -130,8 +131,23 @@ def _person(seed: int, intent: str, tendency_to_mimic: float, config: LoopConfig
 
 
 def calibrate_synthetic_person(person: PersonAppearance, seed: int, frame_rate_hz: float, size: tuple[int, int],
-                               seconds: float = CALIBRATION_SECONDS) -> Calibration:
-    """perception.Calibration fitted on a synthetic clip of ``person`` doing each gesture in turn."""
+                               seconds: float = CALIBRATION_SECONDS, cache_dir: Path | None = None) -> Calibration:
+    """perception.Calibration fitted on a synthetic clip of ``person`` doing each gesture in turn.
+
+    ``cache_dir`` (e.g. the data folder's ``cache``): the calibration is read from there when it
+    was fitted before for exactly these inputs and code (sessions.calibration_cache), else fitted
+    and kept there."""
+    if cache_dir is not None:
+        from sessions.calibration_cache import cached_calibration, calibration_key
+
+        key = calibration_key(person, seed, frame_rate_hz, size, seconds, _fit_synthetic_clip)
+        return cached_calibration(cache_dir, key, lambda: _fit_synthetic_clip(person, seed, frame_rate_hz, size, seconds))
+    return _fit_synthetic_clip(person, seed, frame_rate_hz, size, seconds)
+
+
+def _fit_synthetic_clip(person: PersonAppearance, seed: int, frame_rate_hz: float, size: tuple[int, int],
+                        seconds: float) -> Calibration:
+    """The synthetic calibration clip of ``person`` and the calibration fitted on it (the cache's recipe)."""
     from perception.calibration import fit_calibration
     from perception.synthetic import SyntheticCamera
     from perception.timeline import Timeline
@@ -178,6 +194,7 @@ def build_embedded_loop(
     read_timeout_s: float = 2.0,
     driver: RobotDriver | None = None,
     render_ahead: bool = False,
+    calibration_cache: Path | None = None,
 ) -> InteractionLoop:
     """The embedded default loop (see the module docstring).
 
@@ -190,7 +207,8 @@ def build_embedded_loop(
     as written, docs/paper-departures.md); ``person`` to an IntentParticipant(intent,
     tendency_to_mimic, seed). ``render_ahead``: the synthetic camera renders in a second
     process while the pipeline classifies (sessions.render_ahead: the same frames, bit for bit;
-    worth it with two cores and a loop run as fast as it goes).
+    worth it with two cores and a loop run as fast as it goes). ``calibration_cache``: a folder
+    where the simulated participant's calibration is kept (calibrate_synthetic_person).
     """
     from perception.pipeline import GesturePipeline
     from perception.synthetic import SyntheticCamera
@@ -199,7 +217,8 @@ def build_embedded_loop(
     if config.seed != seed:
         config = replace(config, seed=seed)
     appearance = PersonAppearance.random(np.random.default_rng([seed, 21]))
-    calibration = calibrate_synthetic_person(appearance, seed, config.frame_rate_hz, camera_size, calibration_seconds)
+    calibration = calibrate_synthetic_person(appearance, seed, config.frame_rate_hz, camera_size, calibration_seconds,
+                                             calibration_cache)
     synthetic = SyntheticCamera(appearance, seed=seed * 7919 + 2, width=camera_size[0], height=camera_size[1], fps=config.frame_rate_hz)
     camera: FrameSource = synthetic
     if render_ahead:
