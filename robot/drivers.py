@@ -136,13 +136,14 @@ class SimulatedDriver(RobotDriver):
         gain = 1.0 - np.exp(-period / self.servo_time_constant_s)
         start_t, start_q = previous if previous is not None else (self._time, self._state.copy())
         end_t, end_q = current
+        span = end_t - start_t
+        change = end_q - start_q  # (nq,) [rad]
         while self._time + period <= end_t + 1e-12:
             self._time += period
-            span = end_t - start_t
-            fraction = 1.0 if span <= 0 else np.clip((self._time - start_t) / span, 0.0, 1.0)
-            target = start_q + fraction * (end_q - start_q)
+            fraction = 1.0 if span <= 0 else min(max((self._time - start_t) / span, 0.0), 1.0)
+            target = start_q + fraction * change
             self._state = self._state + gain * (target - self._state)
-            self._history.append((self._time, self._state.copy()))
+            self._history.append((self._time, self._state))  # a new array each tick: kept as it is
 
     def advance(self, t: float) -> None:
         """Let the servo run on to time t [s] holding the last command (no new command)."""
@@ -153,10 +154,10 @@ class SimulatedDriver(RobotDriver):
         """The servo state as it was ``latency_s`` ago, plus measurement noise (nq,) [rad]."""
         wanted = self._time - self.latency_s
         measured = self._history[0][1]
-        for time_s, state in self._history:
-            if time_s > wanted + 1e-12:
+        for time_s, state in reversed(self._history):  # times increase: the latest one not after ``wanted``
+            if time_s <= wanted + 1e-12:
+                measured = state
                 break
-            measured = state
         noise = self._rng.normal(0.0, self.tracking_error, self.model.nq) if self.tracking_error > 0 else 0.0
         return measured + noise
 
