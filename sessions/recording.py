@@ -9,7 +9,8 @@ Entity paths are in :mod:`sessions.entities`; the arm in 3D and its shadow come 
 
 Frames and steps are many and small: their rows wait in memory and go out as columns
 (``send_columns``) at each flush, which costs the loop thread a fraction of one ``log`` call
-per row. Transitions, surveys, alerts and notes are logged at once and flushed. The stream is
+per row. The camera frames kept are JPEG-encoded on a thread of their own (the same bytes,
+off the loop's thread) and waited for at the flush. Transitions, surveys, alerts and notes are logged at once and flushed. The stream is
 flushed to disk every ``flush_interval_s`` (0.2 s) so a killed process loses little (see
 sessions.recovery), and everything flushed can be read while the file is still being written
 (sessions.snapshot). Each flush starts new chunks, so a finished recording is compacted once
@@ -27,6 +28,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -70,6 +72,15 @@ class RecordingFullError(RecordingError, DiskFullError):
     """The disk filled while the recording was written: it keeps what was flushed before."""
 
 
+def _encode_jpeg(image: np.ndarray, quality: int) -> bytes | None:
+    """One camera frame as JPEG bytes; None if OpenCV cannot encode it (the frame is not kept)."""
+    try:
+        ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    except cv2.error:
+        return None
+    return jpeg.tobytes() if ok else None
+
+
 def _point(value: object) -> list[float] | None:
     if value is None:
         return None
@@ -88,12 +99,26 @@ class _Pending:
     numbers: list[np.ndarray] = field(default_factory=list)  # "scalars": one vector per row
     texts: list[str] = field(default_factory=list)  # "text", "state"
     levels: list[str] = field(default_factory=list)  # "text"
-    blobs: list[bytes] = field(default_factory=list)  # "jpeg"
+    blobs: list[bytes] = field(default_factory=list)  # "jpeg", once encoded
+    encoding: list[Future[bytes | None]] = field(default_factory=list)  # "jpeg": one encoding per row
     points: list[np.ndarray] = field(default_factory=list)  # "points": (k, 2) [px] per row
     labels: list[str] = field(default_factory=list)  # "points": one per point
 
     def __len__(self) -> int:
         return len(self.steps)
+
+    def finish_encoding(self) -> int:
+        """"jpeg": wait for the rows' encodings; a frame that could not be encoded is dropped (returns how many)."""
+        blobs = [future.result() for future in self.encoding]
+        keep = [i for i, blob in enumerate(blobs) if blob is not None]
+        dropped = len(blobs) - len(keep)
+        if dropped:
+            self.steps = [self.steps[i] for i in keep]
+            self.times = [self.times[i] for i in keep]
+            self.frames = [self.frames[i] for i in keep]
+        self.blobs = [blob for blob in blobs if blob is not None]
+        self.encoding = []
+        return dropped
 
     def columns(self) -> rr.ComponentColumnList:
         kind = self.kind
@@ -152,6 +177,7 @@ class SessionRecording:
         self._arm_q: list[np.ndarray] = []  # measured joints of the frames waiting for the flush
         self._arm_index: list[tuple[int, float, int]] = []
         self.arm: ArmScene | None = None
+        self._encoder: ThreadPoolExecutor | None = None  # JPEG encoding of the camera frames, started at the first
         self.closed = False
         batcher = rr.ChunkBatcherConfig(flush_tick=self.flush_interval_s)
         self.stream = rr.RecordingStream(APP_ID, recording_id=session_id, batcher_config=batcher)
@@ -252,9 +278,11 @@ class SessionRecording:
         video_due = t - self._last_video_time >= 1.0 / self.video_fps - 1e-6
         if self.consent == "full-video" and frame.image is not None and video_due:
             self._last_video_time = t
-            ok, jpeg = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
-            if ok:
-                self._row(E.CAMERA_IMAGE, "jpeg", t, index).blobs.append(jpeg.tobytes())
+            if self._encoder is None:
+                self._encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="recording-jpeg")
+            # encoded on a thread (OpenCV lets go of the GIL), from a copy the caller cannot change
+            encoding = self._encoder.submit(_encode_jpeg, np.array(frame.image, copy=True), self.jpeg_quality)
+            self._row(E.CAMERA_IMAGE, "jpeg", t, index).encoding.append(encoding)
         if result is not None and self.consent in ("full-video", "landmarks"):
             points = [("wrist", _point(result.wrist)), ("hand_centre", _point(result.hand_centre)),
                       ("fingertip1", _point(result.fingertip1)), ("fingertip2", _point(result.fingertip2))]
@@ -355,6 +383,8 @@ class SessionRecording:
     def _send_pending(self) -> None:
         """Every waiting row as columns: one ``send_columns`` per entity (and per moving link of the arm)."""
         for path, pending in self._pending.items():
+            if pending.kind == "jpeg":
+                self.counts[path] -= pending.finish_encoding()
             if not len(pending):
                 continue
             indexes = [rr.TimeColumn(E.TIMELINE_STEP, sequence=pending.steps),
@@ -409,6 +439,8 @@ class SessionRecording:
                 self.stream.disconnect()
                 done.set()
 
+            if self._encoder is not None:
+                self._encoder.shutdown(wait=True, cancel_futures=True)
             threading.Thread(target=finish, name="recording-close", daemon=True).start()
             if not done.wait(DISCONNECT_TIMEOUT_S if not self.broken else 2.0):
                 self.broken = True

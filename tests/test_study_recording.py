@@ -98,3 +98,43 @@ def test_a_bad_consent_tier_or_unreadable_file_is_refused(tmp_path: Path) -> Non
         entity_row_counts(junk)
     assert verify_recording(junk)[0] is False
 
+
+
+def _camera_jpegs(path: Path) -> list[tuple[int, bytes]]:
+    """(frame index, JPEG bytes) of every camera image in the file, in frame order."""
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    rows: list[tuple[int, bytes]] = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        chunks = RrdReader(str(path)).stream().to_chunks()
+    for chunk in chunks:
+        if str(chunk.entity_path).lstrip("/") != E.CAMERA_IMAGE or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        blob = next(n for n in batch.schema.names if n.endswith("EncodedImage:blob"))
+        frames = batch.column(E.TIMELINE_FRAME).cast("int64").to_pylist()
+        rows += [(int(f), bytes(b[0])) for f, b in zip(frames, batch.column(blob).to_pylist())]
+    return sorted(rows)
+
+
+def test_camera_frames_are_kept_as_the_jpeg_of_the_frame_as_it_was_logged(tmp_path: Path) -> None:
+    """Frames are encoded off the loop's thread: the file holds, in order, the JPEG of each frame as it
+    was when logged (a caller that reuses its buffer afterwards changes nothing)."""
+    import cv2
+
+    path = tmp_path / "session.rrd"
+    recording = SessionRecording(path, "S-jpeg", "full-video", video_fps=30.0, jpeg_quality=80)
+    rng = np.random.default_rng(1)
+    buffer = np.zeros((96, 128, 3), np.uint8)
+    expected = []
+    for i in range(40):
+        buffer[:] = rng.integers(0, 256, size=buffer.shape, dtype=np.uint8)
+        expected.append((i, cv2.imencode(".jpg", buffer, [cv2.IMWRITE_JPEG_QUALITY, 80])[1].tobytes()))
+        recording.on_event(FrameRecord(i, i / 30.0, 0, buffer, None, "None", np.zeros(0), np.zeros(0)))
+        buffer[:] = 0  # the caller's buffer is reused at once
+    recording.close()
+    assert _camera_jpegs(path) == expected
+    assert recording.counts[E.CAMERA_IMAGE] == 40
