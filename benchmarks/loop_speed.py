@@ -1,19 +1,32 @@
 """Speed of the loop and of `shadowpsr reproduce` (figures printed; not a timed test).
 
-- the whole reproduce run (its defaults: 6 pairs with memory x 2000 steps, six predictors);
+- the whole reproduce run (its defaults: 6 pairs with memory x 2000 steps, six predictors),
+  median of --runs;
+- one two-phase headless run with pixels, exactly as a user runs it (`shadowpsr session run
+  --headless`: calibration, 2 x 5 min of synthetic camera + GesturePipeline + simulated WAM at
+  the embodied rate, SQLite + Rerun recording), in a subprocess: wall and CPU (the command and
+  its rendering process), median of --runs; each run in a fresh data folder (the calibration
+  is fitted), or with --warm in one folder whose calibration cache the first run filled;
 - a headless two-phase run of 2 x 5 minutes of simulated interaction (18000 camera frames),
   behaviour level, with the quick arm at 8 Hz (4800 steps) and with the simulated WAM at
   its embodied rate (sessions.embedded.EMBODIED_STEP_RATE_HZ; goal < 30 s each);
 - the embedded loop with real pixels (synthetic camera + GesturePipeline + simulated WAM):
   frames per second, over a short run (set --pixel-seconds).
 
-Run: python benchmarks/loop_speed.py [--skip-reproduce] [--pixel-seconds 10]
-Timings on a shared machine are indicative; rerun on a quiet one.
+Run: python benchmarks/loop_speed.py [--skip-reproduce] [--skip-session] [--runs 3] [--warm] [--pixel-seconds 10]
+Timings on a shared machine are indicative (the load average is printed); rerun on a quiet one.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
 import time
 
 from sessions.embedded import build_behaviour_loop, build_embedded_loop
@@ -42,18 +55,59 @@ def pixel_run(seconds: float, seed: int = 0) -> tuple[float, float, int]:
     return build_seconds, elapsed, loop.frame_index
 
 
+def _load() -> str:
+    with open("/proc/loadavg") as handle:
+        return handle.read().split()[0]
+
+
+def headless_session_run(data_dir: Path, seed: int = 0, phase_seconds: float = 300.0) -> tuple[float, float]:
+    """(wall, CPU) seconds of `shadowpsr session run --headless` (pixels, defaults) in a subprocess;
+    CPU is user + system of the command and every process it waited for (its rendering process)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    started = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "app.cli", "session", "run", "--headless", "--seed", str(seed),
+                    "--data-dir", str(data_dir), "--phase-seconds", str(phase_seconds)], check=True, stdout=subprocess.DEVNULL,
+                   env=dict(os.environ, HOME=str(data_dir.parent / "home")), cwd=Path(__file__).resolve().parent.parent)
+    wall = time.perf_counter() - started
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def _median_line(label: str, runs: list[tuple[float, float]]) -> str:
+    walls, cpus = [w for w, _ in runs], [c for _, c in runs]
+    each = ", ".join(f"{w:.1f}/{c:.1f}" for w, c in runs)
+    return (f"{label}: median {statistics.median(walls):.1f} s wall, {statistics.median(cpus):.1f} s CPU "
+            f"over {len(runs)} runs (wall/CPU each: {each}; goal < 30 s wall)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-reproduce", action="store_true")
+    parser.add_argument("--skip-session", action="store_true", help="skip the two-phase headless run with pixels")
+    parser.add_argument("--runs", type=int, default=3, help="runs of reproduce and of the headless session (median)")
+    parser.add_argument("--warm", action="store_true", help="headless runs share a data folder (calibration cached after the first)")
+    parser.add_argument("--seed", type=int, default=5, help="seed of the headless session's simulated participant")
+    parser.add_argument("--phase-seconds", type=float, default=300.0, help="length of each phase of the headless run (paper: 300)")
     parser.add_argument("--pixel-seconds", type=float, default=10.0, help="simulated seconds of the pixel run (0: skip)")
     args = parser.parse_args()
+    print(f"load average {_load()} on {os.cpu_count()} cores", flush=True)
     if not args.skip_reproduce:
-        started, cpu = time.perf_counter(), time.process_time()
-        run_reproduce(ReproduceConfig())
-        print(
-            f"reproduce (defaults: 6 pairs with memory x 2000 steps): {time.perf_counter() - started:.1f} s wall, "
-            f"{time.process_time() - cpu:.1f} s CPU (goal < 30 s)"
-        )
+        runs = []
+        for _ in range(args.runs):
+            started, cpu = time.perf_counter(), time.process_time()
+            run_reproduce(ReproduceConfig())
+            runs.append((time.perf_counter() - started, time.process_time() - cpu))
+        print(_median_line("reproduce (defaults: 6 pairs with memory x 2000 steps)", runs) + f"; load {_load()}", flush=True)
+    if not args.skip_session:
+        with tempfile.TemporaryDirectory(prefix="shadowpsr-loop-speed-") as folder:
+            runs = []
+            for index in range(args.runs):
+                data = Path(folder) / ("data" if args.warm else f"data-{index}")
+                runs.append(headless_session_run(data, seed=args.seed, phase_seconds=args.phase_seconds))
+                print(f"  headless run {index + 1}: {runs[-1][0]:.1f} s wall, {runs[-1][1]:.1f} s CPU, load {_load()}", flush=True)
+        cache = "warm calibration cache after the first run" if args.warm else "calibration fitted in every run"
+        print(_median_line(f"headless two-phase run with pixels, 2 x {args.phase_seconds:g} s, seed {args.seed} ({cache})", runs)
+              + f"; load {_load()}", flush=True)
     for robot, label in ((None, "quick behaviour-level arm"), ("wam4", "simulated WAM (player, driver, recognition)")):
         wall, cpu, rate, steps = two_phase_behaviour_run(robot=robot)
         print(
