@@ -69,11 +69,17 @@ def test_every_input_and_the_code_name_another_file(tmp_path: Path, person: Pers
     assert calibration_cache.calibration_key(person, 4, 30.0, (640, 480), SECONDS, recipe) != base
 
 
-def test_an_unreadable_file_is_fitted_again_and_replaced(tmp_path: Path, person: PersonAppearance, fitted: Calibration) -> None:
-    calibrate_synthetic_person(person, 4, 30.0, (640, 480), SECONDS, cache_dir=tmp_path)
+def test_an_unreadable_file_is_fitted_again_and_replaced(tmp_path: Path, fitted: Calibration) -> None:
+    fits: list[int] = []
+
+    def fit() -> Calibration:
+        fits.append(1)
+        return fitted
+
+    calibration_cache.cached_calibration(tmp_path, "k", fit)
     (kept,) = _files(tmp_path)
     good = kept.read_text()
+    assert calibration_cache.cached_calibration(tmp_path, "k", fit).to_dict() == fitted.to_dict() and len(fits) == 1
     kept.write_text(good[: len(good) // 2])  # cut short, as by a full disk
-    again = calibrate_synthetic_person(person, 4, 30.0, (640, 480), SECONDS, cache_dir=tmp_path)
-    assert kept.read_text() == good
-    assert again.to_dict() == fitted.to_dict()
+    again = calibration_cache.cached_calibration(tmp_path, "k", fit)
+    assert len(fits) == 2 and kept.read_text() == good and again.to_dict() == fitted.to_dict()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -89,13 +91,14 @@ def test_a_timeline_camera_ends_where_the_camera_ends_and_reopens() -> None:
         ahead.close()
 
 
-def test_a_session_loop_with_render_ahead_stores_the_same_steps() -> None:
+def test_a_session_loop_with_render_ahead_stores_the_same_steps(tmp_path: Path) -> None:
     """The embedded loop (pixels, pipeline, simulated WAM) with and without rendering ahead: same steps,
-    same frame labels (the pipeline's per-frame results), same measured arm."""
+    same frame labels (the pipeline's per-frame results), same measured arm. (The second loop reads
+    the first one's calibration from the cache.)"""
     from sessions.embedded import build_embedded_loop
 
     def run(render_ahead: bool) -> list[tuple]:
-        loop = build_embedded_loop(seed=2, calibration_seconds=9.0, render_ahead=render_ahead)
+        loop = build_embedded_loop(seed=2, calibration_seconds=9.0, render_ahead=render_ahead, calibration_cache=tmp_path)
         steps = loop.run_steps(6)
         camera = loop.pixel_sensor.camera if loop.pixel_sensor is not None else None
         if isinstance(camera, RenderAheadCamera):

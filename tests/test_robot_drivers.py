@@ -102,3 +102,47 @@ def test_emergency_stop_halts_until_rearmed(wam4: RobotModel) -> None:
     with pytest.raises(LimitError, match="later time"):
         driver.command(wam4.rest + 0.01, now)
     driver.command(commands[-1], now + 0.05)
+
+
+def _reference_servo(model: RobotModel, commands: list[tuple[float, np.ndarray]], driver: SimulatedDriver) -> list[np.ndarray]:
+    """The servo of SimulatedDriver's docstring written out plainly (first-order lag towards the linearly
+    interpolated command at every control tick) and its measurement (the state ``latency_s`` ago, found
+    by a forward scan): the measured joints after each command."""
+    period = 1.0 / driver.control_rate_hz
+    gain = 1.0 - np.exp(-period / driver.servo_time_constant_s)
+    time_s, state = 0.0, model.rest.copy()
+    history = [(0.0, state.copy())]
+    previous = (0.0, model.rest.copy())
+    out = []
+    for t, q in commands:
+        start_t, start_q = previous
+        while time_s + period <= t + 1e-12:
+            time_s += period
+            fraction = 1.0 if t - start_t <= 0 else np.clip((time_s - start_t) / (t - start_t), 0.0, 1.0)
+            state = state + gain * (start_q + fraction * (q - start_q) - state)
+            history.append((time_s, state.copy()))
+        previous = (t, q.copy())
+        measured = history[0][1]
+        for when, value in history:
+            if when > time_s - driver.latency_s + 1e-12:
+                break
+            measured = value
+        out.append(measured)
+    return out
+
+
+def test_servo_and_measurement_equal_the_plain_reference_bit_for_bit(wam4: RobotModel) -> None:
+    driver = SimulatedDriver(wam4, tracking_error=0.0)
+    driver.connect()
+    player = GesturePlayer(wam4)
+    commands = []
+    for i in range(600):
+        if i % 50 == 0:
+            player.set_behaviour(("Nod", "Talk", "None")[(i // 50) % 3])
+        commands.append(((i + 1) / 30.0, np.asarray(player.step(1 / 30.0), dtype=float)))
+    measured = []
+    for t, q in commands:
+        driver.command(q, t)
+        measured.append(driver.measured_positions())
+    expected = _reference_servo(wam4, commands, driver)
+    assert all(np.array_equal(a, b) for a, b in zip(measured, expected))
