@@ -1,7 +1,7 @@
 """Speed of the loop and of `shadowpsr reproduce` (figures printed; not a timed test).
 
-- the whole reproduce run (its defaults: 6 pairs with memory x 2000 steps, six predictors),
-  median of --runs;
+- `shadowpsr reproduce` as a user runs it (its defaults: 6 pairs with memory x 2000 steps, six
+  predictors, the report and its figures written), in a subprocess, median of --runs;
 - one two-phase headless run with pixels, exactly as a user runs it (`shadowpsr session run
   --headless`: calibration, 2 x 5 min of synthetic camera + GesturePipeline + simulated WAM at
   the embodied rate, SQLite + Rerun recording), in a subprocess: wall and CPU (the command and
@@ -30,7 +30,6 @@ from pathlib import Path
 import time
 
 from sessions.embedded import build_behaviour_loop, build_embedded_loop
-from sessions.reproduce import ReproduceConfig, run_reproduce
 
 
 def two_phase_behaviour_run(seed: int = 0, minutes: float = 5.0, robot: str | None = None) -> tuple[float, float, float, int]:
@@ -60,17 +59,22 @@ def _load() -> str:
         return handle.read().split()[0]
 
 
-def headless_session_run(data_dir: Path, seed: int = 0, phase_seconds: float = 300.0) -> tuple[float, float]:
-    """(wall, CPU) seconds of `shadowpsr session run --headless` (pixels, defaults) in a subprocess;
-    CPU is user + system of the command and every process it waited for (its rendering process)."""
+def _timed_command(arguments: list[str], folder: Path) -> tuple[float, float]:
+    """(wall, CPU) seconds of `shadowpsr ARGUMENTS` in a subprocess, as a user runs it (app.cli, with its
+    one BLAS thread); CPU is user + system of the command and every process it waited for."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "app.cli", "session", "run", "--headless", "--seed", str(seed),
-                    "--data-dir", str(data_dir), "--phase-seconds", str(phase_seconds)], check=True, stdout=subprocess.DEVNULL,
-                   env=dict(os.environ, HOME=str(data_dir.parent / "home")), cwd=Path(__file__).resolve().parent.parent)
+    subprocess.run([sys.executable, "-m", "app.cli", *arguments], check=True, stdout=subprocess.DEVNULL,
+                   env=dict(os.environ, HOME=str(folder / "home")), cwd=Path(__file__).resolve().parent.parent)
     wall = time.perf_counter() - started
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def headless_session_run(data_dir: Path, seed: int = 0, phase_seconds: float = 300.0) -> tuple[float, float]:
+    """(wall, CPU) seconds of `shadowpsr session run --headless` (pixels, defaults; the rendering process included)."""
+    return _timed_command(["session", "run", "--headless", "--seed", str(seed), "--data-dir", str(data_dir),
+                           "--phase-seconds", str(phase_seconds)], data_dir.parent)
 
 
 def _median_line(label: str, runs: list[tuple[float, float]]) -> str:
@@ -92,12 +96,11 @@ def main() -> None:
     args = parser.parse_args()
     print(f"load average {_load()} on {os.cpu_count()} cores", flush=True)
     if not args.skip_reproduce:
-        runs = []
-        for _ in range(args.runs):
-            started, cpu = time.perf_counter(), time.process_time()
-            run_reproduce(ReproduceConfig())
-            runs.append((time.perf_counter() - started, time.process_time() - cpu))
-        print(_median_line("reproduce (defaults: 6 pairs with memory x 2000 steps)", runs) + f"; load {_load()}", flush=True)
+        with tempfile.TemporaryDirectory(prefix="shadowpsr-loop-speed-") as folder:
+            runs = [_timed_command(["reproduce", "--out", str(Path(folder) / f"out-{index}")], Path(folder))
+                    for index in range(args.runs)]
+        print(_median_line("shadowpsr reproduce (defaults: 6 pairs with memory x 2000 steps, report and figures written)", runs)
+              + f"; load {_load()}", flush=True)
     if not args.skip_session:
         with tempfile.TemporaryDirectory(prefix="shadowpsr-loop-speed-") as folder:
             runs = []
