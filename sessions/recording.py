@@ -7,8 +7,8 @@ Entity paths are in :mod:`sessions.entities`; the arm in 3D and its shadow come 
 :mod:`sessions.arm_scene`. The recording subscribes to the session's event stream
 (:meth:`SessionRecording.on_event`).
 
-Frames and steps are many and small: their rows wait in memory and go out as columns
-(``send_columns``) at each flush, which costs the loop thread a fraction of one ``log`` call
+Frames and steps are many and small: their rows wait in memory (:mod:`sessions.recording_rows`)
+and go out as columns (``send_columns``) at each flush, which costs the loop thread a fraction of one ``log`` call
 per row. The camera frames kept are JPEG-encoded on a thread of their own (the same bytes,
 off the loop's thread) and waited for at the flush. Transitions, surveys, alerts and notes are logged at once and flushed. The stream is
 flushed to disk every ``flush_interval_s`` (0.2 s) so a killed process loses little (see
@@ -28,12 +28,10 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import cv2
 import numpy as np
 import rerun as rr
 
@@ -44,6 +42,7 @@ from sessions.exceptions import SessionError
 from sessions.files import PRIVATE_FILE_MODE, DiskFullError, disk_full_message, is_disk_full, make_private_dir
 from sessions.protocol import CONSENT_TIERS, SurveyAnswers, Transition
 from sessions.records import BEHAVIOURS, FrameRecord, StepRecord
+from sessions.recording_rows import PendingRows, encode_jpeg, overlay_point
 
 if TYPE_CHECKING:
     from robot.model import RobotModel
@@ -70,68 +69,6 @@ class RecordingError(SessionError):
 
 class RecordingFullError(RecordingError, DiskFullError):
     """The disk filled while the recording was written: it keeps what was flushed before."""
-
-
-def _encode_jpeg(image: np.ndarray, quality: int) -> bytes | None:
-    """One camera frame as JPEG bytes; None if OpenCV cannot encode it (the frame is not kept)."""
-    try:
-        ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
-    except cv2.error:
-        return None
-    return jpeg.tobytes() if ok else None
-
-
-def _point(value: object) -> list[float] | None:
-    if value is None:
-        return None
-    array = np.asarray(value, dtype=float).reshape(-1)
-    return [float(array[0]), float(array[1])] if array.size >= 2 and np.all(np.isfinite(array[:2])) else None
-
-
-@dataclass
-class _Pending:
-    """Rows of one entity waiting for the next flush: their (step, time, frame) and values of one kind."""
-
-    kind: str  # "scalars", "text", "state", "jpeg" or "points"
-    steps: list[int] = field(default_factory=list)
-    times: list[float] = field(default_factory=list)  # [s] session clock
-    frames: list[int] = field(default_factory=list)
-    numbers: list[np.ndarray] = field(default_factory=list)  # "scalars": one vector per row
-    texts: list[str] = field(default_factory=list)  # "text", "state"
-    levels: list[str] = field(default_factory=list)  # "text"
-    blobs: list[bytes] = field(default_factory=list)  # "jpeg", once encoded
-    encoding: list[Future[bytes | None]] = field(default_factory=list)  # "jpeg": one encoding per row
-    points: list[np.ndarray] = field(default_factory=list)  # "points": (k, 2) [px] per row
-    labels: list[str] = field(default_factory=list)  # "points": one per point
-
-    def __len__(self) -> int:
-        return len(self.steps)
-
-    def finish_encoding(self) -> int:
-        """"jpeg": wait for the rows' encodings; a frame that could not be encoded is dropped (returns how many)."""
-        blobs = [future.result() for future in self.encoding]
-        keep = [i for i, blob in enumerate(blobs) if blob is not None]
-        dropped = len(blobs) - len(keep)
-        if dropped:
-            self.steps = [self.steps[i] for i in keep]
-            self.times = [self.times[i] for i in keep]
-            self.frames = [self.frames[i] for i in keep]
-        self.blobs = [blob for blob in blobs if blob is not None]
-        self.encoding = []
-        return dropped
-
-    def columns(self) -> rr.ComponentColumnList:
-        kind = self.kind
-        if kind == "scalars":
-            return rr.Scalars.columns(scalars=np.concatenate(self.numbers)).partition([len(r) for r in self.numbers])
-        if kind == "text":
-            return rr.TextLog.columns(text=self.texts, level=self.levels)
-        if kind == "state":
-            return rr.StateChange.columns(state=self.texts)
-        if kind == "jpeg":
-            return rr.EncodedImage.columns(blob=self.blobs, media_type=["image/jpeg"] * len(self.blobs))
-        return rr.Points2D.columns(positions=np.concatenate(self.points), labels=self.labels,
-                                   radii=[4.0] * len(self.labels)).partition([len(p) for p in self.points])
 
 
 class SessionRecording:
@@ -173,7 +110,7 @@ class SessionRecording:
         self._last_flush = self._clock()
         self._last_stage: str | None = None
         self._core_order: list[str] = []  # core tests in the order of the CORE_TESTS vector
-        self._pending: dict[str, _Pending] = {}
+        self._pending: dict[str, PendingRows] = {}
         self._arm_q: list[np.ndarray] = []  # measured joints of the frames waiting for the flush
         self._arm_index: list[tuple[int, float, int]] = []
         self.arm: ArmScene | None = None
@@ -236,11 +173,11 @@ class SessionRecording:
         self.arm = ArmScene(model)
         self.arm.log_static(self.stream)
 
-    def _row(self, path: str, kind: str, time_s: float, frame_index: int | None = None) -> _Pending:
+    def _row(self, path: str, kind: str, time_s: float, frame_index: int | None = None) -> PendingRows:
         """A new row of ``path`` at the session time (and frame) given; the caller adds its value."""
         pending = self._pending.get(path)
         if pending is None:
-            pending = self._pending[path] = _Pending(kind)
+            pending = self._pending[path] = PendingRows(kind)
         pending.steps.append(self.global_step)
         pending.times.append(float(time_s))
         pending.frames.append(self._frame_index if frame_index is None else int(frame_index))
@@ -281,11 +218,11 @@ class SessionRecording:
             if self._encoder is None:
                 self._encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="recording-jpeg")
             # encoded on a thread (OpenCV lets go of the GIL), from a copy the caller cannot change
-            encoding = self._encoder.submit(_encode_jpeg, np.array(frame.image, copy=True), self.jpeg_quality)
+            encoding = self._encoder.submit(encode_jpeg, np.array(frame.image, copy=True), self.jpeg_quality)
             self._row(E.CAMERA_IMAGE, "jpeg", t, index).encoding.append(encoding)
         if result is not None and self.consent in ("full-video", "landmarks"):
-            points = [("wrist", _point(result.wrist)), ("hand_centre", _point(result.hand_centre)),
-                      ("fingertip1", _point(result.fingertip1)), ("fingertip2", _point(result.fingertip2))]
+            points = [("wrist", overlay_point(result.wrist)), ("hand_centre", overlay_point(result.hand_centre)),
+                      ("fingertip1", overlay_point(result.fingertip1)), ("fingertip2", overlay_point(result.fingertip2))]
             found = [(n, p) for n, p in points if p is not None]
             if found:
                 row = self._row(E.OVERLAY_POINTS, "points", t, index)
@@ -391,7 +328,7 @@ class SessionRecording:
                        rr.TimeColumn(E.TIMELINE_TIME, duration=pending.times),
                        rr.TimeColumn(E.TIMELINE_FRAME, sequence=pending.frames)]
             self.stream.send_columns(path, indexes=indexes, columns=pending.columns())
-            self._pending[path] = _Pending(pending.kind)
+            self._pending[path] = PendingRows(pending.kind)
         if self.arm is not None and self._arm_q:
             steps, times, frames = (list(column) for column in zip(*self._arm_index))
             indexes = [rr.TimeColumn(E.TIMELINE_STEP, sequence=steps), rr.TimeColumn(E.TIMELINE_TIME, duration=times),
