@@ -247,8 +247,8 @@ def same_hand(first: HandModel, second: HandModel) -> bool:
     far within a factor VIEW_REACH_RATIO. A view that found the hand on the other side, or
     reaching several hands' lengths, has taken a sleeve or a skin-coloured object for it.
     Unknown directions or reaches are not held against a view."""
-    directions = first.direction, second.direction
-    if directions[0] is not None and directions[1] is not None and float(np.dot(*directions)) < SIDE_SURE:
+    one, other = first.direction, second.direction
+    if one is not None and other is not None and one[0] * other[0] + one[1] * other[1] < SIDE_SURE:
         return False
     if first.reach_px and second.reach_px:
         ratio = second.reach_px / first.reach_px
