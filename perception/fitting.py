@@ -28,7 +28,7 @@ from perception.colours import estimate_skin, find_marker_colour, marker_found_s
 from perception.exceptions import CalibrationError
 from perception.gaussians import fit_gaussians
 from perception.anchor import palm_colour
-from perception.hand import SIDE_SURE, STATE_OK, HandModel, MarkerColour, SegmentationParams, SkinColour, band_candidates, locate_hand
+from perception.hand import STATE_OK, HandModel, MarkerColour, SegmentationParams, SkinColour, band_candidates, locate_hand
 from perception.labels import GESTURES, WINDOW_FRAMES
 from perception.masks import COLOUR_VIEWS, clip_gains
 from perception.quality import MIN_CLASS_ACCURACY, collect_examples, describe_direction, label_segments, quality_of
@@ -40,7 +40,6 @@ SIDE_TRUSTED = 0.6  # the evidence's side is kept without a second look when it 
 SIDE_MARGIN = 0.3  # the other side replaces it only when it finds the hand in this much more of the sample
 EDGE_DECISIVE = (0.8, 0.2)  # one side at a frame edge in at least 80 % of its frames, the other in at most 20 %
 MARKER_HUE_AGREEMENT = 12.0  # [OpenCV hue] a given marker colour this close to the clip's band is the band
-VIEW_REACH_RATIO = 2.0  # two views' reach of the same hand differ by less than this factor (perception.fitting.same_hand)
 VIEW_MARGIN = 0.25  # the camera's colours are read first unless their quality score on the clip is this much lower (CV noise: about 0.1)
 OUTLIER_FLOOR = 60.0  # squared Mahalanobis distance: never call a frame an outlier below this (d = 8)
 
@@ -208,13 +207,9 @@ def fit_calibration(
             # the calibration's own bar (every class read at 90 %) where the normalised ones pass it
     params, _, warnings = fitted[order[0]]
     alternative = fitted[order[1]][0] if len(order) > 1 else None
-    notes: tuple[str, ...] = (f"hand points {describe_direction(params.hand.direction)} from the band",)
-    if alternative is not None and not same_hand(params.hand, alternative.hand):
-        notes += (f"the {alternative.colours} colour view is not used: it took another object for the hand "
-                  f"(pointing {describe_direction(alternative.hand.direction)} from the band)",)
-        alternative = None
     collected = collect_examples(frames(), labels, params, window_frames, alternative)
     segments = label_segments(labels)
+    notes = (f"hand points {describe_direction(params.hand.direction)} from the band",)
     for gesture in GESTURES:
         if len(collected.features[gesture]) < min_examples:
             quality = quality_of(collected, regularisation, notes, segments)
@@ -239,22 +234,6 @@ def fit_calibration(
     quality = quality_of(collected, regularisation, notes, segments)
     calibration.quality = replace(quality, warnings=tuple(warnings) + quality.warnings)
     return calibration
-
-
-def same_hand(first: HandModel, second: HandModel) -> bool:
-    """Whether two colour views' hand models describe the same hand: both views see the same
-    frames, so the hand points the same way from the band (cosine >= SIDE_SURE) and reaches as
-    far within a factor VIEW_REACH_RATIO. A view that found the hand on the other side, or
-    reaching several hands' lengths, has taken a sleeve or a skin-coloured object for it.
-    Unknown directions or reaches are not held against a view."""
-    one, other = first.direction, second.direction
-    if one is not None and other is not None and one[0] * other[0] + one[1] * other[1] < SIDE_SURE:
-        return False
-    if first.reach_px and second.reach_px:
-        ratio = second.reach_px / first.reach_px
-        if not 1.0 / VIEW_REACH_RATIO <= ratio <= VIEW_REACH_RATIO:
-            return False
-    return True
 
 
 def _fit_view(view: str, sample: list[np.ndarray], side_frames: list[np.ndarray], side_labels: Sequence[str | None],
