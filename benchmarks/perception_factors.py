@@ -6,7 +6,10 @@ room, through the same codec) and then labels a --frames test clip with a random
 Frame accuracy scores every frame except the 7 from each gesture change on; unsure and
 no-hand frames count as wrong. Unsure share is over the same frames. Delay: frames from a
 gesture change to the first frame with the new label (median and 95th percentile over all
-changes of the factor's people; changes never recognised are counted apart). "In view" is the
+changes of the factor's people; changes never recognised are counted apart). "Visible" is the
+same accuracy over only the frames whose last 7 frames showed at least part of the hand (a hand
+wholly out of the frame or behind something cannot be read; a hand cut by the edge is kept), with
+"share" the scored frames that is. "In view" is the
 same accuracy over only the frames whose last 7 frames showed the whole hand, unoccluded (a
 hand out of the frame, behind something or cut by its edge cannot be read by anyone), and
 "share" how many of the scored frames those are; "accuracy" counts every scored frame.
@@ -32,7 +35,10 @@ SPLIT_SEEDS = {"tune": 1000, "report": 5000}
 GROUP_OFFSET = 500
 
 
-def _run(job: tuple[str, int, int, int]) -> tuple[str, int, float, float, list[int], int, str, float, float]:
+Row = tuple[str, int, float, float, list[int], int, str, float, float, float, float]
+
+
+def _run(job: tuple[str, int, int, int]) -> Row:
     import cv2
 
     cv2.setNumThreads(1)
@@ -48,11 +54,13 @@ def _run(job: tuple[str, int, int, int]) -> tuple[str, int, float, float, list[i
     try:
         result = evaluate_world(world, seed, test_frames=frames, calibration_repeats=repeats)
     except CalibrationError as error:  # counted as a person read wrong throughout
-        return name, seed, 0.0, 0.0, [], 1, f"{what}; calibration failed: {error}", 0.0, 1.0
+        return name, seed, 0.0, 0.0, [], 1, f"{what}; calibration failed: {error}", 0.0, 1.0, 0.0, 1.0
     delays, missed = result.delays()
-    in_view_share = float(result.in_view_mask().sum()) / max(1, int(result.scored_mask().sum()))
+    scored = max(1, int(result.scored_mask().sum()))
+    in_view_share = float(result.in_view_mask().sum()) / scored
+    visible_share = float(result.visible_mask().sum()) / scored
     return (name, seed, result.frame_accuracy(), result.unsure_share(), delays, missed, what,
-            result.in_view_accuracy(), in_view_share)
+            result.in_view_accuracy(), in_view_share, result.visible_accuracy(), visible_share)
 
 
 def main() -> None:
@@ -85,12 +93,13 @@ def main() -> None:
         for result in pool.map(_run, jobs):  # each person as it is done, so a long run shows progress
             results.append(result)
             print(f"  {result[0]} seed {result[1]}: accuracy {result[2]:.3f} unsure {result[3]:.3f} "
+                  f"visible {result[9]:.3f} ({result[10]:.0%} of frames) "
                   f"in view {result[7]:.3f} ({result[8]:.0%} of frames)", flush=True)
     print(f"split {args.split} (seeds {base}+), {args.people} people per factor, calibration {repeats} x 2 s per gesture, "
           f"{args.frames} test frames each, "
           f"{time.perf_counter() - started:.0f} s, load average {os.getloadavg()[0]:.2f}")
     print(f"{'factor':<26}{'accuracy':>9}{'worst':>7}{'unsure':>8}{'delay med':>10}{'p95':>5}{'missed':>7}"
-          f"{'in view':>9}{'worst':>7}{'share':>7}")
+          f"{'visible':>9}{'worst':>7}{'share':>7}{'in view':>9}{'worst':>7}{'share':>7}")
     worst_factor = 1.0
     for name in names + (["random group"] if args.group else []):
         rows = [r for r in results if r[0] == name]
@@ -100,13 +109,15 @@ def main() -> None:
         median = float(np.median(delays)) if delays else float("nan")
         p95 = float(np.percentile(delays, 95)) if delays else float("nan")
         print(f"{name:<26}{np.mean(accuracies):>9.3f}{min(accuracies):>7.3f}{np.mean([r[3] for r in rows]):>8.3f}"
-              f"{median:>10.1f}{p95:>5.0f}{missed:>7d}{np.mean([r[7] for r in rows]):>9.3f}"
+              f"{median:>10.1f}{p95:>5.0f}{missed:>7d}"
+              f"{np.mean([r[9] for r in rows]):>9.3f}{min(r[9] for r in rows):>7.3f}{np.mean([r[10] for r in rows]):>7.0%}"
+              f"{np.mean([r[7] for r in rows]):>9.3f}"
               f"{min(r[7] for r in rows):>7.3f}{np.mean([r[8] for r in rows]):>7.0%}")
         if name != "random group":
             worst_factor = min(worst_factor, float(np.mean(accuracies)))
         if args.verbose or name == "random group":
             for r in rows:
-                print(f"    seed {r[1]}: accuracy {r[2]:.3f} unsure {r[3]:.3f} in view {r[7]:.3f} ({r[6]})")
+                print(f"    seed {r[1]}: accuracy {r[2]:.3f} unsure {r[3]:.3f} visible {r[9]:.3f} in view {r[7]:.3f} ({r[6]})")
     all_delays = [d for r in results for d in r[4]] or [0]
     print(f"all: delay median {np.median(all_delays):.1f} frames, p95 {np.percentile(all_delays, 95):.0f} frames; "
           f"worst factor mean {worst_factor:.3f}")

@@ -128,6 +128,24 @@ class PersonEvaluation:
         recently_out = np.convolve(out.astype(float), np.ones(after_change), "full")[: len(out)] > 0
         return self.scored_mask(after_change) & ~recently_out
 
+    def visible_mask(self, after_change: int = SCORE_SKIP_FRAMES) -> np.ndarray:
+        """The scored frames whose last ``after_change`` frames all showed at least part of the hand.
+
+        Unlike ``in_view_mask`` a hand cut by the frame edge stays in: only frames where the
+        hand was wholly out of the frame or behind something (and the window's refill after
+        them) are left out, as no reading of them can be right.
+        """
+        out = self.hidden.astype(bool)
+        recently_out = np.convolve(out.astype(float), np.ones(after_change), "full")[: len(out)] > 0
+        return self.scored_mask(after_change) & ~recently_out
+
+    def visible_accuracy(self, after_change: int = SCORE_SKIP_FRAMES) -> float:
+        """``frame_accuracy`` over ``visible_mask``'s frames only (1.0 when there are none)."""
+        mask = self.visible_mask(after_change)
+        if not mask.any():
+            return 1.0
+        return sum(self.predicted[i] == self.truth[i] for i in np.flatnonzero(mask)) / int(mask.sum())
+
     def in_view_accuracy(self, after_change: int = SCORE_SKIP_FRAMES) -> float:
         """``frame_accuracy`` over ``in_view_mask``'s frames only (1.0 when there are none)."""
         mask = self.in_view_mask(after_change)
