@@ -111,7 +111,7 @@ def widened(skin: SkinColour, cells: int = WIDEN_CELLS) -> SkinColour:
     size = 2 * cells + 1
     grid = cv2.dilate(grid, np.ones((size, size), np.uint8)).astype(bool)
     table = tuple("".join("1" if cell else "0" for cell in row) for row in grid)
-    return SkinColour(low=skin.low, high=(255.0, 255.0, 255.0), table=table, reference=skin.reference)
+    return SkinColour(low=skin.low, high=(255.0, 255.0, 255.0), table=table, reference=skin.reference, bands=skin.bands)
 
 
 class SkinAnchor:

@@ -27,8 +27,8 @@ from perception.hand import HandModel, MarkerColour, SegmentationParams, SkinCol
 from perception.labels import GESTURES, WINDOW_FRAMES
 
 FORMAT = "shadowpsr-calibration"
-VERSION = 2
-READABLE_VERSIONS = (1, 2)  # version 1: no hand model, colours of unbalanced frames
+VERSION = 3
+READABLE_VERSIONS = (1, 2, 3)  # 1: no hand model, colours of unbalanced frames; 2: no skin bands
 MAX_FILE_BYTES = 4_000_000  # a calibration is a few kB; anything far larger is not one
 MAX_NESTING = 8  # deepest list/object nesting a calibration file has (covariances: 3)
 
@@ -192,7 +192,8 @@ def _segmentation_dict(params: SegmentationParams) -> dict[str, Any]:
             "value_min": marker.value_min,
         },
         "skin": {"low": list(skin.low), "high": list(skin.high), "table": list(skin.table) if skin.table else None,
-                 "reference": list(skin.reference) if skin.reference is not None else None},
+                 "reference": list(skin.reference) if skin.reference is not None else None,
+                 "bands": [list(band) for band in skin.bands]},
         "white_balance": bool(params.white_balance),
         "colours": params.colours,
         "hand": {
@@ -217,6 +218,7 @@ def _segmentation_from(data: dict[str, Any], source: str, version: int) -> Segme
             table=_table(skin_data.get("table"), source),
             reference=(tuple(_array(skin_data, "reference", (3,), source, "skin.reference"))
                        if skin_data.get("reference") is not None else None),
+            bands=_bands(skin_data.get("bands", []), source) if version >= 3 else (),
         )
         downscale = data.get("downscale", 4)
         if not isinstance(downscale, int) or isinstance(downscale, bool):
@@ -304,6 +306,12 @@ def _table(value: Any, source: str) -> tuple[str, ...] | None:
         return SkinColour(table=tuple(value)).table
     except ValueError as error:
         raise CalibrationError(f"{source}: field 'skin.table': {error}") from None
+
+
+def _bands(value: Any, source: str) -> tuple[tuple[int, int, int, int], ...]:
+    if not isinstance(value, list) or not all(isinstance(band, list) for band in value):
+        raise CalibrationError(f"{source}: field 'skin.bands': not a list of [Cr bin, Cb bin, low, high] lists")
+    return tuple(tuple(band) for band in value)  # type: ignore[misc]  # SkinColour checks each band
 
 
 def _mapping(data: dict[str, Any], name: str, source: str) -> dict[str, Any]:

@@ -9,13 +9,16 @@ import numpy as np
 
 from perception.exceptions import CalibrationError
 from perception.hand import SegmentationParams, _coarse
-from perception.masks import CHROMA_BINS, CLIPPED_LEVEL, MarkerColour, SkinColour, balanced, chroma_cells, downscaled, marker_mask
+from perception.masks import CHROMA_BINS, CLIPPED_LEVEL, LUMA_BINS, MarkerColour, SkinColour, balanced, chroma_cells, downscaled, marker_mask
 
 AUTO_SATURATION_MIN = 170  # a marker is more saturated than skin (<= about 0.6 * 255) and most backgrounds
 AUTO_SATURATION_FALLBACKS = (140, 115)  # tried in turn when no colour that saturated is in most frames (bright light washes a band out)
 AUTO_VALUE_MIN = 60
 SKIN_SPREAD_CELLS = 0.8  # std [table cells] of the blur of the hand's chroma histogram
 MARKER_HUE_CANDIDATES = 3  # strongest saturated hues weighed as the band
+BAND_MIN_SHARE = 0.0005  # a (luma bin, chroma cell) holds at least this share of the hand's pixels to be a skin band
+BAND_WIDEN_BINS = 3  # [luma bins] a band grows each way into luma the background all but lacks
+BAND_ABSENT_SHARE = 0.0005  # "all but lacks": below this share of the background's pixels
 SKIN_HUE_FLOOR = 0.1  # a candidate band's score scales with this plus the share of its pixels that are not skin-coloured
 LOOSE_SKIN = SkinColour(low=(25.0, 134.0, 70.0), high=(255.0, 190.0, 135.0))
 
@@ -262,7 +265,41 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
         low=(y_low, float(rows.min() * width), float(columns.min() * width)),
         high=(255.0, float(min(255, (rows.max() + 1) * width - 1)), float(min(255, (columns.max() + 1) * width - 1))),
         table=tuple("".join("1" if cell else "0" for cell in row) for row in grid),
+        bands=_luma_bands(hand, other, grid.ravel()),
     )
+
+
+def _luma_bands(hand: np.ndarray, other: np.ndarray, table: np.ndarray) -> tuple[tuple[int, int, int, int], ...]:
+    """The hand's chroma cells left out of ``table`` (a background shares their chroma) that are
+    skin at the hand's own brightness: the same likelihood ratio over (luma bin, chroma cell),
+    kept for cells where it holds over a run of luma bins, widened by up to BAND_WIDEN_BINS bins
+    each way while the background is all but absent there (fingers in shadow, the light drifting).
+
+    ``hand``, ``other``: (k, 3) YCrCb pixels; ``table``: (CHROMA_BINS ** 2,) bool cells already skin.
+    """
+    cells = CHROMA_BINS * CHROMA_BINS
+    shift = 8 - int(np.log2(LUMA_BINS))
+
+    def shares(pixels: np.ndarray) -> np.ndarray:  # (LUMA_BINS, cells) share of the pixels in each bin
+        index = (pixels[:, 0].astype(np.intp) >> shift) * cells + chroma_cells(pixels)
+        return np.bincount(index, minlength=LUMA_BINS * cells).reshape(LUMA_BINS, cells) / max(1, len(pixels))
+
+    p_hand, p_other = shares(hand), shares(other)  # (LUMA_BINS, cells)
+    passing = (p_hand >= BAND_MIN_SHARE) & (p_hand > 2.0 * p_other)
+    passing[:, table] = False
+    bands = []
+    for cell in np.flatnonzero(passing.sum(axis=0) >= 2).tolist():  # one bin alone is noise
+        luma_bins = np.flatnonzero(passing[:, cell])
+        low, high = int(luma_bins.min()), int(luma_bins.max())
+        if passing[low:high + 1, cell].mean() < 0.5:
+            continue  # scattered, not a run
+        for _ in range(BAND_WIDEN_BINS):  # fingers in shadow, a highlight, the light drifting
+            if low > 0 and p_other[low - 1, cell] < BAND_ABSENT_SHARE:
+                low -= 1
+            if high < LUMA_BINS - 1 and p_other[high + 1, cell] < BAND_ABSENT_SHARE:
+                high += 1
+        bands.append((cell // CHROMA_BINS, cell % CHROMA_BINS, low, high))
+    return tuple(bands)
 
 
 def _circular_mean_hue(hues: np.ndarray) -> float:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import cv2
 import numpy as np
@@ -52,6 +53,8 @@ def _wrapped(low: float, high: float) -> tuple[tuple[float, float], tuple[float,
 
 CHROMA_BINS = 32  # skin table resolution over (Cr, Cb): 8 levels a bin
 _CHROMA_SHIFT = 3
+LUMA_BINS = 32  # luma resolution of a skin band (SkinColour.bands): 8 levels a bin
+_LUMA_SHIFT = 3
 
 
 @dataclass(frozen=True)
@@ -61,14 +64,22 @@ class SkinColour:
     CHROMA_BINS "0"/"1" over Cb), fitted to one participant's hand and camera. ``reference`` is
     the hand's mean B, G, R in the normalised calibration frames (perception.anchor: the colour
     the hand is brought back to in another room); None when not measured.
+
+    ``bands`` are chroma cells outside the table that are skin only within a luma range, each
+    (Cr bin, Cb bin, lowest luma bin, highest luma bin) in CHROMA_BINS / LUMA_BINS bins: a
+    table or wall sharing some of the hand's chroma at another brightness keeps that chroma
+    out of the table, but not the hand's pixels at the hand's own brightness.
     """
 
     low: tuple[float, float, float] = (30.0, 133.0, 77.0)
     high: tuple[float, float, float] = (255.0, 180.0, 130.0)
     table: tuple[str, ...] | None = None
     reference: tuple[float, float, float] | None = None
+    bands: tuple[tuple[int, int, int, int], ...] = ()
     _lut: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
     _hist: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
+    _band_hist: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)  # (LUMA, CHROMA, CHROMA)
+    _band_mat: Any = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if len(self.low) != 3 or len(self.high) != 3:
@@ -90,6 +101,20 @@ class SkinColour:
             lut = np.array([[255 if c == "1" else 0 for c in row] for row in rows], np.uint8).ravel()
             object.__setattr__(self, "table", rows)
             object.__setattr__(self, "_lut", lut)
+        bands = tuple(tuple(band) for band in self.bands)
+        for band in bands:
+            if (len(band) != 4 or not all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in band)
+                    or not (0 <= band[0] < CHROMA_BINS and 0 <= band[1] < CHROMA_BINS and 0 <= band[2] <= band[3] < LUMA_BINS)):
+                raise ValueError(f"SkinColour: a band must be 4 whole numbers (Cr bin, Cb bin 0..{CHROMA_BINS - 1}, "
+                                 f"lowest <= highest luma bin 0..{LUMA_BINS - 1}), got {band!r}")
+        if bands and self.table is None:
+            raise ValueError("SkinColour: bands need a table")
+        object.__setattr__(self, "bands", tuple(tuple(int(v) for v in band) for band in bands))
+        if bands:
+            hist = np.zeros((LUMA_BINS, CHROMA_BINS, CHROMA_BINS), np.float32)
+            for cr, cb, y_low, y_high in self.bands:
+                hist[y_low:y_high + 1, cr, cb] = 255.0
+            object.__setattr__(self, "_band_hist", hist)
 
 
 def marker_mask(hsv: np.ndarray, marker: MarkerColour) -> np.ndarray:
@@ -115,6 +140,9 @@ def _skin_mask_reference(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
     chroma = (ycrcb[..., 1] >> _CHROMA_SHIFT).astype(np.intp) * CHROMA_BINS + (ycrcb[..., 2] >> _CHROMA_SHIFT)
     mask = skin._lut[chroma]
     mask[ycrcb[..., 0] < skin.low[0]] = 0
+    if skin._band_hist is not None:
+        in_band = skin._band_hist[ycrcb[..., 0] >> _LUMA_SHIFT, ycrcb[..., 1] >> _CHROMA_SHIFT, ycrcb[..., 2] >> _CHROMA_SHIFT] > 0
+        mask[in_band] = 255
     return mask
 
 
@@ -128,7 +156,13 @@ def skin_mask_fast(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
     mask = cv2.calcBackProject([ycrcb], [1, 2], skin._hist, [0, 256, 0, 256], 1.0)
     luma = cv2.inRange(ycrcb[..., 0] if not ycrcb.flags["C_CONTIGUOUS"] else cv2.extractChannel(ycrcb, 0),
                        float(skin.low[0]), 255.0)
-    return cv2.bitwise_and(mask, luma)
+    mask = cv2.bitwise_and(mask, luma)
+    if skin._band_hist is not None:
+        if skin._band_mat is None:  # a 3-d histogram (numpy would pass it as 2-d with 32 channels)
+            object.__setattr__(skin, "_band_mat", cv2.Mat(skin._band_hist, wrap_channels=False))
+        bands = cv2.calcBackProject([ycrcb], [0, 1, 2], skin._band_mat, [0, 256, 0, 256, 0, 256], 1.0)
+        mask = cv2.bitwise_or(mask, bands)
+    return mask
 
 
 CLIPPED_LEVEL = 250  # a pixel with a channel at or above this (before normalisation) is clipped by the sensor

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from app.cli import main
+from perception.calibration import VERSION
 from perception.sources import open_source
 
 CALIBRATION_SEGMENTS = "start_frame,end_frame,gesture\n" + "".join(
@@ -41,7 +42,7 @@ def test_render_writes_video_and_truth(workdir: Path) -> None:
 
 def test_calibrate_writes_a_loadable_file(workdir: Path) -> None:
     data = json.loads((workdir / "calib.json").read_text())
-    assert data["version"] == 2 and set(data["examples"]) == {"Nod", "Talk", "None"}
+    assert data["version"] == VERSION and set(data["examples"]) == {"Nod", "Talk", "None"}
     assert data["quality"]["marker_found_share"] > 0.9 and data["hand"]["direction"] is not None
 
 
@@ -75,7 +76,7 @@ def test_synthetic_source_in_calibrate_and_perceive(tmp_path: Path) -> None:
 def _bad_cases(workdir: Path, out: Path) -> list[tuple[list[str], str]]:
     (out / "bad_segments.csv").write_text("start_frame,end_frame,gesture\n0,10,Wave\n")
     (out / "short_segments.csv").write_text("start_frame,end_frame,gesture\n0,20,Nod\n20,40,Talk\n")
-    (out / "version.json").write_text((workdir / "calib.json").read_text().replace('"version": 2', '"version": 9'))
+    (out / "version.json").write_text((workdir / "calib.json").read_text().replace(f'"version": {VERSION}', '"version": 9'))
     (out / "garbage.avi").write_bytes(b"\x00" * 64)
     (out / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
     (out / "huge_segments.csv").write_text("start_frame,end_frame,gesture\n0,1000000000000,Nod\n")
