@@ -19,6 +19,7 @@ MARKER_HUE_CANDIDATES = 3  # strongest saturated hues weighed as the band
 BAND_MIN_SHARE = 0.0005  # a (luma bin, chroma cell) holds at least this share of the hand's pixels to be a skin band
 BAND_WIDEN_BINS = 3  # [luma bins] a band grows each way into luma the background all but lacks
 BAND_ABSENT_SHARE = 0.0005  # "all but lacks": below this share of the background's pixels
+BAND_COVER = 0.9  # a band holds at least this share of the hand's pixels of its cell, or is not kept
 SKIN_HUE_FLOOR = 0.1  # a candidate band's score scales with this plus the share of its pixels that are not skin-coloured
 LOOSE_SKIN = SkinColour(low=(25.0, 134.0, 70.0), high=(255.0, 190.0, 135.0))
 
@@ -201,7 +202,7 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
     """
     gains = list(gains) if gains is not None else [None] * len(frames)
     params = SegmentationParams(marker=marker, skin=seed if seed is not None else LOOSE_SKIN, white_balance=True)
-    hand_pixels, other_pixels = [], []
+    hand_pixels, other_pixels, thin_pixels = [], [], []
     clipped_hand = 0  # hand pixels with a clipped channel
     for image, gain in zip(frames, gains):
         coarse = _coarse(image, params, gain)
@@ -226,6 +227,7 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
         hued = image.min(axis=2) < CLIPPED_LEVEL  # white (every channel clipped): no hue left to teach
         inside = cv2.erode(mask, np.ones((7, 7), np.uint8)) > 0
         hand_pixels.append(ycrcb[inside & hued])
+        thin_pixels.append(ycrcb[(cv2.erode(mask, np.ones((3, 3), np.uint8)) > 0) & hued])  # fingers and thumb too
         clipped_hand += int(np.count_nonzero(inside & ~hued))
         outside = cv2.dilate(near_band, np.ones((13, 13), np.uint8)) == 0
         other_pixels.append(ycrcb[::3, ::3][outside[::3, ::3]])
@@ -265,7 +267,7 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
         low=(y_low, float(rows.min() * width), float(columns.min() * width)),
         high=(255.0, float(min(255, (rows.max() + 1) * width - 1)), float(min(255, (columns.max() + 1) * width - 1))),
         table=tuple("".join("1" if cell else "0" for cell in row) for row in grid),
-        bands=_luma_bands(hand, other, grid.ravel()),
+        bands=_luma_bands(np.concatenate(thin_pixels), other, grid.ravel()),
     )
 
 
@@ -273,9 +275,12 @@ def _luma_bands(hand: np.ndarray, other: np.ndarray, table: np.ndarray) -> tuple
     """The hand's chroma cells left out of ``table`` (a background shares their chroma) that are
     skin at the hand's own brightness: the same likelihood ratio over (luma bin, chroma cell),
     kept for cells where it holds over a run of luma bins, widened by up to BAND_WIDEN_BINS bins
-    each way while the background is all but absent there (fingers in shadow, the light drifting).
+    each way while the background is all but absent there (fingers in shadow, the light drifting),
+    and kept only when it holds nearly all the hand's pixels of its cell: a band whose edge cuts
+    through the hand would make the hand's outline flicker from frame to frame.
 
-    ``hand``, ``other``: (k, 3) YCrCb pixels; ``table``: (CHROMA_BINS ** 2,) bool cells already skin.
+    ``hand``: (k, 3) YCrCb pixels of the hand, thin parts included (a thumb is often darker than
+    the palm); ``other``: (m, 3) of the background; ``table``: (CHROMA_BINS ** 2,) bool cells already skin.
     """
     cells = CHROMA_BINS * CHROMA_BINS
     shift = 8 - int(np.log2(LUMA_BINS))
@@ -298,6 +303,8 @@ def _luma_bands(hand: np.ndarray, other: np.ndarray, table: np.ndarray) -> tuple
                 low -= 1
             if high < LUMA_BINS - 1 and p_other[high + 1, cell] < BAND_ABSENT_SHARE:
                 high += 1
+        if p_hand[low:high + 1, cell].sum() < BAND_COVER * p_hand[:, cell].sum():
+            continue  # the hand's own luma runs on into the background's: its edge would flicker in and out
         bands.append((cell // CHROMA_BINS, cell % CHROMA_BINS, low, high))
     return tuple(bands)
 
