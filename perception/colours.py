@@ -20,6 +20,7 @@ BAND_MIN_SHARE = 0.0005  # a (luma bin, chroma cell) holds at least this share o
 BAND_WIDEN_BINS = 3  # [luma bins] a band grows each way into luma the background all but lacks
 BAND_ABSENT_SHARE = 0.0005  # "all but lacks": below this share of the background's pixels
 BAND_COVER = 0.9  # a band holds at least this share of the hand's pixels of its cell, or is not kept
+BAND_HOLD = 0.01  # and at least this share of all the hand's pixels: fewer only move the outline's edge about
 SKIN_HUE_FLOOR = 0.1  # a candidate band's score scales with this plus the share of its pixels that are not skin-coloured
 LOOSE_SKIN = SkinColour(low=(25.0, 134.0, 70.0), high=(255.0, 190.0, 135.0))
 
@@ -260,6 +261,7 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
     grid = grid.astype(bool) | (grown & rare_elsewhere)
     if not grid.any():
         raise CalibrationError("the hand's colour cannot be told from the background in the calibration frames")
+    bands = _luma_bands(np.concatenate(thin_pixels), other, grid.ravel())
     rows, columns = np.nonzero(grid)
     width = 256 // CHROMA_BINS
     y_low = max(15.0, 0.55 * float(np.percentile(hand[:, 0], 2.0)))
@@ -267,7 +269,7 @@ def estimate_skin(frames: Sequence[np.ndarray], marker: MarkerColour,
         low=(y_low, float(rows.min() * width), float(columns.min() * width)),
         high=(255.0, float(min(255, (rows.max() + 1) * width - 1)), float(min(255, (columns.max() + 1) * width - 1))),
         table=tuple("".join("1" if cell else "0" for cell in row) for row in grid),
-        bands=_luma_bands(np.concatenate(thin_pixels), other, grid.ravel()),
+        bands=bands,
     )
 
 
@@ -303,8 +305,11 @@ def _luma_bands(hand: np.ndarray, other: np.ndarray, table: np.ndarray) -> tuple
                 low -= 1
             if high < LUMA_BINS - 1 and p_other[high + 1, cell] < BAND_ABSENT_SHARE:
                 high += 1
-        if p_hand[low:high + 1, cell].sum() < BAND_COVER * p_hand[:, cell].sum():
+        held = p_hand[low:high + 1, cell].sum()
+        if held < BAND_COVER * p_hand[:, cell].sum():
             continue  # the hand's own luma runs on into the background's: its edge would flicker in and out
+        if held < BAND_HOLD:
+            continue  # a few stray pixels at the hand's edge: they would only make its outline waver
         bands.append((cell // CHROMA_BINS, cell % CHROMA_BINS, low, high))
     return tuple(bands)
 

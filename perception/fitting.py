@@ -276,26 +276,46 @@ def _fit_view(view: str, sample: list[np.ndarray], side_frames: list[np.ndarray]
 def _fit_side(view: str, sample: list[np.ndarray], gains: Sequence[np.ndarray | None], marker: MarkerColour,
               skin: SkinColour | None, seed: SkinColour, direction: tuple[float, float] | None, downscale: int,
               white_balance: bool) -> tuple[SegmentationParams, float]:
-    """The segmentation with the hand on ``direction``'s side, and the share of ``sample`` where it finds the hand."""
+    """The segmentation with the hand on ``direction``'s side, and the share of ``sample`` where it finds the hand.
+
+    Skin bands (perception.colours) learned from the clip are kept only when the hand is found
+    in at least as many sample frames with them as without: a band that joins the hand to
+    something else (a dark sleeve at the hand's shadowed edge) costs the hand, not gains it.
+    """
     skin = skin or estimate_skin(sample, marker, gains, direction, seed)
     params = SegmentationParams(marker=marker, skin=skin, downscale=downscale, white_balance=white_balance,
                                 hand=HandModel(direction=direction), colours=view)
-    areas, reaches, colours = [], [], []
-    for image, gain in zip(sample, gains):
-        observation = locate_hand(image, params, gain)
-        if observation.state == STATE_OK and observation.contour is not None and observation.wrist is not None:
-            areas.append(observation.hand_size_px ** 2)
-            offsets = observation.contour - np.array(observation.wrist)
-            reaches.append(float(np.sqrt((offsets ** 2).sum(axis=1)).max()))
-            colour = palm_colour(image, observation.contour, gain) if gain is not None and view == "normalised" else None
-            if colour is not None:
-                colours.append(colour)  # the palm's colour in the normalised frame
+    readings = _read_sample(params, sample, gains)
+    if skin.bands:
+        plain = replace(params, skin=replace(skin, bands=()))
+        plain_readings = _read_sample(plain, sample, gains)
+        if len(plain_readings[0]) > len(readings[0]):
+            params, readings = plain, plain_readings
+    areas, reaches, colours = readings
     if len(areas) >= 3:
         params = replace(params, hand=HandModel(direction, float(np.median(areas)), float(np.percentile(reaches, 95))))
     if len(colours) >= 3:  # the reference the skin anchor brings the hand back to (perception.anchor)
         blue, green, red = (float(v) for v in np.clip(np.median(np.array(colours), axis=0), 1.0, 255.0))
         params = replace(params, skin=replace(params.skin, reference=(blue, green, red)))
     return params, len(areas) / len(sample)
+
+
+def _read_sample(params: SegmentationParams, sample: list[np.ndarray], gains: Sequence[np.ndarray | None],
+                 ) -> tuple[list[float], list[float], list[np.ndarray]]:
+    """(hand areas [px^2], reaches [px], palm colours) of the sample frames where ``params`` reads the hand."""
+    areas: list[float] = []
+    reaches: list[float] = []
+    colours: list[np.ndarray] = []
+    for image, gain in zip(sample, gains):
+        observation = locate_hand(image, params, gain)
+        if observation.state == STATE_OK and observation.contour is not None and observation.wrist is not None:
+            areas.append(observation.hand_size_px ** 2)
+            offsets = observation.contour - np.array(observation.wrist)
+            reaches.append(float(np.sqrt((offsets ** 2).sum(axis=1)).max()))
+            colour = palm_colour(image, observation.contour, gain) if gain is not None and params.colours == "normalised" else None
+            if colour is not None:
+                colours.append(colour)  # the palm's colour in the normalised frame
+    return areas, reaches, colours
 
 
 def calibration_distances(calibration: Calibration, examples: np.ndarray) -> np.ndarray:

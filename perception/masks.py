@@ -55,6 +55,8 @@ CHROMA_BINS = 32  # skin table resolution over (Cr, Cb): 8 levels a bin
 _CHROMA_SHIFT = 3
 LUMA_BINS = 32  # luma resolution of a skin band (SkinColour.bands): 8 levels a bin
 _LUMA_SHIFT = 3
+BAND_MARGIN_BINS = 3  # [luma bins] beyond a band's range, its chroma is skin only next to skin (hysteresis)
+_STRONG, _WEAK = 255.0, 128.0  # band histogram values: skin; skin where it touches skin
 
 
 @dataclass(frozen=True)
@@ -113,8 +115,15 @@ class SkinColour:
         if bands:
             hist = np.zeros((LUMA_BINS, CHROMA_BINS, CHROMA_BINS), np.float32)
             for cr, cb, y_low, y_high in self.bands:
-                hist[y_low:y_high + 1, cr, cb] = 255.0
+                hist[max(0, y_low - BAND_MARGIN_BINS):y_high + 1 + BAND_MARGIN_BINS, cr, cb] = _WEAK
+            for cr, cb, y_low, y_high in self.bands:
+                hist[y_low:y_high + 1, cr, cb] = _STRONG
             object.__setattr__(self, "_band_hist", hist)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_band_mat"] = None  # a cv2.Mat does not survive pickling as one (made again when needed)
+        return state
 
 
 def marker_mask(hsv: np.ndarray, marker: MarkerColour) -> np.ndarray:
@@ -141,9 +150,26 @@ def _skin_mask_reference(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
     mask = skin._lut[chroma]
     mask[ycrcb[..., 0] < skin.low[0]] = 0
     if skin._band_hist is not None:
-        in_band = skin._band_hist[ycrcb[..., 0] >> _LUMA_SHIFT, ycrcb[..., 1] >> _CHROMA_SHIFT, ycrcb[..., 2] >> _CHROMA_SHIFT] > 0
-        mask[in_band] = 255
+        value = skin._band_hist[ycrcb[..., 0] >> _LUMA_SHIFT, ycrcb[..., 1] >> _CHROMA_SHIFT, ycrcb[..., 2] >> _CHROMA_SHIFT]
+        mask[value == _STRONG] = 255
+        mask = _with_margin(mask, value == _WEAK)
     return mask
+
+
+def _with_margin(mask: np.ndarray, weak: np.ndarray) -> np.ndarray:
+    """``mask`` with the ``weak`` pixels (a band's chroma just beyond its luma range) that touch it.
+
+    A hand's thin parts (the thumb turned from the light, a finger in shadow) are a little
+    darker than its palm; where a band's lower edge runs between them, the thin part would be
+    skin in one frame and not in the next. Next to skin it is skin; a background of that
+    chroma and luma away from the hand is not.
+    """
+    grown = cv2.dilate(mask, _MARGIN_KERNEL)
+    mask[weak & (grown > 0)] = 255
+    return mask
+
+
+_MARGIN_KERNEL = np.ones((3, 3), np.uint8)
 
 
 def skin_mask_fast(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
@@ -161,7 +187,10 @@ def skin_mask_fast(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
         if skin._band_mat is None:  # a 3-d histogram (numpy would pass it as 2-d with 32 channels)
             object.__setattr__(skin, "_band_mat", cv2.Mat(skin._band_hist, wrap_channels=False))
         bands = cv2.calcBackProject([ycrcb], [0, 1, 2], skin._band_mat, [0, 256, 0, 256, 0, 256], 1.0)
-        mask = cv2.bitwise_or(mask, bands)
+        mask = cv2.bitwise_or(mask, cv2.inRange(bands, _STRONG, 255))
+        grown = cv2.dilate(mask, _MARGIN_KERNEL)
+        weak = cv2.inRange(bands, _WEAK, _WEAK)
+        mask = cv2.bitwise_or(mask, cv2.bitwise_and(weak, grown))
     return mask
 
 
