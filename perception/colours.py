@@ -21,6 +21,7 @@ BAND_WIDEN_BINS = 3  # [luma bins] a band grows each way into luma the backgroun
 BAND_ABSENT_SHARE = 0.0005  # "all but lacks": below this share of the background's pixels
 BAND_COVER = 0.9  # a band holds at least this share of the hand's pixels of its cell, or is not kept
 BAND_HOLD = 0.01  # and at least this share of all the hand's pixels: fewer only move the outline's edge about
+BAND_APART = 0.1  # and at most this share of the background's pixels of its cell: their brightness is another
 SKIN_HUE_FLOOR = 0.1  # a candidate band's score scales with this plus the share of its pixels that are not skin-coloured
 LOOSE_SKIN = SkinColour(low=(25.0, 134.0, 70.0), high=(255.0, 190.0, 135.0))
 
@@ -310,6 +311,8 @@ def _luma_bands(hand: np.ndarray, other: np.ndarray, table: np.ndarray) -> tuple
             continue  # the hand's own luma runs on into the background's: its edge would flicker in and out
         if held < BAND_HOLD:
             continue  # a few stray pixels at the hand's edge: they would only make its outline waver
+        if p_other[low:high + 1, cell].sum() > BAND_APART * p_other[:, cell].sum():
+            continue  # the background's brightness overlaps the hand's: the band would speckle it all over
         bands.append((cell // CHROMA_BINS, cell % CHROMA_BINS, low, high))
     return tuple(bands)
 
