@@ -311,7 +311,7 @@ def _table(value: Any, source: str) -> tuple[str, ...] | None:
 def _bands(value: Any, source: str) -> tuple[tuple[int, int, int, int], ...]:
     if not isinstance(value, list) or not all(isinstance(band, list) for band in value):
         raise CalibrationError(f"{source}: field 'skin.bands': not a list of [Cr bin, Cb bin, low, high] lists")
-    return tuple(tuple(band) for band in value)  # type: ignore[misc]  # SkinColour checks each band
+    return tuple(tuple(band) for band in value)  # SkinColour checks each band
 
 
 def _mapping(data: dict[str, Any], name: str, source: str) -> dict[str, Any]:

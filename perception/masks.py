@@ -185,7 +185,8 @@ def skin_mask_fast(ycrcb: np.ndarray, skin: SkinColour) -> np.ndarray:
     mask = cv2.bitwise_and(mask, luma)
     if skin._band_hist is not None:
         if skin._band_mat is None:  # a 3-d histogram (numpy would pass it as 2-d with 32 channels)
-            object.__setattr__(skin, "_band_mat", cv2.Mat(skin._band_hist, wrap_channels=False))
+            band_mat = cv2.Mat(skin._band_hist, wrap_channels=False)  # type: ignore[no-untyped-call]
+            object.__setattr__(skin, "_band_mat", band_mat)
         bands = cv2.calcBackProject([ycrcb], [0, 1, 2], skin._band_mat, [0, 256, 0, 256, 0, 256], 1.0)
         mask = cv2.bitwise_or(mask, cv2.inRange(bands, _STRONG, 255))
         grown = cv2.dilate(mask, _MARGIN_KERNEL)
