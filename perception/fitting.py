@@ -6,7 +6,8 @@ saturated hue, or the one given, checked against the clip and replaced, with a w
 it matches the band in too few frames); the skin colour (a likelihood-ratio table of the
 skin next to the band against the rest of the frames); which side of the band the hand is
 on (the forearm runs on to a frame edge and keeps still relative to the band, the hand ends
-inside the frame and pitches when it nods); the hand's usual size and reach. The camera's view
+inside the frame and pitches when it nods; on weak evidence the side that reads the labelled
+clip clearly better); the hand's usual size and reach. The camera's view
 is read first and the normalised one where it loses the hand (perception.views), unless the
 camera's colours alone read the calibration clip clearly worse (perception.quality's score:
 the worst class's cross-validated accuracy, scaled down where the hand is found in few frames),
@@ -38,6 +39,8 @@ SIDE_FRAMES = 120  # frames spread over the clip that the hand side is learned f
 MOTION_MARGIN = math.log(2.0)  # one side must move at least twice as much (in _motion's ratio) to decide
 SIDE_TRUSTED = 0.6  # the evidence's side is kept without a second look when it finds the hand in this share of the sample
 SIDE_MARGIN = 0.3  # the other side replaces it only when it finds the hand in this much more of the sample
+SIDE_SCORE_MARGIN = 0.25  # on weak side evidence, the other side replaces it when it reads the clip this much better (CV noise: about 0.1)
+WEAK_SIDE_RULES = ("motion", "edge share")  # side evidence that a labelled clip may overrule
 EDGE_DECISIVE = (0.8, 0.2)  # one side at a frame edge in at least 80 % of its frames, the other in at most 20 %
 MARKER_HUE_AGREEMENT = 12.0  # [OpenCV hue] a given marker colour this close to the clip's band is the band
 VIEW_MARGIN = 0.25  # the camera's colours are read first unless their quality score on the clip is this much lower (CV noise: about 0.1)
@@ -52,8 +55,16 @@ def learn_hand_direction(frames: Sequence[np.ndarray], labels: Sequence[str | No
 
 def hand_side_directions(frames: Sequence[np.ndarray], labels: Sequence[str | None], params: SegmentationParams,
                          gains: Sequence[np.ndarray | None]) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
-    """(w -> h of the hand, w -> the other side) as unit vectors in the image, from the skin blobs on
-    both sides of the band (None: no blob on that side).
+    """(w -> h of the hand, w -> the other side) as unit vectors in the image (``hand_side_evidence``'s first two)."""
+    hand, other, _ = hand_side_evidence(frames, labels, params, gains)
+    return hand, other
+
+
+def hand_side_evidence(frames: Sequence[np.ndarray], labels: Sequence[str | None], params: SegmentationParams,
+                       gains: Sequence[np.ndarray | None],
+                       ) -> tuple[tuple[float, float] | None, tuple[float, float] | None, str]:
+    """(w -> h of the hand, w -> the other side, the rule that decided) as unit vectors in the image,
+    from the skin blobs on both sides of the band (None: no blob on that side).
 
     Evidence, strongest first: only one side shows skin (a sleeve up to the band); one side
     nearly always runs on to a frame edge and the other nearly never does (the arm enters the
@@ -61,7 +72,8 @@ def hand_side_directions(frames: Sequence[np.ndarray], labels: Sequence[str | No
     sleeve's colour passes for skin); the hand moves against the band (its direction swings in
     Nod frames and its area changes in Talk frames far more than in None frames, while a
     forearm or a strip of skin beside a watch keeps still); the forearm runs on to a frame edge
-    more often.
+    more often. The rule is "one side", "edge", "motion" or "edge share" (the last two are weak:
+    a small strip of skin between a sleeve and the band changes its area as much as a hand does).
     """
     rows = []  # (frame, angle, touches edge, area, label)
     for number, (image, gain, label) in enumerate(zip(frames, gains, labels)):
@@ -69,7 +81,7 @@ def hand_side_directions(frames: Sequence[np.ndarray], labels: Sequence[str | No
             rows.append((number, math.atan2(candidate.direction[1], candidate.direction[0]), candidate.touches_edge,
                          candidate.area_px, label))
     if not rows:
-        return None, None
+        return None, None, "one side"
     frame_of = np.array([r[0] for r in rows])
     angles = np.array([r[1] for r in rows])
     edges = np.array([r[2] for r in rows], bool)
@@ -84,14 +96,15 @@ def hand_side_directions(frames: Sequence[np.ndarray], labels: Sequence[str | No
         edge_share[value] = float(edges[chosen].mean()) if chosen.any() else 1.0
         motion[value] = _motion(angles[chosen], areas[chosen], gestures[chosen])
     if min(presence.values()) < 0.25 * max(presence.values()):  # only one side shows skin
-        hand_side = presence[True] >= presence[False]
+        hand_side, rule = presence[True] >= presence[False], "one side"
     elif max(edge_share.values()) >= EDGE_DECISIVE[0] and min(edge_share.values()) <= EDGE_DECISIVE[1]:
-        hand_side = edge_share[True] < edge_share[False]
+        hand_side, rule = edge_share[True] < edge_share[False], "edge"
     elif abs(motion[True] - motion[False]) > MOTION_MARGIN:
-        hand_side = motion[True] > motion[False]
+        hand_side, rule = motion[True] > motion[False], "motion"
     else:  # the forearm runs on to the frame edge
         hand_side = edge_share[True] < edge_share[False] if edge_share[True] != edge_share[False] else presence[True] >= presence[False]
-    return _mean_direction(angles[side == hand_side]), _mean_direction(angles[side != hand_side])
+        rule = "edge share"
+    return _mean_direction(angles[side == hand_side]), _mean_direction(angles[side != hand_side]), rule
 
 
 def _mean_direction(angles: np.ndarray) -> tuple[float, float] | None:
@@ -185,13 +198,17 @@ def fit_calibration(
     side_step = max(1, len(labels) // SIDE_FRAMES)
     side_frames = [image for index, image in enumerate(frames()) if index % side_step == 0 and index < len(labels)]
     views = COLOUR_VIEWS if white_balance else ("camera",)
+
+    def judge(params: SegmentationParams) -> float:  # how well a segmentation reads the person's own labelled clip
+        return quality_of(collect_examples(frames(), labels, params, window_frames), regularisation).score()
+
     fitted: dict[str, tuple[SegmentationParams, float, list[str]]] = {}
     errors: dict[str, CalibrationError] = {}
     for view in views:  # each colour view learns its own marker and skin colours from the clip
         view_warnings: list[str] = []
         try:
             params, found = _fit_view(view, sample, side_frames, labels[::side_step], marker, skin, downscale,
-                                      white_balance, view_warnings)
+                                      white_balance, view_warnings, judge)
         except CalibrationError as error:
             errors[view] = error
             continue
@@ -238,23 +255,31 @@ def fit_calibration(
 
 def _fit_view(view: str, sample: list[np.ndarray], side_frames: list[np.ndarray], side_labels: Sequence[str | None],
               marker: MarkerColour | None, skin: SkinColour | None, downscale: int, white_balance: bool,
-              warnings: list[str]) -> tuple[SegmentationParams, float]:
+              warnings: list[str], judge: Callable[[SegmentationParams], float] | None = None,
+              ) -> tuple[SegmentationParams, float]:
     """The segmentation of colour ``view`` (perception.masks.COLOUR_VIEWS) learned from the clip's frames,
-    and the share of ``sample`` in which it finds the hand."""
+    and the share of ``sample`` in which it finds the hand.
+
+    When the side evidence is weak (``WEAK_SIDE_RULES``), both sides are fitted and ``judge`` (the
+    cross-validated reading of the person's labelled clip) keeps the other side when it reads the
+    clip clearly better: a strip of bare wrist between a sleeve and the band, taken for the hand,
+    cannot tell Talk from None, while the real hand, washed pale by bright light, still can.
+    """
     gains = clip_gains(sample, view) if white_balance else [None] * len(sample)
     given_marker = marker
     marker = _choose_marker(sample, gains, marker, warnings)
     side_gains = clip_gains(side_frames, view) if white_balance else [None] * len(side_frames)
     seed = skin or seed_skin(sample, marker, gains)
     loose = SegmentationParams(marker=marker, skin=seed, downscale=downscale, white_balance=white_balance, colours=view)
-    direction, other = hand_side_directions(side_frames, side_labels, loose, side_gains)
+    direction, other, rule = hand_side_evidence(side_frames, side_labels, loose, side_gains)
     params: SegmentationParams | None = None
     found, failure = -1.0, None
     try:
         params, found = _fit_side(view, sample, gains, marker, skin, seed, direction, downscale, white_balance)
     except CalibrationError as error:
         failure = error
-    if other is not None and found < SIDE_TRUSTED:
+    weak = rule in WEAK_SIDE_RULES and judge is not None
+    if other is not None and (found < SIDE_TRUSTED or weak):
         # the side the blobs' evidence chose reads the clip poorly: the other side, read as the hand, may read
         # it clearly better (e.g. a sleeve the loose seed took for skin swung with a nodding arm)
         try:
@@ -262,8 +287,12 @@ def _fit_view(view: str, sample: list[np.ndarray], side_frames: list[np.ndarray]
         except CalibrationError:
             pass
         else:
-            if other_found > found + SIDE_MARGIN:
+            if found < SIDE_TRUSTED and other_found > found + SIDE_MARGIN:
                 params, found = other_params, other_found
+            elif weak and params is not None and other_found >= SIDE_TRUSTED:
+                assert judge is not None
+                if judge(other_params) > judge(params) + SIDE_SCORE_MARGIN:
+                    params, found = other_params, other_found
     if params is None:
         assert failure is not None
         if given_marker is None:

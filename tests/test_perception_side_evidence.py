@@ -59,3 +59,24 @@ def test_calibration_reads_the_hand_where_the_evidence_first_chose_the_sleeve() 
     direction = calibration.segmentation.hand.direction
     assert direction is not None and float(np.dot(direction, truth)) > 0.8
     assert calibration.quality.hand_found_share > 0.8
+
+
+def test_on_weak_side_evidence_the_labelled_clip_decides_against_a_strip_of_bare_wrist() -> None:
+    """Bright light on a white wall (tune seed 1009): the hand is washed pale and its area swings less than
+    that of the strip of bare wrist between the sleeve and the band, so the motion rule picks the strip;
+    the strip cannot tell Talk from None in the person's own labelled clip, the hand can."""
+    frames, labels, truth = _render(factor_world("light bright", 1009), 1009, repeats=3)
+    step = max(1, len(labels) // fitting.SIDE_FRAMES)
+    side_frames, side_labels = frames[::step], labels[::step]
+    sample = frames[:: max(1, len(labels) // fitting.SAMPLE_FRAMES)][: fitting.SAMPLE_FRAMES]
+    gains, side_gains = fitting.clip_gains(sample, "camera"), fitting.clip_gains(side_frames, "camera")
+    marker = fitting.find_marker_colour(sample, gains)
+    loose = SegmentationParams(marker=marker, skin=fitting.seed_skin(sample, marker, gains), white_balance=True,
+                               colours="camera")
+    evidence, _, rule = fitting.hand_side_evidence(side_frames, side_labels, loose, side_gains)
+    assert rule in fitting.WEAK_SIDE_RULES and evidence is not None
+    assert float(np.dot(evidence, truth)) < 0.0  # the evidence alone chose the strip
+    calibration = fit_calibration(frames, labels)
+    direction = calibration.segmentation.hand.direction
+    assert direction is not None and float(np.dot(direction, truth)) > 0.8
+    assert calibration.quality.class_accuracy["Talk"] > 0.9  # the strip read Talk in 25 % of the clip
