@@ -199,8 +199,13 @@ def fit_calibration(
     side_frames = [image for index, image in enumerate(frames()) if index % side_step == 0 and index < len(labels)]
     views = COLOUR_VIEWS if white_balance else ("camera",)
 
+    judged: dict[int, tuple[SegmentationParams, float]] = {}  # id -> (params kept alive, score): a pass over the clip each
+
     def judge(params: SegmentationParams) -> float:  # how well a segmentation reads the person's own labelled clip
-        return quality_of(collect_examples(frames(), labels, params, window_frames), regularisation).score()
+        if id(params) not in judged:
+            judged[id(params)] = (params, quality_of(collect_examples(frames(), labels, params, window_frames),
+                                                     regularisation).score())
+        return judged[id(params)][1]
 
     fitted: dict[str, tuple[SegmentationParams, float, list[str]]] = {}
     errors: dict[str, CalibrationError] = {}
@@ -217,8 +222,7 @@ def fit_calibration(
         raise errors[views[0]]
     order = list(fitted)  # the camera's own colours first (perception.views) ...
     if len(order) > 1:
-        scores = [quality_of(collect_examples(frames(), labels, fitted[view][0], window_frames), regularisation).score()
-                  for view in order]
+        scores = [judge(fitted[view][0]) for view in order]
         if scores[0] < scores[1] - VIEW_MARGIN or scores[0] < MIN_CLASS_ACCURACY <= scores[1]:
             order.reverse()  # ... unless they read the clip clearly worse than the normalised ones, or fail
             # the calibration's own bar (every class read at 90 %) where the normalised ones pass it
@@ -260,10 +264,11 @@ def _fit_view(view: str, sample: list[np.ndarray], side_frames: list[np.ndarray]
     """The segmentation of colour ``view`` (perception.masks.COLOUR_VIEWS) learned from the clip's frames,
     and the share of ``sample`` in which it finds the hand.
 
-    When the side evidence is weak (``WEAK_SIDE_RULES``), both sides are fitted and ``judge`` (the
-    cross-validated reading of the person's labelled clip) keeps the other side when it reads the
-    clip clearly better: a strip of bare wrist between a sleeve and the band, taken for the hand,
-    cannot tell Talk from None, while the real hand, washed pale by bright light, still can.
+    When the side evidence is weak (``WEAK_SIDE_RULES``) and the side it chose fails the
+    calibration's own bar on the person's labelled clip (``judge``: the cross-validated reading;
+    some class below 90 %), the other side is fitted too and kept when it reads the clip clearly
+    better: a strip of bare wrist between a sleeve and the band, taken for the hand, cannot tell
+    Talk from None, while the real hand, washed pale by bright light, still can.
     """
     gains = clip_gains(sample, view) if white_balance else [None] * len(sample)
     given_marker = marker
@@ -278,8 +283,9 @@ def _fit_view(view: str, sample: list[np.ndarray], side_frames: list[np.ndarray]
         params, found = _fit_side(view, sample, gains, marker, skin, seed, direction, downscale, white_balance)
     except CalibrationError as error:
         failure = error
-    weak = rule in WEAK_SIDE_RULES and judge is not None
-    if other is not None and (found < SIDE_TRUSTED or weak):
+    doubt = (rule in WEAK_SIDE_RULES and judge is not None and params is not None and found >= SIDE_TRUSTED
+             and other is not None and judge(params) < MIN_CLASS_ACCURACY)
+    if other is not None and (found < SIDE_TRUSTED or doubt):
         # the side the blobs' evidence chose reads the clip poorly: the other side, read as the hand, may read
         # it clearly better (e.g. a sleeve the loose seed took for skin swung with a nodding arm)
         try:
@@ -289,8 +295,8 @@ def _fit_view(view: str, sample: list[np.ndarray], side_frames: list[np.ndarray]
         else:
             if found < SIDE_TRUSTED and other_found > found + SIDE_MARGIN:
                 params, found = other_params, other_found
-            elif weak and params is not None and other_found >= SIDE_TRUSTED:
-                assert judge is not None
+            elif doubt and other_found >= SIDE_TRUSTED:
+                assert judge is not None and params is not None
                 if judge(other_params) > judge(params) + SIDE_SCORE_MARGIN:
                     params, found = other_params, other_found
     if params is None:
