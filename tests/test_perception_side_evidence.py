@@ -29,9 +29,8 @@ def _render(world, seed: int, repeats: int):  # type: ignore[no-untyped-def]
     return frames, timeline.labels(), truth / np.linalg.norm(truth)
 
 
-def test_the_side_that_ends_inside_the_frame_is_the_hand_even_when_the_sleeve_swings_more() -> None:
-    """A dark sleeve the loose seed takes for skin, swung by a nodding arm (tune seed 1001)."""
-    frames, labels, truth = _render(factor_world("second hand passing", 1001), 1001, repeats=3)
+def _side_inputs(frames, labels):  # type: ignore[no-untyped-def]
+    """What calibration hands the side evidence in the camera's colours: frames, labels, loose params, gains."""
     step = max(1, len(labels) // fitting.SIDE_FRAMES)
     side_frames, side_labels = frames[::step], labels[::step]
     sample = frames[:: max(1, len(labels) // fitting.SAMPLE_FRAMES)][: fitting.SAMPLE_FRAMES]
@@ -39,6 +38,13 @@ def test_the_side_that_ends_inside_the_frame_is_the_hand_even_when_the_sleeve_sw
     marker = fitting.find_marker_colour(sample, gains)
     loose = SegmentationParams(marker=marker, skin=fitting.seed_skin(sample, marker, gains), white_balance=True,
                                colours="camera")
+    return side_frames, side_labels, loose, side_gains
+
+
+def test_the_side_that_ends_inside_the_frame_is_the_hand_even_when_the_sleeve_swings_more() -> None:
+    """A dark sleeve the loose seed takes for skin, swung by a nodding arm (tune seed 1001)."""
+    frames, labels, truth = _render(factor_world("second hand passing", 1001), 1001, repeats=3)
+    side_frames, side_labels, loose, side_gains = _side_inputs(frames, labels)
     hand, other = fitting.hand_side_directions(side_frames, side_labels, loose, side_gains)
     assert hand is not None and other is not None
     assert float(np.dot(hand, truth)) > 0.8 and float(np.dot(other, truth)) < 0.0
@@ -66,13 +72,7 @@ def test_on_weak_side_evidence_the_labelled_clip_decides_against_a_strip_of_bare
     that of the strip of bare wrist between the sleeve and the band, so the motion rule picks the strip;
     the strip cannot tell Talk from None in the person's own labelled clip, the hand can."""
     frames, labels, truth = _render(factor_world("light bright", 1009), 1009, repeats=3)
-    step = max(1, len(labels) // fitting.SIDE_FRAMES)
-    side_frames, side_labels = frames[::step], labels[::step]
-    sample = frames[:: max(1, len(labels) // fitting.SAMPLE_FRAMES)][: fitting.SAMPLE_FRAMES]
-    gains, side_gains = fitting.clip_gains(sample, "camera"), fitting.clip_gains(side_frames, "camera")
-    marker = fitting.find_marker_colour(sample, gains)
-    loose = SegmentationParams(marker=marker, skin=fitting.seed_skin(sample, marker, gains), white_balance=True,
-                               colours="camera")
+    side_frames, side_labels, loose, side_gains = _side_inputs(frames, labels)
     evidence, _, rule = fitting.hand_side_evidence(side_frames, side_labels, loose, side_gains)
     assert rule in fitting.WEAK_SIDE_RULES and evidence is not None
     assert float(np.dot(evidence, truth)) < 0.0  # the evidence alone chose the strip
