@@ -125,8 +125,7 @@ class PersonEvaluation:
         out = self.hidden.astype(bool)
         if len(self.partly_out) == len(out):
             out = out | self.partly_out.astype(bool)
-        recently_out = np.convolve(out.astype(float), np.ones(after_change), "full")[: len(out)] > 0
-        return self.scored_mask(after_change) & ~recently_out
+        return self._scored_apart_from(out, after_change)
 
     def visible_mask(self, after_change: int = SCORE_SKIP_FRAMES) -> np.ndarray:
         """The scored frames whose last ``after_change`` frames all showed at least part of the hand.
@@ -135,20 +134,22 @@ class PersonEvaluation:
         hand was wholly out of the frame or behind something (and the window's refill after
         them) are left out, as no reading of them can be right.
         """
-        out = self.hidden.astype(bool)
+        return self._scored_apart_from(self.hidden.astype(bool), after_change)
+
+    def _scored_apart_from(self, out: np.ndarray, after_change: int) -> np.ndarray:
+        """Scored frames with no ``out`` frame (T,) bool among their last ``after_change``."""
         recently_out = np.convolve(out.astype(float), np.ones(after_change), "full")[: len(out)] > 0
         return self.scored_mask(after_change) & ~recently_out
 
     def visible_accuracy(self, after_change: int = SCORE_SKIP_FRAMES) -> float:
         """``frame_accuracy`` over ``visible_mask``'s frames only (1.0 when there are none)."""
-        mask = self.visible_mask(after_change)
-        if not mask.any():
-            return 1.0
-        return sum(self.predicted[i] == self.truth[i] for i in np.flatnonzero(mask)) / int(mask.sum())
+        return self._accuracy_over(self.visible_mask(after_change))
 
     def in_view_accuracy(self, after_change: int = SCORE_SKIP_FRAMES) -> float:
         """``frame_accuracy`` over ``in_view_mask``'s frames only (1.0 when there are none)."""
-        mask = self.in_view_mask(after_change)
+        return self._accuracy_over(self.in_view_mask(after_change))
+
+    def _accuracy_over(self, mask: np.ndarray) -> float:
         if not mask.any():
             return 1.0
         return sum(self.predicted[i] == self.truth[i] for i in np.flatnonzero(mask)) / int(mask.sum())
