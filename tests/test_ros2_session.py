@@ -8,6 +8,8 @@ the arm by itself (stale joint states) is the session's emergency stop, never a 
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -26,6 +28,8 @@ from sessions import entities as E  # noqa: E402
 from sessions.recovery import scalar_rows  # noqa: E402
 from sessions.storage import Store  # noqa: E402
 
+ROOT = Path(__file__).resolve().parents[1]
+
 
 @pytest.fixture
 def fake_arm(monkeypatch: pytest.MonkeyPatch, tmp_path: Path):
@@ -39,15 +43,18 @@ def fake_arm(monkeypatch: pytest.MonkeyPatch, tmp_path: Path):
         fake.close()
 
 
-def test_a_two_phase_session_drives_the_ros2_arm_and_records_its_measured_joints(fake_arm, tmp_path: Path,
-                                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_two_phase_session_drives_the_ros2_arm_and_records_its_measured_joints(fake_arm, tmp_path: Path) -> None:
     model, namespace, fake = fake_arm
     data = tmp_path / "data"
     started = time.monotonic()
-    status = main(["session", "run", "--headless", "--robot-driver", f"ros2:{namespace}", "--ros-domain-id", str(DOMAIN_ID),
-                   "--phase-seconds", "2", "--seed", "4", "--data-dir", str(data)])
-    out = capsys.readouterr().out
-    assert status == 0, out
+    # The session runs in its own process, as it would against a real controller: in this one, its pixel
+    # loop would hold the interpreter from the fake arm's 200 Hz publisher long enough (> 0.2 s) on a
+    # busy machine for the driver's watchdog to call the joint states stale and stop the arm.
+    done = subprocess.run([sys.executable, "-m", "app.cli", "session", "run", "--headless", "--robot-driver",
+                           f"ros2:{namespace}", "--ros-domain-id", str(DOMAIN_ID), "--phase-seconds", "2", "--seed", "4",
+                           "--data-dir", str(data)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    out = done.stdout
+    assert done.returncode == 0, out + done.stderr
     assert "completed, 4 steps" in out, out
     assert f"ROS 2 driver ros2:{namespace}" in out, out
     store = Store(data, create=False)

@@ -78,7 +78,12 @@ def test_check_passes_when_a_phase_ends_early(tmp_path: Path, capsys: pytest.Cap
         session.abort()
         frames = 53
     else:
-        stopper = threading.Timer(0.4, lambda: session.emergency_stop(by="observer, client 2"))
+        def stop_mid_phase() -> None:  # from another thread, at whatever frame the loop is on by then
+            while session.clock.frames < 40:
+                time.sleep(0.001)
+            session.emergency_stop(by="observer, client 2")
+
+        stopper = threading.Thread(target=stop_mid_phase)  # not a timer: on a fast machine the phase ends first
         stopper.start()
         while session.state != ABORTED:
             session.tick()
