@@ -55,11 +55,14 @@ def test_a_two_phase_session_drives_the_ros2_arm_and_records_its_measured_joints
                            "--data-dir", str(data)], cwd=ROOT, capture_output=True, text=True, timeout=300)
     out = done.stdout
     assert done.returncode == 0, out + done.stderr
-    assert "completed, 4 steps" in out, out
-    assert f"ROS 2 driver ros2:{namespace}" in out, out
     store = Store(data, create=False)
     (row,) = store.sessions()
+    phases, notes = store.phases(row.session_id), store.notes(row.session_id)  # why, if it did not complete
     store.close()
+    ended = [line for line in out.splitlines() if " steps" in line]
+    reasons = [(phase.get("intent"), phase.get("end_reason")) for phase in phases]
+    assert "completed, 4 steps" in out, (ended, reasons, notes, done.stderr[-800:])
+    assert f"ROS 2 driver ros2:{namespace}" in out, out
     assert row.config["robot_driver"] == f"ros2:{namespace}" and row.config["speed"] == "realtime"
     recording = row.recording_path
     measured = np.array(scalar_rows(recording, E.ROBOT_Q_MEASURED))  # (frames, 4) [rad]
