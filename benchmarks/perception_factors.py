@@ -28,6 +28,7 @@ import argparse
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,7 +36,20 @@ SPLIT_SEEDS = {"tune": 1000, "report": 5000}
 GROUP_OFFSET = 500
 
 
-Row = tuple[str, int, float, float, list[int], int, str, float, float, float, float]
+class Row(NamedTuple):
+    """One person's figures (see the module docstring for each)."""
+
+    name: str  # the factor, or "random group"
+    seed: int
+    accuracy: float
+    unsure: float
+    delays: list[int]  # [frames] from each gesture change to its first right label
+    missed: int  # changes never recognised
+    what: str  # the person and room, and why calibration failed if it did
+    in_view: float
+    in_view_share: float
+    visible: float
+    visible_share: float
 
 
 def _run(job: tuple[str, int, int, int]) -> Row:
@@ -54,13 +68,13 @@ def _run(job: tuple[str, int, int, int]) -> Row:
     try:
         result = evaluate_world(world, seed, test_frames=frames, calibration_repeats=repeats)
     except CalibrationError as error:  # counted as a person read wrong throughout
-        return name, seed, 0.0, 0.0, [], 1, f"{what}; calibration failed: {error}", 0.0, 1.0, 0.0, 1.0
+        return Row(name, seed, 0.0, 0.0, [], 1, f"{what}; calibration failed: {error}", 0.0, 1.0, 0.0, 1.0)
     delays, missed = result.delays()
     scored = max(1, int(result.scored_mask().sum()))
     in_view_share = float(result.in_view_mask().sum()) / scored
     visible_share = float(result.visible_mask().sum()) / scored
-    return (name, seed, result.frame_accuracy(), result.unsure_share(), delays, missed, what,
-            result.in_view_accuracy(), in_view_share, result.visible_accuracy(), visible_share)
+    return Row(name, seed, result.frame_accuracy(), result.unsure_share(), delays, missed, what,
+               result.in_view_accuracy(), in_view_share, result.visible_accuracy(), visible_share)
 
 
 def main() -> None:
@@ -92,9 +106,9 @@ def main() -> None:
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         for result in pool.map(_run, jobs):  # each person as it is done, so a long run shows progress
             results.append(result)
-            print(f"  {result[0]} seed {result[1]}: accuracy {result[2]:.3f} unsure {result[3]:.3f} "
-                  f"visible {result[9]:.3f} ({result[10]:.0%} of frames) "
-                  f"in view {result[7]:.3f} ({result[8]:.0%} of frames)", flush=True)
+            print(f"  {result.name} seed {result.seed}: accuracy {result.accuracy:.3f} unsure {result.unsure:.3f} "
+                  f"visible {result.visible:.3f} ({result.visible_share:.0%} of frames) "
+                  f"in view {result.in_view:.3f} ({result.in_view_share:.0%} of frames)", flush=True)
     print(f"split {args.split} (seeds {base}+), {args.people} people per factor, calibration {repeats} x 2 s per gesture, "
           f"{args.frames} test frames each, "
           f"{time.perf_counter() - started:.0f} s, load average {os.getloadavg()[0]:.2f}")
@@ -102,23 +116,23 @@ def main() -> None:
           f"{'visible':>9}{'worst':>7}{'share':>7}{'in view':>9}{'worst':>7}{'share':>7}")
     worst_factor = 1.0
     for name in names + (["random group"] if args.group else []):
-        rows = [r for r in results if r[0] == name]
-        accuracies = [r[2] for r in rows]
-        delays = [d for r in rows for d in r[4]]
-        missed = sum(r[5] for r in rows)
+        rows = [r for r in results if r.name == name]
+        accuracies = [r.accuracy for r in rows]
+        delays = [d for r in rows for d in r.delays]
+        missed = sum(r.missed for r in rows)
         median = float(np.median(delays)) if delays else float("nan")
         p95 = float(np.percentile(delays, 95)) if delays else float("nan")
-        print(f"{name:<26}{np.mean(accuracies):>9.3f}{min(accuracies):>7.3f}{np.mean([r[3] for r in rows]):>8.3f}"
+        print(f"{name:<26}{np.mean(accuracies):>9.3f}{min(accuracies):>7.3f}{np.mean([r.unsure for r in rows]):>8.3f}"
               f"{median:>10.1f}{p95:>5.0f}{missed:>7d}"
-              f"{np.mean([r[9] for r in rows]):>9.3f}{min(r[9] for r in rows):>7.3f}{np.mean([r[10] for r in rows]):>7.0%}"
-              f"{np.mean([r[7] for r in rows]):>9.3f}"
-              f"{min(r[7] for r in rows):>7.3f}{np.mean([r[8] for r in rows]):>7.0%}")
+              f"{np.mean([r.visible for r in rows]):>9.3f}{min(r.visible for r in rows):>7.3f}{np.mean([r.visible_share for r in rows]):>7.0%}"
+              f"{np.mean([r.in_view for r in rows]):>9.3f}"
+              f"{min(r.in_view for r in rows):>7.3f}{np.mean([r.in_view_share for r in rows]):>7.0%}")
         if name != "random group":
             worst_factor = min(worst_factor, float(np.mean(accuracies)))
         if args.verbose or name == "random group":
             for r in rows:
-                print(f"    seed {r[1]}: accuracy {r[2]:.3f} unsure {r[3]:.3f} visible {r[9]:.3f} in view {r[7]:.3f} ({r[6]})")
-    all_delays = [d for r in results for d in r[4]] or [0]
+                print(f"    seed {r.seed}: accuracy {r.accuracy:.3f} unsure {r.unsure:.3f} visible {r.visible:.3f} in view {r.in_view:.3f} ({r.what})")
+    all_delays = [d for r in results for d in r.delays] or [0]
     print(f"all: delay median {np.median(all_delays):.1f} frames, p95 {np.percentile(all_delays, 95):.0f} frames; "
           f"worst factor mean {worst_factor:.3f}")
 

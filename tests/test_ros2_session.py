@@ -47,9 +47,8 @@ def test_a_two_phase_session_drives_the_ros2_arm_and_records_its_measured_joints
     model, namespace, fake = fake_arm
     data = tmp_path / "data"
     started = time.monotonic()
-    # The session runs in its own process, as it would against a real controller: in this one, its pixel
-    # loop would hold the interpreter from the fake arm's 200 Hz publisher long enough (> 0.2 s) on a
-    # busy machine for the driver's watchdog to call the joint states stale and stop the arm.
+    # The session runs in its own process, as it would against a real controller. (On a busy machine it has
+    # ended "aborted, 0 steps" now and then, in this process and in its own: the message below says why.)
     done = subprocess.run([sys.executable, "-m", "app.cli", "session", "run", "--headless", "--robot-driver",
                            f"ros2:{namespace}", "--ros-domain-id", str(DOMAIN_ID), "--phase-seconds", "2", "--seed", "4",
                            "--data-dir", str(data)], cwd=ROOT, capture_output=True, text=True, timeout=300)
