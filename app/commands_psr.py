@@ -42,8 +42,7 @@ from typing import Any
 import numpy as np
 
 from app.errors import CommandError
-from app.psr_io import (check_writable, read_pomdp, read_sequence, symbol_column, write_columns, write_csv,
-                         write_sequence_chunks)
+from app.psr_io import check_writable, read_pomdp, read_sequence, write_predictions, write_sequence_chunks
 from psr.learner import OnlineLearner
 from psr.pomdp import POMDP
 
@@ -177,9 +176,10 @@ def _make_learner(args: argparse.Namespace, n_actions: int, n_observations: int,
     name, max_length = args.learner, args.max_length
     if name == "gradient":
         from psr.gradient import GradientPSR
-        from psr.gradient_sparse import SparseGradientPSR
 
         if n_actions * n_observations > SPARSE_PAIRS and args.discover_at is None and (max_length or 2) >= 2:
+            from psr.gradient_sparse import SparseGradientPSR  # (imports scipy: only when used)
+
             return SparseGradientPSR(n_actions, n_observations, max_length=max_length or 2)
         return GradientPSR(n_actions, n_observations, max_length=max_length or 2)
     if name in ("spectral", "refined"):
@@ -294,15 +294,7 @@ def _json_default(value: Any) -> Any:
 
 
 def _write_predictions(path: str, alphabet: Any, measured: tuple[np.ndarray, np.ndarray], predictions: np.ndarray) -> None:
-    """step,action,observation,p_<symbol>... (probabilities to 6 decimals)."""
+    """step,action,observation,p_<symbol>... (probabilities rounded to 6 decimals)."""
     header = ["step", "action", "observation"] + [f"p_{symbol}" for symbol in alphabet.observations]
     actions, observations = measured
-    columns = [np.arange(len(actions)), symbol_column(actions, alphabet.actions),
-               symbol_column(observations, alphabet.observations)]
-    columns += [np.round(predictions[:, j], 6) for j in range(predictions.shape[1])]
-    try:
-        write_columns(path, header, columns)
-    except CommandError:  # symbols that need quoting: the plain writer
-        rows = ([t, alphabet.actions[a], alphabet.observations[o]] + [f"{p:.6g}" for p in predictions[t]]
-                for t, (a, o) in enumerate(zip(actions.tolist(), observations.tolist())))
-        write_csv(path, header, rows)
+    write_predictions(path, header, actions, alphabet.actions, observations, alphabet.observations, predictions)

@@ -1,11 +1,13 @@
 """File I/O for the psr commands: reading .POMDP files and action-observation CSVs, and
 writing CSVs all-or-nothing (sessions.files.atomic_file).
 
-Sequences are read in a compact form: the CSV is parsed in blocks by pyarrow's reader and
-every block is turned into small integer codes at once, so memory is about two bytes a step
-plus one block, whatever the file's size. A file the fast reader finds anything odd in
-(ragged rows, an empty cell, an unknown symbol, a bad header) is read again line by line
-only to name the first bad line. Outputs are checked before any work: the folder exists and
+Sequences are read in a compact form. The common layout (every symbol one character, every
+row ``a,o`` and a newline) is read as bytes and decoded at once; any other file is parsed in
+blocks by pyarrow's reader and every block is turned into small integer codes at once, so
+memory is about two bytes a step plus one block, whatever the file's size. A file the fast
+readers find anything odd in (ragged rows, an empty cell, an unknown symbol, a bad header)
+is read again line by line only to name the first bad line. Per-step predictions are
+written as text built by array operations (:func:`write_predictions`). Outputs are checked before any work: the folder exists and
 is writable, and no output is one of the inputs (also through symbolic links or another
 relative spelling).
 """
@@ -22,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.csv_text import prediction_rows
 from app.errors import CommandError
 from psr.pomdp import POMDP, parse_pomdp
 from psr.sequences import Alphabet
@@ -75,10 +78,12 @@ def read_sequence(path: str | Path, alphabet: Alphabet | None = None) -> tuple[n
     are skipped).
     """
     path = _existing_file(path)
-    try:
-        result = _read_fast(path, alphabet)
-    except _Irregular:
-        result = None
+    result = _read_characters(path, alphabet)
+    if result is None:
+        try:
+            result = _read_fast(path, alphabet)
+        except _Irregular:
+            result = None
     if result is None:  # the line-by-line reader names the first bad line, or reads what the fast one would not
         result = _read_slow(path, alphabet)
     return result
@@ -86,6 +91,54 @@ def read_sequence(path: str | Path, alphabet: Alphabet | None = None) -> tuple[n
 
 class _Irregular(Exception):
     """The fast reader met something it leaves to the line-by-line reader to describe."""
+
+
+_CHARACTERS_LIMIT = 256 * 2**20  # [bytes] files larger than this are read in blocks (memory)
+_PLAIN = np.zeros(256, dtype=bool)  # bytes that may be a one-character symbol: printable, no space, comma or quote
+_PLAIN[0x21:0x7F] = True
+_PLAIN[[ord(","), ord('"')]] = False
+
+
+def _read_characters(path: Path, alphabet: Alphabet | None) -> tuple[np.ndarray, np.ndarray, Alphabet] | None:
+    """Read a file whose rows are all ``a,o`` with one-character symbols (newline or CRLF), in
+    a few array operations; None for any other file (the other readers take it)."""
+    try:
+        if path.stat().st_size > _CHARACTERS_LIMIT:
+            return None
+        data = path.read_bytes()
+    except OSError:
+        return None
+    first = data.find(b"\n")
+    crlf = first > 0 and data[first - 1 : first] == b"\r"
+    if data[: first - crlf] != b"action,observation":
+        return None
+    if not data.endswith(b"\n"):
+        data += b"\r\n" if crlf else b"\n"
+    width = 5 if crlf else 4
+    body = len(data) - first - 1
+    if body == 0 or body % width:
+        return None
+    rows = np.frombuffer(data, dtype=np.uint8, offset=first + 1).reshape(-1, width)  # (steps, width)
+    if not (np.all(rows[:, 1] == ord(",")) and np.all(rows[:, -1] == ord("\n")) and (not crlf or np.all(rows[:, 3] == ord("\r")))):
+        return None
+    columns = []
+    for column, names in ((rows[:, 0], alphabet.actions if alphabet else None),
+                          (rows[:, 2], alphabet.observations if alphabet else None)):
+        present = np.flatnonzero(np.bincount(column, minlength=256))
+        if not np.all(_PLAIN[present]):
+            return None
+        symbols = [chr(byte) for byte in present.tolist()]
+        if names is not None and any(symbol not in names for symbol in symbols):
+            return None  # the line-by-line reader names the first unknown symbol
+        columns.append((column, present, symbols))
+    if alphabet is None:
+        alphabet = Alphabet(_sorted_symbols(columns[0][2]), _sorted_symbols(columns[1][2]))
+    codes = []
+    for (column, present, symbols), names in zip(columns, (alphabet.actions, alphabet.observations)):
+        table = np.zeros(256, dtype=np.int8 if len(names) < 128 else np.int16)
+        table[present] = [names.index(symbol) for symbol in symbols]
+        codes.append(table[column])
+    return codes[0], codes[1], alphabet
 
 
 def _read_fast(path: Path, alphabet: Alphabet | None) -> tuple[np.ndarray, np.ndarray, Alphabet]:
@@ -246,6 +299,33 @@ def write_columns(path: str | Path, header: Sequence[str], columns: Sequence[obj
             pa_csv.write_csv(table, stream, write_options=pa_csv.WriteOptions(include_header=False, quoting_style="none"))
     except pa.ArrowInvalid as error:
         raise CommandError(f"{path}: cannot write: {error}") from None
+
+
+def write_predictions(path: str | Path, header: Sequence[str], actions: np.ndarray, action_names: Sequence[str],
+                      observations: np.ndarray, observation_names: Sequence[str], probabilities: np.ndarray) -> None:
+    """Write ``step,action,observation,p...`` rows all-or-nothing, each probability rounded to
+    6 decimals and printed in its shortest form (``0.5``, ``0.333208``, ``1``: the text
+    :func:`write_columns` gives), built as bytes by array operations. Symbols that need quoting
+    or probabilities outside [0, 1] go through :func:`write_columns` / the csv module.  # (N, O)"""
+    probabilities = np.asarray(probabilities, dtype=float)
+    names = [str(name) for name in list(action_names) + list(observation_names)]
+    plain = not any(set(name) & set(',"\r\n') for name in names)
+    if not (plain and len(actions) and np.all((probabilities >= 0.0) & (probabilities <= 1.0))):
+        columns = [np.arange(len(actions)), symbol_column(actions, action_names), symbol_column(observations, observation_names)]
+        columns += [np.round(probabilities[:, j], 6) for j in range(probabilities.shape[1])]
+        try:
+            write_columns(path, header, columns)
+        except CommandError:  # symbols that need quoting: the plain writer
+            rows = ([t, action_names[a], observation_names[o]] + [f"{p:.6g}" for p in probabilities[t]]
+                    for t, (a, o) in enumerate(zip(actions.tolist(), observations.tolist())))
+            write_csv(path, header, rows)
+        return
+    path = check_writable(path)
+    with atomic_file(path) as stream:
+        stream.write((",".join(header) + "\n").encode("utf-8"))
+        for chunk in prediction_rows(actions, action_names, observations, observation_names, probabilities):
+            stream.write(chunk)
+
 
 
 def write_sequence_chunks(path: str | Path, actions: Sequence[str], observations: Sequence[str],

@@ -18,7 +18,7 @@ and the best, median and 10th-percentile segment. On a shared machine other tena
 whole seconds at a time; the best segment is the code's undisturbed speed (the figure
 ``timeit`` recommends), the median and 10th percentile show how much interference there was.
 
-With ``--call-costs`` it also times, one by one, the twelve numpy calls of the fast step
+With ``--call-costs`` it also times, one by one, the numpy calls of the fast step
 (psr/gradient_fast.py) on the buffers of a fitted learner: their sum bounds what any loop of
 those calls can reach (the learner's steps/s is at most 10^9 / sum of ns).
 
@@ -142,11 +142,12 @@ def call_costs(learner: GradientPSR, number: int = 100_000) -> list[str]:
     node = fast.last[1] if fast.last is not None else next(iter(fast.nodes.values()))
     store = learner._s.store.copy()
     flat = store.reshape(-1)
-    both, products, padded, spread = node.both.copy(), node.products.copy(), node.padded.copy(), node.spread.copy()
-    n = node.errors.size
-    current, features, errors, spread_flat = both[:n], both[n:], padded[:n], spread.reshape(-1)
+    both, products, errors, spread = node.both.copy(), node.products.copy(), node.errors.copy(), node.spread_buffer.copy()
+    n = errors.size
+    current, features, errors_column = both[:n], both[n:], errors[:, None]
     scratch, current_flat = np.empty_like(current), current.reshape(-1)
     k = learner._s.k
+    spread_columns = spread[:, :k]
     block = store[node.entry.first : node.entry.first + k + 1]  # [m_ao | 1 ; M_ao | 1] of the node's pair
     values, previous, new, copy = np.empty(k + 1), store[-2].copy(), np.empty(k), np.empty(k)  # [p | 0]: a ring row
     head, tail = values[0:1].reshape(()), values[1:]
@@ -157,7 +158,7 @@ def call_costs(learner: GradientPSR, number: int = 100_000) -> list[str]:
         "gather [m | 1 ; p | chi] (take)": lambda: store.take(node.gather, 0, both, "clip"),
         "products (multiply)": lambda: np.multiply(current, features, products),
         "errors (dot with r_t)": lambda: products.dot(rate, errors),
-        "spread the errors (take)": lambda: padded.take(node.expand, 0, spread_flat, "clip"),
+        "spread the errors (setitem)": lambda: spread_columns.__setitem__(Ellipsis, errors_column),
         "scaled features (multiply)": lambda: np.multiply(features, spread, scratch),
         "update (add)": lambda: np.add(current, scratch, scratch),
         "write back (scatter)": lambda: flat.__setitem__(node.flat_rows, current_flat),

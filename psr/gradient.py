@@ -340,8 +340,9 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         if behaviour_probabilities is None:
             codes = actions * self.n_observations + observations
             for begin in range(0, codes.size, _PIECE):  # pieces: the Python list of codes stays small
-                self._fit_unweighted(codes[begin : begin + _PIECE].tolist(),
-                                     None if predictions is None else predictions[begin : begin + _PIECE])
+                piece = codes[begin : begin + _PIECE]
+                self._fit_unweighted(piece.tolist(), None if predictions is None else predictions[begin : begin + _PIECE],
+                                     piece)
             return
         probabilities = np.asarray(behaviour_probabilities, dtype=float)
         if probabilities.shape != actions.shape or np.any(probabilities <= 0) or np.any(probabilities > 1):
@@ -358,8 +359,10 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
         weights, keep = self._s.weights, self._s.lags - 1
         return self._fast_size and len(weights) >= keep and weights[len(weights) - keep :] == self._unit_weights
 
-    def _fit_unweighted(self, pairs: list[int], predictions: np.ndarray | None = None) -> None:
-        """:meth:`_step` with weight 1 over codes a * |O| + o (fast path once the window allows)."""
+    def _fit_unweighted(self, pairs: list[int], predictions: np.ndarray | None = None,
+                        codes: np.ndarray | None = None) -> None:
+        """:meth:`_step` with weight 1 over codes a * |O| + o (fast path once the window allows;
+        ``codes``: the same codes as an array, if at hand)."""
         n_o, done = self.n_observations, 0
         while done < len(pairs) and not self._fast_ready():
             a, o = divmod(pairs[done], n_o)
@@ -369,7 +372,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
             done += 1
         if done < len(pairs):
             unweighted_steps(self._fast_tables(), self._s, pairs[done:],
-                             None if predictions is None else predictions[done:])
+                             None if predictions is None else predictions[done:], None if codes is None else codes[done:])
 
     def _step(self, a: int, o: int, weight: float) -> None:
         """The general step (any weights; the reference arithmetic of III-C, :mod:`psr.gradient_step`)."""

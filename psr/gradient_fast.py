@@ -3,15 +3,15 @@
 At the paper's size (k = 20 core tests, 14 extension tests completed per step) a step is
 about a dozen tiny array operations, so numpy's per-call overhead (~0.5-0.7 us), not
 arithmetic, sets the speed. This module does the same step as ``psr.gradient_step.general_step`` with
-weight 1 and a full lag window in 12 numpy calls on contiguous buffers of the store
+weight 1 and a full lag window in 11 numpy calls on contiguous buffers of the store
 (:class:`psr.gradient_state.GradientState`):
 
 1. one ``take`` gathers [m_x | 1] and [p(Q | start of x) | chi] of every completed x;
 2. their elementwise product dotted with the step's rate vector r_t = [-alpha_t] * k +
    [alpha_t] is alpha_t (chi - p^T m_x), one error per row;
-3. one ``take`` spreads each row's error over its k columns (0 into the marker column), so
-   m_x += (alpha_t error) p is one product and one sum, written back by one flat scatter
-   (the marker stays exactly 1);
+3. one broadcasting copy spreads each row's error over its k columns (the marker column of
+   the spread buffer is never written and stays 0), so m_x += (alpha_t error) p is one
+   product and one sum, written back by one flat scatter (the marker stays exactly 1);
 4. the state p(Q | h a o) = p^T M_ao / p^T m_ao: one product of the contiguous rows
    [m_ao ; M_ao] with [p | 0] gives numerator and denominator; divided and restricted to
    [1e-4, 1] in place in the marker-0 copy of its ring slot, then copied to the marker-1 copy
@@ -24,7 +24,8 @@ alpha_t (chi - Pr(o' | h, a)): the online predictions come out of the step for f
 
 Everything a step needs for one (window, ring position) is a :class:`Node` made once: the
 gather index, the shared buffers, the views of the ring slots, and links to the next node
-for each (a, o), so a step finds its node by one list index. Use counts (for the execution
+for each (a, o), so a step finds its node by one list index (and knows its ring position
+from it). Use counts (for the execution
 counts) are tallied for a whole run at its end. Strictly sequential: step t reads nothing
 after (a_t, o_t).
 """
@@ -58,11 +59,9 @@ class Node(NamedTuple):
     current: np.ndarray  # (n, k + 1) view: [m_x | 1]
     features: np.ndarray  # (n, k + 1) view: [p | chi]
     products: np.ndarray  # (n, k + 1) buffer
-    errors: np.ndarray  # (n,) view of ``padded``: alpha_t (chi - p^T m_x) of each row
-    padded: np.ndarray  # (n + 1,) the errors and a 0 (the marker column's spread)
-    spread: np.ndarray  # (n, k + 1) buffer: the row's error in every column but the marker's (0)
-    spread_flat: np.ndarray  # spread, flat
-    expand: np.ndarray  # (n (k + 1),) take index from ``padded`` to ``spread_flat``
+    errors: np.ndarray  # (n,) alpha_t (chi - p^T m_x) of each row
+    errors_column: np.ndarray  # (n, 1) view of ``errors``
+    spread: Callable[..., None]  # spread[..., :k] = errors_column: the row's error in every column but the marker's
     flat_rows: np.ndarray  # scatter index of the rows in the flat store
     current_flat: np.ndarray  # current, flat
     block: np.ndarray  # (k + 1, k + 1) [m_ao | 1 ; M_ao | 1] of the newest pair
@@ -70,8 +69,10 @@ class Node(NamedTuple):
     state: np.ndarray  # (k,) the ring slot the new state goes to
     copy: Callable[..., None]  # writes the marker-1 copy of that slot
     successors: list[Any]  # next node by a |O| + o (filled on first use)
+    pos: int  # the ring slot of the new state
     code: int  # the window as one base-|A||O| integer
     entry: CompletionEntry
+    spread_buffer: np.ndarray  # (n, k + 1) what ``spread`` writes (column k stays 0)
 
 
 class FastTables:
@@ -100,9 +101,9 @@ class FastTables:
         self.unit_rate[k] = 1.0
         self.rate_buffer = np.empty((0, k + 1))  # r_t of the current chunk of steps
         self.rate_views: list[np.ndarray] = []
-        # n rows -> (gathered [m_x ; p], products, padded errors, spread, expand index): shared by
-        # all windows so they stay in cache
-        self.buffers: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        # n rows -> (gathered [m_x ; p], products, errors, spread): shared by all windows so they
+        # stay in cache
+        self.buffers: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         self.flat_rows: dict[int, np.ndarray] = {}  # window code -> scatter index (rows do not depend on pos)
         self.nodes: dict[tuple[Window, int], Node] = {}
         self.last: tuple[Window, Node] | None = None  # (window the learner holds, its node) after a fast step
@@ -140,27 +141,24 @@ class FastTables:
         entry = self.table.entry(window, pos)
         n, width = entry.rows.size, k + 1
         if n not in self.buffers:
-            expand = np.repeat(np.arange(n, dtype=np.intp), width).reshape(n, width)
-            expand[:, k] = n  # the marker column takes the padding 0: the marker stays exactly 1
-            self.buffers[n] = (np.empty((2 * n, width)), np.empty((n, width)), np.zeros(n + 1),
-                               np.empty((n, width)), expand.reshape(-1))
-        both, products, padded, spread, expand = self.buffers[n]
+            self.buffers[n] = (np.empty((2 * n, width)), np.empty((n, width)), np.zeros(n), np.zeros((n, width)))
+        both, products, errors, spread = self.buffers[n]
         current = both[:n]
         code = window_code(window, state.n_observations, self.base)
         flat_rows = self.flat_rows.get(code)
         if flat_rows is None:
             flat_rows = self.flat_rows[code] = (entry.rows[:, None] * width + np.arange(width)).ravel()
         block = state.store[entry.first : entry.first + width]  # [m_ao | 1 ; M_ao | 1], contiguous
-        node = Node(entry.gather, both, current, both[n:], products, padded[:n], padded, spread, spread.reshape(-1), expand,
-                    flat_rows, current.reshape(-1), block,
-                    self.slot_rows[pos - 1], self.slot_states[pos], self.slot_copies[pos], [None] * self.base,
-                    code, entry)
+        node = Node(entry.gather, both, current, both[n:], products, errors, errors[:, None], spread[:, :k].__setitem__,
+                    flat_rows, current.reshape(-1), block, self.slot_rows[pos - 1], self.slot_states[pos],
+                    self.slot_copies[pos], [None] * self.base, pos, code, entry, spread)
         self.nodes[key] = node
         return node
 
-    def successor(self, node: Node, ao: int, pos: int) -> Node:
-        """The node after ``node`` when (a, o) with code ``ao`` arrives at ring position ``pos``."""
+    def successor(self, node: Node, ao: int) -> Node:
+        """The node after ``node`` when (a, o) with code ``ao`` arrives (at the next ring position)."""
         code = (node.code * self.base + ao) % self.modulus
+        pos = node.pos + 1 if node.pos + 1 < self.state.lags else 0
         nxt = self.node(decode_window(code, self.state), pos)
         node.successors[ao] = nxt
         return nxt
@@ -213,19 +211,19 @@ def unit_step(fast: FastTables, state: GradientState, a: int, o: int) -> None:
     ao = a * state.n_observations + o
     last = fast.last
     if last is not None and last[0] is state.window:  # through the last node's link
-        node = last[1].successors[ao] or fast.successor(last[1], ao, pos)
+        node = last[1].successors[ao] or fast.successor(last[1], ao)
     else:
         node = fast.node(window, pos)
-    (index, both, current, features, products, errors, padded, spread, spread_flat, expand, flat_rows, current_flat,
-     block, previous, new, copy, _, _, entry) = node
+    (index, both, current, features, products, errors, errors_column, spread, flat_rows, current_flat,
+     block, previous, new, copy, _, _, _, entry, spread_buffer) = node
     entry.uses += 1
     offset = t - fast.rates_start
     rate = fast.rates[offset] if 0 <= offset < len(fast.rates) else fast.rates_for(t, 1)[0]
     state.store.take(index, 0, both, "clip")
     np.multiply(current, features, products)
     products.dot(rate, errors)
-    padded.take(expand, 0, spread_flat, "clip")
-    np.multiply(features, spread, features)
+    spread(Ellipsis, errors_column)
+    np.multiply(features, spread_buffer, features)
     np.add(current, features, current)
     fast.flat[flat_rows] = current_flat
     values = fast.values
@@ -244,85 +242,131 @@ def unit_step(fast: FastTables, state: GradientState, a: int, o: int) -> None:
 
 
 def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int],
-                     predictions: np.ndarray | None = None) -> None:
+                     predictions: np.ndarray | None = None, codes: np.ndarray | None = None) -> None:
     """``_step(a, o, 1.0)`` for each code ``a * |O| + o`` in ``pairs``; the lag window after the
     first step must be full and hold only unit weights. ``predictions`` (len(pairs), |O|), if
-    given, receives Pr(o | h_t, a_t) of every step as :meth:`GradientPSR.predict` gives it."""
+    given, receives Pr(o | h_t, a_t) of every step as :meth:`GradientPSR.predict` gives it.
+    ``codes``: the same codes as an integer array, if the caller has it (saves a conversion)."""
     if not pairs:
         return
     lags, n_o = state.lags, state.n_observations
-    flat, values, head, tail, high, low = fast.flat, fast.values, fast.head, fast.tail, fast.high, fast.low
-    history, limit = state.history, state.history_limit
-    multiply, add, divide, clip = np.multiply, np.add, np.divide, _clip
+    codes = np.asarray(pairs, dtype=np.int64) if codes is None else codes  # (len(pairs),)
     start_code, start_pos, t = window_code(state.window, n_o, fast.base), state.pos, state.steps
-    history_pos = state.history_pos
+    limit, history_pos = state.history_limit, state.history_pos
     record_from = max(0, len(pairs) - limit)  # earlier states would be overwritten in the history anyway
-    take, scatter, record = state.store.take, flat.__setitem__, history.__setitem__
-    successor = fast.successor
-    first_window = (state.window + (divmod(pairs[0], n_o),))[-lags:]
-    node = fast.node(first_window, start_pos)
-    successors: list[Any] = [None] * fast.base
-    pos = start_pos
-    successors[pairs[0]] = node
-    # with predictions, step j of a chunk writes its errors into recorded[j] (lag-0 rows first:
-    # alpha_t (chi - Pr(o' | h, a_t))); windows of other sizes copy them there
+    node = fast.node((state.window + (divmod(pairs[0], n_o),))[-lags:], start_pos)
+    # a stand-in for the node before: its every link is the first node, which the loops find by its link
+    last = Node(*node[:14], [node] * fast.base, *node[15:])  # type: ignore[misc]
     uniform = fast.uniform_rows
-    direct = predictions is not None and uniform is not None  # every window here is full: same row count
-    copied = predictions is not None and uniform is None
-    recorded = None
-    if direct:
-        recorded = np.zeros((_RECORD_CHUNK, uniform + 1))  # type: ignore[operator]  # (direct implies uniform)
-        heads, fulls = [row[:-1] for row in recorded], list(recorded)  # the errors, and with their padding 0
-    elif copied:
-        recorded = np.empty((_RECORD_CHUNK, n_o))
-        rows = list(recorded)
-    observed = None if predictions is None else np.asarray(pairs) % n_o  # (len(pairs),) o_t of each step
+    recorded = None  # with predictions: step j of a chunk writes its errors into recorded[j]
+    if predictions is not None:
+        recorded = np.zeros((_RECORD_CHUNK, uniform if uniform is not None else n_o))
     flushed = 0
     for begin in range(0, len(pairs), _RATE_CHUNK):
         chunk = pairs[begin : begin + _RATE_CHUNK]
-        j = begin % _RECORD_CHUNK
+        rates = fast.rates_for(t, len(chunk))
         recording = begin + len(chunk) > record_from  # (a whole chunk: the history keeps the newest states)
-        for ao, rate in zip(chunk, fast.rates_for(t, len(chunk))):
-            node = successors[ao] or successor(node, ao, pos)
-            (index, both, current, features, products, errors, padded, spread, spread_flat, expand, flat_rows,
-             current_flat, block, previous, new, copy, successors, _, _) = node
-            if direct:
-                errors, padded = heads[j], fulls[j]
-            take(index, 0, both, "clip")  # [m_x | 1 ; p(Q | start of x) | chi] of each completed x
-            multiply(current, features, products)
-            products.dot(rate, errors)  # alpha_t (chi - p^T m_x)
-            if copied:
-                rows[j][...] = errors[:n_o]
-            padded.take(expand, 0, spread_flat, "clip")  # each row's error in every column but the marker's
-            multiply(features, spread, features)
-            add(current, features, current)
-            scatter(flat_rows, current_flat)
-            block.dot(previous, values)  # [m_ao ; M_ao] (new parameters) . [p | 0]
-            if values[0] < PROBABILITY_MIN:
-                values[0] = PROBABILITY_MIN
-            divide(tail, head, new)
-            clip(new, low, high, new)
-            copy(Ellipsis, new)  # the marker-1 copy
-            if recording:
-                record(history_pos, new)
-                history_pos = history_pos + 1 if history_pos + 1 < limit else 0
-            pos = pos + 1 if pos + 1 < lags else 0
-            j += 1
+        j = begin % _RECORD_CHUNK
+        if recorded is None:
+            last, history_pos = _steps(fast, state, last, chunk, rates, recording, history_pos)
+        elif uniform is not None:  # every window here is full: the errors go straight to the record
+            last, history_pos = _recorded_steps(fast, state, last, chunk, rates, recording, history_pos,
+                                                 recorded[j : j + len(chunk)])
+        else:
+            last, history_pos = _copied_steps(fast, state, last, chunk, rates, recording, history_pos,
+                                               recorded[j : j + len(chunk)])
         t += len(chunk)
         done = begin + len(chunk)
-        if recorded is not None and predictions is not None and observed is not None and (done % _RECORD_CHUNK == 0 or done == len(pairs)):
-            _predictions_of_chunk(recorded[: done - flushed, :n_o], observed[flushed:done], state.steps + flushed,
+        if recorded is not None and predictions is not None and (done % _RECORD_CHUNK == 0 or done == len(pairs)):
+            _predictions_of_chunk(recorded[: done - flushed, :n_o], codes[flushed:done] % n_o, state.steps + flushed,
                                   state, predictions[flushed:done])
             flushed = done
+    node = last
     window = decode_window(node.code, state)
+    pos = node.pos + 1 if node.pos + 1 < lags else 0
     state.window, state.weights, state.pos, state.steps = window, (1.0,) * lags, pos, t
     state.state = node.state.copy()
     kept = min(limit, len(pairs))  # the pairs of the states recorded above
-    state.history_pairs[(history_pos - kept + np.arange(kept)) % limit] = pairs[len(pairs) - kept :]
+    state.history_pairs[(history_pos - kept + np.arange(kept)) % limit] = codes[len(pairs) - kept :]
     state.history_pos = history_pos
     state.history_rows = min(limit, state.history_rows + len(pairs))
     fast.last = (window, node)
-    _tally(fast, state, start_code, start_pos, pairs)
+    _tally(fast, state, start_code, start_pos, codes)
+
+
+# The three loops below are the same step (module docstring); they differ only in where each
+# step's errors go (the node's buffer, the record of online predictions, or both), so that no
+# step tests which. Each returns the last node and the history position.
+
+def _steps(fast: FastTables, state: GradientState, node: Node, chunk: Sequence[int], rates: Sequence[np.ndarray],
+           recording: bool, history_pos: int) -> tuple[Node, int]:
+    values, head, tail, high, low, minimum = fast.values, fast.head, fast.tail, fast.high, fast.low, PROBABILITY_MIN
+    multiply, add, divide, clip, successor = np.multiply, np.add, np.divide, _clip, fast.successor
+    take, scatter, record, limit = state.store.take, fast.flat.__setitem__, state.history.__setitem__, state.history_limit
+    successors = node.successors
+    for ao, rate in zip(chunk, rates):
+        node = successors[ao] or successor(node, ao)
+        (index, both, current, features, products, errors, errors_column, spread, flat_rows, current_flat,
+         block, previous, new, copy, successors, _, _, _, spread_buffer) = node
+        take(index, 0, both, "clip")  # [m_x | 1 ; p(Q | start of x) | chi] of each completed x
+        multiply(current, features, products)
+        products.dot(rate, errors)  # alpha_t (chi - p^T m_x)
+        spread(Ellipsis, errors_column)  # each row's error in every column but the marker's
+        multiply(features, spread_buffer, features)
+        add(current, features, current)
+        scatter(flat_rows, current_flat)
+        block.dot(previous, values)  # [m_ao ; M_ao] (new parameters) . [p | 0]
+        if values[0] < minimum:
+            values[0] = minimum
+        divide(tail, head, new)
+        clip(new, low, high, new)
+        copy(Ellipsis, new)  # the marker-1 copy
+        if recording:
+            record(history_pos, new)
+            history_pos = history_pos + 1 if history_pos + 1 < limit else 0
+    return node, history_pos
+
+
+def _recorded_steps(fast: FastTables, state: GradientState, node: Node, chunk: Sequence[int],
+                    rates: Sequence[np.ndarray], recording: bool, history_pos: int,
+                    recorded: np.ndarray) -> tuple[Node, int]:
+    """:func:`_steps` writing step j's errors into recorded[j] (lag-0 rows first: alpha_t (chi - Pr(o' | h, a_t)))."""
+    values, head, tail, high, low, minimum = fast.values, fast.head, fast.tail, fast.high, fast.low, PROBABILITY_MIN
+    multiply, add, divide, clip, successor = np.multiply, np.add, np.divide, _clip, fast.successor
+    take, scatter, record, limit = state.store.take, fast.flat.__setitem__, state.history.__setitem__, state.history_limit
+    successors = node.successors
+    for ao, rate, errors, errors_column in zip(chunk, rates, list(recorded), list(recorded[:, :, None])):
+        node = successors[ao] or successor(node, ao)
+        (index, both, current, features, products, _, _, spread, flat_rows, current_flat,
+         block, previous, new, copy, successors, _, _, _, spread_buffer) = node
+        take(index, 0, both, "clip")
+        multiply(current, features, products)
+        products.dot(rate, errors)
+        spread(Ellipsis, errors_column)
+        multiply(features, spread_buffer, features)
+        add(current, features, current)
+        scatter(flat_rows, current_flat)
+        block.dot(previous, values)
+        if values[0] < minimum:
+            values[0] = minimum
+        divide(tail, head, new)
+        clip(new, low, high, new)
+        copy(Ellipsis, new)
+        if recording:
+            record(history_pos, new)
+            history_pos = history_pos + 1 if history_pos + 1 < limit else 0
+    return node, history_pos
+
+
+def _copied_steps(fast: FastTables, state: GradientState, node: Node, chunk: Sequence[int],
+                  rates: Sequence[np.ndarray], recording: bool, history_pos: int,
+                  recorded: np.ndarray) -> tuple[Node, int]:
+    """:func:`_steps` copying step j's lag-0 errors into recorded[j] (windows of different sizes)."""
+    n_o = state.n_observations
+    for ao, rate, row in zip(chunk, rates, list(recorded)):
+        node, history_pos = _steps(fast, state, node, (ao,), (rate,), recording, history_pos)
+        row[...] = node.errors[:n_o]
+    return node, history_pos
 
 
 def _predictions_of_chunk(raw: np.ndarray, observed: np.ndarray, t: int, state: GradientState,
@@ -337,10 +381,11 @@ def _predictions_of_chunk(raw: np.ndarray, observed: np.ndarray, t: int, state: 
     np.divide(values, values.sum(axis=1, keepdims=True), out=out)
 
 
-def _tally(fast: FastTables, state: GradientState, start_code: int, start_pos: int, pairs: Sequence[int]) -> None:
-    """Add one use to the completion entry of every (window, pos) the run stepped through."""
+def _tally(fast: FastTables, state: GradientState, start_code: int, start_pos: int, codes: np.ndarray) -> None:
+    """Add one use to the completion entry of every (window, pos) the run stepped through
+    (``codes``: the run's pair codes)."""
     lags, base = state.lags, fast.base
-    codes = np.asarray(pairs, dtype=np.int64)
+    codes = np.asarray(codes, dtype=np.int64)
     earlier: list[int] = []  # the starting window's pair codes, oldest first
     code = start_code
     for _ in range(lags):
