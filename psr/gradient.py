@@ -64,7 +64,7 @@ class GradientPSR(DiscoveryMixin, OnlineLearner):
     Cost: k = |Q| tests give |A| |O| (k + 1) parameter vectors of length k and a
     (k + 1) x k product per step. The paper's binary case (k = 20) runs about 100,000 unit-weight
     steps per second on one core through :mod:`psr.gradient_fast` (``fit`` and ``fit_predict``;
-    twelve numpy calls a step, whose call overhead sets the speed; see
+    eleven numpy calls a step, whose call overhead sets the speed; see
     benchmarks/psr_gradient_speed.py); large alphabets at length 2 are heavy here (cheese.95:
     k = 812, about 150 MB of parameters): :class:`psr.gradient_sparse.SparseGradientPSR` is the
     same rule at a cost per step that grows with the tests the step touches.

@@ -359,3 +359,27 @@ def test_fast_online_predictions_equal_the_reference_step(discover: bool) -> Non
     assert np.allclose(fast.state_, reference.state_, rtol=0, atol=1e-12)
     assert np.allclose(fast.prediction_history, reference.prediction_history, rtol=0, atol=1e-12)
     assert np.array_equal(fast.executions_, reference.executions_)
+
+
+@pytest.mark.parametrize("name", ["1d.noisy", "ejs4"])
+def test_fast_path_equals_the_plain_step_on_a_benchmark_file(pomdp_dir, name: str) -> None:
+    """On a sampled sequence of a standard file with two actions and two observations (the
+    paper's 20 tests), fit_predict (psr.gradient_fast) gives the predictions and parameters of
+    predict + the plain per-step update (psr.gradient_step) to 1e-12."""
+    from psr.pomdp import parse_pomdp
+    from psr.sampling import sample_trajectory
+
+    pomdp = parse_pomdp((pomdp_dir / f"{name}.POMDP").read_text(), name)
+    data = sample_trajectory(pomdp, 6_000, seed=3)
+    fast, plain = GradientPSR(), GradientPSR()
+    assert len(fast.tests_) == 20
+    predictions = np.concatenate([fast.fit_predict(data.actions[i : i + 2_000], data.observations[i : i + 2_000])
+                                  for i in range(0, 6_000, 2_000)])
+    expected = []
+    for a, o in zip(data.actions.tolist(), data.observations.tolist()):
+        expected.append(plain.predict(a).copy())
+        plain._step(a, o, 1.0)
+    assert np.allclose(predictions, np.array(expected), rtol=0, atol=1e-12)
+    assert np.allclose(fast.extension_parameters_, plain.extension_parameters_, rtol=0, atol=1e-12)
+    assert np.allclose(fast.prediction_history, plain.prediction_history, rtol=0, atol=1e-12)
+    assert np.array_equal(fast.executions_, plain.executions_)
