@@ -25,9 +25,8 @@ alpha_t (chi - Pr(o' | h, a)): the online predictions come out of the step for f
 Everything a step needs for one (window, ring position) is a :class:`Node` made once: the
 gather index, the shared buffers, the views of the ring slots, and links to the next node
 for each (a, o), so a step finds its node by one list index (and knows its ring position
-from it). Use counts (for the execution
-counts) are tallied for a whole run at its end. Strictly sequential: step t reads nothing
-after (a_t, o_t).
+from it). Use counts (for the execution counts) are tallied for a whole run at its end.
+Strictly sequential: step t reads nothing after (a_t, o_t).
 """
 
 from __future__ import annotations
