@@ -25,10 +25,11 @@ from perception.features import FEATURE_NAMES, N_FEATURES
 from perception.gaussians import SHRINKAGE, fit_gaussians  # noqa: F401  (re-exported)
 from perception.hand import HandModel, MarkerColour, SegmentationParams, SkinColour
 from perception.labels import GESTURES, WINDOW_FRAMES
+from perception.room import RoomReference
 
 FORMAT = "shadowpsr-calibration"
-VERSION = 3
-READABLE_VERSIONS = (1, 2, 3)  # 1: no hand model, colours of unbalanced frames; 2: no skin bands
+VERSION = 4
+READABLE_VERSIONS = (1, 2, 3, 4)  # 1: no hand model, colours of unbalanced frames; 2: no skin bands; 3: no room
 MAX_FILE_BYTES = 4_000_000  # a calibration is a few kB; anything far larger is not one
 MAX_NESTING = 8  # deepest list/object nesting a calibration file has (covariances: 3)
 
@@ -47,6 +48,7 @@ class Calibration:
     outlier_distance: float = math.inf  # squared Mahalanobis distance to the nearest class beyond which a frame is unsure
     quality: Any = None  # perception.quality.CalibrationQuality of the clip it was fitted on, where known
     alternative: SegmentationParams | None = None  # the other colour view, asked where ``segmentation``'s loses the hand
+    room: RoomReference | None = None  # the clip's room, which the camera view's colours are brought back to (perception.room)
 
     def __post_init__(self) -> None:
         self.means = np.asarray(self.means, dtype=np.float64)
@@ -98,6 +100,7 @@ class Calibration:
             "alternative": alternative,
             "outlier_distance": self.outlier_distance if math.isfinite(self.outlier_distance) else None,
             "quality": self.quality.to_dict() if self.quality is not None else None,
+            "room": self.room.to_dict() if self.room is not None else None,
             "regularisation": self.regularisation,
             "examples": dict(self.examples),
             "priors": self.priors.tolist(),
@@ -177,8 +180,9 @@ class Calibration:
             from perception.quality import CalibrationQuality
 
             quality = CalibrationQuality.from_dict(data["quality"], source)
+        room = RoomReference.from_dict(data["room"], source) if version >= 4 and data.get("room") is not None else None
         return cls(segmentation, means, covariances, priors, window, float(regularisation), dict(examples),
-                   float(outlier), quality, alternative)
+                   float(outlier), quality, alternative, room)
 
 
 def _segmentation_dict(params: SegmentationParams) -> dict[str, Any]:

@@ -33,6 +33,7 @@ from perception.hand import STATE_OK, HandModel, MarkerColour, SegmentationParam
 from perception.labels import GESTURES, WINDOW_FRAMES
 from perception.masks import COLOUR_VIEWS, clip_gains
 from perception.quality import MIN_CLASS_ACCURACY, collect_examples, describe_direction, label_segments, quality_of
+from perception.room import RoomReference
 
 SAMPLE_FRAMES = 40  # frames spread over the clip that colours are learned from
 SIDE_FRAMES = 120  # frames spread over the clip that the hand side is learned from
@@ -198,6 +199,7 @@ def fit_calibration(
     side_step = max(1, len(labels) // SIDE_FRAMES)
     side_frames = [image for index, image in enumerate(frames()) if index % side_step == 0 and index < len(labels)]
     views = COLOUR_VIEWS if white_balance else ("camera",)
+    room = RoomReference.from_frames(sample) if white_balance else None  # the clip's colours, for the session (perception.views)
 
     judged: dict[int, tuple[SegmentationParams, float]] = {}  # id -> (params kept alive, score): a pass over the clip each
 
@@ -249,6 +251,7 @@ def fit_calibration(
         regularisation=regularisation,
         examples={gesture: len(collected.features[gesture]) for gesture in GESTURES},
         alternative=alternative,
+        room=room,
     )
     distances = np.concatenate([calibration_distances(calibration, examples[g]) for g in GESTURES])
     calibration.outlier_distance = max(OUTLIER_FLOOR, 3.0 * float(np.percentile(distances, 99)))

@@ -61,7 +61,7 @@ class GesturePipeline:
             raise PerceptionError(f"GesturePipeline: expected a Calibration, got {type(calibration).__name__}")
         self.calibration = calibration
         self._window = DispersionWindow(calibration.window_frames)
-        self._views = ColourViews()
+        self._views = ColourViews(room=calibration.room)
         self._missed = 0
 
     def reset(self) -> None:

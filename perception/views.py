@@ -14,6 +14,11 @@ primary has lost this person's hand for LEAD_AFTER frames in a row and the alter
 them, the alternative is asked first (one reading a frame, not two), and the primary first
 again every RECHECK_EVERY frames: when it reads the hand then, it leads again.
 
+Where the camera view loses the hand in a frame that shows the calibration's room
+(perception.room), it first reads the frame again in the calibration clip's colours: the
+camera's exposure and white balance may have drifted since the calibration, which the
+session's own running estimate cannot see.
+
 ``ColourViews().locate(image, primary, alternative)`` is what the pipeline and calibration's own
 pass over its clip call; with no alternative it is ``locate_hand`` in the primary's colours.
 """
@@ -25,6 +30,7 @@ import numpy as np
 from perception.anchor import SkinAnchor
 from perception.hand import STATE_NO_HAND, STATE_NO_MARKER, STATE_OK, STATE_UNSURE, HandObservation, SegmentationParams, locate_hand
 from perception.masks import WhiteBalance
+from perception.room import RoomReference
 
 RANK = {STATE_NO_MARKER: 0, STATE_NO_HAND: 1, STATE_UNSURE: 2, STATE_OK: 3}  # better readings rank higher
 # unsure for what may be a colour reason (the table cut the hand up, or joined a sleeve or the background
@@ -40,10 +46,13 @@ class ColourViews:
     ``anchored``: the normalised view keeps its colours on the person's palm (perception.anchor);
     off for calibration's own pass over the clip its palm reference comes from. The running
     gains (and the anchor) are kept per colour view, so the views may be swapped between frames.
+    ``room``: the calibration clip's (perception.room): where the camera view loses the hand in a frame
+    of that room, it reads the frame again in the calibration clip's colours before the other view is asked.
     """
 
-    def __init__(self, anchored: bool = True) -> None:
+    def __init__(self, anchored: bool = True, room: RoomReference | None = None) -> None:
         self.anchored = anchored
+        self.room = room  # the calibration clip's room: the camera view's colours are brought back to it (perception.room)
         self._balances: dict[str, WhiteBalance] = {}
         self._anchors: dict[str, SkinAnchor] = {}
         self.used: SegmentationParams | None = None  # the view whose reading the last ``locate`` returned
@@ -69,9 +78,9 @@ class ColourViews:
                 first, second = alternative, primary
             else:
                 self._since_check = 0
-        observation, self.used = self._locate(first, image, gains[first.colours]), first
+        observation, self.used = self._in_room(first, image, self._locate(first, image, gains[first.colours])), first
         if second is not None and _ask_other(observation):
-            other = self._locate(second, image, gains[second.colours])
+            other = self._in_room(second, image, self._locate(second, image, gains[second.colours]))
             if RANK[other.state] > RANK[observation.state]:
                 observation, self.used = other, second
         if alternative is not None and self.used is alternative:
@@ -79,6 +88,17 @@ class ColourViews:
         elif observation.state == STATE_OK:
             self._alternative_run = 0  # the primary reads the hand again: it leads
         return observation
+
+    def _in_room(self, view: SegmentationParams, image: np.ndarray, observation: HandObservation) -> HandObservation:
+        """The camera view's reading again with the frame's colours brought back to the calibration
+        clip's (perception.room), where it lost the hand and the frame shows the calibration's room."""
+        if self.room is None or view.colours != "camera" or not view.white_balance or not _ask_other(observation):
+            return observation
+        gains = self.room.gains(image)
+        if gains is None:
+            return observation
+        again = locate_hand(image, view, gains)
+        return again if RANK[again.state] > RANK[observation.state] else observation
 
     def _balance(self, colours: str) -> WhiteBalance:
         if colours not in self._balances:
