@@ -14,10 +14,12 @@ primary has lost this person's hand for LEAD_AFTER frames in a row and the alter
 them, the alternative is asked first (one reading a frame, not two), and the primary first
 again every RECHECK_EVERY frames: when it reads the hand then, it leads again.
 
-Where the camera view loses the hand in a frame that shows the calibration's room
-(perception.room), it first reads the frame again in the calibration clip's colours: the
-camera's exposure and white balance may have drifted since the calibration, which the
-session's own running estimate cannot see.
+Where both views lose the hand in a frame that shows the calibration's room (perception.room),
+the camera view reads it once more in the calibration clip's colours: the camera's exposure
+and white balance may have drifted since the calibration, which the session's own running
+estimate cannot see. It is the last reading, not the first, because a room whose walls differ
+from the calibration's only in colour passes for a drift, and a reading the normalised view
+would make well is better than one the camera view makes in such colours.
 
 ``ColourViews().locate(image, primary, alternative)`` is what the pipeline and calibration's own
 pass over its clip call; with no alternative it is ``locate_hand`` in the primary's colours.
@@ -38,6 +40,7 @@ RANK = {STATE_NO_MARKER: 0, STATE_NO_HAND: 1, STATE_UNSURE: 2, STATE_OK: 3}  # b
 ASK_OTHER_UNSURE = ("hand size unlike the calibration", "hand side unclear", "hand at the frame edge")
 LEAD_AFTER = 10  # frames in a row read in the alternative's colours, after which it is asked first (saves a reading)
 RECHECK_EVERY = 15  # while the alternative leads, the primary is asked first again every this many frames
+ROOM_APART = 0.05  # [log gain] the calibration room's colours are read only when some channel's gain is this far from the view's own
 
 
 class ColourViews:
@@ -46,8 +49,8 @@ class ColourViews:
     ``anchored``: the normalised view keeps its colours on the person's palm (perception.anchor);
     off for calibration's own pass over the clip its palm reference comes from. The running
     gains (and the anchor) are kept per colour view, so the views may be swapped between frames.
-    ``room``: the calibration clip's (perception.room): where the camera view loses the hand in a frame
-    of that room, it reads the frame again in the calibration clip's colours before the other view is asked.
+    ``room``: the calibration clip's (perception.room): where both views lose the hand in a frame of
+    that room, the camera view reads it once more in the calibration clip's colours.
     """
 
     def __init__(self, anchored: bool = True, room: RoomReference | None = None) -> None:
@@ -78,27 +81,31 @@ class ColourViews:
                 first, second = alternative, primary
             else:
                 self._since_check = 0
-        observation, self.used = self._in_room(first, image, self._locate(first, image, gains[first.colours])), first
+        observation, self.used = self._locate(first, image, gains[first.colours]), first
         if second is not None and _ask_other(observation):
-            other = self._in_room(second, image, self._locate(second, image, gains[second.colours]))
+            other = self._locate(second, image, gains[second.colours])
             if RANK[other.state] > RANK[observation.state]:
                 observation, self.used = other, second
+        if self.room is not None and _ask_other(observation):  # both views lost it: the calibration room's colours
+            camera = next((view for view in views if view.colours == "camera" and view.white_balance), None)
+            if camera is not None:
+                again = self._in_room(camera, image, gains[camera.colours])
+                if again is not None and RANK[again.state] > RANK[observation.state]:
+                    observation, self.used = again, camera
         if alternative is not None and self.used is alternative:
             self._alternative_run += 1
         elif observation.state == STATE_OK:
             self._alternative_run = 0  # the primary reads the hand again: it leads
         return observation
 
-    def _in_room(self, view: SegmentationParams, image: np.ndarray, observation: HandObservation) -> HandObservation:
-        """The camera view's reading again with the frame's colours brought back to the calibration
-        clip's (perception.room), where it lost the hand and the frame shows the calibration's room."""
-        if self.room is None or view.colours != "camera" or not view.white_balance or not _ask_other(observation):
-            return observation
-        gains = self.room.gains(image)
-        if gains is None:
-            return observation
-        again = locate_hand(image, view, gains)
-        return again if RANK[again.state] > RANK[observation.state] else observation
+    def _in_room(self, view: SegmentationParams, image: np.ndarray, running: np.ndarray | None) -> HandObservation | None:
+        """The camera view's reading with the frame's colours brought back to the calibration clip's
+        (perception.room), or None when the frame does not show the calibration's room or those
+        colours are all but the view's own (``running`` gains): the same reading again, give or take noise."""
+        gains = self.room.gains(image) if self.room is not None else None
+        if gains is None or (running is not None and float(np.abs(np.log(gains / running)).max()) < ROOM_APART):
+            return None
+        return locate_hand(image, view, gains)
 
     def _balance(self, colours: str) -> WhiteBalance:
         if colours not in self._balances:
