@@ -67,6 +67,12 @@ def test_the_camera_view_reads_a_lost_hand_again_in_the_calibration_room_s_colou
     assert ColourViews(room=calibration.room).locate(frame, params).state == STATE_OK
     turned = np.ascontiguousarray(frame[::-1])  # another layout: the room's colours are not used
     assert ColourViews(room=calibration.room).locate(turned, params).state == ColourViews().locate(turned, params).state
+    alternative = calibration.alternative
+    assert alternative is not None and alternative.colours == "normalised"
+    assert ColourViews().locate(frame, params, alternative).state == STATE_OK  # grey world undoes this drift
+    views = ColourViews(room=calibration.room)
+    assert views.locate(frame, params, alternative).state == STATE_OK
+    assert views.used is alternative  # the room's colours are the last reading, not ahead of the normalised view
 
 
 def _fitted_in_room() -> Calibration:
