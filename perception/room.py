@@ -50,14 +50,14 @@ def room_thumbnail(image: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class RoomReference:
-    """The calibration clip's room: ``thumbnail`` (24, 32, 3) float32 B, G, R, the per-pixel median, and
+    """The calibration clip's room: ``thumbnail`` (24, 32, 3) B, G, R grey levels, the per-pixel median, and
     ``match_spread``, the largest spread of log ratios a frame of that room shows (module docstring)."""
 
     thumbnail: np.ndarray
     match_spread: float = MATCH_SPREAD
 
     def __post_init__(self) -> None:
-        values = np.asarray(self.thumbnail, dtype=np.float32)
+        values = np.asarray(self.thumbnail, dtype=np.float64)
         height, width = THUMBNAIL_SIZE[1], THUMBNAIL_SIZE[0]
         if values.shape != (height, width, 3):
             raise CalibrationError(f"room thumbnail: shape {values.shape}, expected ({height}, {width}, 3)")
@@ -76,13 +76,13 @@ class RoomReference:
         if not frames:
             raise CalibrationError("room thumbnail: no frames")
         thumbnails = [room_thumbnail(image) for image in frames]
-        reference = cls(np.median(np.stack(thumbnails), axis=0).astype(np.float32), MAX_MATCH_SPREAD)
+        reference = cls(np.median(np.stack(thumbnails), axis=0), MAX_MATCH_SPREAD)
         matched = [measured for measured in map(reference._match, thumbnails) if measured is not None]
         own = float(np.percentile([spread for _, spread in matched], 95)) if matched else MATCH_SPREAD
         # the clip's typical frame, not its per-pixel median, is the colours' reference: the calibration's
         # frames then get gains about 1 on average, as relative to the clip's mean colour (perception.masks)
         level = np.exp(-np.mean([log_gains for log_gains, _ in matched], axis=0)) if matched else np.ones(3)  # (3,)
-        thumbnail = np.clip(reference.thumbnail * level.astype(np.float32), 0.0, 255.0)
+        thumbnail = np.round(np.clip(reference.thumbnail * level, 0.0, 255.0), 1)  # 0.1 grey levels: a short, exact file
         return cls(thumbnail, float(np.clip(MATCH_MARGIN * own, MATCH_SPREAD, MAX_MATCH_SPREAD)))
 
     def gains(self, image: np.ndarray) -> np.ndarray | None:
@@ -111,8 +111,8 @@ class RoomReference:
         return centre, float(np.median(np.abs(ratios - centre), axis=0).max())
 
     def to_dict(self) -> dict[str, Any]:
-        """The calibration file's "room" field: the thumbnail as nested lists (0.1 grey levels) and the spread."""
-        return {"thumbnail": np.round(self.thumbnail.astype(np.float64), 1).tolist(), "match_spread": self.match_spread}
+        """The calibration file's "room" field: the thumbnail as nested lists and the spread (both exact)."""
+        return {"thumbnail": self.thumbnail.tolist(), "match_spread": self.match_spread}
 
     @classmethod
     def from_dict(cls, value: Any, source: str) -> RoomReference:
@@ -127,6 +127,6 @@ class RoomReference:
         if isinstance(spread, bool) or not isinstance(spread, (int, float)):
             raise CalibrationError(f"{source}: field 'room.match_spread': {spread!r} is not a number")
         try:
-            return cls(array.astype(np.float32), float(spread))
+            return cls(array, float(spread))
         except CalibrationError as error:
             raise CalibrationError(f"{source}: field 'room': {str(error).removeprefix('room ')}") from None

@@ -93,7 +93,7 @@ def test_the_room_is_kept_in_the_calibration_file_and_bad_rooms_are_named(tmp_pa
     calibration.save(path)
     loaded = Calibration.load(path)
     assert loaded.room is not None and abs(loaded.room.match_spread - calibration.room.match_spread) < 1e-12
-    assert np.allclose(loaded.room.thumbnail, calibration.room.thumbnail, atol=0.05)
+    assert np.array_equal(loaded.room.thumbnail, calibration.room.thumbnail)  # exact: a cached calibration reads alike
     older = calibration.to_dict()
     older.update(version=3)
     older.pop("room")
