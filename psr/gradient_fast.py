@@ -255,7 +255,7 @@ def unweighted_steps(fast: FastTables, state: GradientState, pairs: Sequence[int
     record_from = max(0, len(pairs) - limit)  # earlier states would be overwritten in the history anyway
     node = fast.node((state.window + (divmod(pairs[0], n_o),))[-lags:], start_pos)
     # a stand-in for the node before: its every link is the first node, which the loops find by its link
-    last = Node(*node[:14], [node] * fast.base, *node[15:])  # type: ignore[misc]
+    last = Node(*node[:14], [node] * fast.base, *node[15:])
     uniform = fast.uniform_rows
     recorded = None  # with predictions: step j of a chunk writes its errors into recorded[j]
     if predictions is not None:
