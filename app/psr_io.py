@@ -327,7 +327,6 @@ def write_predictions(path: str | Path, header: Sequence[str], actions: np.ndarr
             stream.write(chunk)
 
 
-
 def write_sequence_chunks(path: str | Path, actions: Sequence[str], observations: Sequence[str],
                           chunks: Iterable[tuple[np.ndarray, np.ndarray]]) -> None:
     """Write ``action,observation`` rows from pieces of codes, all-or-nothing (memory: one piece)."""
