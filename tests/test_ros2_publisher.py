@@ -59,7 +59,9 @@ def test_steps_and_gestures_arrive_on_their_topics() -> None:
         publisher.on_event(frame)
         publisher.publish_gesture("Nod")
         publisher.on_event(Note(0, "note", "experimenter", "ignored", 0.0, 0.0))  # other events are not published
-        wait_until(lambda: len(listener.received["step"]) == 3 and len(listener.received["gesture"]) == 2, 5.0,
+        per_step = ("step", "action", "observation", "person_behaviour", "robot_behaviour")  # each topic arrives on its own
+        wait_until(lambda: all(len(listener.received[topic]) == 3 for topic in per_step)
+                   and len(listener.received["prediction"]) >= 1 and len(listener.received["gesture"]) == 2, 5.0,
                    "the messages")
         received = listener.received
         assert [m.data for m in received["action"]] == [0, 1, 0]
