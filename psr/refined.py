@@ -9,7 +9,11 @@ noisier than a maximum-likelihood one. This learner refines it:
    the groups' transition and emission counts are the starting point of EM for an
    input-output HMM with n states (:class:`psr.iohmm.InputOutputHMM`), so EM starts in the
    basin the spectral model found rather than at a random point; ``n_init`` random starts
-   are tried beside it and the most likely kept;
+   (default 2) are tried beside it. Each start runs ``screen_iter`` EM steps, and only the
+   most likely goes on to ``max_iter`` (short-run EM). EM is SQUAREM-accelerated
+   (``accelerate``). The spectral start alone is not enough: on the tune systems of 12
+   noisy states, refinements from it ended 5-8 times the HMM peer's error where a random start
+   found a better basin (``benchmarks/psr_random_family.py --split tune``);
 3. n ranges over ``state_factors`` times the spectral rank (aliased states make a POMDP
    need more hidden states than its linear dimension). The spectral model itself and every
    refinement are scored by the log-likelihood of the last ``validation_fraction`` of the
@@ -43,9 +47,9 @@ class RefinedPSR(OnlineLearner):
     fitted_in_batch = True  # learns in :meth:`fit` only (``update`` just advances)
 
     def __init__(self, n_actions: int, n_observations: int, state_factors: tuple[float, ...] = (1.0, 1.5),
-                 n_init: int = 0, max_iter: int = 300, validation_fraction: float = 0.2,
+                 n_init: int = 2, max_iter: int = 300, validation_fraction: float = 0.2,
                  max_validation: int = 50_000, selection_steps: int = 200_000, seed: int | None = 0,
-                 **spectral_options: object) -> None:
+                 accelerate: bool = True, screen_iter: int = 30, **spectral_options: object) -> None:
         if not state_factors or any(f < 1.0 for f in state_factors):
             raise PSRError(f"refined PSR: state_factors must be >= 1, got {state_factors}")
         if not 0.0 < validation_fraction < 1.0 or max_validation < 1:
@@ -55,6 +59,9 @@ class RefinedPSR(OnlineLearner):
         self.n_init, self.max_iter, self.seed = int(n_init), int(max_iter), seed
         self.validation_fraction, self.max_validation = float(validation_fraction), int(max_validation)
         self.selection_steps = int(selection_steps)
+        self.accelerate, self.screen_iter = bool(accelerate), int(screen_iter)
+        if self.screen_iter < 1:
+            raise PSRError(f"refined PSR: screen_iter must be >= 1, got {screen_iter}")
         self.spectral_options = dict(spectral_options)
         self.spectral_ = SpectralPSR(n_actions, n_observations, validation_fraction=validation_fraction,
                                      max_validation=max_validation, **spectral_options)  # type: ignore[arg-type]
@@ -64,7 +71,7 @@ class RefinedPSR(OnlineLearner):
 
     def _hmm(self, n_states: int, n_init: int, max_iter: int) -> InputOutputHMM:
         return InputOutputHMM(self.n_actions, self.n_observations, n_states, n_init=n_init, max_iter=max_iter,
-                              seed=self.seed)
+                              seed=self.seed, accelerate=self.accelerate, screen_iter=self.screen_iter)
 
     def _initial(self, spectral: SpectralPSR, actions: np.ndarray, observations: np.ndarray,
                  n_states: int) -> tuple[np.ndarray, np.ndarray]:
